@@ -1,0 +1,14 @@
+"""hoist_ocp: coupled longitudinal-torsional dynamics and profile planning of cable-guided hoists."""
+
+from .model import MULTIPLIERS, PHYSICAL_PARAMETERS, build_model, model_for
+from .params import HoistParams, ParameterError, describe, load_model
+from .profiles import Profile, ProfileError, profile_from_csv, scurve_profile, trapezoid_profile
+from .results import SimResult
+from .simulate import SimulationError, simulate
+
+__all__ = [
+    "HoistParams", "ParameterError", "describe", "load_model",
+    "Profile", "ProfileError", "profile_from_csv", "scurve_profile", "trapezoid_profile",
+    "SimResult", "SimulationError", "simulate",
+    "MULTIPLIERS", "PHYSICAL_PARAMETERS", "build_model", "model_for",
+]

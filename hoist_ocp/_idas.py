@@ -1,0 +1,99 @@
+"""The index-1 DAE with Lagrange multipliers, integrated by IDAS.
+
+Differential states x = (q, qd); algebraic states z = (qdd, mu); residual
+
+    q' = qd,   qd' = qdd,
+    0  = M qdd - f - G^T mu,
+    0  = G qdd - gamma + 2 alpha gdot + alpha^2 g          (Baumgarte drift stabilisation)
+
+which is index 1 because the saddle-point matrix [[M, -G^T], [G, 0]] is nonsingular.
+The profile enters as piecewise-constant controls u = (piece start, polynomial coefficients)
+on the integration grid, so IDAS never steps across a breakpoint.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .profiles import DEGREE
+
+#: Baumgarte rate (1/s): constraint drift decays like exp(-alpha t), critically damped.
+BAUMGARTE_ALPHA = 20.0
+
+
+def build_dae(model, alpha=BAUMGARTE_ALPHA):
+    """The DAE dictionary for ``casadi.integrator`` (built once per model and cached on it)."""
+    key = ("idas_dae", alpha)
+    if key in model._maps:
+        return model._maps[key]
+    N = model.n_q
+    t = ca.SX.sym("t")
+    x = ca.SX.sym("x", 2 * N)
+    z = ca.SX.sym("z", N + 4)
+    phys = ca.SX.sym("phys", model.kkt.size1_in("phys"))
+    exc = ca.SX.sym("exc", 2)        # e_amp (m), e_omega (rad/s)
+    u = ca.SX.sym("u", DEGREE + 2)   # piece start time, then its polynomial coefficients
+    q, qd = x[:N], x[N:]
+    qdd, mu = z[:N], z[N:]
+    tau = t - u[0]
+    l = sum(u[1 + j] * tau**j for j in range(DEGREE + 1))
+    v = ca.jacobian(l, t)
+    acc = ca.jacobian(v, t)
+    ed = exc[0] * exc[1] * ca.cos(exc[1] * t)
+    edd = -exc[0] * exc[1] ** 2 * ca.sin(exc[1] * t)
+    M, f, G, gamma, g, gdot = model.kkt(l, v, acc, ed, edd, q, qd, phys)
+    alg = ca.vertcat(ca.mtimes(M, qdd) - f - ca.mtimes(G.T, mu),
+                     ca.mtimes(G, qdd) - gamma + 2 * alpha * gdot + alpha**2 * g)
+    dae = {"t": t, "x": x, "z": z, "p": ca.vertcat(phys, exc), "u": u,
+           "ode": ca.vertcat(qd, qdd), "alg": alg}
+    # alg is linear in z: its Jacobian and value at z = 0 give the consistent z0 in one solve.
+    kkt_fn = ca.Function("kkt_init", [t, x, dae["p"], u],
+                         [ca.jacobian(alg, z), ca.substitute(alg, z, ca.DM.zeros(z.shape))])
+    model._maps[key] = (dae, kkt_fn)
+    return dae, kkt_fn
+
+
+def consistent_z0(kkt_fn, x0, p_vec, u0, t0):
+    """Accelerations and multipliers at t0 that satisfy the algebraic equations (one linear solve)."""
+    J, r0 = kkt_fn(t0, x0, p_vec, u0)
+    return -np.linalg.solve(np.asarray(J), np.asarray(r0).ravel())
+
+
+def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progress=None, max_order=5,
+                   atol_velocity=None):
+    """Integrate the DAE on ``grid``; returns q, qd, mu at the output times and statistics."""
+    dae, kkt_fn = build_dae(model)
+    N = model.n_q
+    p_vec = np.concatenate([phys, [p.e_amp, p.e_omega]])
+    controls = np.column_stack([grid.seg_start, grid.seg_coeffs]).T  # (DEGREE + 2, K)
+    x0 = np.concatenate([q0, qd0])
+    z0 = consistent_z0(kkt_fn, x0, p_vec, controls[:, 0], grid.t[0])
+    # Absolute tolerances per component: displacements (m, rad) and velocities are error-tested;
+    # the algebraic accelerations and forces are not (suppress_algebraic: they follow from x),
+    # but their weights still set the Newton convergence test, so the multipliers get a scale
+    # of the static axial force m g: below rtol * m g the residual is round-off.
+    atol_v = atol if atol_velocity is None else atol_velocity
+    force = max(rtol, atol) * p.m * p.g
+    abstolv = [atol] * N + [atol_v] * N + [atol_v] * N + [force] * 4
+    # IDAS needs consistent (x, x', z) at t0: x' = (qd0, qdd0) from the same linear solve.
+    xdot0 = np.concatenate([qd0, z0[:N]])
+    opts = {"abstolv": abstolv, "reltol": rtol, "max_num_steps": max_steps, "calc_ic": False,
+            "init_xdot": xdot0.tolist(),
+            "suppress_algebraic": True, "max_order": max_order, "print_stats": False}
+    intg = ca.integrator("idas_hoist", "idas", dae, float(grid.t[0]), grid.t[1:].tolist(), opts)
+    try:
+        res = intg(x0=x0, z0=z0, p=p_vec, u=controls)
+    except RuntimeError as exc:
+        from .simulate import SimulationError
+
+        raise SimulationError(f"IDAS failed: {exc}", status=str(exc)) from None
+    xf = np.column_stack([x0, np.asarray(res["xf"])]).T      # (K + 1, 2N)
+    zf = np.column_stack([z0, np.asarray(res["zf"])]).T
+    stats = intg.stats()
+    out = grid.output
+    if progress is not None:
+        progress(float(grid.t[-1]), float(grid.t[-1]))
+    keep = {k: stats[k] for k in ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters", "nncfails")
+            if k in stats}
+    return xf[out, :N], xf[out, N:], zf[out, N:], keep

@@ -1,0 +1,65 @@
+"""The null-space ODE of Eq. (19), integrated by CVODES (BDF, Newton).
+
+State y = (q_i, qd_i) of the 4n - 2 independent coordinates (the constraints hold exactly,
+for every lam in [0, 1], by the partition of :class:`hoist_ocp.model.CoordinateLayout`):
+
+    q_i' = qd_i,    qd_i' = MG^{-1} (FG - CG qd_i - KG q_i).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .profiles import DEGREE
+
+
+def build_ode(model):
+    """The ODE dictionary for ``casadi.integrator`` (built once per model and cached on it)."""
+    key = ("nullspace_ode",)
+    if key in model._maps:
+        return model._maps[key]
+    Ni = model.n_reduced
+    t = ca.MX.sym("t")
+    x = ca.MX.sym("x", 2 * Ni)
+    phys = ca.MX.sym("phys", model.nullspace.size1_in("phys"))
+    exc = ca.MX.sym("exc", 2)
+    u = ca.MX.sym("u", DEGREE + 2)
+    tau = t - u[0]
+    l = sum(u[1 + j] * tau**j for j in range(DEGREE + 1))
+    v = sum(j * u[1 + j] * tau ** (j - 1) for j in range(1, DEGREE + 1))
+    acc = sum(j * (j - 1) * u[1 + j] * tau ** (j - 2) for j in range(2, DEGREE + 1))
+    ed = exc[0] * exc[1] * ca.cos(exc[1] * t)
+    edd = -exc[0] * exc[1] ** 2 * ca.sin(exc[1] * t)
+    out = model.nullspace(l, v, acc, ed, edd, phys)
+    MG, CG, KG, FG = out[3], out[4], out[5], out[6]
+    qi, qid = x[:Ni], x[Ni:]
+    qidd = ca.solve(MG, FG - ca.mtimes(CG, qid) - ca.mtimes(KG, qi))
+    ode = {"t": t, "x": x, "p": ca.vertcat(phys, exc), "u": u, "ode": ca.vertcat(qid, qidd)}
+    model._maps[key] = ode
+    return ode
+
+
+def integrate_nullspace(model, p, phys, grid, qi0, qid0, rtol, atol, max_steps, progress=None):
+    """Integrate the reduced ODE on ``grid``; returns q_i, qd_i at the output times and statistics."""
+    ode = build_ode(model)
+    Ni = model.n_reduced
+    p_vec = np.concatenate([phys, [p.e_amp, p.e_omega]])
+    controls = np.column_stack([grid.seg_start, grid.seg_coeffs]).T
+    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps, "print_stats": False}
+    intg = ca.integrator("cvodes_hoist", "cvodes", ode, float(grid.t[0]), grid.t[1:].tolist(), opts)
+    x0 = np.concatenate([qi0, qid0])
+    try:
+        res = intg(x0=x0, p=p_vec, u=controls)
+    except RuntimeError as exc:
+        from .simulate import SimulationError
+
+        raise SimulationError(f"CVODES failed: {exc}", status=str(exc)) from None
+    xf = np.column_stack([x0, np.asarray(res["xf"])]).T
+    if progress is not None:
+        progress(float(grid.t[-1]), float(grid.t[-1]))
+    stats = intg.stats()
+    keep = {k: stats[k] for k in ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters", "nncfails")
+            if k in stats}
+    out = grid.output
+    return xf[out, :Ni], xf[out, Ni:], keep

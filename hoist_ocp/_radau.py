@@ -1,0 +1,97 @@
+"""Fixed-step 3-stage Radau IIA collocation on the null-space ODE (order 5, L-stable).
+
+For the second-order system ``MG qdd + CG qd + KG q = FG`` (Eq. 19) and a step h from
+(q_n, p_n), the stage accelerations A_j satisfy, with the Butcher matrix a and c = a 1,
+
+    MG_i A_i + CG_i (p_n + h sum_j a_ij A_j) + KG_i (q_n + h c_i p_n + h^2 sum_j (a^2)_ij A_j) = FG_i,
+
+i = 1..3, the matrices taken at the stage times t_n + c_i h.  The system is linear, so a step
+is one linear solve of size 3 (4n - 2).  Radau IIA is stiffly accurate: the new state is the
+last stage.  L-stability damps the unresolved rope modes (~1e4 rad/s at l = 4 m) instead of
+letting them ring, while the resolved ones keep fifth-order accuracy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import lu_factor, lu_solve
+
+_S6 = math.sqrt(6.0)
+RADAU_A = np.array([
+    [(88 - 7 * _S6) / 360, (296 - 169 * _S6) / 1800, (-2 + 3 * _S6) / 225],
+    [(296 + 169 * _S6) / 1800, (88 + 7 * _S6) / 360, (-2 - 3 * _S6) / 225],
+    [(16 - _S6) / 36, (16 + _S6) / 36, 1 / 9],
+])
+RADAU_C = RADAU_A.sum(axis=1)
+RADAU_A2 = RADAU_A @ RADAU_A
+
+
+def step_grid(grid, dt):
+    """Steps (t_start, h, interval) splitting each grid interval into equal steps <= dt."""
+    if not dt > 0:
+        raise ValueError(f"dt = {dt!r} s: must be > 0")
+    gaps = np.diff(grid.t)
+    counts = np.maximum(1, np.ceil(gaps / dt - 1e-9).astype(int))
+    interval = np.repeat(np.arange(gaps.size), counts)
+    h = (gaps / counts)[interval]
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    local = np.arange(interval.size) - first[interval]
+    t_start = grid.t[interval] + local * h
+    return t_start, h, interval, np.cumsum(counts)  # cumsum: step count after each interval
+
+
+def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_steps=400):
+    """Integrate the reduced ODE on ``grid`` with steps no longer than ``dt``.
+
+    Returns the independent coordinates and velocities at the output times, and statistics.
+    """
+    from .simulate import drive_at, excitation_at
+
+    t_start, h, interval, done_after = step_grid(grid, dt)
+    nsteps = t_start.size
+    Ni = model.n_reduced
+    y_q = np.array(q0, dtype=float)
+    y_p = np.array(qd0, dtype=float)
+    # states at every grid point (the outputs are a subset)
+    Q = np.zeros((grid.t.size, Ni))
+    Pv = np.zeros((grid.t.size, Ni))
+    Q[0], Pv[0] = y_q, y_p
+    eye3 = np.eye(3)
+    grid_of_step_end = np.full(nsteps, -1)
+    grid_of_step_end[done_after - 1] = np.arange(1, grid.t.size)
+    for c0 in range(0, nsteps, chunk_steps):
+        c1 = min(c0 + chunk_steps, nsteps)
+        ts = (t_start[c0:c1, None] + RADAU_C[None, :] * h[c0:c1, None]).ravel()
+        iv = np.repeat(interval[c0:c1], 3)
+        lv, vv, av = drive_at(grid.seg_coeffs[iv], grid.seg_start[iv], ts)
+        _, ed, edd = excitation_at(p, ts)
+        _, _, _, MG, CG, KG, FG = model.evaluate("nullspace", lv, vv, av, ed, edd, phys[:, None])
+        nk = c1 - c0
+        MG, CG, KG = (m.reshape(nk, 3, Ni, Ni) for m in (MG, CG, KG))
+        FG = FG.reshape(nk, 3 * Ni)
+        hk = h[c0:c1, None, None, None, None]
+        # Stage matrix S[k] (3Ni x 3Ni): block (i, j) = d_ij MG_i + h a_ij CG_i + h^2 (a^2)_ij KG_i.
+        S = (eye3[None, :, :, None, None] * MG[:, :, None]
+             + hk * RADAU_A[None, :, :, None, None] * CG[:, :, None]
+             + hk**2 * RADAU_A2[None, :, :, None, None] * KG[:, :, None])
+        S = S.transpose(0, 1, 3, 2, 4).reshape(nk, 3 * Ni, 3 * Ni)
+        # rhs = FG - Bp p_n - Bq q_n with Bp = CG_i + h c_i KG_i, Bq = KG_i (stacked over stages)
+        Bp = (CG + h[c0:c1, None, None, None] * RADAU_C[None, :, None, None] * KG).reshape(nk, 3 * Ni, Ni)
+        Bq = KG.reshape(nk, 3 * Ni, Ni)
+        for k in range(nk):
+            hk_ = h[c0 + k]
+            # scipy's getrf/getrs wrappers: a multi-threaded numpy.linalg.solve is 3-5x slower
+            # at this size (n ~ 100) on two cores.
+            acc = lu_solve(lu_factor(S[k], check_finite=False),
+                           FG[k] - Bp[k] @ y_p - Bq[k] @ y_q, check_finite=False).reshape(3, Ni)
+            y_q = y_q + hk_ * y_p + hk_ * hk_ * (RADAU_A2[2] @ acc)
+            y_p = y_p + hk_ * (RADAU_A[2] @ acc)
+            g = grid_of_step_end[c0 + k]
+            if g >= 0:
+                Q[g], Pv[g] = y_q, y_p
+        if progress is not None:
+            progress(float(t_start[c1 - 1] + h[c1 - 1]), float(grid.t[-1]))
+    stats = {"steps": int(nsteps), "linear_solves": int(nsteps), "dt_max": float(h.max())}
+    return Q[grid.output], Pv[grid.output], stats

@@ -1,0 +1,99 @@
+"""Frozen-length analysis: natural frequencies, mode shapes and the quasi-static response."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from .model import model_for, physical_vector
+from .params import HoistParams
+
+
+def _frozen(p: HoistParams, length: float, a: float = 0.0):
+    if not 0 < length < p.L:
+        raise ValueError(f"length = {length!r} m: must lie in (0, L) = (0, {p.L:g}) m")
+    model = model_for(p)
+    out = model.nullspace(length, 0.0, a, 0.0, 0.0, physical_vector(p))
+    Phi, MG, KG, FG = (np.asarray(out[i]) for i in (0, 3, 5, 6))
+    return model, Phi, MG, KG, FG
+
+
+def modal_analysis(p: HoistParams, length: float):
+    """Natural frequencies and mode shapes of the constrained system frozen at ``length``.
+
+    Solves ``KG phi = omega^2 MG phi`` (Eq. 19 with v = a = 0, no excitation).
+
+    Returns
+    -------
+    freqs : ndarray
+        Natural frequencies (Hz), ascending.
+    shapes : ndarray (n_q, n_modes)
+        Mode shapes in the full coordinates q (mass-normalised).
+    dominant : list of str
+        For each mode the block holding most of its kinetic energy
+        (``"u"``, ``"theta"``, ``"y1"``, ``"y2"``, ``"u1"``, ``"theta1"``).
+    """
+    model, Phi, MG, KG, _ = _frozen(p, length)
+    KG = 0.5 * (KG + KG.T)  # symmetric at v = 0 up to round-off
+    w2, vecs = scipy.linalg.eigh(KG, MG)
+    freqs = np.sqrt(np.clip(w2, 0.0, None)) / (2 * np.pi)
+    shapes = Phi @ vecs
+    M = np.asarray(model.matrices(length, 0, 0, 0, 0, physical_vector(p))[0])
+    dominant = []
+    blocks = model.layout.blocks
+    for k in range(shapes.shape[1]):
+        s = shapes[:, k]
+        energy = {name: float(s[sl] @ M[sl, sl] @ s[sl]) for name, sl in blocks.items()}
+        dominant.append(max(energy, key=energy.get))
+    return freqs, shapes, dominant
+
+
+def natural_frequencies(p: HoistParams, length: float) -> np.ndarray:
+    """Natural frequencies (Hz, ascending) of the constrained system frozen at ``length`` (m)."""
+    return modal_analysis(p, length)[0]
+
+
+def quasi_static_state(p: HoistParams, length: float, a: float) -> np.ndarray:
+    """Static deflection q under a constant hoisting acceleration ``a`` (m/s^2) at ``length``.
+
+    Solves ``KG q_i = FG`` with v = 0; q = 0 is the static state at a = 0, so this is the
+    stretch (a < 0, lowering decelerating: longer) caused by the acceleration alone.
+    """
+    model, Phi, _, KG, FG = _frozen(p, length, a)
+    return Phi @ np.linalg.solve(KG, FG[:, 0])
+
+
+def quasi_static_u1(p: HoistParams, length, a) -> np.ndarray:
+    """Quasi-static bucket displacement u1 (m) for cable length ``length`` and acceleration ``a``.
+
+    Vectorised over ``length`` and ``a`` (broadcast). For Q23 = 0 it tends, as n grows, to
+    ``-a (m l + rho1 l^2 / 2) / Q1``.
+    """
+    length, a = np.broadcast_arrays(np.asarray(length, dtype=float), np.asarray(a, dtype=float))
+    i_u1 = model_for(p).layout.index("u1")
+    out = np.empty(length.shape)
+    for idx in np.ndindex(length.shape):
+        out[idx] = quasi_static_state(p, float(length[idx]), float(a[idx]))[i_u1]
+    return out
+
+
+def resonance_time(t, y, frequency_hz: float, window: float | None = None) -> float:
+    """Time at which the ``frequency_hz`` component of ``y(t)`` peaks.
+
+    Complex demodulation: ``y`` is multiplied by exp(-2 pi i f t) and averaged over a window of
+    whole periods (default two), which removes the slowly varying quasi-static part exactly;
+    the time of the largest envelope is returned.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if frequency_hz <= 0:
+        raise ValueError(f"frequency_hz = {frequency_hz!r}: must be > 0")
+    dt = float(np.median(np.diff(t)))
+    window = 2.0 / frequency_hz if window is None else window
+    k = max(1, int(round(window / dt)))
+    z = (y - y.mean()) * np.exp(-2j * np.pi * frequency_hz * t)
+    env = np.abs(np.convolve(z, np.ones(k) / k, mode="same"))
+    half = k // 2
+    env[:half] = 0
+    env[len(env) - half:] = 0
+    return float(t[int(np.argmax(env))])

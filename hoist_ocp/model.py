@@ -1,0 +1,378 @@
+"""The cable-guided hoist: kinetic and potential energy, constraints, and derived Functions.
+
+Coordinates (named slices of q, see :class:`CoordinateLayout`):
+
+* ``u``      generalized coordinates of the longitudinal displacement u(xi, t) of the hoisting cable,
+* ``theta``  those of its torsion theta(xi, t),
+* ``y1, y2`` those of the lateral displacements of the guiding cables y_i(eta, t),
+* ``u1``     the bucket's vertical displacement (m), ``theta1`` its rotation (rad).
+
+Displacements are measured relative to the head sheave, which moves rigidly by the
+excitation e(t); x runs down from the sheave, xi = x / l(t), eta = x / L.
+
+Energies (Eqs. 1-2 with the material derivative D/Dt = d/dt + v d/dx kept for both
+u and theta, and the sheave excitation as a rigid shift of the whole hoisting cable)::
+
+    T = 1/2 int_0^l [rho1 (v + de/dt + Du/Dt)^2 + J1 (Dtheta/Dt)^2] dx
+        + 1/2 sum_i int_0^L rho2 (dy_i/dt)^2 dx + J/2 theta1'^2 + m/2 (v + de/dt + u1')^2
+    V = int_0^l {1/2 [Q1 u_x^2 + 2 Q23 u_x theta_x + Q4 theta_x^2] + T0 u_x - rho1 g u} dx
+        + sum_i int_0^L T_i/2 (y_i,x)^2 dx - m g u1
+
+with ``Du/Dt = u_t|_xi + (v/l)(1 - xi) u_xi`` after the xi-transform (Eq. 7), T0 and T_i of Eq. (3).
+Constraints (Eq. 10): ``u(1) - u1 = 0``, ``lam theta(1) - theta1 = 0``,
+``y1(l/L) - a theta1 = 0``, ``y2(l/L) + b theta1 = 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .lagrange import EquationsOfMotion, LagrangianSystem, derive_equations
+from .modes import Basis, gauss_legendre, integrate_quadratic_density, quadrature_points_for
+from .params import HoistParams
+
+#: Physical parameters passed to every model Function as one runtime vector, in this order.
+PHYSICAL_PARAMETERS = (
+    "lam", "m", "J", "Q1", "Q23", "Q4", "rho1", "J1", "rho2", "Tb1", "Tb2", "a", "b", "L", "g",
+    "rayleigh_alpha", "rayleigh_beta",
+)
+
+#: Constraint multipliers, in order, with their meaning and unit.
+MULTIPLIERS = (
+    ("axial_force", "N", "axial force of the hoisting cable on the bucket (mg at rest)"),
+    ("swivel_torque", "N*m", "torque transmitted through the swivel"),
+    ("guide_force_1", "N", "lateral force between guide sleeve 1 and guiding cable 1"),
+    ("guide_force_2", "N", "lateral force between guide sleeve 2 and guiding cable 2"),
+)
+
+
+class BatchEvaluator:
+    """A CasADi Function mapped over ``chunk`` points, called through zero-copy buffers.
+
+    Converting CasADi DM results to numpy element by element costs more than the evaluation
+    itself for matrices of this size; the buffer interface writes the nonzeros straight into
+    numpy arrays, which are then scattered into dense arrays with precomputed indices.
+    """
+
+    def __init__(self, fn: ca.Function, chunk: int):
+        self.fn = fn
+        self.chunk = chunk
+        self.mapped = fn.map(chunk)
+        self.buffer, self.trigger = self.mapped.buffer()
+        self.args = []
+        for i in range(self.mapped.n_in()):
+            if not self.mapped.sparsity_in(i).is_dense():
+                raise ValueError(f"input {i} of {fn.name()} must be dense")
+            arr = np.zeros(self.mapped.nnz_in(i))
+            self.buffer.set_arg(i, memoryview(arr))
+            self.args.append(arr)
+        self.res, self.shapes, self.flat = [], [], []
+        for i in range(self.mapped.n_out()):
+            sp = self.mapped.sparsity_out(i)
+            arr = np.zeros(sp.nnz())
+            self.buffer.set_res(i, memoryview(arr))
+            self.res.append(arr)
+            nr, ncol = fn.size1_out(i), fn.size2_out(i)
+            self.shapes.append((nr, ncol))
+            # position of each nonzero in a C-ordered (chunk, nr, ncol) array
+            rows, cols = (np.asarray(x) for x in sp.get_triplet())
+            point, col = np.divmod(cols, ncol)
+            self.flat.append(None if sp.is_dense() else (point * nr + rows) * ncol + col)
+
+    def __call__(self, *columns):
+        cols = [np.atleast_2d(np.asarray(c, dtype=float)) for c in columns]
+        if len(cols) != len(self.args):
+            raise ValueError(f"{self.fn.name()}: expected {len(self.args)} inputs, got {len(cols)}")
+        npts = max(c.shape[1] for c in cols)
+        chunk = self.chunk
+        outs = [np.zeros((npts, nr, nc)) for nr, nc in self.shapes]
+        block_out = [np.zeros(chunk * nr * nc) for nr, nc in self.shapes]
+        for start in range(0, npts, chunk):
+            stop = min(start + chunk, npts)
+            for arg, c in zip(self.args, cols):
+                block = c if c.shape[1] == 1 else c[:, start:stop]
+                if block.shape[1] == 1:
+                    block = np.broadcast_to(block, (block.shape[0], chunk))
+                elif block.shape[1] < chunk:
+                    block = np.pad(block, ((0, 0), (0, chunk - block.shape[1])), mode="edge")
+                arg[:] = block.ravel(order="F")
+            self.trigger()
+            for k, (res, (nr, nc), flat) in enumerate(zip(self.res, self.shapes, self.flat)):
+                if flat is None:  # dense: nonzeros are column-major per point
+                    mats = res.reshape(chunk, nc, nr).transpose(0, 2, 1)
+                else:
+                    buf = block_out[k]
+                    buf[flat] = res
+                    mats = buf.reshape(chunk, nr, nc)
+                outs[k][start:stop] = mats[: stop - start]
+        return outs
+
+
+def physical_vector(p: HoistParams) -> np.ndarray:
+    """The runtime parameter vector of :data:`PHYSICAL_PARAMETERS` for ``p``."""
+    return np.array([float(getattr(p, name)) for name in PHYSICAL_PARAMETERS])
+
+
+@dataclass(frozen=True)
+class CoordinateLayout:
+    """Named blocks of the generalized-coordinate vector q."""
+
+    n_cable: int   # trial functions per hoisting-cable field
+    n_guide: int   # sine modes per guiding cable
+
+    @property
+    def blocks(self) -> dict:
+        sizes = (("u", self.n_cable), ("theta", self.n_cable), ("y1", self.n_guide),
+                 ("y2", self.n_guide), ("u1", 1), ("theta1", 1))
+        out, start = {}, 0
+        for name, size in sizes:
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    @property
+    def size(self) -> int:
+        return 2 * self.n_cable + 2 * self.n_guide + 2
+
+    def index(self, name: str) -> int:
+        """Index of a single-coordinate block (``u1``, ``theta1``)."""
+        sl = self.blocks[name]
+        if sl.stop - sl.start != 1:
+            raise ValueError(f"block {name!r} has {sl.stop - sl.start} coordinates, not one")
+        return sl.start
+
+    @property
+    def dependent(self) -> tuple:
+        """Coordinates eliminated by the null-space reduction, one per constraint.
+
+        u1 and theta1 carry coefficient -1 in the first two constraints, and the first
+        guide mode carries W_1(l/L) = sqrt(2) sin(pi l/L) > 0 for 0 < l < L, so this
+        partition G_d is nonsingular for every lam in [0, 1] (the paper's choice, the
+        first modes of u and theta, is singular at lam = 0).
+        """
+        b = self.blocks
+        return (b["u1"].start, b["theta1"].start, b["y1"].start, b["y2"].start)
+
+    @property
+    def independent(self) -> tuple:
+        dep = set(self.dependent)
+        return tuple(i for i in range(self.size) if i not in dep)
+
+
+@dataclass(frozen=True)
+class HoistModel:
+    """The symbolic hoist model for one discretisation and its CasADi Functions.
+
+    Built once per (n, basis, guide modes) by :func:`build_model`; the physical
+    parameters are a runtime input, so one model serves every bucket and swivel.
+
+    Functions (``phys`` is the vector of :data:`PHYSICAL_PARAMETERS`):
+
+    * ``matrices(l, v, a, ed, edd, phys) -> (M, C, K, F, G)``: ``M qdd + C qd + K q = F + G^T mu``,
+      ``G q = 0`` (ed, edd: sheave excitation velocity and acceleration);
+    * ``kkt(l, v, a, ed, edd, q, qd, phys) -> (M, f, G, gamma, g, gdot)``;
+    * ``nullspace(l, v, a, ed, edd, phys) -> (Phi, Phid, Phidd, MG, CG, KG, FG)``: Eqs. (17)-(20);
+    * ``outputs(q, phys) -> (u1, theta1, theta_end, g)``;
+    * ``energy(q, qd, l, v, ed, phys) -> (T, V)``.
+    """
+
+    layout: CoordinateLayout
+    cable_basis: Basis
+    guide_basis: Basis
+    eom: EquationsOfMotion = field(repr=False)
+    symbols: dict = field(repr=False)
+    matrices: ca.Function = field(repr=False)
+    kkt: ca.Function = field(repr=False)
+    nullspace: ca.Function = field(repr=False)
+    outputs: ca.Function = field(repr=False)
+    energy: ca.Function = field(repr=False)
+    _maps: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def evaluate(self, name: str, *columns, chunk: int = 256):
+        """Evaluate Function ``name`` at many points at once; one column of each input a point.
+
+        Inputs with one column are broadcast. Uses a ``map`` of fixed size ``chunk`` (built once
+        and cached), padding the last chunk. Returns a list of arrays (npts, rows, cols).
+        """
+        key = (name, chunk)
+        if key not in self._maps:
+            self._maps[key] = BatchEvaluator(getattr(self, name), chunk)
+        return self._maps[key](*columns)
+
+    @property
+    def n_q(self) -> int:
+        return self.layout.size
+
+    @property
+    def n_reduced(self) -> int:
+        return self.layout.size - len(self.layout.dependent)
+
+
+def model_for(p: HoistParams) -> HoistModel:
+    """The (cached) model for the discretisation of ``p``."""
+    return build_model(p.n, p.basis, p.guide_modes)
+
+
+@lru_cache(maxsize=16)
+def build_model(n: int, basis: str = "paper", n_guide: int | None = None) -> HoistModel:
+    """Build the symbolic hoist model and its Functions.
+
+    Parameters
+    ----------
+    n : int
+        Quarter-sine trial functions per hoisting-cable field (u and theta).
+    basis : {"paper", "enriched"}
+        ``"paper"``: Eq. (12) as printed; ``"enriched"``: the static shape xi added to u and theta.
+    n_guide : int, optional
+        Sine modes per guiding cable (default: n).
+    """
+    if basis not in ("paper", "enriched"):
+        raise ValueError(f"basis = {basis!r}: allowed values are 'paper', 'enriched'")
+    n_guide = n if not n_guide else n_guide
+    cable = Basis("quarter_sine" if basis == "paper" else "quarter_sine+linear", n)
+    guide = Basis("sine", n_guide)
+    layout = CoordinateLayout(cable.size, guide.size)
+    blk = layout.blocks
+    N = layout.size
+
+    q = ca.SX.sym("q", N)
+    qd = ca.SX.sym("qd", N)
+    z = ca.vertcat(q, qd)
+    phys = ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))
+    P = {name: phys[i] for i, name in enumerate(PHYSICAL_PARAMETERS)}
+
+    # Drive quantities: s = (l, v, w) with w = v + de/dt the rigid velocity of the cable at
+    # the sheave; sd and sdd their time derivatives (sd[0] = v, sdd[0] = a are substituted below).
+    l, v, w = (ca.SX.sym(name) for name in ("l", "v", "w"))
+    sd = ca.SX.sym("sd", 3)
+    sdd = ca.SX.sym("sdd", 3)
+    s = ca.vertcat(l, v, w)
+    acc = ca.SX.sym("a")
+    ed, edd = ca.SX.sym("ed"), ca.SX.sym("edd")
+
+    def rows(block, shape_fn, velocity=False):
+        offset = N if velocity else 0
+        sl = blk[block]
+
+        def fn(nodes):
+            out = np.zeros((len(nodes), 2 * N))
+            out[:, offset + sl.start: offset + sl.stop] = shape_fn(nodes)
+            return out
+        return fn
+
+    # --- hoisting cable: density per unit xi (dx = l dxi), Eq. (1)-(3) with Eq. (7) ---------
+    xi = ca.SX.sym("xi")
+    u_, u_xi, u_t, th_xi, th_t = (ca.SX.sym(nm) for nm in ("u", "u_xi", "u_t", "th_xi", "th_t"))
+    transport = (v / l) * (1 - xi)          # (v/l)(1 - xi): d/dt at fixed x minus at fixed xi, plus v d/dx
+    Du = u_t + transport * u_xi
+    Dth = th_t + transport * th_xi
+    T0 = (P["m"] + P["rho1"] * l * (1 - xi)) * P["g"]
+    ux, thx = u_xi / l, th_xi / l
+    kin_cable = 0.5 * l * (P["rho1"] * (w + Du) ** 2 + P["J1"] * Dth**2)
+    pot_cable = l * (0.5 * (P["Q1"] * ux**2 + 2 * P["Q23"] * ux * thx + P["Q4"] * thx**2)
+                     + T0 * ux - P["rho1"] * P["g"] * u_)
+    nq_cable = quadrature_points_for(cable.max_wavenumber)
+    xn, xw = gauss_legendre(nq_cable)
+    cable_fields_T = [(u_t, rows("u", cable.values, True)), (u_xi, rows("u", cable.slopes)),
+                      (th_t, rows("theta", cable.values, True)), (th_xi, rows("theta", cable.slopes))]
+    cable_fields_V = [(u_, rows("u", cable.values)), (u_xi, rows("u", cable.slopes)),
+                      (th_xi, rows("theta", cable.slopes))]
+    T_cable = integrate_quadratic_density(kin_cable, xi, cable_fields_T, z, xn, xw)
+    V_cable = integrate_quadratic_density(pot_cable, xi, cable_fields_V, z, xn, xw)
+
+    # --- guiding cables: density per unit eta (dx = L deta), tension T_i(eta) of Eq. (8) ------
+    eta = ca.SX.sym("eta")
+    y_eta, y_t = ca.SX.sym("y_eta"), ca.SX.sym("y_t")
+    en, ew = gauss_legendre(quadrature_points_for(guide.max_wavenumber))
+    T_guides, V_guides = 0, 0
+    for name, Tb in (("y1", P["Tb1"]), ("y2", P["Tb2"])):
+        tension = Tb + P["rho2"] * P["g"] * P["L"] * (1 - eta)
+        T_guides += integrate_quadratic_density(0.5 * P["rho2"] * P["L"] * y_t**2, eta,
+                                                [(y_t, rows(name, guide.values, True))], z, en, ew)
+        V_guides += integrate_quadratic_density(0.5 * tension * (y_eta / P["L"]) ** 2 * P["L"], eta,
+                                                [(y_eta, rows(name, guide.slopes))], z, en, ew)
+
+    # --- bucket --------------------------------------------------------------------------
+    i_u1, i_th1 = layout.index("u1"), layout.index("theta1")
+    T_bucket = 0.5 * P["m"] * (w + qd[i_u1]) ** 2 + 0.5 * P["J"] * qd[i_th1] ** 2
+    V_bucket = -P["m"] * P["g"] * q[i_u1]
+
+    kinetic = T_cable + T_guides + T_bucket
+    potential = V_cable + V_guides + V_bucket
+
+    # --- constraints, Eq. (10) -------------------------------------------------------------
+    U1 = ca.DM(cable.values([1.0]))            # trial functions at the bucket end, xi = 1
+    W_sleeve = guide.symbolic_values(l / P["L"])  # guide trial functions at the sleeve, eta = l/L
+    constraints = ca.vertcat(
+        ca.mtimes(U1, q[blk["u"]]) - q[i_u1],
+        P["lam"] * ca.mtimes(U1, q[blk["theta"]]) - q[i_th1],
+        ca.mtimes(W_sleeve, q[blk["y1"]]) - P["a"] * q[i_th1],
+        ca.mtimes(W_sleeve, q[blk["y2"]]) + P["b"] * q[i_th1],
+    )
+
+    # --- Rayleigh damping: Q = -(alpha M + beta K_V) qd, M and K_V from the energies ----------
+    mass = ca.hessian(kinetic, qd)[0]
+    stiff = ca.hessian(potential, q)[0]
+    damping_force = -ca.mtimes(P["rayleigh_alpha"] * mass + P["rayleigh_beta"] * stiff, qd)
+
+    system = LagrangianSystem(q=q, qd=qd, s=s, sd=sd, sdd=sdd, kinetic=kinetic,
+                              potential=potential, constraints=constraints, forces=damping_force)
+    eom = derive_equations(system)
+
+    # Tie the drive derivatives to the profile: sd = (v, a, a + edd), sdd = (a, ., .); the
+    # constraints depend on l only, so the jerk and the third derivative of e never appear.
+    subs_from = [w, sd, sdd]
+    subs_to = [v + ed, ca.vertcat(v, acc, acc + edd), ca.vertcat(acc, 0, 0)]
+    for expr in (eom.gamma,):
+        if ca.depends_on(expr, sdd[1:]):
+            raise AssertionError("constraint acceleration depends on the jerk")  # structural guard
+
+    def drive(expr):
+        return ca.substitute([expr], subs_from, subs_to)[0]
+
+    Mx, fx, Gx = drive(eom.M), drive(eom.f), drive(eom.G)
+    gamma, gx, gdotx = drive(eom.gamma), drive(eom.g), drive(eom.gdot)
+    Cx = -ca.jacobian(fx, qd)
+    Kx = -ca.jacobian(fx, q)
+    Fx = ca.substitute(fx, z, ca.DM.zeros(2 * N))
+    drive_in = [l, v, acc, ed, edd]
+    drive_names = ["l", "v", "a", "ed", "edd"]
+    matrices = ca.Function("matrices", drive_in + [phys], [Mx, Cx, Kx, Fx, Gx],
+                           drive_names + ["phys"], ["M", "C", "K", "F", "G"])
+    kkt = ca.Function("kkt", drive_in + [q, qd, phys], [Mx, fx, Gx, gamma, gx, gdotx],
+                      drive_names + ["q", "qd", "phys"], ["M", "f", "G", "gamma", "g", "gdot"])
+
+    # --- null-space reduction, Eqs. (16)-(20), with the partition of CoordinateLayout --------
+    dep, ind = list(layout.dependent), list(layout.independent)
+    G_d, G_i = Gx[:, dep], Gx[:, ind]
+    E_d = ca.DM(np.eye(N)[:, dep])
+    E_i = ca.DM(np.eye(N)[:, ind])
+    Phi = E_i - ca.mtimes(E_d, ca.solve(G_d, G_i))
+    dPhi = ca.reshape(ca.jacobian(ca.vec(Phi), l), Phi.shape)
+    ddPhi = ca.reshape(ca.jacobian(ca.vec(dPhi), l), Phi.shape)
+    Phid = dPhi * v
+    Phidd = ddPhi * v**2 + dPhi * acc
+    MG = ca.mtimes([Phi.T, Mx, Phi])
+    CG = 2 * ca.mtimes([Phi.T, Mx, Phid]) + ca.mtimes([Phi.T, Cx, Phi])
+    KG = ca.mtimes([Phi.T, Mx, Phidd]) + ca.mtimes([Phi.T, Cx, Phid]) + ca.mtimes([Phi.T, Kx, Phi])
+    FG = ca.mtimes(Phi.T, Fx)
+    nullspace = ca.Function("nullspace", drive_in + [phys], [Phi, Phid, Phidd, MG, CG, KG, FG],
+                            drive_names + ["phys"], ["Phi", "Phid", "Phidd", "MG", "CG", "KG", "FG"])
+
+    theta_end = ca.mtimes(U1, q[blk["theta"]])
+    outputs = ca.Function("outputs", [q, l, phys], [q[i_u1], q[i_th1], theta_end, gx],
+                          ["q", "l", "phys"], ["u1", "theta1", "theta_end", "g"])
+    energy = ca.Function("energy", [q, qd, l, v, ed, phys],
+                         [drive(kinetic), drive(potential)],
+                         ["q", "qd", "l", "v", "ed", "phys"], ["T", "V"])
+
+    symbols = {"q": q, "qd": qd, "phys": phys, "l": l, "v": v, "a": acc, "ed": ed, "edd": edd,
+               "M": Mx, "f": fx, "G": Gx, "gamma": gamma, "g": gx, "gdot": gdotx,
+               "C": Cx, "K": Kx, "F": Fx, "MG": MG, "CG": CG, "KG": KG, "FG": FG,
+               "Phi": Phi, "Phid": Phid, "Phidd": Phidd}
+    return HoistModel(layout=layout, cable_basis=cable, guide_basis=guide, eom=eom, symbols=symbols,
+                      matrices=matrices, kkt=kkt, nullspace=nullspace, outputs=outputs, energy=energy)

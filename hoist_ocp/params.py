@@ -1,0 +1,211 @@
+"""Model parameters: a frozen, validated dataclass loaded from TOML.
+
+Every field carries its SI unit and meaning in the dataclass metadata, so the
+loader, the command line and the documentation all speak from one table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - exercised on Python 3.10 only
+    import tomli as tomllib
+
+#: Where the named models (``paper``, ``rigid_rail``, ...) live.
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+
+BASES = ("paper", "enriched")
+
+
+class ParameterError(ValueError):
+    """A model parameter is missing, unknown or outside its allowed range."""
+
+
+def _f(unit, meaning, check="positive"):
+    return field(metadata={"unit": unit, "meaning": meaning, "check": check})
+
+
+@dataclass(frozen=True)
+class HoistParams:
+    """Physical and numerical parameters of the cable-guided hoist (SI units).
+
+    The names follow the paper; see ``describe()`` for units and meanings.
+    """
+
+    rho1: float = _f("kg/m", "mass per unit length of the hoisting cable")
+    J1: float = _f("kg*m", "polar mass moment of inertia per unit length of the hoisting cable")
+    Q1: float = _f("N", "axial stiffness of the hoisting cable")
+    Q23: float = _f("N*m", "axial-torsional coupling stiffness (Q2 = Q3)", "nonnegative")
+    Q4: float = _f("N*m^2", "torsional stiffness of the hoisting cable")
+    m: float = _f("kg", "bucket mass")
+    J: float = _f("kg*m^2", "bucket moment of inertia about the shaft axis")
+    lam: float = _f("-", "swivel coefficient, theta1 = lam*theta(l): 0 free-spinning, 1 self-locking", "unit")
+    l0: float = _f("m", "hoisting-cable length at t = 0")
+    l_end: float = _f("m", "hoisting-cable length at arrival")
+    v_max: float = _f("m/s", "maximum hoisting speed")
+    a_max: float = _f("m/s^2", "maximum hoisting acceleration")
+    L: float = _f("m", "length of each guiding cable")
+    rho2: float = _f("kg/m", "mass per unit length of a guiding cable")
+    Tb1: float = _f("N", "preload of guiding cable 1 at its lower end")
+    Tb2: float = _f("N", "preload of guiding cable 2 at its lower end")
+    a: float = _f("m", "distance from the hoisting cable to guiding cable 1 (not given in the paper)")
+    b: float = _f("m", "distance from the hoisting cable to guiding cable 2 (not given in the paper)")
+    e_amp: float = _f("m", "head-sheave excitation amplitude, e(t) = e_amp*sin(e_omega*t)", "nonnegative")
+    e_omega: float = _f("rad/s", "head-sheave excitation angular frequency", "nonnegative")
+    g: float = _f("m/s^2", "gravitational acceleration")
+    n: int = _f("-", "number of trial functions per hoisting-cable field", "count")
+    t_end: float = _f("s", "simulated time")
+    dt_out: float = _f("s", "output step")
+    basis: str = _f("-", "trial functions: 'paper' (Eq. 12) or 'enriched' (static shape xi added)", "basis")
+    n_guide: int = _f("-", "number of sine modes per guiding cable (0: same as n)", "count0")
+    rayleigh_alpha: float = _f("1/s", "mass-proportional Rayleigh damping coefficient", "nonnegative")
+    rayleigh_beta: float = _f("s", "stiffness-proportional Rayleigh damping coefficient", "nonnegative")
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            _check_field(f, getattr(self, f.name))
+        if self.Q1 * self.Q4 <= self.Q23**2:
+            raise ParameterError(
+                f"Q23 = {self.Q23!r}: the coupled stiffness is not positive definite; "
+                f"need Q1*Q4 > Q23**2, i.e. |Q23| < {math.sqrt(self.Q1 * self.Q4):.6g} N*m"
+            )
+        for name in ("l0", "l_end"):
+            value = getattr(self, name)
+            if not value < self.L:
+                raise ParameterError(
+                    f"{name} = {value!r} m: must lie in (0, L) = (0, {self.L!r}) m, "
+                    "so that the bucket stays above the guide-cable anchor"
+                )
+
+    @property
+    def guide_modes(self) -> int:
+        """Number of sine modes per guiding cable."""
+        return self.n_guide if self.n_guide > 0 else self.n
+
+    def replace(self, **changes) -> "HoistParams":
+        """A copy with some fields changed (validated again)."""
+        unknown = set(changes) - set(FIELD_NAMES)
+        if unknown:
+            raise ParameterError(_unknown_message(sorted(unknown)[0]))
+        return dataclasses.replace(self, **{k: _coerce(k, v) for k, v in changes.items()})
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+FIELD_NAMES = tuple(f.name for f in dataclasses.fields(HoistParams))
+_FIELDS = {f.name: f for f in dataclasses.fields(HoistParams)}
+
+#: Defaults for the optional fields; every other field must be given in the TOML file.
+OPTIONAL_DEFAULTS = {"basis": "paper", "n_guide": 0, "rayleigh_alpha": 0.0, "rayleigh_beta": 0.0}
+
+
+def _unknown_message(key):
+    return f"unknown model field {key!r}; known fields: {', '.join(FIELD_NAMES)}"
+
+
+def _coerce(name, value):
+    """Convert a TOML or command-line value to the field's type, naming the field on failure."""
+    f = _FIELDS[name]
+    check = f.metadata["check"]
+    try:
+        if check in ("count", "count0"):
+            if isinstance(value, bool):
+                raise TypeError
+            if isinstance(value, str):
+                value = value.strip()
+                as_float = float(value)
+            else:
+                as_float = float(value)
+            if as_float != int(as_float):
+                raise ValueError
+            return int(as_float)
+        if check == "basis":
+            return str(value)
+        if isinstance(value, bool):
+            raise TypeError
+        return float(value)
+    except (TypeError, ValueError):
+        kind = "an integer" if check in ("count", "count0") else "a number"
+        raise ParameterError(f"{name} = {value!r}: must be {kind}") from None
+
+
+def _check_field(f, value):
+    check = f.metadata["check"]
+    name, unit = f.name, f.metadata["unit"]
+    if check == "basis":
+        if value not in BASES:
+            raise ParameterError(f"basis = {value!r}: allowed values are {', '.join(map(repr, BASES))}")
+        return
+    if check in ("count", "count0"):
+        lo = 1 if check == "count" else 0
+        if not isinstance(value, int) or isinstance(value, bool) or value < lo:
+            raise ParameterError(f"{name} = {value!r}: must be an integer >= {lo}")
+        return
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise ParameterError(f"{name} = {value!r}: must be a finite number ({unit})")
+    if check == "positive" and not value > 0:
+        raise ParameterError(f"{name} = {value!r} {unit}: must be > 0")
+    if check == "nonnegative" and not value >= 0:
+        raise ParameterError(f"{name} = {value!r} {unit}: must be >= 0")
+    if check == "unit" and not 0.0 <= value <= 1.0:
+        raise ParameterError(f"{name} = {value!r}: must lie in [0, 1]")
+
+
+def model_path(name_or_path) -> Path:
+    """Resolve a model name (``"paper"``) or a path to a TOML file."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ParameterError(f"model file {str(p)!r} does not exist")
+        return p
+    candidate = MODELS_DIR / f"{name_or_path}.toml"
+    if candidate.is_file():
+        return candidate
+    known = sorted(x.stem for x in MODELS_DIR.glob("*.toml"))
+    raise ParameterError(f"unknown model {str(name_or_path)!r}; known models: {', '.join(known)} (or a path to a .toml file)")
+
+
+def load_model(name_or_path="paper", **overrides) -> HoistParams:
+    """Load a named model or a TOML file, apply keyword overrides and validate.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        A name in ``models/`` (``"paper"``, ``"rigid_rail"``) or a path to a ``.toml`` file.
+    **overrides
+        Field values replacing those of the file, e.g. ``lam=0.0, n=6``.
+
+    Raises
+    ------
+    ParameterError
+        Unknown model or key, missing field, or a value outside its range; the
+        message names the field, the value and the allowed range.
+    """
+    path = model_path(name_or_path)
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"model file {str(path)!r} is not valid TOML: {exc}") from None
+    for key in list(data) + list(overrides):
+        if key not in _FIELDS:
+            raise ParameterError(_unknown_message(key))
+    values = dict(OPTIONAL_DEFAULTS)
+    values.update(data)
+    values.update(overrides)
+    missing = [k for k in FIELD_NAMES if k not in values]
+    if missing:
+        raise ParameterError(f"model file {str(path)!r} lacks field(s): {', '.join(missing)}")
+    return HoistParams(**{k: _coerce(k, v) for k, v in values.items()})
+
+
+def describe() -> list[tuple[str, str, str]]:
+    """(name, unit, meaning) for every field, in declaration order."""
+    return [(f.name, f.metadata["unit"], f.metadata["meaning"]) for f in dataclasses.fields(HoistParams)]

@@ -1,0 +1,234 @@
+"""Simulation of the hoist: one model, three integration paths.
+
+* ``"idas"``: the index-1 DAE in (q, qd) with the accelerations and the four multipliers as
+  algebraic states, Baumgarte-stabilised, integrated by IDAS (:mod:`hoist_ocp._idas`);
+* ``"nullspace"``: the reduced ODE of Eq. (19) in the independent coordinates, integrated by
+  CVODES (:mod:`hoist_ocp._nullspace`);
+* ``"fixed"``: 3-stage Radau IIA collocation (order 5, L-stable) with a fixed step on the reduced
+  ODE (:mod:`hoist_ocp._radau`).
+
+All three integrate piecewise between the profile's breakpoints: the time grid is the union of
+the output times and the breakpoints, and each grid interval lies inside one polynomial piece.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import HoistModel, model_for, physical_vector
+from .params import HoistParams
+from .profiles import DEGREE, Profile
+from .results import SimResult
+
+METHODS = ("idas", "nullspace", "fixed")
+
+
+class SimulationError(RuntimeError):
+    """The integrator failed; ``t_reached`` is the simulated time reached (s)."""
+
+    def __init__(self, message, t_reached=float("nan"), status=""):
+        super().__init__(message)
+        self.t_reached = t_reached
+        self.status = status
+
+
+@dataclass(frozen=True)
+class TimeGrid:
+    """Integration grid: times, and for each interval the polynomial piece it lies in.
+
+    Attributes
+    ----------
+    t : ndarray (K + 1,)
+        Grid times: output times and breakpoints.
+    seg_start : ndarray (K,)
+        Start time of the profile piece of each interval.
+    seg_coeffs : ndarray (K, DEGREE + 1)
+        Its polynomial coefficients.
+    output : ndarray of int
+        Indices into ``t`` of the requested output times.
+    """
+
+    t: np.ndarray
+    seg_start: np.ndarray
+    seg_coeffs: np.ndarray
+    output: np.ndarray
+
+    @classmethod
+    def build(cls, profile: Profile, t_end: float, dt_out: float) -> "TimeGrid":
+        t0 = float(profile.breaks[0])
+        if not t_end > t0:
+            raise ValueError(f"t_end = {t_end!r} s: must be after the profile start {t0!r} s")
+        if not dt_out > 0:
+            raise ValueError(f"dt_out = {dt_out!r} s: must be > 0")
+        n_out = int(round((t_end - t0) / dt_out))
+        t_out = t0 + dt_out * np.arange(n_out + 1)
+        t_out = t_out[t_out < t_end - 1e-9 * dt_out]
+        t_out = np.append(t_out, t_end)
+        pieces = profile.segments_until(t_end)
+        cuts = np.array([s for s, _, _ in pieces[1:]])
+        t_all = np.union1d(t_out, cuts)
+        # merge points closer than 1e-9 s (a breakpoint on an output time up to round-off)
+        keep = np.concatenate([[True], np.diff(t_all) > 1e-9])
+        t_all = t_all[keep]
+        mids = 0.5 * (t_all[:-1] + t_all[1:])
+        starts = np.array([s for s, _, _ in pieces])
+        k = np.clip(np.searchsorted(starts, mids, side="right") - 1, 0, len(pieces) - 1)
+        coeffs = np.array([c for _, _, c in pieces])[k]
+        output = np.searchsorted(t_all, t_out - 1e-9)
+        output = np.clip(output, 0, t_all.size - 1)
+        return cls(t=t_all, seg_start=starts[k], seg_coeffs=coeffs, output=output)
+
+
+def drive_at(coeffs, start, t):
+    """l, v, a of the polynomial pieces ``coeffs`` (rows) started at ``start``, at times ``t``."""
+    tau = np.asarray(t) - np.asarray(start)
+    c = np.asarray(coeffs)
+    lv = np.zeros_like(tau, dtype=float)
+    vv = np.zeros_like(lv)
+    av = np.zeros_like(lv)
+    for j in range(DEGREE, -1, -1):  # Horner for l, with its derivatives alongside
+        av = av * tau + 2 * vv
+        vv = vv * tau + lv
+        lv = lv * tau + c[..., j]
+    return lv, vv, av
+
+
+def excitation_at(p: HoistParams, t):
+    """Head-sheave excitation e(t) = e_amp sin(e_omega t) and its first two derivatives."""
+    t = np.asarray(t, dtype=float)
+    w = p.e_omega
+    return (p.e_amp * np.sin(w * t), p.e_amp * w * np.cos(w * t), -p.e_amp * w**2 * np.sin(w * t))
+
+
+def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_out: float | None = None,
+             method: str = "idas", *, dt: float | None = None, rtol: float = 1e-6, atol: float | None = None,
+             max_steps: int = 1_000_000, initial=None, progress=None) -> SimResult:
+    """Simulate the hoist along a hoisting profile, from rest in static equilibrium.
+
+    Parameters
+    ----------
+    p : HoistParams
+        The model (its ``n``, ``basis`` and guide modes choose the discretisation).
+    profile : Profile
+        The hoisting profile l(t).
+    t_end, dt_out : float, optional
+        End time and output step (s); default ``p.t_end``, ``p.dt_out``.
+    method : {"idas", "nullspace", "fixed"}
+        Integration path (see the module docstring).
+    dt : float, optional
+        Step of the ``fixed`` method (s); default ``dt_out``. Each output interval is split
+        into equal steps no longer than ``dt``.
+    rtol, atol : float
+        Tolerances of the ``idas`` and ``nullspace`` methods; ``atol`` defaults to ``rtol * 1e-3``
+        (displacements are of order 0.1 m, rotations up to tens of rad).
+    max_steps : int
+        Step limit of the variable-step methods.
+    initial : (q0, qd0), optional
+        Initial coordinates and velocities (full vector q of the model's layout); they must
+        satisfy the constraints of Eq. (10). Default: rest in static equilibrium, q = qd = 0.
+    progress : callable, optional
+        Called as ``progress(t_reached, t_end)`` during long runs.
+
+    Returns
+    -------
+    SimResult
+    """
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r}: allowed values are {', '.join(map(repr, METHODS))}")
+    t_end = p.t_end if t_end is None else float(t_end)
+    dt_out = p.dt_out if dt_out is None else float(dt_out)
+    profile.check_within(p, t_end)
+    model = model_for(p)
+    grid = TimeGrid.build(profile, t_end, dt_out)
+    phys = physical_vector(p)
+    q0, qd0 = _initial_state(model, p, phys, grid, initial)
+    started = time.perf_counter()
+    if method == "idas":
+        from ._idas import integrate_idas
+
+        q, qd, mu, stats = integrate_idas(model, p, phys, grid, q0, qd0, rtol=rtol, atol=atol or rtol * 1e-3,
+                                          max_steps=max_steps, progress=progress)
+    else:
+        def ind(x):
+            return x[list(model.layout.independent)]
+
+        if method == "nullspace":
+            from ._nullspace import integrate_nullspace
+
+            qi, qid, stats = integrate_nullspace(model, p, phys, grid, ind(q0), ind(qd0), rtol=rtol,
+                                                 atol=atol or rtol * 1e-3,
+                                                 max_steps=max_steps, progress=progress)
+        else:
+            from ._radau import integrate_radau
+
+            qi, qid, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
+                                             progress=progress)
+        q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid)
+    stats = dict(stats, wall_time=time.perf_counter() - started)
+    return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
+
+
+def _initial_state(model, p, phys, grid, initial):
+    """Validated initial (q0, qd0): zero by default; otherwise consistent with the constraints."""
+    N = model.n_q
+    if initial is None:
+        return np.zeros(N), np.zeros(N)
+    q0, qd0 = (np.asarray(x, dtype=float).ravel() for x in initial)
+    if q0.size != N or qd0.size != N:
+        raise ValueError(f"initial: q0 and qd0 must have {N} entries (the model's coordinates)")
+    lv, vv, av, ed, edd = _grid_drive(p, grid, np.array([0]))
+    _, _, G, _, g, gdot = model.kkt(lv[0], vv[0], av[0], ed[0], edd[0], q0, qd0, phys)
+    scale = max(1.0, float(np.max(np.abs(q0))), float(np.max(np.abs(qd0))))
+    if np.max(np.abs(np.asarray(g))) > 1e-10 * scale or np.max(np.abs(np.asarray(gdot))) > 1e-10 * scale:
+        raise ValueError("initial: q0, qd0 violate the constraints of Eq. (10) (g(q0) = 0 and its rate)")
+    return q0, qd0
+
+
+def _grid_drive(p, grid, idx):
+    """Drive (l, v, a, ed, edd) at grid points ``idx``, each taken on the piece to its left
+    (the right end of the last interval included), except the first point."""
+    t = grid.t[idx]
+    interval = np.clip(idx - 1, 0, grid.seg_start.size - 1)
+    lv, vv, av = drive_at(grid.seg_coeffs[interval], grid.seg_start[interval], t)
+    _, ed, edd = excitation_at(p, t)
+    return lv, vv, av, ed, edd
+
+
+def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid):
+    """Full coordinates, velocities and multipliers from the reduced (independent) ones.
+
+    ``q = Phi qi``, ``qd = Phi qid + Phid qi``, ``qdd = Phi qidd + 2 Phid qid + Phidd qi`` with
+    ``qidd`` from Eq. (19); then ``mu = (G G^T)^{-1} G (M qdd - f)``, the least-squares solution of
+    the dynamic equations for the multipliers (exact when the reduced equations hold).
+    """
+    idx = grid.output
+    drive = _grid_drive(p, grid, idx)
+    Phi, Phid, Phidd, MG, CG, KG, FG = model.evaluate("nullspace", *drive, phys[:, None])
+    rhs = FG[..., 0] - _mv(CG, qid) - _mv(KG, qi)
+    qidd = np.linalg.solve(MG, rhs[..., None])[..., 0]
+    q = _mv(Phi, qi)
+    qd = _mv(Phi, qid) + _mv(Phid, qi)
+    qdd = _mv(Phi, qidd) + 2 * _mv(Phid, qid) + _mv(Phidd, qi)
+    M, C, K, F, G = model.evaluate("matrices", *drive, phys[:, None])
+    resid = _mv(M, qdd) - (F[..., 0] - _mv(C, qd) - _mv(K, q))
+    GGt = np.einsum("kij,klj->kil", G, G)
+    mu = np.linalg.solve(GGt, _mv(G, resid)[..., None])[..., 0]
+    return q, qd, mu
+
+
+def _mv(mats, vecs):
+    """Batched matrix-vector product: (k, i, j) x (k, j) -> (k, i)."""
+    return np.einsum("kij,kj->ki", mats, vecs)
+
+
+def _assemble(model, p, phys, grid, q, qd, mu, method, stats) -> SimResult:
+    idx = grid.output
+    lv, vv, av, _, _ = _grid_drive(p, grid, idx)
+    t = grid.t[idx]
+    g = model.evaluate("outputs", q.T, lv, phys[:, None])[3][..., 0]
+    residual = np.max(np.abs(g), axis=1)
+    return SimResult(t=t, l=lv, v=vv, a=av, q=q, qd=qd, multipliers=mu, constraint_residual=residual,
+                     params=p, method=method, stats=stats)

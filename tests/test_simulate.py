@@ -1,0 +1,171 @@
+"""Simulation: the paper's findings, agreement of the three paths, results I/O."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import hoist_ocp as ho
+from hoist_ocp.analysis import resonance_time
+
+
+@pytest.fixture(scope="module")
+def paper_runs():
+    """The paper case (n = 10, paper basis, trapezoid, 50 s) for four swivels, fixed step 0.01 s."""
+    runs = {}
+    for lam in (0.5, 1.0, 0.0, 1e-5):
+        p = ho.load_model("paper", lam=lam)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            runs[lam] = ho.simulate(p, ho.trapezoid_profile(p), method="fixed")
+    return runs
+
+
+@pytest.mark.parametrize("lam, expected", [(0.5, 23.0), (1.0, 23.0), (0.0, 10.0), (1e-5, 10.0)])
+def test_resonance_times(paper_runs, lam, expected):
+    r = paper_runs[lam]
+    assert resonance_time(r.t, r.u1, 2.0) == pytest.approx(expected, abs=0.5)
+
+
+def test_free_spinning_twist_is_much_larger(paper_runs):
+    ratio = np.abs(paper_runs[0.0].theta_end).max() / np.abs(paper_runs[0.5].theta_end).max()
+    assert ratio >= 20
+
+
+def test_proportional_and_self_locking_bounce_alike_through_resonance(paper_runs):
+    a, b = paper_runs[0.5], paper_runs[1.0]
+    through = a.t <= 25.0  # the passage through the 2 Hz resonance, Fig. 6
+    assert np.abs(a.u1 - b.u1)[through].max() < 0.05 * np.abs(a.u1).max()
+
+
+def test_free_swivel_exact(paper_runs):
+    r = paper_runs[0.0]
+    assert np.all(r.theta1 == 0.0)
+    assert np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.multipliers))
+    assert np.all(r.multipliers[:, 1] == 0.0) or np.abs(r.multipliers[:, 1]).max() < 1e-9
+    # lam = 1e-5 is the paper's stand-in and is continuous with lam = 0
+    near = paper_runs[1e-5]
+    assert np.abs(near.u1 - r.u1).max() < 1e-4 * np.abs(r.u1).max()
+
+
+def test_peaks_match_the_independent_implementation(paper_runs):
+    """Issue table: paper basis, n = 10: max|u1| 0.1025 m, max|theta1| 0.188 rad (lam 0.5),
+    max|u1| 0.170 m and max|theta(l)| 31.3 rad (lam 0)."""
+    assert np.abs(paper_runs[0.5].u1).max() == pytest.approx(0.1025, rel=0.01)
+    assert np.abs(paper_runs[0.5].theta1).max() == pytest.approx(0.188, rel=0.01)
+    assert np.abs(paper_runs[0.0].u1).max() == pytest.approx(0.170, rel=0.01)
+    assert np.abs(paper_runs[0.0].theta_end).max() == pytest.approx(31.3, rel=0.01)
+
+
+@pytest.mark.parametrize("method", ["idas", "nullspace", "fixed"])
+def test_static_equilibrium_at_rest(method):
+    """Held still without excitation, q = 0 stays put and the cable carries the bucket: mu = (m g, 0, 0, 0)."""
+    p = ho.load_model("paper", n=4, e_amp=0.0)
+    r = ho.simulate(p, ho.profiles.constant_profile(80.0, 1.0), t_end=1.0, dt_out=0.1, method=method)
+    assert np.abs(r.q).max() < 1e-12
+    np.testing.assert_allclose(r.multipliers[:, 0], p.m * p.g, rtol=1e-10)
+    np.testing.assert_allclose(r.multipliers[:, 1:], 0.0, atol=1e-8)
+    assert r.constraint_residual.max() < 1e-14
+
+
+def test_constraints_hold_along_the_trip(paper_runs):
+    for r in paper_runs.values():
+        assert r.constraint_residual.max() < 1e-12
+
+
+@pytest.fixture(scope="module")
+def stretch():
+    """A 5 s stretch from rest at l = 100 m (S-curve), where the three paths can be compared tightly."""
+    p = ho.load_model("paper", l0=100.0, l_end=200.0)
+    prof = ho.scurve_profile(p, jerk_max=1.0)
+    out = {m: ho.simulate(p, prof, t_end=5.0, method=m, rtol=1e-9, atol=1e-11) for m in ("idas", "nullspace")}
+    out["fixed"] = ho.simulate(p, prof, t_end=5.0, method="fixed", dt=0.01)
+    return out
+
+
+def _rel(a, b):
+    return np.abs(a - b).max() / np.abs(b).max()
+
+
+def test_idas_and_nullspace_agree(stretch):
+    a, b = stretch["idas"], stretch["nullspace"]
+    assert _rel(a.u1, b.u1) < 1e-6 and _rel(a.theta1, b.theta1) < 1e-6
+    assert _rel(a.theta_end, b.theta_end) < 1e-6
+    # multipliers: algebraic states of IDAS vs recovered from the reduced solution
+    assert _rel(a.multipliers[:, 0], b.multipliers[:, 0]) < 1e-6
+    assert np.abs(a.multipliers[:, 2] - b.multipliers[:, 2]).max() < 1e-5 * np.abs(b.multipliers[:, 2]).max()
+
+
+def test_idas_constraint_residual(stretch):
+    a = stretch["idas"]
+    assert a.constraint_residual.max() < 1e-8 * np.abs(a.q).max()
+
+
+def test_fixed_step_agrees_on_stretch(stretch):
+    c, b = stretch["fixed"], stretch["nullspace"]
+    assert _rel(c.u1, b.u1) < 1e-4 and _rel(c.theta1, b.theta1) < 1e-4
+
+
+@pytest.mark.parametrize("method", ["idas", "nullspace", "fixed"])
+def test_free_swivel_every_path(method):
+    p = ho.load_model("paper", lam=0.0, n=4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = ho.simulate(p, ho.trapezoid_profile(p, l0=120.0, l_end=200.0), t_end=1.0, method=method, rtol=1e-6)
+    assert np.all(np.isfinite(r.q)) and np.abs(r.theta_end).max() > 1e-6
+    if method == "idas":  # theta1 is a state there, held by the constraint to round-off
+        assert np.abs(r.theta1).max() < 1e-15
+    else:  # eliminated: theta1 = lam * theta(l) = 0 exactly
+        assert np.all(r.theta1 == 0.0)
+
+
+def test_fixed_step_converged_over_full_trip(paper_runs):
+    """dt = 0.01 s against dt = 0.0025 s (Radau IIA is fifth order: the latter is converged):
+    whole u1(t) trace, phase included, within 2 % of its peak; peaks within 1 %."""
+    p = ho.load_model("paper", lam=0.5)
+    fine = ho.simulate(p, ho.trapezoid_profile(p), method="fixed", dt=0.0025)
+    coarse = paper_runs[0.5]
+    assert _rel(coarse.u1, fine.u1) < 0.02
+    assert np.abs(coarse.u1).max() == pytest.approx(np.abs(fine.u1).max(), rel=0.01)
+    assert np.abs(coarse.theta1).max() == pytest.approx(np.abs(fine.theta1).max(), rel=0.01)
+
+
+def test_raising(paper_runs):
+    p = ho.load_model("paper")
+    r = ho.simulate(p, ho.trapezoid_profile(p, l0=244.0, l_end=4.0), t_end=45.0, method="fixed")
+    assert r.l[0] == 244.0 and r.l[-1] == pytest.approx(4.0) and r.v.min() == pytest.approx(-6.0)
+    assert np.all(np.isfinite(r.u1)) and np.abs(r.u1).max() > 1e-3
+
+
+def test_save_load_and_fields(tmp_path, paper_runs):
+    r = paper_runs[0.5]
+    path = tmp_path / "run.npz"
+    r.save(path)
+    back = ho.SimResult.load(path)
+    assert back.params == r.params and back.method == "fixed"
+    np.testing.assert_array_equal(back.u1, r.u1)
+    np.testing.assert_array_equal(back.multipliers, r.multipliers)
+    np.testing.assert_allclose(r.field("u", [1.0])[:, 0], r.u1, atol=1e-12)
+    np.testing.assert_allclose(r.field("theta", [0.0]), 0.0)
+    y1 = r.field("y1", r.l / r.params.L)  # all eta at every t; the diagonal is the sleeve
+    np.testing.assert_allclose(np.diag(y1), r.params.a * r.theta1, atol=1e-12)
+    csv_path = tmp_path / "run.csv"
+    r.save(csv_path)
+    header = csv_path.read_text().splitlines()[0].split(",")
+    assert header[:8] == ["t", "l", "v", "a", "u1", "theta1", "theta_end", "constraint_residual"]
+    data = np.loadtxt(csv_path, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(data[:, 4], r.u1)
+    with pytest.raises(ValueError, match="suffix"):
+        r.save(tmp_path / "run.txt")
+
+
+def test_bad_inputs():
+    p = ho.load_model("paper")
+    prof = ho.trapezoid_profile(p)
+    with pytest.raises(ValueError, match="method = 'rk4'"):
+        ho.simulate(p, prof, method="rk4")
+    with pytest.raises(ho.ProfileError, match="within"):
+        ho.simulate(p.replace(L=240.0, l_end=239.0), prof, method="fixed")
+    with pytest.raises(ValueError, match="constraints"):
+        ho.simulate(p.replace(n=2), prof, t_end=0.1, method="fixed",
+                    initial=(np.ones(ho.build_model(2).n_q), np.zeros(ho.build_model(2).n_q)))

@@ -97,3 +97,21 @@ def resonance_time(t, y, frequency_hz: float, window: float | None = None) -> fl
     env[:half] = 0
     env[len(env) - half:] = 0
     return float(t[int(np.argmax(env))])
+
+
+def rayleigh_damping(p: HoistParams, zeta: float, f1: float | None = None, f2: float | None = None) -> HoistParams:
+    """``p`` with Rayleigh damping C = alpha M + beta K giving damping ratio ``zeta`` at f1 and f2.
+
+    ``alpha = 2 zeta w1 w2 / (w1 + w2)``, ``beta = 2 zeta / (w1 + w2)`` (w = 2 pi f). Between f1
+    and f2 the ratio is a little below ``zeta``; above f2 it grows like f, which damps the stiff
+    rope modes. Defaults: f1 = the head-sheave excitation frequency, f2 = 10 f1.
+    """
+    if not zeta >= 0:
+        raise ValueError(f"zeta = {zeta!r}: must be >= 0")
+    f1 = p.e_omega / (2 * np.pi) if f1 is None else f1
+    f1 = 2.0 if not f1 > 0 else f1
+    f2 = 10 * f1 if f2 is None else f2
+    if not f2 > f1 > 0:
+        raise ValueError(f"f1 = {f1!r} Hz, f2 = {f2!r} Hz: need 0 < f1 < f2")
+    w1, w2 = 2 * np.pi * f1, 2 * np.pi * f2
+    return p.replace(rayleigh_alpha=2 * zeta * w1 * w2 / (w1 + w2), rayleigh_beta=2 * zeta / (w1 + w2))

@@ -169,3 +169,24 @@ def test_bad_inputs():
     with pytest.raises(ValueError, match="constraints"):
         ho.simulate(p.replace(n=2), prof, t_end=0.1, method="fixed",
                     initial=(np.ones(ho.build_model(2).n_q), np.zeros(ho.build_model(2).n_q)))
+
+
+def test_rayleigh_damping_ratio_and_decay():
+    from hoist_ocp.analysis import modal_analysis, rayleigh_damping
+    from hoist_ocp.model import build_model, physical_vector
+
+    p = rayleigh_damping(ho.load_model("paper", n=4, e_amp=0.0), 0.01)
+    assert p.rayleigh_alpha > 0 and p.rayleigh_beta > 0
+    l = 60.0
+    # modal damping ratio of the frozen system: zeta_k = (alpha + beta w_k^2) / (2 w_k)
+    freqs, shapes, _ = modal_analysis(p, l)
+    w = 2 * np.pi * freqs[freqs > 2.0][0]
+    assert (p.rayleigh_alpha + p.rayleigh_beta * w**2) / (2 * w) <= 0.0101
+    q0 = 0.01 * shapes[:, 0] / np.abs(shapes[:, 0]).max()
+    r = ho.simulate(p, ho.profiles.constant_profile(l, 5.0), t_end=5.0, dt_out=0.01, method="fixed",
+                    initial=(q0, np.zeros_like(q0)))
+    model = build_model(p.n)
+    energy = model.energy.map(r.t.size)
+    T, V = (np.asarray(x).ravel() for x in energy(r.q.T, r.qd.T, l, 0.0, 0.0, physical_vector(p)))
+    E = T + V
+    assert E[-1] < 0.95 * E[0] and np.all(np.diff(E) < 1e-9 * E[0])  # monotone decay

@@ -42,11 +42,97 @@ def step_grid(grid, dt):
     return t_start, h, interval, np.cumsum(counts)  # cumsum: step count after each interval
 
 
-def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_steps=400):
+# Eigen-decomposition of the Radau matrix, a = T diag(lam) T^-1: one real eigenvalue and a
+# complex-conjugate pair, ordered (real, complex, conjugate).
+_EIG, _T = np.linalg.eig(RADAU_A)
+_ORDER = [int(np.argmin(np.abs(_EIG.imag)))] + [int(i) for i in np.argsort(-_EIG.imag) if abs(_EIG[i].imag) > 1e-12][:1]
+_LAM_R, _LAM_C = float(_EIG[_ORDER[0]].real), complex(_EIG[_ORDER[1]])
+_T = np.column_stack([_T[:, _ORDER[0]], _T[:, _ORDER[1]], np.conj(_T[:, _ORDER[1]])])
+_TINV = np.linalg.inv(_T)
+_ROW_A, _ROW_A2 = RADAU_A[2] @ _T, RADAU_A2[2] @ _T
+
+
+def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_steps=500, exact_stages=False):
     """Integrate the reduced ODE on ``grid`` with steps no longer than ``dt``.
+
+    Default (``exact_stages=False``): MG, CG, KG are frozen at the step midpoint while FG is taken
+    at the three stage times. The stage system then decouples through the eigenvectors of the
+    Radau matrix, a = T diag(lam) T^-1, into one real and one complex system of size 4n - 2,
+
+        (MG + h lam_k CG + h^2 lam_k^2 KG) W_k = [(T^-1 (x) I) R]_k,   stage accelerations = (T (x) I) W,
+
+    whose inverses are formed for a whole chunk of steps at once, leaving matrix-vector products
+    in the time loop. Freezing the slowly varying matrices (time scale l/v >= 0.6 s against
+    h = 0.01 s) costs little accuracy; ``exact_stages=True`` solves the full coupled stage system
+    with the matrices at each stage time (slower; the reference for the tests).
 
     Returns the independent coordinates and velocities at the output times, and statistics.
     """
+    if exact_stages:
+        return _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps)
+    from .simulate import drive_at, excitation_at
+
+    t_start, h, interval, done_after = step_grid(grid, dt)
+    nsteps = t_start.size
+    Ni = model.n_reduced
+    y_q = np.array(q0, dtype=float)
+    y_p = np.array(qd0, dtype=float)
+    Q = np.zeros((grid.t.size, Ni))
+    Pv = np.zeros((grid.t.size, Ni))
+    Acc = np.full((grid.t.size, Ni), np.nan)  # accelerations at the grid points (last stage)
+    Q[0], Pv[0] = y_q, y_p
+    grid_of_step_end = np.full(nsteps, -1)
+    grid_of_step_end[done_after - 1] = np.arange(1, grid.t.size)
+    for c0 in range(0, nsteps, chunk_steps):
+        c1 = min(c0 + chunk_steps, nsteps)
+        nk = c1 - c0
+        hc = h[c0:c1]
+        tm = t_start[c0:c1] + 0.5 * hc
+        lv, vv, av = drive_at(grid.seg_coeffs[interval[c0:c1]], grid.seg_start[interval[c0:c1]], tm)
+        _, ed, edd = excitation_at(p, tm)
+        MG, CG, KG = model.evaluate("reduced", lv, vv, av, ed, edd, phys[:, None])
+        ts = (t_start[c0:c1, None] + RADAU_C[None, :] * hc[:, None]).ravel()
+        iv = np.repeat(interval[c0:c1], 3)
+        lv, vv, av = drive_at(grid.seg_coeffs[iv], grid.seg_start[iv], ts)
+        _, ed, edd = excitation_at(p, ts)
+        FG = model.evaluate("forcing", lv, vv, av, ed, edd, phys[:, None])[0].reshape(nk, 3, Ni)
+        hh = hc[:, None, None]
+        inv_r = np.linalg.inv(MG + hh * _LAM_R * CG + hh**2 * _LAM_R**2 * KG)
+        inv_c = np.linalg.inv(MG + hh * _LAM_C * CG + hh**2 * _LAM_C**2 * KG)
+        # stage-independent part of the right-hand sides, transformed by T^-1
+        FGt = np.einsum("ij,kjn->kin", _TINV, FG)
+        for k in range(nk):
+            hk = hc[k]
+            Kq = KG[k] @ y_q
+            Kp = KG[k] @ y_p
+            Cp = CG[k] @ y_p
+            # R_i = FG_i - CG p - KG (q + h c_i p);  (T^-1 R)_m = FGt_m - s_m (Cp + Kq) - h t_m Kp
+            base = Cp + Kq
+            r0 = FGt[k, 0] - _TS[0] * base - hk * _TC[0] * Kp
+            r1 = FGt[k, 1] - _TS[1] * base - hk * _TC[1] * Kp
+            w0 = inv_r[k] @ r0.real
+            w1 = inv_c[k] @ r1
+            dp = (_ROW_A[0] * w0 + 2 * (_ROW_A[1] * w1)).real
+            dq = (_ROW_A2[0] * w0 + 2 * (_ROW_A2[1] * w1)).real
+            y_q = y_q + hk * y_p + hk * hk * dq
+            y_p = y_p + hk * dp
+            g = grid_of_step_end[c0 + k]
+            if g >= 0:
+                Q[g], Pv[g] = y_q, y_p
+                Acc[g] = (_T[2, 0] * w0 + 2 * (_T[2, 1] * w1)).real  # Radau is stiffly accurate
+        if progress is not None:
+            progress(float(t_start[c1 - 1] + h[c1 - 1]), float(grid.t[-1]))
+    stats = {"steps": int(nsteps), "factorizations": int(2 * nsteps), "dt_max": float(h.max())}
+    return Q[grid.output], Pv[grid.output], Acc[grid.output], stats
+
+
+# T^-1 applied to the stage-constant vector (1, 1, 1) and to the stage nodes c
+_TS = _TINV @ np.ones(3)
+_TC = _TINV @ RADAU_C
+
+
+def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps):
+    """Radau IIA with the matrices at each stage time: the coupled 3(4n - 2) stage system."""
     from .simulate import drive_at, excitation_at
 
     t_start, h, interval, done_after = step_grid(grid, dt)
@@ -57,6 +143,7 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
     # states at every grid point (the outputs are a subset)
     Q = np.zeros((grid.t.size, Ni))
     Pv = np.zeros((grid.t.size, Ni))
+    Acc = np.full((grid.t.size, Ni), np.nan)
     Q[0], Pv[0] = y_q, y_p
     eye3 = np.eye(3)
     grid_of_step_end = np.full(nsteps, -1)
@@ -90,8 +177,8 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
             y_p = y_p + hk_ * (RADAU_A[2] @ acc)
             g = grid_of_step_end[c0 + k]
             if g >= 0:
-                Q[g], Pv[g] = y_q, y_p
+                Q[g], Pv[g], Acc[g] = y_q, y_p, acc[2]
         if progress is not None:
             progress(float(t_start[c1 - 1] + h[c1 - 1]), float(grid.t[-1]))
-    stats = {"steps": int(nsteps), "linear_solves": int(nsteps), "dt_max": float(h.max())}
-    return Q[grid.output], Pv[grid.output], stats
+    stats = {"steps": int(nsteps), "factorizations": int(nsteps), "dt_max": float(h.max())}
+    return Q[grid.output], Pv[grid.output], Acc[grid.output], stats

@@ -176,6 +176,7 @@ class HoistModel:
       ``G q = 0`` (ed, edd: sheave excitation velocity and acceleration);
     * ``kkt(l, v, a, ed, edd, q, qd, phys) -> (M, f, G, gamma, g, gdot)``;
     * ``nullspace(l, v, a, ed, edd, phys) -> (Phi, Phid, Phidd, MG, CG, KG, FG)``: Eqs. (17)-(20);
+      ``reduced`` -> (MG, CG, KG) and ``forcing`` -> FG are its parts, for the fixed-step path;
     * ``outputs(q, phys) -> (u1, theta1, theta_end, g)``;
     * ``energy(q, qd, l, v, ed, phys) -> (T, V)``.
     """
@@ -188,6 +189,9 @@ class HoistModel:
     matrices: ca.Function = field(repr=False)
     kkt: ca.Function = field(repr=False)
     nullspace: ca.Function = field(repr=False)
+    reduced: ca.Function = field(repr=False)
+    forcing: ca.Function = field(repr=False)
+    recover: ca.Function = field(repr=False)
     outputs: ca.Function = field(repr=False)
     energy: ca.Function = field(repr=False)
     _maps: dict = field(default_factory=dict, repr=False, compare=False)
@@ -210,6 +214,35 @@ class HoistModel:
     @property
     def n_reduced(self) -> int:
         return self.layout.size - len(self.layout.dependent)
+
+
+def hoisting_cable_energy(u_basis, th_basis, u_t_rows, u_rows, u_xi_rows, th_t_rows, th_xi_rows, z, P, l, v, w):
+    """Kinetic and potential energy of the hoisting cable, Eqs. (1)-(3) with Eq. (7).
+
+    Densities per unit xi (dx = l dxi), with Du/Dt = u_t + (v/l)(1 - xi) u_xi and likewise for theta::
+
+        T = 1/2 l [rho1 (w + Du/Dt)^2 + J1 (Dtheta/Dt)^2],       w = v + de/dt
+        V = l {1/2 [Q1 u_x^2 + 2 Q23 u_x theta_x + Q4 theta_x^2] + T0 u_x - rho1 g u},
+        u_x = u_xi / l,  T0 = [m + rho1 l (1 - xi)] g.
+
+    ``*_rows`` map quadrature nodes to the rows of B (field = B z) for each local field.
+    """
+    xi = ca.SX.sym("xi")
+    u_, u_xi, u_t, th_xi, th_t = (ca.SX.sym(nm) for nm in ("u", "u_xi", "u_t", "th_xi", "th_t"))
+    transport = (v / l) * (1 - xi)  # d/dt at fixed x = d/dt at fixed xi - (v xi / l) d/dxi, plus v d/dx
+    Du = u_t + transport * u_xi
+    Dth = th_t + transport * th_xi
+    T0 = (P["m"] + P["rho1"] * l * (1 - xi)) * P["g"]
+    ux, thx = u_xi / l, th_xi / l
+    kin = 0.5 * l * (P["rho1"] * (w + Du) ** 2 + P["J1"] * Dth**2)
+    pot = l * (0.5 * (P["Q1"] * ux**2 + 2 * P["Q23"] * ux * thx + P["Q4"] * thx**2)
+               + T0 * ux - P["rho1"] * P["g"] * u_)
+    wavenumber = max(u_basis.max_wavenumber, th_basis.max_wavenumber)
+    xn, xw = gauss_legendre(quadrature_points_for(wavenumber))
+    T = integrate_quadratic_density(kin, xi, [(u_t, u_t_rows), (u_xi, u_xi_rows), (th_t, th_t_rows),
+                                              (th_xi, th_xi_rows)], z, xn, xw)
+    V = integrate_quadratic_density(pot, xi, [(u_, u_rows), (u_xi, u_xi_rows), (th_xi, th_xi_rows)], z, xn, xw)
+    return T, V
 
 
 def model_for(p: HoistParams) -> HoistModel:
@@ -264,25 +297,9 @@ def build_model(n: int, basis: str = "paper", n_guide: int | None = None) -> Hoi
             return out
         return fn
 
-    # --- hoisting cable: density per unit xi (dx = l dxi), Eq. (1)-(3) with Eq. (7) ---------
-    xi = ca.SX.sym("xi")
-    u_, u_xi, u_t, th_xi, th_t = (ca.SX.sym(nm) for nm in ("u", "u_xi", "u_t", "th_xi", "th_t"))
-    transport = (v / l) * (1 - xi)          # (v/l)(1 - xi): d/dt at fixed x minus at fixed xi, plus v d/dx
-    Du = u_t + transport * u_xi
-    Dth = th_t + transport * th_xi
-    T0 = (P["m"] + P["rho1"] * l * (1 - xi)) * P["g"]
-    ux, thx = u_xi / l, th_xi / l
-    kin_cable = 0.5 * l * (P["rho1"] * (w + Du) ** 2 + P["J1"] * Dth**2)
-    pot_cable = l * (0.5 * (P["Q1"] * ux**2 + 2 * P["Q23"] * ux * thx + P["Q4"] * thx**2)
-                     + T0 * ux - P["rho1"] * P["g"] * u_)
-    nq_cable = quadrature_points_for(cable.max_wavenumber)
-    xn, xw = gauss_legendre(nq_cable)
-    cable_fields_T = [(u_t, rows("u", cable.values, True)), (u_xi, rows("u", cable.slopes)),
-                      (th_t, rows("theta", cable.values, True)), (th_xi, rows("theta", cable.slopes))]
-    cable_fields_V = [(u_, rows("u", cable.values)), (u_xi, rows("u", cable.slopes)),
-                      (th_xi, rows("theta", cable.slopes))]
-    T_cable = integrate_quadratic_density(kin_cable, xi, cable_fields_T, z, xn, xw)
-    V_cable = integrate_quadratic_density(pot_cable, xi, cable_fields_V, z, xn, xw)
+    T_cable, V_cable = hoisting_cable_energy(cable, cable, rows("u", cable.values, True), rows("u", cable.values),
+                                             rows("u", cable.slopes), rows("theta", cable.values, True),
+                                             rows("theta", cable.slopes), z, P, l, v, w)
 
     # --- guiding cables: density per unit eta (dx = L deta), tension T_i(eta) of Eq. (8) ------
     eta = ca.SX.sym("eta")
@@ -362,6 +379,20 @@ def build_model(n: int, basis: str = "paper", n_guide: int | None = None) -> Hoi
     FG = ca.mtimes(Phi.T, Fx)
     nullspace = ca.Function("nullspace", drive_in + [phys], [Phi, Phid, Phidd, MG, CG, KG, FG],
                             drive_names + ["phys"], ["Phi", "Phid", "Phidd", "MG", "CG", "KG", "FG"])
+    reduced = ca.Function("reduced", drive_in + [phys], [MG, CG, KG], drive_names + ["phys"], ["MG", "CG", "KG"])
+    # Full state and multipliers from the reduced one: q = Phi qi, qd = Phi qid + Phid qi,
+    # qdd = Phi qidd + 2 Phid qid + Phidd qi, and G_d^T mu = (M qdd - f)_d from the rows of the
+    # dependent coordinates (only those rows are built into the Function, which keeps it small).
+    qi, qid, qidd = (ca.SX.sym(nm, len(ind)) for nm in ("qi", "qid", "qidd"))
+    q_full = ca.mtimes(Phi, qi)
+    qd_full = ca.mtimes(Phi, qid) + ca.mtimes(Phid, qi)
+    qdd_full = ca.mtimes(Phi, qidd) + 2 * ca.mtimes(Phid, qid) + ca.mtimes(Phidd, qi)
+    f_full = Fx - ca.mtimes(Cx, qd_full) - ca.mtimes(Kx, q_full)
+    mu = ca.solve(G_d.T, (ca.mtimes(Mx, qdd_full) - f_full)[dep])
+    recover = ca.Function("recover", [qi, qid, qidd] + drive_in + [phys],
+                          [q_full, qd_full, mu, ca.mtimes(Gx, q_full)],
+                          ["qi", "qid", "qidd"] + drive_names + ["phys"], ["q", "qd", "mu", "g"])
+    forcing = ca.Function("forcing", drive_in + [phys], [FG], drive_names + ["phys"], ["FG"])
 
     theta_end = ca.mtimes(U1, q[blk["theta"]])
     outputs = ca.Function("outputs", [q, l, phys], [q[i_u1], q[i_th1], theta_end, gx],
@@ -375,4 +406,5 @@ def build_model(n: int, basis: str = "paper", n_guide: int | None = None) -> Hoi
                "C": Cx, "K": Kx, "F": Fx, "MG": MG, "CG": CG, "KG": KG, "FG": FG,
                "Phi": Phi, "Phid": Phid, "Phidd": Phidd}
     return HoistModel(layout=layout, cable_basis=cable, guide_basis=guide, eom=eom, symbols=symbols,
-                      matrices=matrices, kkt=kkt, nullspace=nullspace, outputs=outputs, energy=energy)
+                      matrices=matrices, kkt=kkt, nullspace=nullspace, reduced=reduced, forcing=forcing, recover=recover,
+                      outputs=outputs, energy=energy)

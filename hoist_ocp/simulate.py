@@ -158,15 +158,16 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         if method == "nullspace":
             from ._nullspace import integrate_nullspace
 
+            qidd = None
             qi, qid, stats = integrate_nullspace(model, p, phys, grid, ind(q0), ind(qd0), rtol=rtol,
                                                  atol=atol or rtol * 1e-3,
                                                  max_steps=max_steps, progress=progress)
         else:
             from ._radau import integrate_radau
 
-            qi, qid, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
-                                             progress=progress)
-        q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid)
+            qi, qid, qidd, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
+                                                   progress=progress)
+        q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid, qidd)
     stats = dict(stats, wall_time=time.perf_counter() - started)
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
 
@@ -197,26 +198,25 @@ def _grid_drive(p, grid, idx):
     return lv, vv, av, ed, edd
 
 
-def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid):
+def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid, qidd=None):
     """Full coordinates, velocities and multipliers from the reduced (independent) ones.
 
-    ``q = Phi qi``, ``qd = Phi qid + Phid qi``, ``qdd = Phi qidd + 2 Phid qid + Phidd qi`` with
-    ``qidd`` from Eq. (19); then ``mu = (G G^T)^{-1} G (M qdd - f)``, the least-squares solution of
-    the dynamic equations for the multipliers (exact when the reduced equations hold).
+    ``q = Phi qi``, ``qd = Phi qid + Phid qi``, ``qdd = Phi qidd + 2 Phid qid + Phidd qi``, and the
+    multipliers from the dependent coordinates' rows of the dynamics, ``G_d^T mu = (M qdd - f)_d``.
+    ``qidd`` (the reduced accelerations) is computed from Eq. (19) where not given (NaN rows).
     """
     idx = grid.output
     drive = _grid_drive(p, grid, idx)
-    Phi, Phid, Phidd, MG, CG, KG, FG = model.evaluate("nullspace", *drive, phys[:, None])
-    rhs = FG[..., 0] - _mv(CG, qid) - _mv(KG, qi)
-    qidd = np.linalg.solve(MG, rhs[..., None])[..., 0]
-    q = _mv(Phi, qi)
-    qd = _mv(Phi, qid) + _mv(Phid, qi)
-    qdd = _mv(Phi, qidd) + 2 * _mv(Phid, qid) + _mv(Phidd, qi)
-    M, C, K, F, G = model.evaluate("matrices", *drive, phys[:, None])
-    resid = _mv(M, qdd) - (F[..., 0] - _mv(C, qd) - _mv(K, q))
-    GGt = np.einsum("kij,klj->kil", G, G)
-    mu = np.linalg.solve(GGt, _mv(G, resid)[..., None])[..., 0]
-    return q, qd, mu
+    qidd = np.full_like(qi, np.nan) if qidd is None else np.array(qidd)
+    missing = np.nonzero(np.isnan(qidd).any(axis=1))[0]
+    if missing.size:
+        sub = [d[missing] for d in drive]
+        MG, CG, KG = model.evaluate("reduced", *sub, phys[:, None])
+        FG = model.evaluate("forcing", *sub, phys[:, None])[0][..., 0]
+        rhs = FG - _mv(CG, qid[missing]) - _mv(KG, qi[missing])
+        qidd[missing] = np.linalg.solve(MG, rhs[..., None])[..., 0]
+    q, qd, mu, _ = model.evaluate("recover", qi.T, qid.T, qidd.T, *drive, phys[:, None])
+    return q[..., 0], qd[..., 0], mu[..., 0]
 
 
 def _mv(mats, vecs):

@@ -190,3 +190,24 @@ def test_rayleigh_damping_ratio_and_decay():
     T, V = (np.asarray(x).ravel() for x in energy(r.q.T, r.qd.T, l, 0.0, 0.0, physical_vector(p)))
     E = T + V
     assert E[-1] < 0.95 * E[0] and np.all(np.diff(E) < 1e-9 * E[0])  # monotone decay
+
+
+def test_frozen_matrix_radau_matches_exact_stages():
+    """The decoupled step (MG, CG, KG frozen at the step midpoint) against the coupled stage system
+    with the matrices at every stage time, over the most strongly varying stretch (l = 4..64 m)."""
+    import importlib
+
+    from hoist_ocp import _radau
+    from hoist_ocp.model import physical_vector
+
+    sim = importlib.import_module("hoist_ocp.simulate")
+    p = ho.load_model("paper", n=6)
+    m = ho.model_for(p)
+    grid = sim.TimeGrid.build(ho.trapezoid_profile(p), 12.0, 0.01)
+    z = np.zeros(m.n_reduced)
+    fast = _radau.integrate_radau(m, p, physical_vector(p), grid, z, z, 0.01)
+    exact = _radau.integrate_radau(m, p, physical_vector(p), grid, z, z, 0.01, exact_stages=True)
+    iu = list(m.layout.independent).index(m.layout.blocks["u"].start)
+    for a, b in zip(fast[:3], exact[:3]):
+        scale = np.nanmax(np.abs(b[:, iu]))
+        assert np.nanmax(np.abs(a[:, iu] - b[:, iu])) < 1e-3 * scale

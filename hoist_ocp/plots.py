@@ -1,0 +1,88 @@
+"""Figures: simulation time series, Campbell diagram, and the paper's figures (SI units on every axis)."""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.figure import Figure  # no pyplot: no global figure state, no display needed
+
+from .results import atomic_write
+
+
+def _figure(nrows=1, ncols=1, **kw):
+    figsize = kw.pop("figsize", (8, 4))
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, **kw)
+
+
+def _save(fig, path):
+    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=110, bbox_inches="tight"))
+
+
+def plot_simulation(res, path):
+    """l(t) and v(t), u1, theta1 and theta(l, t) of one run, stacked over time."""
+    fig, axes = _figure(4, 1, figsize=(8, 9), sharex=True)
+    ax = axes[0]
+    ax.plot(res.t, res.l, color="C0")
+    ax.set_ylabel("cable length l (m)", color="C0")
+    twin = ax.twinx()
+    twin.plot(res.t, res.v, color="C1")
+    twin.set_ylabel("speed v (m/s)", color="C1")
+    for ax, y, label in ((axes[1], res.u1, "bucket u1 (m)"), (axes[2], res.theta1, "bucket θ1 (rad)"),
+                         (axes[3], res.theta_end, "cable end θ(l,t) (rad)")):
+        ax.plot(res.t, y, lw=0.7)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time t (s)")
+    p = res.params
+    axes[0].set_title(f"λ = {p.lam:g}, n = {p.n}, basis = {p.basis}, method = {res.method}")
+    _save(fig, path)
+
+
+def plot_campbell(lengths, freqs, f_exc, crossings, path, max_modes=8):
+    """Natural frequencies against cable length, the excitation frequency across, crossings marked.
+
+    ``crossings``: list of (length m, mode index, time s or None).
+    """
+    fig, ax = _figure(figsize=(8, 5))
+    for k in range(min(max_modes, freqs.shape[1])):
+        ax.plot(lengths, freqs[:, k], lw=1, label=f"mode {k + 1}")
+    ax.axhline(f_exc, color="k", ls="--", lw=1, label=f"head-sheave excitation {f_exc:g} Hz")
+    for lc, k, tc in crossings:
+        ax.plot([lc], [f_exc], "ro")
+        text = f"{lc:.0f} m" + (f"\nt = {tc:.1f} s" if tc is not None else "")
+        ax.annotate(text, (lc, f_exc), textcoords="offset points", xytext=(4, 6), fontsize=8)
+    ax.set_xlabel("cable length l (m)")
+    ax.set_ylabel("natural frequency (Hz)")
+    top = max(3 * f_exc, float(np.nanmin(freqs[:, min(max_modes, freqs.shape[1]) - 1])) * 1.05)
+    ax.set_ylim(0, top)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title("Campbell diagram: when does the hoist resonate?")
+    _save(fig, path)
+
+
+def plot_lines(path, x, series, xlabel, ylabel, title):
+    """Generic line plot: ``series`` is a list of (y, label)."""
+    fig, ax = _figure(figsize=(8, 4))
+    for y, label in series:
+        ax.plot(x, y, lw=0.8, label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def plot_profiles_of_guides(path, eta, shapes, title):
+    """Lateral displacement of the guiding cables along eta: ``shapes`` list of (y(eta), label)."""
+    fig, ax = _figure(figsize=(5, 6))
+    for y, label in shapes:
+        ax.plot(y, eta, lw=1, label=label)
+    ax.invert_yaxis()
+    ax.set_xlabel("lateral displacement y (m)")
+    ax.set_ylabel("η = x / L (-)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, path)

@@ -165,8 +165,11 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         else:
             from ._radau import integrate_radau
 
-            qi, qid, qidd, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
-                                                   progress=progress)
+            # the Radau stage accelerations use the step's frozen matrices; the multipliers are
+            # recovered from Eq. (19) at the output times instead (qidd = None), which is exact
+            qi, qid, _, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
+                                                progress=progress)
+            qidd = None
         q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid, qidd)
     stats = dict(stats, wall_time=time.perf_counter() - started)
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)

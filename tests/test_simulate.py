@@ -208,6 +208,6 @@ def test_frozen_matrix_radau_matches_exact_stages():
     fast = _radau.integrate_radau(m, p, physical_vector(p), grid, z, z, 0.01)
     exact = _radau.integrate_radau(m, p, physical_vector(p), grid, z, z, 0.01, exact_stages=True)
     iu = list(m.layout.independent).index(m.layout.blocks["u"].start)
-    for a, b in zip(fast[:3], exact[:3]):
-        scale = np.nanmax(np.abs(b[:, iu]))
-        assert np.nanmax(np.abs(a[:, iu] - b[:, iu])) < 1e-3 * scale
+    for a, b in zip(fast[:2], exact[:2]):  # coordinates and velocities
+        scale = np.abs(b[:, iu]).max()
+        assert np.abs(a[:, iu] - b[:, iu]).max() < 1e-3 * scale

@@ -82,12 +82,9 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
             "init_xdot": xdot0.tolist(),
             "suppress_algebraic": True, "max_order": max_order, "print_stats": False}
     intg = ca.integrator("idas_hoist", "idas", dae, float(grid.t[0]), grid.t[1:].tolist(), opts)
-    try:
-        res = intg(x0=x0, z0=z0, p=p_vec, u=controls)
-    except RuntimeError as exc:
-        from .simulate import SimulationError
+    from .simulate import run_capturing_solver_messages
 
-        raise SimulationError(f"IDAS failed: {exc}", status=str(exc)) from None
+    res = run_capturing_solver_messages(intg, x0=x0, z0=z0, p=p_vec, u=controls)
     xf = np.column_stack([x0, np.asarray(res["xf"])]).T      # (K + 1, 2N)
     zf = np.column_stack([z0, np.asarray(res["zf"])]).T
     stats = intg.stats()

@@ -49,12 +49,9 @@ def integrate_nullspace(model, p, phys, grid, qi0, qid0, rtol, atol, max_steps, 
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps, "print_stats": False}
     intg = ca.integrator("cvodes_hoist", "cvodes", ode, float(grid.t[0]), grid.t[1:].tolist(), opts)
     x0 = np.concatenate([qi0, qid0])
-    try:
-        res = intg(x0=x0, p=p_vec, u=controls)
-    except RuntimeError as exc:
-        from .simulate import SimulationError
+    from .simulate import run_capturing_solver_messages
 
-        raise SimulationError(f"CVODES failed: {exc}", status=str(exc)) from None
+    res = run_capturing_solver_messages(intg, x0=x0, p=p_vec, u=controls)
     xf = np.column_stack([x0, np.asarray(res["xf"])]).T
     if progress is not None:
         progress(float(grid.t[-1]), float(grid.t[-1]))

@@ -120,6 +120,10 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
             if g >= 0:
                 Q[g], Pv[g] = y_q, y_p
                 Acc[g] = (_T[2, 0] * w0 + 2 * (_T[2, 1] * w1)).real  # Radau is stiffly accurate
+        if not (np.all(np.isfinite(y_q)) and np.all(np.isfinite(y_p))):
+            from .simulate import SimulationError
+
+            raise SimulationError("fixed-step state is not finite", t_reached=float(t_start[c0]), status="NONFINITE")
         if progress is not None:
             progress(float(t_start[c1 - 1] + h[c1 - 1]), float(grid.t[-1]))
     stats = {"steps": int(nsteps), "factorizations": int(2 * nsteps), "dt_max": float(h.max())}

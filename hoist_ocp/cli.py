@@ -9,6 +9,11 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
+
+import numpy as np
+
+from .analysis import natural_frequencies, rayleigh_damping
 
 from .params import FIELD_NAMES, ParameterError, load_model
 from .profiles import ProfileError, profile_from_csv, scurve_profile, trapezoid_profile
@@ -67,24 +72,142 @@ class Progress:
             print(file=sys.stderr)
 
 
+def _check_out(path, suffixes, option="--out"):
+    path = Path(path)
+    if path.suffix not in suffixes:
+        raise InputError(f"{option} {path}: the suffix must be {' or '.join(suffixes)}")
+    if not path.resolve().parent.is_dir():
+        raise InputError(f"{option} {path}: directory {str(path.parent)!r} does not exist")
+    return path
+
+
 def cmd_simulate(args):
     p = _model_from_args(args)
+    if args.damping_ratio is not None:
+        p = rayleigh_damping(p, args.damping_ratio)
     prof = _profile_from_args(args, p)
-    if not str(args.out).endswith((".npz", ".csv")):
-        raise InputError(f"--out {args.out}: the suffix must be .npz or .csv")
-    from pathlib import Path
-
-    if not Path(args.out).resolve().parent.is_dir():
-        raise InputError(f"--out {args.out}: directory {str(Path(args.out).parent)!r} does not exist")
+    out = _check_out(args.out, (".npz", ".csv"))
+    plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
     progress = Progress(args.quiet)
-    res = simulate(p, prof, t_end=args.t_end, dt_out=args.dt, method=args.method, progress=progress)
+    res = simulate(p, prof, t_end=args.t_end, dt_out=args.dt, method=args.method, rtol=args.rtol,
+                   max_steps=args.max_steps, progress=progress)
     progress.done()
-    res.save(args.out)
+    res.save(out)
+    if plot:
+        from .plots import plot_simulation
+
+        plot_simulation(res, plot)
     if not args.quiet:
         print(f"{args.out}: {res.t.size} samples, max|u1| = {abs(res.u1).max():.4g} m, "
               f"max|theta1| = {abs(res.theta1).max():.4g} rad, max|theta(l)| = {abs(res.theta_end).max():.4g} rad, "
               f"{res.stats['wall_time']:.2f} s", file=sys.stderr)
     return 0
+
+
+def parse_lengths(text, p):
+    """``A:B:K``: K lengths from A to B (m), inside (0, L)."""
+    parts = text.split(":")
+    try:
+        if len(parts) != 3:
+            raise ValueError
+        a, b, k = float(parts[0]), float(parts[1]), int(parts[2])
+    except ValueError:
+        raise InputError(f"--lengths {text!r}: expected START:STOP:COUNT, e.g. 4:244:41") from None
+    if k < 2:
+        raise InputError(f"--lengths {text!r}: COUNT must be >= 2")
+    for v in (a, b):
+        if not 0 < v < p.L:
+            raise InputError(f"--lengths {text!r}: {v:g} m is outside (0, L) = (0, {p.L:g}) m")
+    return np.linspace(a, b, k)
+
+
+FAMILIES = {"u": "longitudinal", "u1": "longitudinal", "theta": "torsional", "theta1": "torsional",
+            "y1": "guide", "y2": "guide"}
+
+
+def family_frequencies(p, lengths):
+    """All natural frequencies per length, and per family (longitudinal, torsional, guide) the
+    family's own frequencies in ascending order (NaN-padded), classified by the block that holds
+    most of each mode's kinetic energy."""
+    from .analysis import modal_analysis
+
+    allf, fam = [], {"longitudinal": [], "torsional": [], "guide": []}
+    for length in lengths:
+        f, _, dominant = modal_analysis(p, float(length))
+        allf.append(f)
+        for name in fam:
+            fam[name].append([fi for fi, d in zip(f, dominant) if FAMILIES[d] == name])
+    out = {}
+    for name, rows in fam.items():
+        width = max((len(r) for r in rows), default=0)
+        out[name] = np.array([r + [np.nan] * (width - len(r)) for r in rows]) if width else np.zeros((len(lengths), 0))
+    return np.array(allf), out
+
+
+def excitation_crossings(lengths, freqs, f_exc, profile):
+    """(length, mode index, time) where a natural frequency crosses ``f_exc``; the time is the first
+    at which ``profile`` reaches that length (None if it never does)."""
+    t = np.linspace(profile.breaks[0], profile.arrival, 20001)
+    lt = profile.evaluate(t)[0]
+    out = []
+    for k in range(freqs.shape[1]):
+        d = freqs[:, k] - f_exc
+        for i in np.nonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0)[0]:
+            lc = lengths[i] - d[i] * (lengths[i + 1] - lengths[i]) / (d[i + 1] - d[i])
+            hit = np.nonzero(np.sign(lt[:-1] - lc) != np.sign(lt[1:] - lc))[0]
+            tc = None
+            if hit.size:
+                j = hit[0]
+                tc = float(t[j] + (lc - lt[j]) * (t[j + 1] - t[j]) / (lt[j + 1] - lt[j]))
+            out.append((float(lc), k, tc))
+    return out
+
+
+def cmd_frequencies(args):
+    p = _model_from_args(args)
+    lengths = parse_lengths(args.lengths, p)
+    out = _check_out(args.out, (".csv",))
+    plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
+    prof = _profile_from_args(args, p)
+    freqs, families = family_frequencies(p, lengths)
+    from .results import atomic_write
+
+    header = ["l"] + [f"f{k + 1}" for k in range(freqs.shape[1])]
+    atomic_write(out, lambda fh: np.savetxt(fh, np.column_stack([lengths, freqs]), delimiter=",",
+                                            header=",".join(header), comments="", fmt="%.10g"), mode="w")
+    f_exc = p.e_omega / (2 * np.pi)
+    # Marked: the longitudinal family (bucket bounce, the paper's u1 resonance). Torsion-dominated
+    # modes veer with the bucket-guide modes, so their family changes identity along l; they are
+    # drawn, not marked.
+    crossings = {"longitudinal": excitation_crossings(lengths, families["longitudinal"], f_exc, prof)}
+    if plot:
+        from .plots import plot_campbell
+
+        plot_campbell(lengths, freqs, families, f_exc, crossings, plot)
+    if not args.quiet:
+        for name, rows in crossings.items():
+            for lc, k, tc in rows:
+                when = f", reached by the {prof.name} profile at t = {tc:.2f} s" if tc is not None else ""
+                print(f"{name} mode {k + 1} crosses {f_exc:g} Hz at l = {lc:.1f} m{when}", file=sys.stderr)
+    return 0
+
+
+def cmd_reproduce(args):
+    from .reproduce import reproduce
+
+    reproduce(Path(args.out), quiet=args.quiet)
+    return 0
+
+
+def _common(sp, profile=True):
+    sp.add_argument("--model", default="paper", help="model name in models/ or path to a .toml file")
+    sp.add_argument("--swivel", type=float, default=None, help="swivel coefficient lam in [0, 1] (-); default: the model's")
+    sp.add_argument("--modes", type=int, default=None, help="trial functions per field n (-); default: the model's")
+    sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a model field (repeatable)")
+    if profile:
+        sp.add_argument("--profile", default="trapezoid", help="trapezoid | scurve | FILE.csv (columns t, l[, v, a])")
+        sp.add_argument("--jerk-max", type=float, default=1.0, help="jerk limit of the S-curve (m/s^3)")
+    sp.add_argument("--quiet", action="store_true", help="no progress or summary on stderr")
 
 
 def build_parser():
@@ -94,18 +217,29 @@ def build_parser():
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="simulate a hoisting trip and save the time series",
                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    sim.add_argument("--model", default="paper", help="model name in models/ or path to a .toml file")
-    sim.add_argument("--swivel", type=float, default=None, help="swivel coefficient lam in [0, 1] (-); default: the model's")
-    sim.add_argument("--modes", type=int, default=None, help="trial functions per field n (-); default: the model's")
+    _common(sim)
     sim.add_argument("--method", choices=METHODS, default="fixed", help="integration path")
     sim.add_argument("--t-end", type=float, default=None, help="simulated time (s); default: the model's t_end")
     sim.add_argument("--dt", type=float, default=None, help="output step (s); default: the model's dt_out")
-    sim.add_argument("--profile", default="trapezoid", help="trapezoid | scurve | FILE.csv (columns t, l[, v, a])")
-    sim.add_argument("--jerk-max", type=float, default=1.0, help="jerk limit of the S-curve (m/s^3)")
-    sim.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a model field (repeatable)")
+    sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance of idas and nullspace (-)")
+    sim.add_argument("--max-steps", type=int, default=1_000_000, help="step limit of idas and nullspace (-)")
+    sim.add_argument("--damping-ratio", type=float, default=None,
+                     help="Rayleigh damping ratio (-) at the excitation frequency and 10x it; default: undamped")
     sim.add_argument("--out", required=True, help="output file, .npz or .csv")
-    sim.add_argument("--quiet", action="store_true", help="no progress or summary on stderr")
+    sim.add_argument("--plot", default=None, help="also plot l/v, u1, theta1, theta(l,t) to this .png")
     sim.set_defaults(func=cmd_simulate)
+    fr = sub.add_parser("frequencies", help="natural frequencies against cable length (Campbell diagram)",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    _common(fr)
+    fr.add_argument("--lengths", default="4:244:41", help="START:STOP:COUNT cable lengths (m)")
+    fr.add_argument("--out", required=True, help="output .csv: columns l, f1, f2, ... (m, Hz)")
+    fr.add_argument("--plot", default=None, help="Campbell diagram .png with the excitation frequency and crossings")
+    fr.set_defaults(func=cmd_frequencies)
+    rp = sub.add_parser("reproduce", help="the paper's Figs. 2-7 and a summary table",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    rp.add_argument("--out", required=True, help="output directory (created; files fig2.png ... fig7.png, summary.md)")
+    rp.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    rp.set_defaults(func=cmd_reproduce)
     return parser
 
 
@@ -121,7 +255,8 @@ def main(argv=None):
         print(f"hoist-ocp: error: {exc}", file=sys.stderr)
         return 2
     except SimulationError as exc:
-        print(f"hoist-ocp: solver failed at t = {exc.t_reached:g} s: {exc}", file=sys.stderr)
+        print(f"hoist-ocp: solver failed (status {exc.status or 'unknown'}) at simulated time t = {exc.t_reached:g} s: "
+              f"{str(exc).splitlines()[0]}", file=sys.stderr)
         return 1
 
 

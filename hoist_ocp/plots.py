@@ -38,26 +38,37 @@ def plot_simulation(res, path):
     _save(fig, path)
 
 
-def plot_campbell(lengths, freqs, f_exc, crossings, path, max_modes=8):
-    """Natural frequencies against cable length, the excitation frequency across, crossings marked.
+def plot_campbell(lengths, freqs, families, f_exc, crossings, path):
+    """Natural frequencies against cable length with the excitation frequency across.
 
-    ``crossings``: list of (length m, mode index, time s or None).
+    All modes in light grey; the longitudinal (bucket bounce) and torsional families highlighted;
+    ``crossings``: {family: [(length m, mode index, time s or None)]}, marked and labelled.
     """
     fig, ax = _figure(figsize=(8, 5))
-    for k in range(min(max_modes, freqs.shape[1])):
-        ax.plot(lengths, freqs[:, k], lw=1, label=f"mode {k + 1}")
-    ax.axhline(f_exc, color="k", ls="--", lw=1, label=f"head-sheave excitation {f_exc:g} Hz")
-    for lc, k, tc in crossings:
-        ax.plot([lc], [f_exc], "ro")
-        text = f"{lc:.0f} m" + (f"\nt = {tc:.1f} s" if tc is not None else "")
-        ax.annotate(text, (lc, f_exc), textcoords="offset points", xytext=(4, 6), fontsize=8)
+    for k in range(freqs.shape[1]):
+        ax.plot(lengths, freqs[:, k], color="0.85", lw=0.6, zorder=1)
+    styles = {"longitudinal": "C0", "torsional": "C2"}
+    for name, color in styles.items():
+        fam = families.get(name)
+        if fam is None:
+            continue
+        for k in range(min(3, fam.shape[1])):
+            ax.plot(lengths, fam[:, k], color=color, lw=1.5 - 0.4 * k,
+                    label=f"{name} mode {k + 1}" if k < 2 else None, zorder=2)
+    ax.axhline(f_exc, color="k", ls="--", lw=1, label=f"head-sheave excitation {f_exc:g} Hz", zorder=3)
+    for name, rows in crossings.items():
+        for lc, k, tc in rows:
+            if k > 2:
+                continue
+            ax.plot([lc], [f_exc], "o", color=styles.get(name, "r"), zorder=4)
+            text = f"{lc:.0f} m" + (f"\nt = {tc:.1f} s" if tc is not None else "")
+            ax.annotate(text, (lc, f_exc), textcoords="offset points", xytext=(4, 6), fontsize=8)
     ax.set_xlabel("cable length l (m)")
     ax.set_ylabel("natural frequency (Hz)")
-    top = max(3 * f_exc, float(np.nanmin(freqs[:, min(max_modes, freqs.shape[1]) - 1])) * 1.05)
-    ax.set_ylim(0, top)
+    ax.set_ylim(0, 3 * f_exc)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    ax.set_title("Campbell diagram: when does the hoist resonate?")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title("Campbell diagram (grey: guiding-cable modes and the rest)")
     _save(fig, path)
 
 

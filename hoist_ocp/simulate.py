@@ -26,6 +26,39 @@ from .results import SimResult
 METHODS = ("idas", "nullspace", "fixed")
 
 
+def run_capturing_solver_messages(fn, *args, **kwargs):
+    """Call ``fn``; on failure turn the SUNDIALS message printed on the C-level stderr ("At t = ...")
+    into a SimulationError carrying the time reached. The message is passed on to stderr as well."""
+    import os
+    import re
+    import sys
+    import tempfile
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            result = fn(*args, **kwargs)
+            error = None
+        except RuntimeError as exc:
+            result, error = None, exc
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        tmp.seek(0)
+        text = tmp.read().decode(errors="replace")
+    if text:
+        sys.stderr.write(text)
+    if error is None:
+        return result
+    times = re.findall(r"At t = ([-+0-9.eE]+)", text)
+    status = re.findall(r'returned "([A-Z_]+)"', str(error))
+    raise SimulationError(f"{status[0] if status else 'solver error'}: {text.strip() or error}",
+                          t_reached=float(times[-1]) if times else float("nan"),
+                          status=status[0] if status else "") from None
+
+
 class SimulationError(RuntimeError):
     """The integrator failed; ``t_reached`` is the simulated time reached (s)."""
 

@@ -1,0 +1,130 @@
+"""The hoist-ocp command line, driven as a user would (subprocess)."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+CLI = [sys.executable, "-m", "hoist_ocp.cli"]
+
+
+def run(*args, cwd=None):
+    env = dict(os.environ, MPLBACKEND="Agg")
+    return subprocess.run(CLI + list(args), capture_output=True, text=True, cwd=cwd, env=env, timeout=600)
+
+
+def test_simulate_npz_csv_and_plot(tmp_path):
+    out, csv, png = tmp_path / "run.npz", tmp_path / "run.csv", tmp_path / "run.png"
+    r = run("simulate", "--model", "paper", "--swivel", "0.5", "--modes", "4", "--t-end", "5",
+            "--out", str(out), "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    data = np.load(out)
+    for name in ("t", "l", "v", "a", "u1", "theta1", "theta_end", "constraint_residual"):
+        assert data[name].shape == (501,)
+    assert png.stat().st_size > 10_000
+    r = run("simulate", "--modes", "4", "--t-end", "2", "--set", "m=1500", "--set", "Q23=0", "--quiet",
+            "--profile", "scurve", "--jerk-max", "2", "--out", str(csv))
+    assert r.returncode == 0 and r.stderr == ""
+    header = csv.read_text().splitlines()[0].split(",")
+    assert header[:8] == ["t", "l", "v", "a", "u1", "theta1", "theta_end", "constraint_residual"]
+
+
+def test_simulate_profile_file_and_progress(tmp_path):
+    prof = tmp_path / "p.csv"
+    t = np.linspace(0, 30, 301)
+    l = 4 + 240 * (10 * (t / 30) ** 3 - 15 * (t / 30) ** 4 + 6 * (t / 30) ** 5)
+    np.savetxt(prof, np.column_stack([t, l]), delimiter=",", header="t,l", comments="")
+    r = run("simulate", "--modes", "10", "--profile", str(prof), "--t-end", "30", "--out", str(tmp_path / "r.npz"))
+    assert r.returncode == 0, r.stderr
+    assert "simulated" in r.stderr  # progress for a run longer than ~2 s
+
+
+def test_frequencies_csv_and_campbell(tmp_path):
+    out, png = tmp_path / "f.csv", tmp_path / "f.png"
+    r = run("frequencies", "--model", "paper", "--swivel", "1", "--lengths", "4:244:41", "--out", str(out),
+            "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert out.read_text().startswith("l,f1,f2,")
+    assert data.shape[0] == 41 and np.all(np.diff(data[:, 1:], axis=1) >= 0)
+    assert "longitudinal mode 1 crosses 2 Hz" in r.stderr and "t = " in r.stderr
+    assert png.stat().st_size > 10_000
+
+
+def test_help_lists_options_with_units():
+    r = run("--help")
+    assert r.returncode == 0 and "simulate" in r.stdout and "frequencies" in r.stdout and "reproduce" in r.stdout
+    r = run("simulate", "--help")
+    for word in ("--swivel", "--modes", "--method", "(s)", "(m/s^3)", "default"):
+        assert word in r.stdout
+
+
+@pytest.mark.parametrize("args, words", [
+    (["simulate", "--model", "nosuch"], ["unknown model 'nosuch'"]),
+    (["simulate", "--set", "foo=1"], ["foo", "unknown"]),
+    (["simulate", "--swivel", "1.5"], ["lam = 1.5", "[0, 1]"]),
+    (["simulate", "--set", "l0=-4"], ["l0", "> 0"]),
+    (["simulate", "--set", "l_end=260"], ["l_end", "(0, L)"]),
+    (["simulate", "--modes", "0"], ["n = 0", ">= 1"]),
+    (["frequencies", "--lengths", "4:244"], ["--lengths", "START:STOP:COUNT"]),
+    (["frequencies", "--lengths", "4:300:5"], ["outside (0, L)"]),
+])
+def test_bad_input_one_line_exit_2_no_file(tmp_path, args, words):
+    target = tmp_path / ("f.csv" if args[0] == "frequencies" else "run.npz")
+    r = run(*args, "--out", str(target))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr
+    for w in words:
+        assert w in lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("text, words", [
+    ("t,v\n0,0\n1,1\n", ["missing column"]),
+    ("t,l\n0,4\n1,5\n1,6\n", ["not increasing"]),
+    ("t,l\n0,4\n10,251\n", ["within (0, L)"]),
+])
+def test_bad_profile_file(tmp_path, text, words):
+    prof = tmp_path / "p.csv"
+    prof.write_text(text)
+    out = tmp_path / "run.npz"
+    r = run("simulate", "--profile", str(prof), "--out", str(out))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    for w in words:
+        assert w in r.stderr
+    assert not out.exists()
+
+
+def test_missing_output_directory(tmp_path):
+    r = run("simulate", "--out", str(tmp_path / "nodir" / "run.npz"))
+    assert r.returncode == 2 and "does not exist" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_solver_failure_exit_1_no_file(tmp_path):
+    out = tmp_path / "run.npz"
+    r = run("simulate", "--method", "idas", "--max-steps", "20", "--t-end", "2", "--out", str(out))
+    assert r.returncode == 1
+    assert "IDA_TOO_MUCH_WORK" in r.stderr and "simulated time t = " in r.stderr
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    out = tmp_path_factory.mktemp("figures")
+    r = run("reproduce", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_reproduce_writes_figures_and_summary(reproduced):
+    for k in range(2, 8):
+        assert (reproduced / f"fig{k}.png").stat().st_size > 10_000
+    text = (reproduced / "summary.md").read_text()
+    for word in ("23 s", "10 s", "much larger", "no difference", "rigid-rail", "Converged answers"):
+        assert word in text
+    rows = [line for line in text.splitlines() if line.startswith("| 0.5 |")]
+    resonance = float(rows[0].split("|")[2])
+    assert 22.5 <= resonance <= 23.5

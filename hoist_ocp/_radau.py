@@ -42,6 +42,20 @@ def step_grid(grid, dt):
     return t_start, h, interval, np.cumsum(counts)  # cumsum: step count after each interval
 
 
+def _steps_and_storage(grid, dt, q0, qd0):
+    """The step grid, and arrays for the coordinates, velocities and accelerations at every grid
+    point (the outputs are a subset); ``grid_of_step_end[k]`` is the grid point a step ends on, or -1."""
+    t_start, h, interval, done_after = step_grid(grid, dt)
+    Ni = len(q0)
+    Q = np.zeros((grid.t.size, Ni))
+    Pv = np.zeros((grid.t.size, Ni))
+    Acc = np.full((grid.t.size, Ni), np.nan)
+    Q[0], Pv[0] = q0, qd0
+    grid_of_step_end = np.full(t_start.size, -1)
+    grid_of_step_end[done_after - 1] = np.arange(1, grid.t.size)
+    return t_start, h, interval, grid_of_step_end, Q, Pv, Acc
+
+
 # Eigen-decomposition of the Radau matrix, a = T diag(lam) T^-1: one real eigenvalue and a
 # complex-conjugate pair, ordered (real, complex, conjugate).
 _EIG, _T = np.linalg.eig(RADAU_A)
@@ -72,17 +86,9 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
         return _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps)
     from .simulate import drive_at, excitation_at
 
-    t_start, h, interval, done_after = step_grid(grid, dt)
-    nsteps = t_start.size
-    Ni = model.n_reduced
-    y_q = np.array(q0, dtype=float)
-    y_p = np.array(qd0, dtype=float)
-    Q = np.zeros((grid.t.size, Ni))
-    Pv = np.zeros((grid.t.size, Ni))
-    Acc = np.full((grid.t.size, Ni), np.nan)  # accelerations at the grid points (last stage)
-    Q[0], Pv[0] = y_q, y_p
-    grid_of_step_end = np.full(nsteps, -1)
-    grid_of_step_end[done_after - 1] = np.arange(1, grid.t.size)
+    t_start, h, interval, grid_of_step_end, Q, Pv, Acc = _steps_and_storage(grid, dt, q0, qd0)
+    nsteps, Ni = t_start.size, Q.shape[1]
+    y_q, y_p = Q[0].copy(), Pv[0].copy()
     for c0 in range(0, nsteps, chunk_steps):
         c1 = min(c0 + chunk_steps, nsteps)
         nk = c1 - c0
@@ -139,19 +145,10 @@ def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_st
     """Radau IIA with the matrices at each stage time: the coupled 3(4n - 2) stage system."""
     from .simulate import drive_at, excitation_at
 
-    t_start, h, interval, done_after = step_grid(grid, dt)
-    nsteps = t_start.size
-    Ni = model.n_reduced
-    y_q = np.array(q0, dtype=float)
-    y_p = np.array(qd0, dtype=float)
-    # states at every grid point (the outputs are a subset)
-    Q = np.zeros((grid.t.size, Ni))
-    Pv = np.zeros((grid.t.size, Ni))
-    Acc = np.full((grid.t.size, Ni), np.nan)
-    Q[0], Pv[0] = y_q, y_p
+    t_start, h, interval, grid_of_step_end, Q, Pv, Acc = _steps_and_storage(grid, dt, q0, qd0)
+    nsteps, Ni = t_start.size, Q.shape[1]
+    y_q, y_p = Q[0].copy(), Pv[0].copy()
     eye3 = np.eye(3)
-    grid_of_step_end = np.full(nsteps, -1)
-    grid_of_step_end[done_after - 1] = np.arange(1, grid.t.size)
     for c0 in range(0, nsteps, chunk_steps):
         c1 = min(c0 + chunk_steps, nsteps)
         ts = (t_start[c0:c1, None] + RADAU_C[None, :] * h[c0:c1, None]).ravel()

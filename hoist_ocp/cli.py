@@ -54,15 +54,19 @@ def _profile_from_args(args, p):
 
 
 class Progress:
-    """Simulated time reached, on stderr, for runs longer than about two seconds."""
+    """Simulated time reached, on stderr, once a run has taken longer than about two seconds
+    (the delay is read from the environment variable HOIST_OCP_PROGRESS_AFTER, in s)."""
 
     def __init__(self, quiet):
+        import os
+
         self.quiet = quiet
+        self.after = float(os.environ.get("HOIST_OCP_PROGRESS_AFTER", "2.0"))
         self.start = time.perf_counter()
         self.shown = False
 
     def __call__(self, t_reached, t_end):
-        if self.quiet or time.perf_counter() - self.start < 2.0:
+        if self.quiet or time.perf_counter() - self.start < self.after:
             return
         print(f"\rsimulated {t_reached:7.2f} s of {t_end:.2f} s", end="", file=sys.stderr, flush=True)
         self.shown = True

@@ -10,8 +10,8 @@ import pytest
 CLI = [sys.executable, "-m", "hoist_ocp.cli"]
 
 
-def run(*args, cwd=None):
-    env = dict(os.environ, MPLBACKEND="Agg")
+def run(*args, cwd=None, **extra_env):
+    env = dict(os.environ, MPLBACKEND="Agg", **extra_env)
     return subprocess.run(CLI + list(args), capture_output=True, text=True, cwd=cwd, env=env, timeout=600)
 
 
@@ -36,9 +36,13 @@ def test_simulate_profile_file_and_progress(tmp_path):
     t = np.linspace(0, 30, 301)
     l = 4 + 240 * (10 * (t / 30) ** 3 - 15 * (t / 30) ** 4 + 6 * (t / 30) ** 5)
     np.savetxt(prof, np.column_stack([t, l]), delimiter=",", header="t,l", comments="")
-    r = run("simulate", "--modes", "10", "--profile", str(prof), "--t-end", "30", "--out", str(tmp_path / "r.npz"))
+    r = run("simulate", "--modes", "10", "--profile", str(prof), "--t-end", "30", "--out", str(tmp_path / "r.npz"),
+            HOIST_OCP_PROGRESS_AFTER="0")  # progress from the start instead of after ~2 s
     assert r.returncode == 0, r.stderr
-    assert "simulated" in r.stderr  # progress for a run longer than ~2 s
+    assert "simulated" in r.stderr and "of 30.00 s" in r.stderr
+    quiet = run("simulate", "--modes", "4", "--t-end", "2", "--quiet", "--out", str(tmp_path / "q.npz"),
+                HOIST_OCP_PROGRESS_AFTER="0")
+    assert quiet.returncode == 0 and quiet.stderr == ""
 
 
 def test_frequencies_csv_and_campbell(tmp_path):

@@ -1,0 +1,194 @@
+"""Simulation speed benchmark: hoist_ocp's three paths against a hand-written numpy/scipy baseline.
+
+Usage:
+    python scripts/bench_simulate.py [--modes 10] [--t-end 50] [--repeat 5] [--json FILE]
+                                     [--scaling 5 10 20 30] [--skip-slow]
+
+Every row runs in its own subprocess (so its peak resident memory is its own), builds the model
+once (build time reported apart), warms up, then times ``--repeat`` integrations and reports the
+median. Accuracy: peaks of u1 and theta1 and the whole u1(t) trace against a converged reference
+(fixed-step Radau IIA at 1 ms), computed once and cached in scripts/.cache/.
+Rows slower than about 30 s per run are timed once (``slow``), and left out with ``--skip-slow``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+CACHE = HERE / ".cache"
+
+
+def _case(modes, t_end, damping=0.0):
+    import hoist_ocp as ho
+    from hoist_ocp.analysis import rayleigh_damping
+
+    p = ho.load_model("paper", n=modes, lam=0.5, basis="paper")
+    if damping:
+        p = rayleigh_damping(p, damping)
+    return p, ho.trapezoid_profile(p)
+
+
+def reference(modes, t_end, damping=0.0):
+    """u1, theta1 of the converged reference for the same model (cached)."""
+    import hoist_ocp as ho
+
+    CACHE.mkdir(exist_ok=True)
+    path = CACHE / f"ref_n{modes}_t{t_end:g}_z{damping:g}.npz"
+    if not path.exists():
+        p, prof = _case(modes, t_end, damping)
+        r = ho.simulate(p, prof, t_end=t_end, dt_out=0.01, method="fixed", dt=0.001)
+        np.savez(path, t=r.t, u1=r.u1, theta1=r.theta1)
+    d = np.load(path)
+    return d["u1"], d["theta1"]
+
+
+def run_row(spec):
+    """Executed in the child process: build, warm up, time; returns the row as a dict."""
+    import hoist_ocp as ho
+
+    modes, t_end, repeat = spec["modes"], spec["t_end"], spec["repeat"]
+    p, prof = _case(modes, t_end, spec.get("damping", 0.0))
+    kind = spec["kind"]
+    t0 = time.perf_counter()
+    steps = None
+    if kind == "hoist_ocp":
+        ho.model_for(p)  # symbolic model and its Functions
+        build = time.perf_counter() - t0
+
+        def once():
+            r = ho.simulate(p, prof, t_end=t_end, dt_out=0.01, method=spec["method"], **spec.get("options", {}))
+            st = r.stats
+            return r.u1, r.theta1, st.get("nsteps", st.get("steps"))
+    else:
+        sys.path.insert(0, str(HERE / "baselines"))
+        import paper_numpy as pn
+
+        base = pn.PaperModel(p, modes)
+        build = time.perf_counter() - t0
+        ind = base.ind
+        from hoist_ocp.simulate import TimeGrid  # only for the output grid, as the paths use
+
+        t_out = TimeGrid.build(prof, t_end, 0.01).t
+        t_out = t_out[np.isclose((t_out / 0.01) - np.round(t_out / 0.01), 0, atol=1e-6)]
+
+        def outputs(qi):
+            q = np.zeros((qi.shape[0], base.N))
+            q[:, ind] = qi
+            theta = qi[:, [ind.index(i) for i in range(base.n, 2 * base.n)]]
+            u = qi[:, [ind.index(i) for i in range(base.n)]]
+            return u @ base.U1, p.lam * theta @ base.U1
+
+        def once():
+            if kind == "trapezoid":
+                ts, qs = pn.trapezoid_baseline(base, prof, t_end, spec["dt"])
+                sel = np.searchsorted(ts, t_out - 1e-9)
+                u1, th1 = outputs(qs[sel])
+                return u1, th1, len(ts) - 1
+            qi, st = pn.solve_ivp_baseline(base, prof, t_end, t_out, method=kind, rtol=spec["rtol"],
+                                           atol=spec["atol"])
+            u1, th1 = outputs(qi)
+            return u1, th1, int(st["njev"])
+
+    once()  # warm-up
+    times = []
+    for _ in range(repeat):
+        s = time.perf_counter()
+        u1, th1, steps = once()
+        times.append(time.perf_counter() - s)
+    ref_u1, ref_th1 = reference(modes, t_end, spec.get("damping", 0.0))
+    m = min(len(u1), len(ref_u1))
+    peak = np.abs(ref_u1).max()
+    return {
+        "build_s": build, "median_s": statistics.median(times), "runs": len(times),
+        "steps": None if steps is None else int(steps), "t_end": t_end,
+        "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "u1_peak_err": abs(np.abs(u1).max() / peak - 1),
+        "theta1_peak_err": abs(np.abs(th1).max() / np.abs(ref_th1).max() - 1),
+        "u1_trace_err": float(np.abs(u1[:m] - ref_u1[:m]).max() / peak),
+    }
+
+
+def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=5.0):
+    out = [
+        ("fixed dt=0.01", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.01})),
+        ("fixed dt=0.005", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.005})),
+        ("idas 1% Rayleigh", dict(kind="hoist_ocp", method="idas", damping=0.01, options={"rtol": 1e-6, "atol": 1e-8})),
+        ("numpy trapezoid dt=2ms", dict(kind="trapezoid", dt=0.002)),
+    ]
+    slow = [
+        ("idas undamped rtol=1e-6", dict(kind="hoist_ocp", method="idas", options={"rtol": 1e-6, "atol": 1e-9})),
+        ("nullspace rtol=1e-6", dict(kind="hoist_ocp", method="nullspace", options={"rtol": 1e-6, "atol": 1e-9})),
+        # scipy's solve_ivp takes minutes per simulated second here: timed over a shorter horizon
+        (f"solve_ivp LSODA, first {min(t_end, ivp_t_end):g} s", dict(kind="LSODA", rtol=1e-6, atol=1e-9,
+                                                                   t_end=min(t_end, ivp_t_end))),
+        (f"solve_ivp BDF, first {min(t_end, ivp_t_end):g} s", dict(kind="BDF", rtol=1e-6, atol=1e-9,
+                                                                 t_end=min(t_end, ivp_t_end))),
+    ]
+    if not skip_slow:
+        out += [(name, dict(spec, repeat=1, slow=True)) for name, spec in slow]
+    for n in scaling:
+        if n == modes:
+            continue
+        out.append((f"fixed dt=0.01, n={n}", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.01}, modes=n)))
+        if not skip_slow:
+            out.append((f"idas 1% Rayleigh, n={n}", dict(kind="hoist_ocp", method="idas", damping=0.01,
+                                                         options={"rtol": 1e-6, "atol": 1e-8}, modes=n)))
+    for name, spec in out:
+        spec.setdefault("modes", modes)
+        spec.setdefault("t_end", t_end)
+        spec.setdefault("repeat", repeat)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--modes", type=int, default=10)
+    ap.add_argument("--t-end", type=float, default=50.0)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--scaling", type=int, nargs="*", default=[5, 10, 20, 30])
+    ap.add_argument("--skip-slow", action="store_true")
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--row", default=None, help=argparse.SUPPRESS)  # child mode
+    args = ap.parse_args(argv)
+    if args.row:
+        print(json.dumps(run_row(json.loads(args.row))))
+        return 0
+    table = []
+    for name, spec in rows(args.modes, args.t_end, args.repeat, args.scaling, args.skip_slow):
+        print(f"running {name} ...", file=sys.stderr, flush=True)
+        reference(spec["modes"], spec["t_end"], spec.get("damping", 0.0))  # cache outside the timed child
+        proc = subprocess.run([sys.executable, __file__, "--row", json.dumps(spec)], capture_output=True, text=True)
+        if proc.returncode:
+            row = {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "failed"}
+        else:
+            row = json.loads(proc.stdout.strip().splitlines()[-1])
+        table.append(dict(name=name, n=spec["modes"], **row))
+    machine = f"{platform.processor() or platform.machine()}, {__import__('os').cpu_count()} cores, Python {platform.python_version()}"
+    print(f"Paper case (λ = 0.5, paper basis, trapezoid, {args.t_end:g} s, output 0.01 s); {machine}\n")
+    print("| row | n | simulated (s) | build (s) | integration, median (s) | runs | steps / Jacobians | peak RSS (MB) | "
+          "u1 peak err | θ1 peak err | u1 trace err |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in table:
+        if "error" in r:
+            print(f"| {r['name']} | {r['n']} | failed: {r['error']} |||||||")
+            continue
+        print(f"| {r['name']} | {r['n']} | {r['t_end']:g} | {r['build_s']:.2f} | {r['median_s']:.3f} | {r['runs']} | {r['steps']} | "
+              f"{r['peak_rss_MB']:.0f} | {r['u1_peak_err']:.2e} | {r['theta1_peak_err']:.2e} | {r['u1_trace_err']:.2e} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"machine": machine, "rows": table}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,28 @@
+"""The speed benchmark runs on a tiny case and computes its accuracy columns (no timing asserted)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_bench_simulate_tiny(tmp_path):
+    out = tmp_path / "bench.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_simulate.py"), "--modes", "2", "--t-end", "2",
+                           "--repeat", "1", "--scaling", "--skip-slow", "--json", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "| fixed dt=0.01 |" in proc.stdout and "numpy trapezoid" in proc.stdout
+    rows = json.loads(out.read_text())["rows"]
+    assert {r["name"] for r in rows} >= {"fixed dt=0.01", "fixed dt=0.005", "idas 1% Rayleigh", "numpy trapezoid dt=2ms"}
+    for r in rows:
+        assert "error" not in r, r
+        for key in ("u1_peak_err", "theta1_peak_err", "u1_trace_err", "median_s", "build_s", "peak_rss_MB"):
+            assert np.isfinite(r[key]) and r[key] >= 0
+    fixed = {r["name"]: r for r in rows}
+    # the finer step is the more accurate one: the accuracy columns measure something
+    assert fixed["fixed dt=0.005"]["u1_trace_err"] < fixed["fixed dt=0.01"]["u1_trace_err"]

@@ -1,5 +1,7 @@
 """hoist_ocp: coupled longitudinal-torsional dynamics and profile planning of cable-guided hoists."""
 
+from .analysis import (ConvergenceWarning, check_convergence, natural_frequencies, quasi_static_u1,
+                       rayleigh_damping, resonance_time)
 from .model import MULTIPLIERS, PHYSICAL_PARAMETERS, build_model, model_for
 from .params import HoistParams, ParameterError, describe, load_model
 from .profiles import Profile, ProfileError, profile_from_csv, scurve_profile, trapezoid_profile
@@ -11,4 +13,6 @@ __all__ = [
     "Profile", "ProfileError", "profile_from_csv", "scurve_profile", "trapezoid_profile",
     "SimResult", "SimulationError", "simulate",
     "MULTIPLIERS", "PHYSICAL_PARAMETERS", "build_model", "model_for",
+    "ConvergenceWarning", "check_convergence", "natural_frequencies", "quasi_static_u1", "rayleigh_damping",
+    "resonance_time",
 ]

@@ -43,17 +43,16 @@ def step_grid(grid, dt):
 
 
 def _steps_and_storage(grid, dt, q0, qd0):
-    """The step grid, and arrays for the coordinates, velocities and accelerations at every grid
-    point (the outputs are a subset); ``grid_of_step_end[k]`` is the grid point a step ends on, or -1."""
+    """The step grid, and arrays for the coordinates and velocities at every grid point (the
+    outputs are a subset); ``grid_of_step_end[k]`` is the grid point step k ends on, or -1."""
     t_start, h, interval, done_after = step_grid(grid, dt)
     Ni = len(q0)
     Q = np.zeros((grid.t.size, Ni))
     Pv = np.zeros((grid.t.size, Ni))
-    Acc = np.full((grid.t.size, Ni), np.nan)
     Q[0], Pv[0] = q0, qd0
     grid_of_step_end = np.full(t_start.size, -1)
     grid_of_step_end[done_after - 1] = np.arange(1, grid.t.size)
-    return t_start, h, interval, grid_of_step_end, Q, Pv, Acc
+    return t_start, h, interval, grid_of_step_end, Q, Pv
 
 
 # Eigen-decomposition of the Radau matrix, a = T diag(lam) T^-1: one real eigenvalue and a
@@ -86,7 +85,7 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
         return _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps)
     from .simulate import drive_at, excitation_at
 
-    t_start, h, interval, grid_of_step_end, Q, Pv, Acc = _steps_and_storage(grid, dt, q0, qd0)
+    t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)
     nsteps, Ni = t_start.size, Q.shape[1]
     y_q, y_p = Q[0].copy(), Pv[0].copy()
     for c0 in range(0, nsteps, chunk_steps):
@@ -125,7 +124,6 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
             g = grid_of_step_end[c0 + k]
             if g >= 0:
                 Q[g], Pv[g] = y_q, y_p
-                Acc[g] = (_T[2, 0] * w0 + 2 * (_T[2, 1] * w1)).real  # Radau is stiffly accurate
         if not (np.all(np.isfinite(y_q)) and np.all(np.isfinite(y_p))):
             from .simulate import SimulationError
 
@@ -133,7 +131,7 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
         if progress is not None:
             progress(float(t_start[c1 - 1] + h[c1 - 1]), float(grid.t[-1]))
     stats = {"steps": int(nsteps), "factorizations": int(2 * nsteps), "dt_max": float(h.max())}
-    return Q[grid.output], Pv[grid.output], Acc[grid.output], stats
+    return Q[grid.output], Pv[grid.output], stats
 
 
 # T^-1 applied to the stage-constant vector (1, 1, 1) and to the stage nodes c
@@ -145,7 +143,7 @@ def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_st
     """Radau IIA with the matrices at each stage time: the coupled 3(4n - 2) stage system."""
     from .simulate import drive_at, excitation_at
 
-    t_start, h, interval, grid_of_step_end, Q, Pv, Acc = _steps_and_storage(grid, dt, q0, qd0)
+    t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)
     nsteps, Ni = t_start.size, Q.shape[1]
     y_q, y_p = Q[0].copy(), Pv[0].copy()
     eye3 = np.eye(3)
@@ -178,8 +176,8 @@ def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_st
             y_p = y_p + hk_ * (RADAU_A[2] @ acc)
             g = grid_of_step_end[c0 + k]
             if g >= 0:
-                Q[g], Pv[g], Acc[g] = y_q, y_p, acc[2]
+                Q[g], Pv[g] = y_q, y_p
         if progress is not None:
             progress(float(t_start[c1 - 1] + h[c1 - 1]), float(grid.t[-1]))
     stats = {"steps": int(nsteps), "factorizations": int(nsteps), "dt_max": float(h.max())}
-    return Q[grid.output], Pv[grid.output], Acc[grid.output], stats
+    return Q[grid.output], Pv[grid.output], stats

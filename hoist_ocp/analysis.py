@@ -115,3 +115,69 @@ def rayleigh_damping(p: HoistParams, zeta: float, f1: float | None = None, f2: f
         raise ValueError(f"f1 = {f1!r} Hz, f2 = {f2!r} Hz: need 0 < f1 < f2")
     w1, w2 = 2 * np.pi * f1, 2 * np.pi * f2
     return p.replace(rayleigh_alpha=2 * zeta * w1 * w2 / (w1 + w2), rayleigh_beta=2 * zeta / (w1 + w2))
+
+
+class ConvergenceWarning(UserWarning):
+    """A peak moved by more than the tolerance when the number of modes was raised."""
+
+
+#: Peaks compared by :func:`check_convergence`: name -> (label, unit).
+CONVERGENCE_OUTPUTS = {"u1": ("max|u1|", "m"), "theta1": ("max|theta1|", "rad"),
+                       "theta_end": ("max|theta(l,t)|", "rad")}
+
+
+def check_convergence(p: HoistParams, profile, factors=(1.5, 2.0), tol: float = 0.02, method: str = "fixed",
+                      base=None, warn: bool = True, **simulate_options):
+    """Rerun with more modes and report how much each peak moved.
+
+    The model is simulated with n, ceil(1.5 n) and 2 n trial functions (guide modes scaled alike
+    when set separately). For each output of :data:`CONVERGENCE_OUTPUTS` the relative change of its
+    peak from n to the largest n is reported; when it exceeds ``tol`` a :class:`ConvergenceWarning`
+    names the output and the n at which it settles (the smallest n whose peak is within ``tol`` of
+    the next one's), or says that it had not settled by 2 n.
+
+    Parameters
+    ----------
+    base : SimResult, optional
+        The run at n, if already computed.
+
+    Returns
+    -------
+    dict with ``"n"`` (the mode counts), ``"peaks"`` {output: [peak per n]}, ``"change"``
+    {output: relative change from n to the largest n}, ``"warnings"`` (list of str).
+    """
+    import math
+    import warnings
+
+    from .simulate import simulate
+
+    counts = [p.n] + [int(math.ceil(f * p.n)) for f in factors]
+    peaks = {name: [] for name in CONVERGENCE_OUTPUTS}
+    for k, n in enumerate(counts):
+        if k == 0 and base is not None:
+            res = base
+        else:
+            q = p.replace(n=n, n_guide=int(math.ceil(p.n_guide * n / p.n)) if p.n_guide else 0)
+            res = simulate(q, profile, method=method, **simulate_options)
+        for name in CONVERGENCE_OUTPUTS:
+            peaks[name].append(float(np.max(np.abs(getattr(res, name)))))
+    change, messages = {}, []
+    for name, values in peaks.items():
+        ref = values[-1]
+        if ref == 0:
+            change[name] = 0.0
+            continue
+        change[name] = abs(values[0] - ref) / abs(ref)
+        if change[name] > tol:
+            settled = next((counts[i] for i in range(len(values) - 1)
+                            if abs(values[i] - values[i + 1]) <= tol * abs(values[i + 1])), None)
+            label, unit = CONVERGENCE_OUTPUTS[name]
+            hint = (f"it settles at about n = {settled}" if settled is not None and settled != p.n
+                    else f"it has not settled by n = {counts[-1]}; raise n further")
+            messages.append(f"{label} moved by {100 * change[name]:.1f} % from n = {p.n} ({values[0]:.4g} {unit}) "
+                            f"to n = {counts[-1]} ({ref:.4g} {unit}); {hint}"
+                            + ("; the 'enriched' basis converges faster" if p.basis == "paper" else ""))
+    if warn:
+        for msg in messages:
+            warnings.warn(msg, ConvergenceWarning, stacklevel=2)
+    return {"n": counts, "peaks": peaks, "change": change, "warnings": messages}

@@ -97,6 +97,13 @@ def cmd_simulate(args):
                    max_steps=args.max_steps, progress=progress)
     progress.done()
     res.save(out)
+    if args.check_convergence:
+        from .analysis import check_convergence
+
+        report = check_convergence(p, prof, method=args.method, base=res, warn=False, t_end=args.t_end,
+                                   dt_out=args.dt)
+        for msg in report["warnings"]:
+            print(f"hoist-ocp: warning: not converged in modes: {msg}", file=sys.stderr)
     if plot:
         from .plots import plot_simulation
 
@@ -229,6 +236,8 @@ def build_parser():
     sim.add_argument("--max-steps", type=int, default=1_000_000, help="step limit of idas and nullspace (-)")
     sim.add_argument("--damping-ratio", type=float, default=None,
                      help="Rayleigh damping ratio (-) at the excitation frequency and 10x it; default: undamped")
+    sim.add_argument("--check-convergence", action="store_true",
+                     help="rerun with 1.5 n and 2 n modes and warn when a peak moves by more than 2 %%")
     sim.add_argument("--out", required=True, help="output file, .npz or .csv")
     sim.add_argument("--plot", default=None, help="also plot l/v, u1, theta1, theta(l,t) to this .png")
     sim.set_defaults(func=cmd_simulate)

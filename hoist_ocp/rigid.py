@@ -114,5 +114,5 @@ def simulate_rigid_rail(p, profile, t_end=None, dt_out=None, dt=None):
     dt_out = p.dt_out if dt_out is None else dt_out
     grid = sim.TimeGrid.build(profile, t_end, dt_out)
     zeros = np.zeros(model.n_reduced)
-    qi, _, _, _ = integrate_radau(model, p, physical_vector(p), grid, zeros, zeros, dt=dt or dt_out)
+    qi, _, _ = integrate_radau(model, p, physical_vector(p), grid, zeros, zeros, dt=dt or dt_out)
     return grid.t[grid.output], qi @ model.Phi.T, model

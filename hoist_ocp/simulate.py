@@ -191,19 +191,15 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         if method == "nullspace":
             from ._nullspace import integrate_nullspace
 
-            qidd = None
             qi, qid, stats = integrate_nullspace(model, p, phys, grid, ind(q0), ind(qd0), rtol=rtol,
                                                  atol=atol or rtol * 1e-3,
                                                  max_steps=max_steps, progress=progress)
         else:
             from ._radau import integrate_radau
 
-            # the Radau stage accelerations use the step's frozen matrices; the multipliers are
-            # recovered from Eq. (19) at the output times instead (qidd = None), which is exact
-            qi, qid, _, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
-                                                progress=progress)
-            qidd = None
-        q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid, qidd)
+            qi, qid, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
+                                             progress=progress)
+        q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid)
     stats = dict(stats, wall_time=time.perf_counter() - started)
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
 
@@ -234,23 +230,23 @@ def _grid_drive(p, grid, idx):
     return lv, vv, av, ed, edd
 
 
-def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid, qidd=None):
+def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid, chunk=500):
     """Full coordinates, velocities and multipliers from the reduced (independent) ones.
 
     ``q = Phi qi``, ``qd = Phi qid + Phid qi``, ``qdd = Phi qidd + 2 Phid qid + Phidd qi``, and the
-    multipliers from the dependent coordinates' rows of the dynamics, ``G_d^T mu = (M qdd - f)_d``.
-    ``qidd`` (the reduced accelerations) is computed from Eq. (19) where not given (NaN rows).
+    multipliers from the dependent coordinates' rows of the dynamics, ``G_d^T mu = (M qdd - f)_d``,
+    with the reduced accelerations ``qidd`` from Eq. (19) at the output times.
     """
     idx = grid.output
     drive = _grid_drive(p, grid, idx)
-    qidd = np.full_like(qi, np.nan) if qidd is None else np.array(qidd)
-    missing = np.nonzero(np.isnan(qidd).any(axis=1))[0]
-    if missing.size:
-        sub = [d[missing] for d in drive]
+    qidd = np.empty_like(qi)
+    for start in range(0, idx.size, chunk):  # chunks bound the memory of the stacked matrices
+        part = slice(start, min(start + chunk, idx.size))
+        sub = [d[part] for d in drive]
         MG, CG, KG = model.evaluate("reduced", *sub, phys[:, None])
         FG = model.evaluate("forcing", *sub, phys[:, None])[0][..., 0]
-        rhs = FG - _mv(CG, qid[missing]) - _mv(KG, qi[missing])
-        qidd[missing] = np.linalg.solve(MG, rhs[..., None])[..., 0]
+        rhs = FG - _mv(CG, qid[part]) - _mv(KG, qi[part])
+        qidd[part] = np.linalg.solve(MG, rhs[..., None])[..., 0]
     q, qd, mu, _ = model.evaluate("recover", qi.T, qid.T, qidd.T, *drive, phys[:, None])
     return q[..., 0], qd[..., 0], mu[..., 0]
 

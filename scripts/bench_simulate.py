@@ -100,7 +100,8 @@ def run_row(spec):
             u1, th1 = outputs(qi)
             return u1, th1, int(st["njev"])
 
-    once()  # warm-up
+    if not spec.get("slow"):
+        once()  # warm-up (the slow rows are timed once, cold)
     times = []
     for _ in range(repeat):
         s = time.perf_counter()
@@ -119,7 +120,7 @@ def run_row(spec):
     }
 
 
-def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=5.0):
+def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=2.0):
     out = [
         ("fixed dt=0.01", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.01})),
         ("fixed dt=0.005", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.005})),
@@ -135,15 +136,15 @@ def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=5.0):
         (f"solve_ivp BDF, first {min(t_end, ivp_t_end):g} s", dict(kind="BDF", rtol=1e-6, atol=1e-9,
                                                                  t_end=min(t_end, ivp_t_end))),
     ]
-    if not skip_slow:
-        out += [(name, dict(spec, repeat=1, slow=True)) for name, spec in slow]
     for n in scaling:
         if n == modes:
             continue
         out.append((f"fixed dt=0.01, n={n}", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.01}, modes=n)))
-        if not skip_slow:
-            out.append((f"idas 1% Rayleigh, n={n}", dict(kind="hoist_ocp", method="idas", damping=0.01,
-                                                         options={"rtol": 1e-6, "atol": 1e-8}, modes=n)))
+    if not skip_slow:
+        out += [(name, dict(spec, repeat=1, slow=True)) for name, spec in slow]
+        out += [(f"idas 1% Rayleigh, n={n}", dict(kind="hoist_ocp", method="idas", damping=0.01, repeat=1, slow=True,
+                                                  options={"rtol": 1e-6, "atol": 1e-8}, modes=n))
+                for n in scaling if n != modes]
     for name, spec in out:
         spec.setdefault("modes", modes)
         spec.setdefault("t_end", t_end)
@@ -174,6 +175,7 @@ def main(argv=None):
         else:
             row = json.loads(proc.stdout.strip().splitlines()[-1])
         table.append(dict(name=name, n=spec["modes"], **row))
+        print(f"  {json.dumps(table[-1])}", file=sys.stderr, flush=True)
     machine = f"{platform.processor() or platform.machine()}, {__import__('os').cpu_count()} cores, Python {platform.python_version()}"
     print(f"Paper case (λ = 0.5, paper basis, trapezoid, {args.t_end:g} s, output 0.01 s); {machine}\n")
     print("| row | n | simulated (s) | build (s) | integration, median (s) | runs | steps / Jacobians | peak RSS (MB) | "

@@ -132,3 +132,10 @@ def test_reproduce_writes_figures_and_summary(reproduced):
     rows = [line for line in text.splitlines() if line.startswith("| 0.5 |")]
     resonance = float(rows[0].split("|")[2])
     assert 22.5 <= resonance <= 23.5
+
+
+def test_check_convergence_warning_is_not_fatal(tmp_path):
+    out = tmp_path / "run.npz"
+    r = run("simulate", "--modes", "4", "--t-end", "12", "--check-convergence", "--out", str(out))
+    assert r.returncode == 0 and out.exists()
+    assert "warning: not converged in modes: max|u1| moved by" in r.stderr

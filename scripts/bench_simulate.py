@@ -160,15 +160,22 @@ def main(argv=None):
     ap.add_argument("--scaling", type=int, nargs="*", default=[5, 10, 20, 30])
     ap.add_argument("--skip-slow", action="store_true")
     ap.add_argument("--json", default=None)
-    ap.add_argument("--row", default=None, help=argparse.SUPPRESS)  # child mode
+    ap.add_argument("--row", default=None, help=argparse.SUPPRESS)  # child modes
+    ap.add_argument("--reference", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.reference:
+        spec = json.loads(args.reference)
+        reference(spec["modes"], spec["t_end"], spec.get("damping", 0.0))
+        return 0
     if args.row:
         print(json.dumps(run_row(json.loads(args.row))))
         return 0
     table = []
     for name, spec in rows(args.modes, args.t_end, args.repeat, args.scaling, args.skip_slow):
         print(f"running {name} ...", file=sys.stderr, flush=True)
-        reference(spec["modes"], spec["t_end"], spec.get("damping", 0.0))  # cache outside the timed child
+        # The reference is computed (and cached) in a child too: a child forked from a large parent
+        # would report the parent's resident memory as its own peak.
+        subprocess.run([sys.executable, __file__, "--reference", json.dumps(spec)], check=True)
         proc = subprocess.run([sys.executable, __file__, "--row", json.dumps(spec)], capture_output=True, text=True)
         if proc.returncode:
             row = {"error": proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "failed"}

@@ -185,7 +185,6 @@ class HoistModel:
     cable_basis: Basis
     guide_basis: Basis
     eom: EquationsOfMotion = field(repr=False)
-    symbols: dict = field(repr=False)
     matrices: ca.Function = field(repr=False)
     kkt: ca.Function = field(repr=False)
     nullspace: ca.Function = field(repr=False)
@@ -344,9 +343,8 @@ def build_model(n: int, basis: str = "paper", n_guide: int | None = None) -> Hoi
     # constraints depend on l only, so the jerk and the third derivative of e never appear.
     subs_from = [w, sd, sdd]
     subs_to = [v + ed, ca.vertcat(v, acc, acc + edd), ca.vertcat(acc, 0, 0)]
-    for expr in (eom.gamma,):
-        if ca.depends_on(expr, sdd[1:]):
-            raise AssertionError("constraint acceleration depends on the jerk")  # structural guard
+    if ca.depends_on(eom.gamma, sdd[1:]):  # structural guard for the substitution below
+        raise ValueError("constraint acceleration depends on the jerk: the constraints must depend on l only")
 
     def drive(expr):
         return ca.substitute([expr], subs_from, subs_to)[0]
@@ -401,10 +399,6 @@ def build_model(n: int, basis: str = "paper", n_guide: int | None = None) -> Hoi
                          [drive(kinetic), drive(potential)],
                          ["q", "qd", "l", "v", "ed", "phys"], ["T", "V"])
 
-    symbols = {"q": q, "qd": qd, "phys": phys, "l": l, "v": v, "a": acc, "ed": ed, "edd": edd,
-               "M": Mx, "f": fx, "G": Gx, "gamma": gamma, "g": gx, "gdot": gdotx,
-               "C": Cx, "K": Kx, "F": Fx, "MG": MG, "CG": CG, "KG": KG, "FG": FG,
-               "Phi": Phi, "Phid": Phid, "Phidd": Phidd}
-    return HoistModel(layout=layout, cable_basis=cable, guide_basis=guide, eom=eom, symbols=symbols,
+    return HoistModel(layout=layout, cable_basis=cable, guide_basis=guide, eom=eom,
                       matrices=matrices, kkt=kkt, nullspace=nullspace, reduced=reduced, forcing=forcing, recover=recover,
                       outputs=outputs, energy=energy)

@@ -15,8 +15,8 @@ import numpy as np
 
 from .analysis import natural_frequencies, rayleigh_damping
 
-from .params import FIELD_NAMES, ParameterError, load_model
-from .profiles import ProfileError, profile_from_csv, scurve_profile, trapezoid_profile
+from .params import FIELD_NAMES, load_model
+from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
 from .simulate import METHODS, SimulationError, simulate
 
 
@@ -261,10 +261,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (InputError, ParameterError, ProfileError, FileNotFoundError) as exc:
-        print(f"hoist-ocp: error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
+    except (InputError, ValueError, FileNotFoundError) as exc:  # ParameterError, ProfileError are ValueErrors
         print(f"hoist-ocp: error: {exc}", file=sys.stderr)
         return 2
     except SimulationError as exc:

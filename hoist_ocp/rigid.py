@@ -103,16 +103,13 @@ def simulate_rigid_rail(p, profile, t_end=None, dt_out=None, dt=None):
 
     Returns (t, q) with q the full coordinates (q_u, q_theta, u1) at the output times, and the model.
     """
-    from importlib import import_module
-
     from ._radau import integrate_radau
     from .model import physical_vector
-
-    sim = import_module("hoist_ocp.simulate")
+    from .simulate import TimeGrid
     model = build_rigid_rail_model(p.n, torque_transmitting=p.lam > 0)
     t_end = p.t_end if t_end is None else t_end
     dt_out = p.dt_out if dt_out is None else dt_out
-    grid = sim.TimeGrid.build(profile, t_end, dt_out)
+    grid = TimeGrid.build(profile, t_end, dt_out)
     zeros = np.zeros(model.n_reduced)
     qi, _, _ = integrate_radau(model, p, physical_vector(p), grid, zeros, zeros, dt=dt or dt_out)
     return grid.t[grid.output], qi @ model.Phi.T, model

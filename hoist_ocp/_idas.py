@@ -75,7 +75,11 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
     # of the static axial force m g: below rtol * m g the residual is round-off.
     atol_v = atol if atol_velocity is None else atol_velocity
     force = max(rtol, atol) * p.m * p.g
-    abstolv = [atol] * N + [atol_v] * N + [atol_v] * N + [force] * 4
+    # The accelerations come from a saddle-point solve (condition number ~1e9-1e10: torsion of a
+    # 2e-5 kg m cable against a 2000 kg bucket); their Newton test must not ask for less than its
+    # round-off, or IDAS fails near t0 for rtol < 1e-10.
+    accel = max(atol_v, 1e-8 * max(1.0, float(np.abs(z0[:N]).max())))
+    abstolv = [atol] * N + [atol_v] * N + [accel] * N + [force] * 4
     # IDAS needs consistent (x, x', z) at t0: x' = (qd0, qdd0) from the same linear solve.
     xdot0 = np.concatenate([qd0, z0[:N]])
     opts = {"abstolv": abstolv, "reltol": rtol, "max_num_steps": max_steps, "calc_ic": False,

@@ -176,7 +176,9 @@ def check_convergence(p: HoistParams, profile, factors=(1.5, 2.0), tol: float = 
                     else f"it has not settled by n = {counts[-1]}; raise n further")
             messages.append(f"{label} moved by {100 * change[name]:.1f} % from n = {p.n} ({values[0]:.4g} {unit}) "
                             f"to n = {counts[-1]} ({ref:.4g} {unit}); {hint}"
-                            + ("; the 'enriched' basis converges faster" if p.basis == "paper" else ""))
+                            + ("; the 'enriched' basis converges faster" if p.basis == "paper"
+                               else "; guide_basis = 'sine+static' makes the sleeve compliance exact"
+                               if name == "theta1" and not p.guide_static else ""))
     if warn:
         for msg in messages:
             warnings.warn(msg, ConvergenceWarning, stacklevel=2)

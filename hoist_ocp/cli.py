@@ -203,6 +203,18 @@ def cmd_frequencies(args):
     return 0
 
 
+def cmd_codegen(args):
+    from .codegen import export_c
+
+    p = _model_from_args(args)
+    files = export_c(p, Path(args.out), force=args.force)
+    if not args.quiet:
+        size = sum((Path(args.out) / f).stat().st_size for f in files)
+        print(f"{args.out}: {', '.join(files)} ({size / 1e6:.2f} MB; n = {p.n}, basis {p.basis}); "
+              f"build with: make -C {args.out}", file=sys.stderr)
+    return 0
+
+
 def cmd_reproduce(args):
     from .reproduce import reproduce
 
@@ -248,6 +260,12 @@ def build_parser():
     fr.add_argument("--out", required=True, help="output .csv: columns l, f1, f2, ... (m, Hz)")
     fr.add_argument("--plot", default=None, help="Campbell diagram .png with the excitation frequency and crossings")
     fr.set_defaults(func=cmd_frequencies)
+    cg = sub.add_parser("codegen", help="export the dynamics as self-contained C99 sources",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    _common(cg, profile=False)
+    cg.add_argument("--out", required=True, help="output directory (created; refused if not empty)")
+    cg.add_argument("--force", action="store_true", help="overwrite a non-empty output directory")
+    cg.set_defaults(func=cmd_codegen)
     rp = sub.add_parser("reproduce", help="the paper's Figs. 2-7 and a summary table",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     rp.add_argument("--out", required=True, help="output directory (created; files fig2.png ... fig7.png, summary.md)")

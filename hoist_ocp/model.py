@@ -25,6 +25,7 @@ Constraints (Eq. 10): ``u(1) - u1 = 0``, ``lam theta(1) - theta1 = 0``,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -32,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from .lagrange import EquationsOfMotion, LagrangianSystem, derive_equations
-from .modes import Basis, gauss_legendre, integrate_quadratic_density, quadrature_points_for
+from .modes import Basis, SleeveShape, gauss_legendre, integrate_quadratic_density, quadrature_points_for
 from .params import HoistParams
 
 #: Physical parameters passed to every model Function as one runtime vector, in this order.
@@ -123,11 +124,13 @@ class CoordinateLayout:
 
     n_cable: int   # trial functions per hoisting-cable field
     n_guide: int   # sine modes per guiding cable
+    n_static: int = 0  # static-correction (sleeve-load) shapes per guiding cable: 0 or 1
 
     @property
     def blocks(self) -> dict:
         sizes = (("u", self.n_cable), ("theta", self.n_cable), ("y1", self.n_guide),
-                 ("y2", self.n_guide), ("u1", 1), ("theta1", 1))
+                 ("y2", self.n_guide), ("s1", self.n_static), ("s2", self.n_static),
+                 ("u1", 1), ("theta1", 1))
         out, start = {}, 0
         for name, size in sizes:
             out[name] = slice(start, start + size)
@@ -136,7 +139,7 @@ class CoordinateLayout:
 
     @property
     def size(self) -> int:
-        return 2 * self.n_cable + 2 * self.n_guide + 2
+        return 2 * self.n_cable + 2 * self.n_guide + 2 * self.n_static + 2
 
     def index(self, name: str) -> int:
         """Index of a single-coordinate block (``u1``, ``theta1``)."""
@@ -149,13 +152,15 @@ class CoordinateLayout:
     def dependent(self) -> tuple:
         """Coordinates eliminated by the null-space reduction, one per constraint.
 
-        u1 and theta1 carry coefficient -1 in the first two constraints, and the first
-        guide mode carries W_1(l/L) = sqrt(2) sin(pi l/L) > 0 for 0 < l < L, so this
-        partition G_d is nonsingular for every lam in [0, 1] (the paper's choice, the
-        first modes of u and theta, is singular at lam = 0).
+        u1 and theta1 carry coefficient -1 in the first two constraints; in the sleeve
+        constraints the static-correction amplitude carries exactly 1 (the tent is 1 at the
+        sleeve) or, without it, the first guide mode carries W_1(l/L) = sqrt(2) sin(pi l/L) > 0
+        for 0 < l < L.  So this partition G_d is nonsingular for every lam in [0, 1] (the
+        paper's choice, the first modes of u and theta, is singular at lam = 0).
         """
         b = self.blocks
-        return (b["u1"].start, b["theta1"].start, b["y1"].start, b["y2"].start)
+        guides = ("s1", "s2") if self.n_static else ("y1", "y2")
+        return (b["u1"].start, b["theta1"].start) + tuple(b[g].start for g in guides)
 
     @property
     def independent(self) -> tuple:
@@ -244,13 +249,87 @@ def hoisting_cable_energy(u_basis, th_basis, u_t_rows, u_rows, u_xi_rows, th_t_r
     return T, V
 
 
+def sleeve_quadrature(guide, eta_s):
+    """Gauss-Legendre nodes on each side of the sleeve at ``eta_s`` (symbolic), with the guide
+    trial functions there: a list of (weight, eta, W(eta) row, on_left), shared by both cables.
+
+    The integrands are a smooth tent side times sines of wavenumber <= k_max on a sub-interval,
+    so ceil(k_max / 2) + 8 nodes a side give the moments to ~1e-13 (tests/test_model.py).
+    """
+    nodes, weights = gauss_legendre(int(math.ceil(0.5 * guide.max_wavenumber)) + 8)
+    out = []
+    for on_left, lo, width in ((True, 0, eta_s), (False, eta_s, 1 - eta_s)):
+        for xk, wk in zip(nodes, weights):
+            eta = lo + width * float(xk)
+            out.append((float(wk) * width, eta, guide.symbolic_values(eta), on_left))
+    return out
+
+
+def sleeve_correction_energy(guide, quadrature, y, yd, c, cd, l, v, Tb, P):
+    """Energy terms of a guiding cable's static-correction shape (see :class:`SleeveShape`).
+
+    With ``y(eta, t) = sum_k W_k(eta) y_k + c s(eta; l/L)``, the lateral velocity at fixed eta is
+    ``sum_k W_k yd_k + s cd + c (ds/deta_s) v / L``.  Returns the terms of ::
+
+        T = 1/2 rho2 L int_0^1 ydot^2 deta,     V = 1/2 int_0^1 (T_i / L) y_eta^2 deta
+
+    that involve c (the sine-sine terms are the plain guide energies).  Kinetic: the moments
+    ``int s W``, ``int s' W``, ``int s^2``, ``int s s'``, ``int s'^2`` (s' = ds/deta_s) by the
+    quadrature of :func:`sleeve_quadrature` on each side of the kink; potential in closed form,
+    ``kappa (c^2 / 2 + c W(l/L) . y)``.
+    """
+    eta_s = l / P["L"]
+    r = P["rho2"] * P["g"] * P["L"]
+    et = ca.SX.sym("eta")
+    left, right = SleeveShape.sides(et, eta_s, Tb, r, P["L"])
+    m_w = n_w = 0
+    m_ss = m_sd = m_dd = 0
+    for weight, eta, W, on_left in quadrature:
+        s_k, ds_k = ca.substitute(list(left if on_left else right), [et], [eta])
+        m_w += weight * s_k * W
+        n_w += weight * ds_k * W
+        m_ss += weight * s_k**2
+        m_sd += weight * s_k * ds_k
+        m_dd += weight * ds_k**2
+    rate = c * v / P["L"]
+    kinetic = 0.5 * P["rho2"] * P["L"] * (
+        2 * cd * ca.mtimes(m_w, yd) + 2 * rate * ca.mtimes(n_w, yd)
+        + m_ss * cd**2 + 2 * m_sd * cd * rate + m_dd * rate**2)
+    kappa = SleeveShape.stiffness(eta_s, Tb, r, P["L"], ca)
+    potential = kappa * (0.5 * c**2 + c * ca.mtimes(guide.symbolic_values(eta_s), y))
+    return kinetic, potential
+
+
+def discretisation(n: int, basis: str = "paper", n_guide: int | None = None,
+                   guide_static: bool | None = None):
+    """Trial functions and coordinate layout of a model: (cable Basis, guide Basis, layout).
+
+    Pure and cheap (no CasADi), so results can be post-processed without building the model.
+    ``guide_static`` None follows ``basis`` (True for ``"enriched"``).
+    """
+    if basis not in ("paper", "enriched"):
+        raise ValueError(f"basis = {basis!r}: allowed values are 'paper', 'enriched'")
+    n_guide = n if not n_guide else n_guide
+    if guide_static is None:
+        guide_static = basis == "enriched"
+    cable = Basis("quarter_sine" if basis == "paper" else "quarter_sine+linear", n)
+    guide = Basis("sine", n_guide)
+    return cable, guide, CoordinateLayout(cable.size, guide.size, 1 if guide_static else 0)
+
+
+def discretisation_for(p: HoistParams):
+    """:func:`discretisation` for the parameters ``p``."""
+    return discretisation(p.n, p.basis, p.guide_modes, p.guide_static)
+
+
 def model_for(p: HoistParams) -> HoistModel:
     """The (cached) model for the discretisation of ``p``."""
-    return build_model(p.n, p.basis, p.guide_modes)
+    return build_model(p.n, p.basis, p.guide_modes, p.guide_static)
 
 
 @lru_cache(maxsize=16)
-def build_model(n: int, basis: str = "paper", n_guide: int | None = None) -> HoistModel:
+def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
+                guide_static: bool | None = None) -> HoistModel:
     """Build the symbolic hoist model and its Functions.
 
     Parameters
@@ -261,13 +340,13 @@ def build_model(n: int, basis: str = "paper", n_guide: int | None = None) -> Hoi
         ``"paper"``: Eq. (12) as printed; ``"enriched"``: the static shape xi added to u and theta.
     n_guide : int, optional
         Sine modes per guiding cable (default: n).
+    guide_static : bool, optional
+        Add to each guiding cable its static deflection under the sleeve load
+        (:class:`SleeveShape`), which makes the sleeve compliance exact for any mode count.
+        Default: True for ``"enriched"``, False for ``"paper"``.
     """
-    if basis not in ("paper", "enriched"):
-        raise ValueError(f"basis = {basis!r}: allowed values are 'paper', 'enriched'")
-    n_guide = n if not n_guide else n_guide
-    cable = Basis("quarter_sine" if basis == "paper" else "quarter_sine+linear", n)
-    guide = Basis("sine", n_guide)
-    layout = CoordinateLayout(cable.size, guide.size)
+    cable, guide, layout = discretisation(n, basis, n_guide, guide_static)
+    guide_static = layout.n_static > 0
     blk = layout.blocks
     N = layout.size
 
@@ -305,12 +384,19 @@ def build_model(n: int, basis: str = "paper", n_guide: int | None = None) -> Hoi
     y_eta, y_t = ca.SX.sym("y_eta"), ca.SX.sym("y_t")
     en, ew = gauss_legendre(quadrature_points_for(guide.max_wavenumber))
     T_guides, V_guides = 0, 0
-    for name, Tb in (("y1", P["Tb1"]), ("y2", P["Tb2"])):
+    sleeve_nodes = sleeve_quadrature(guide, l / P["L"]) if guide_static else None
+    for name, static, Tb in (("y1", "s1", P["Tb1"]), ("y2", "s2", P["Tb2"])):
         tension = Tb + P["rho2"] * P["g"] * P["L"] * (1 - eta)
         T_guides += integrate_quadratic_density(0.5 * P["rho2"] * P["L"] * y_t**2, eta,
                                                 [(y_t, rows(name, guide.values, True))], z, en, ew)
         V_guides += integrate_quadratic_density(0.5 * tension * (y_eta / P["L"]) ** 2 * P["L"], eta,
                                                 [(y_eta, rows(name, guide.slopes))], z, en, ew)
+        if guide_static:
+            i_c = blk[static].start
+            T_c, V_c = sleeve_correction_energy(guide, sleeve_nodes, q[blk[name]], qd[blk[name]], q[i_c],
+                                                qd[i_c], l, v, Tb, P)
+            T_guides += T_c
+            V_guides += V_c
 
     # --- bucket --------------------------------------------------------------------------
     i_u1, i_th1 = layout.index("u1"), layout.index("theta1")
@@ -323,11 +409,16 @@ def build_model(n: int, basis: str = "paper", n_guide: int | None = None) -> Hoi
     # --- constraints, Eq. (10) -------------------------------------------------------------
     U1 = ca.DM(cable.values([1.0]))            # trial functions at the bucket end, xi = 1
     W_sleeve = guide.symbolic_values(l / P["L"])  # guide trial functions at the sleeve, eta = l/L
+
+    def sleeve(name, static):  # y_i(l/L): the tent is 1 at its kink
+        value = ca.mtimes(W_sleeve, q[blk[name]])
+        return value + q[blk[static].start] if guide_static else value
+
     constraints = ca.vertcat(
         ca.mtimes(U1, q[blk["u"]]) - q[i_u1],
         P["lam"] * ca.mtimes(U1, q[blk["theta"]]) - q[i_th1],
-        ca.mtimes(W_sleeve, q[blk["y1"]]) - P["a"] * q[i_th1],
-        ca.mtimes(W_sleeve, q[blk["y2"]]) + P["b"] * q[i_th1],
+        sleeve("y1", "s1") - P["a"] * q[i_th1],
+        sleeve("y2", "s2") + P["b"] * q[i_th1],
     )
 
     # --- Rayleigh damping: Q = -(alpha M + beta K_V) qd, M and K_V from the energies ----------

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -49,8 +50,9 @@ class Basis:
     kind : str
         ``"quarter_sine"``: sqrt(2) sin((2i-1) pi x / 2), i = 1..n (Eq. 12, hoisting cable,
         fixed at x = 0 and free at x = 1);
-        ``"quarter_sine+linear"``: the function x followed by the n quarter sines (the static
-        shape of a bar under a tip load, which gives the strain at x = 1 the quarter sines lack);
+        ``"quarter_sine+linear"``: the static shape x of a bar under a tip load (which gives the
+        strain at x = 1 the quarter sines lack), orthonormalised against the sines, followed by
+        the n quarter sines;
         ``"sine"``: sqrt(2) sin(i pi x), i = 1..n (Eq. 12, guiding cables, fixed at both ends).
     n : int
         Number of sines.
@@ -79,12 +81,30 @@ class Basis:
     def max_wavenumber(self) -> float:
         return float(self._wavenumbers()[-1])
 
+    @cached_property
+    def _static_shape(self):
+        """The static shape x made orthonormal to the quarter sines: (coefficients c_k, norm).
+
+        ``r(x) = (x - sum_k c_k phi_k(x)) / norm`` with ``c_k = int x phi_k = sqrt(2) (-1)^(k+1) / beta_k^2``.
+        It spans the same space as {x, phi_k} but keeps the mass matrix well conditioned (x alone
+        is within ~1e-3 of the sines' span at n = 10, which made the saddle-point systems of the
+        DAE and the implicit steps lose five digits).
+        """
+        k = self._wavenumbers()
+        signs = (-1.0) ** np.arange(self.n)
+        c = math.sqrt(2.0) * signs / k**2
+        # norm^2 = 1/3 - sum_{k<=n} c_k^2 = sum_{k>n} 2 / beta_k^4 (Parseval), summed directly: the
+        # difference would cancel to a few digits at large n.  Terms beyond 10^6 add < 1e-19 relative.
+        beyond = (2.0 * np.arange(self.n + 1, self.n + 1_000_001) - 1.0) * (np.pi / 2)
+        return c, math.sqrt(float(np.sum(2.0 / beyond[::-1] ** 4)))
+
     def values(self, x) -> np.ndarray:
         """Trial functions at points ``x``: array (len(x), size)."""
         x = np.atleast_1d(np.asarray(x, dtype=float))
         s = math.sqrt(2.0) * np.sin(np.outer(x, self._wavenumbers()))
         if self.kind == "quarter_sine+linear":
-            s = np.hstack([x[:, None], s])
+            c, norm = self._static_shape
+            s = np.hstack([((x - s @ c) / norm)[:, None], s])
         return s
 
     def slopes(self, x) -> np.ndarray:
@@ -93,7 +113,8 @@ class Basis:
         k = self._wavenumbers()
         d = math.sqrt(2.0) * k * np.cos(np.outer(x, k))
         if self.kind == "quarter_sine+linear":
-            d = np.hstack([np.ones((x.size, 1)), d])
+            c, norm = self._static_shape
+            d = np.hstack([((1.0 - d @ c) / norm)[:, None], d])
         return d
 
     def symbolic_values(self, x):
@@ -101,8 +122,68 @@ class Basis:
         k = self._wavenumbers()
         terms = [math.sqrt(2.0) * ca.sin(float(ki) * x) for ki in k]
         if self.kind == "quarter_sine+linear":
-            terms = [x] + terms
+            c, norm = self._static_shape
+            terms = [(x - sum(float(ci) * t for ci, t in zip(c, terms))) / norm] + terms
         return ca.horzcat(*terms)
+
+
+class SleeveShape:
+    """Static deflection of a guiding cable under a point load at the sleeve (a moving tent).
+
+    A string of length L fixed at both ends, with the tension of Eq. (8) growing linearly
+    upwards, T(eta) = Tb + r (1 - eta) with r = rho2 g L, loaded by a lateral point force at
+    eta_s = l/L, deflects as ``(T y_eta / L)_eta = 0`` away from the load.  With the
+    flexibility integral ::
+
+        F(eta) = int_0^eta L / T(e) de = (L / r) ln[(Tb + r) / (Tb + r (1 - eta))]   (m/N)
+
+    the deflection normalised to 1 at the sleeve is the tent ::
+
+        s(eta; eta_s) = F(eta) / F(eta_s)                    for eta <= eta_s,
+                        (F(1) - F(eta)) / (F(1) - F(eta_s))   for eta >= eta_s,
+
+    and its static stiffness at the sleeve (the point force per unit sleeve deflection) is ::
+
+        kappa = int_0^1 (T / L) s_eta^2 deta = 1 / F(eta_s) + 1 / (F(1) - F(eta_s))   (N/m),
+
+    with ``int (T / L) s_eta W_eta deta = kappa W(eta_s)`` for every W vanishing at both ends.
+    Sine modes alone give this compliance only as an O(1/n) series; adding the tent makes it
+    exact for every n.  All functions take ``lib`` = numpy or casadi, so the same formulas
+    serve the symbolic model and the numeric post-processing.
+    """
+
+    @staticmethod
+    def flexibility(eta, Tb, r, L, lib=np):
+        """F(eta) (m/N), written with log1p so that it stays accurate as r / Tb -> 0."""
+        return (L / r) * lib.log1p(r * eta / (Tb + r * (1 - eta)))
+
+    @classmethod
+    def values(cls, eta, eta_s, Tb, r, L, lib=np):
+        """s(eta; eta_s), broadcasting ``eta`` against ``eta_s`` (numpy) or at scalars (casadi)."""
+        F, Fs, F1 = (cls.flexibility(x, Tb, r, L, lib) for x in (eta, eta_s, 1.0))
+        left, right = F / Fs, (F1 - F) / (F1 - Fs)
+        if lib is np:
+            return np.where(eta <= eta_s, left, right)
+        return ca.if_else(eta <= eta_s, left, right)
+
+    @classmethod
+    def sides(cls, eta, eta_s, Tb, r, L):
+        """Symbolic (s, ds/deta_s) on the left (eta < eta_s) and right side, at fixed eta.
+
+        ``ds/deta_s`` is the rate at which the tent changes as the sleeve moves: the lateral
+        velocity of the string is ``s dc/dt + c (ds/deta_s) v / L`` for a tent of amplitude c.
+        """
+        F, Fs, F1 = (cls.flexibility(x, Tb, r, L, ca) for x in (eta, eta_s, 1.0))
+        dFs = L / (Tb + r * (1 - eta_s))
+        left = (F / Fs, -F * dFs / Fs**2)
+        right = ((F1 - F) / (F1 - Fs), (F1 - F) * dFs / (F1 - Fs) ** 2)
+        return left, right
+
+    @classmethod
+    def stiffness(cls, eta_s, Tb, r, L, lib=np):
+        """kappa (N/m), the static stiffness of the string at the sleeve."""
+        Fs, F1 = cls.flexibility(eta_s, Tb, r, L, lib), cls.flexibility(1.0, Tb, r, L, lib)
+        return 1 / Fs + 1 / (F1 - Fs)
 
 
 def _taylor_coefficients(expr, x, max_degree=8):

@@ -21,6 +21,9 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
 BASES = ("paper", "enriched")
+#: Guiding-cable trial functions; "auto" follows ``basis`` (paper -> sine, enriched -> sine+static).
+GUIDE_BASES = ("auto", "sine", "sine+static")
+CHOICES = {"basis": BASES, "guide_basis": GUIDE_BASES}
 
 
 class ParameterError(ValueError):
@@ -62,8 +65,12 @@ class HoistParams:
     n: int = _f("-", "number of trial functions per hoisting-cable field", "count")
     t_end: float = _f("s", "simulated time")
     dt_out: float = _f("s", "output step")
-    basis: str = _f("-", "trial functions: 'paper' (Eq. 12) or 'enriched' (static shape xi added)", "basis")
+    basis: str = _f("-", "trial functions: 'paper' (Eq. 12 as printed) or 'enriched' (static shape xi added "
+                         "to u and theta; guides as guide_basis='auto' selects)", "basis")
     n_guide: int = _f("-", "number of sine modes per guiding cable (0: same as n)", "count0")
+    guide_basis: str = _f("-", "guiding-cable trial functions: 'sine' (Eq. 12), 'sine+static' (plus the exact "
+                               "static deflection under the sleeve load, a tent with its kink at l/L), or 'auto' "
+                               "(sine for basis='paper', sine+static for 'enriched')", "guide_basis")
     rayleigh_alpha: float = _f("1/s", "mass-proportional Rayleigh damping coefficient", "nonnegative")
     rayleigh_beta: float = _f("s", "stiffness-proportional Rayleigh damping coefficient", "nonnegative")
 
@@ -88,6 +95,13 @@ class HoistParams:
         """Number of sine modes per guiding cable."""
         return self.n_guide if self.n_guide > 0 else self.n
 
+    @property
+    def guide_static(self) -> bool:
+        """Whether each guiding cable carries the static-correction (sleeve-load) shape."""
+        if self.guide_basis == "auto":
+            return self.basis == "enriched"
+        return self.guide_basis == "sine+static"
+
     def replace(self, **changes) -> "HoistParams":
         """A copy with some fields changed (validated again)."""
         unknown = set(changes) - set(FIELD_NAMES)
@@ -103,7 +117,8 @@ FIELD_NAMES = tuple(f.name for f in dataclasses.fields(HoistParams))
 _FIELDS = {f.name: f for f in dataclasses.fields(HoistParams)}
 
 #: Defaults for the optional fields; every other field must be given in the TOML file.
-OPTIONAL_DEFAULTS = {"basis": "paper", "n_guide": 0, "rayleigh_alpha": 0.0, "rayleigh_beta": 0.0}
+OPTIONAL_DEFAULTS = {"basis": "enriched", "guide_basis": "auto", "n_guide": 0,
+                     "rayleigh_alpha": 0.0, "rayleigh_beta": 0.0}
 
 
 def _unknown_message(key):
@@ -126,7 +141,7 @@ def _coerce(name, value):
             if as_float != int(as_float):
                 raise ValueError
             return int(as_float)
-        if check == "basis":
+        if check in CHOICES:
             return str(value)
         if isinstance(value, bool):
             raise TypeError
@@ -139,9 +154,9 @@ def _coerce(name, value):
 def _check_field(f, value):
     check = f.metadata["check"]
     name, unit = f.name, f.metadata["unit"]
-    if check == "basis":
-        if value not in BASES:
-            raise ParameterError(f"basis = {value!r}: allowed values are {', '.join(map(repr, BASES))}")
+    if check in CHOICES:
+        if value not in CHOICES[check]:
+            raise ParameterError(f"{name} = {value!r}: allowed values are {', '.join(map(repr, CHOICES[check]))}")
         return
     if check in ("count", "count0"):
         lo = 1 if check == "count" else 0

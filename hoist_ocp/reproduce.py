@@ -57,8 +57,8 @@ def reproduce(out: Path, quiet: bool = False):
         say(f"paper model (as printed), lam = {lam:g}")
         runs[lam] = simulate(p, trapezoid_profile(p), method="fixed")
     for lam in (0.0, 0.5, 1.0):
-        p = load_model("paper", lam=lam, basis="enriched")
-        say(f"enriched basis, lam = {lam:g}")
+        p = load_model("paper", lam=lam, basis="enriched", guide_basis="auto")
+        say(f"converged model (enriched basis), lam = {lam:g}")
         conv[lam] = simulate(p, trapezoid_profile(p), method="fixed")
 
     def guide_fig(name, res, lam):
@@ -115,16 +115,24 @@ def reproduce(out: Path, quiet: bool = False):
               "(paper: \"no difference\").",
               f"* λ = 1e-5 vs λ = 0 (exact here): max|u1| differs by "
               f"{abs(pk[1e-5]['u1'] - pk[0.0]['u1']) / pk[0.0]['u1']:.1e} relative.", "",
-              "## Converged answers (enriched basis: ξ added, n = 10)", "",
-              "The paper's trial functions have zero slope at the bucket, so its n = 10 numbers are not converged.", "",
+              "## Converged answers (the default model: enriched basis, n = 10)", "",
+              "The paper's trial functions have zero slope at the bucket, and the guiding cables' sines give the "
+              "sleeve's point-load compliance only as an O(1/n) series, so its n = 10 numbers are not converged. "
+              "The default model adds the static shape ξ to u and θ and, to each guiding cable, its exact static "
+              "deflection under the sleeve load (a tent with its kink at l/L); its peaks move by < 1 % when every "
+              "mode count is doubled (`python scripts/convergence.py`).", "",
               "| λ | 2 Hz resonance of u1 (s) | max\\|u1\\| (m) | max\\|θ1\\| (rad) | max\\|θ(l,t)\\| (rad) | "
-              "change of max\\|u1\\| vs the paper's model |", "|---|---|---|---|---|---|"]
+              "vs the paper's model: u1 | θ1 | θ(l,t) |", "|---|---|---|---|---|---|---|---|"]
+
+    def change(new, old):
+        return f"{100 * (new / old - 1):+.0f} %" if old else "—"
+
     for lam in (0.0, 0.5, 1.0):
         k = _peaks(conv[lam], eta)
         lines.append(f"| {lam:g} | {k['resonance']:.2f} | {k['u1']:.4f} | {k['theta1']:.4g} | {k['theta_end']:.4g} | "
-                     f"{100 * (k['u1'] / pk[lam]['u1'] - 1):+.0f} % |")
-    lines += ["", "θ1 for λ > 0 still creeps up with the number of guide-cable modes (a point load on a string); "
-              "see the converged-answers issue.", "",
+                     f"{change(k['u1'], pk[lam]['u1'])} | {change(k['theta1'], pk[lam]['theta1'])} | "
+                     f"{change(k['theta_end'], pk[lam]['theta_end'])} |")
+    lines += ["",
               "## Fig. 7: rigid-rail limit", "",
               f"θ(l/2, t), cable-guided model with Tb = 1e8 N and n = 30 (paper basis) against a separate rigid-rail "
               f"model (θ1 ≡ 0; quarter sines for u, full sines for θ, n = 30): largest difference "

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import MULTIPLIERS, CoordinateLayout
-from .modes import Basis
+from .model import MULTIPLIERS, CoordinateLayout, discretisation_for
+from .modes import Basis, SleeveShape
 from .params import HoistParams
 
 #: Time series written to .npz and .csv files, with units.
@@ -66,16 +66,15 @@ class SimResult:
     # --- derived series -----------------------------------------------------------------
     @property
     def layout(self) -> CoordinateLayout:
-        return CoordinateLayout(self.cable_basis.size, self.guide_basis.size)
+        return discretisation_for(self.params)[2]
 
     @property
     def cable_basis(self) -> Basis:
-        p = self.params
-        return Basis("quarter_sine" if p.basis == "paper" else "quarter_sine+linear", p.n)
+        return discretisation_for(self.params)[0]
 
     @property
     def guide_basis(self) -> Basis:
-        return Basis("sine", self.params.guide_modes)
+        return discretisation_for(self.params)[1]
 
     def _block(self, name):
         return self.q[:, self.layout.blocks[name]]
@@ -105,7 +104,8 @@ class SimResult:
         """A displacement field at points x in [0, 1]: array (len(t), len(x)).
 
         ``"u"`` (m) and ``"theta"`` (rad) of the hoisting cable at xi = x/l(t);
-        ``"y1"``, ``"y2"`` (m) of the guiding cables at eta = x/L.
+        ``"y1"``, ``"y2"`` (m) of the guiding cables at eta = x/L, including the static-correction
+        shape (:class:`~hoist_ocp.modes.SleeveShape`) where the model has one.
         """
         x = np.atleast_1d(np.asarray(x, dtype=float))
         if np.any((x < 0) | (x > 1)):
@@ -114,6 +114,14 @@ class SimResult:
             shapes = self.cable_basis.values(x)
         elif name in ("y1", "y2"):
             shapes = self.guide_basis.values(x)
+            out = self._block(name) @ shapes.T
+            static = "s" + name[1]
+            if self.layout.n_static:
+                p = self.params
+                tb = p.Tb1 if name == "y1" else p.Tb2
+                tent = SleeveShape.values(x[None, :], (self.l / p.L)[:, None], tb, p.rho2 * p.g * p.L, p.L)
+                out = out + self._block(static) * tent
+            return out
         else:
             raise ValueError(f"field {name!r}: allowed values are 'u', 'theta', 'y1', 'y2'")
         return self._block(name) @ shapes.T

@@ -135,7 +135,12 @@ def test_reproduce_writes_figures_and_summary(reproduced):
 
 
 def test_check_convergence_warning_is_not_fatal(tmp_path):
+    """The paper's basis at its n = 10 warns (stderr, exit 0); the default model does not."""
     out = tmp_path / "run.npz"
-    r = run("simulate", "--modes", "4", "--t-end", "12", "--check-convergence", "--out", str(out))
+    r = run("simulate", "--set", "basis=paper", "--modes", "10", "--t-end", "30", "--check-convergence",
+            "--out", str(out))
     assert r.returncode == 0 and out.exists()
     assert "warning: not converged in modes: max|u1| moved by" in r.stderr
+    assert "enriched" in r.stderr
+    r = run("simulate", "--t-end", "30", "--check-convergence", "--out", str(out))
+    assert r.returncode == 0 and "not converged" not in r.stderr, r.stderr

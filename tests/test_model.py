@@ -6,7 +6,7 @@ from scipy.optimize import brentq
 
 import hoist_ocp as ho
 from hoist_ocp.analysis import modal_analysis, quasi_static_u1
-from hoist_ocp.model import build_model, physical_vector
+from hoist_ocp.model import build_model, model_for, physical_vector
 from hoist_ocp.modes import Basis, gauss_legendre, quadrature_points_for
 
 
@@ -36,13 +36,14 @@ def close(actual, desired, rel=1e-11, scale=None):
 
 @pytest.fixture(scope="module")
 def paper():
-    return ho.load_model("paper")
+    """The paper's model as printed (its basis, Eq. 12), against its Section 2.1 matrices."""
+    return ho.load_model("paper", basis="paper")
 
 
 @pytest.mark.parametrize("l, v, a, ed, edd", [(100.0, 6.0, 2.0, 0.0, 0.0), (37.0, -4.0, -1.5, 0.02, -0.3)])
 def test_matrices_against_paper_section_2_1(paper, l, v, a, ed, edd):
     p = paper
-    model = build_model(p.n)
+    model = build_model(p.n, "paper")
     M, C, K, F, G = (np.asarray(x) for x in model.matrices(l, v, a, ed, edd, physical_vector(p)))
     b = model.layout.blocks
     R = _integrals(model.cable_basis)
@@ -94,20 +95,33 @@ def test_matrices_against_paper_section_2_1(paper, l, v, a, ed, edd):
     np.testing.assert_allclose(G, G_expected, atol=1e-14)
 
 
-@pytest.mark.parametrize("kind, n", [("quarter_sine+linear", 10), ("quarter_sine", 40), ("sine", 80)])
-def test_quadrature_rule_is_converged(kind, n):
-    """The package's rule (quadrature_points_for) equals a rule twice as long to round-off."""
+@pytest.mark.parametrize("kind, n, rel", [("quarter_sine+linear", 10, 2e-12), ("quarter_sine", 40, 2e-13),
+                                           ("sine", 80, 2e-13)])
+def test_quadrature_rule_is_converged(kind, n, rel):
+    """The package's rule (quadrature_points_for) equals a rule twice as long to round-off (the
+    orthonormalised static shape is a difference of O(1) terms ~400x its size at n = 10)."""
     basis = Basis(kind, n)
     npts = quadrature_points_for(basis.max_wavenumber)
     R1, R2 = _integrals(basis, npts), _integrals(basis, 2 * npts)
     for key in ("A", "Ap", "B", "D", "E"):
-        close(R1[key], R2[key], rel=2e-13)
+        close(R1[key], R2[key], rel=rel)
 
 
+def test_enriched_basis_is_orthonormal_and_spans_xi():
+    basis = Basis("quarter_sine+linear", 10)
+    R = _integrals(basis)
+    close(R["A"], np.eye(basis.size), rel=1e-11)
+    x = np.linspace(0, 1, 7)
+    V = basis.values(x)
+    np.testing.assert_allclose(V @ np.linalg.lstsq(V, x, rcond=None)[0], x, atol=1e-10)
+    assert basis.slopes([1.0])[0][0] != 0.0 and np.allclose(basis.slopes([1.0])[0][1:], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("basis", ["paper", "enriched"])
 @pytest.mark.parametrize("lam", [0.0, 1e-5, 0.5, 1.0])
-def test_nullspace_partition_is_regular_for_every_swivel(lam):
-    p = ho.load_model("paper", lam=lam)
-    model = build_model(p.n)
+def test_nullspace_partition_is_regular_for_every_swivel(lam, basis):
+    p = ho.load_model("paper", lam=lam, basis=basis)
+    model = model_for(p)
     for l in (4.0, 120.0, 244.0):
         Phi = np.asarray(model.nullspace(l, 1.0, 0.5, 0.0, 0.0, physical_vector(p))[0])
         G = np.asarray(model.matrices(l, 1.0, 0.5, 0.0, 0.0, physical_vector(p))[4])
@@ -133,7 +147,7 @@ def _longitudinal(p, l, count):
 def test_tip_mass_bar_paper_basis_converges_slowly():
     errs = []
     for n in (5, 10, 20, 40):
-        p = ho.load_model("paper", Q23=0.0, n=n)
+        p = ho.load_model("paper", Q23=0.0, n=n, basis="paper")
         errs.append(_longitudinal(p, 100.0, 1)[0] / _tip_mass_bar(p, 100.0, 1)[0] - 1)
     errs = np.array(errs)
     # O(1/n): 1.0 % high at n = 10 halves with each doubling of n
@@ -164,11 +178,12 @@ def test_static_stretch_under_constant_acceleration(basis, rtol):
         assert quasi_static_u1(p0, l, a) == pytest.approx(exact0, rel=rtol)
 
 
-def test_energy_conserved_at_fixed_length():
+@pytest.mark.parametrize("basis", ["paper", "enriched"])
+def test_energy_conserved_at_fixed_length(basis):
     """v = a = 0, no excitation: T + V is constant along an IDAS trajectory (1e-8 relative)."""
-    p = ho.load_model("paper", n=4, e_amp=0.0, lam=0.5)
+    p = ho.load_model("paper", n=4, e_amp=0.0, lam=0.5, basis=basis)
     l = 60.0
-    model = build_model(p.n)
+    model = model_for(p)
     phys = physical_vector(p)
     _, shapes, _ = modal_analysis(p, l)
     q0 = 0.02 * (shapes[:, 0] + shapes[:, 1] - 0.5 * shapes[:, 2]) / np.abs(shapes[:, 0]).max()
@@ -181,3 +196,96 @@ def test_energy_conserved_at_fixed_length():
     E = T + V
     assert np.abs(res.q).max() > 0.01
     assert np.abs(E - E[0]).max() / abs(E[0]) < 1e-8
+
+
+# --- the guiding cables' static-correction shape (sleeve-load tent) ------------------------------
+
+def _numeric_flexibility(eta, Tb, r, L, npts=60):
+    """F(eta) = int_0^eta L / T(e) de by an independent dense rule."""
+    x, w = gauss_legendre(npts)
+    return float(np.sum(w * eta * L / (Tb + r * (1 - eta * x))))
+
+
+def test_sleeve_shape_flexibility_and_stiffness():
+    from hoist_ocp.modes import SleeveShape
+
+    Tb, r, L = 1.5e4, 0.2 * 9.81 * 250.0, 250.0
+    for eta in (0.016, 0.4, 0.976):
+        assert SleeveShape.flexibility(eta, Tb, r, L) == pytest.approx(_numeric_flexibility(eta, Tb, r, L), rel=1e-12)
+        Fs, F1 = _numeric_flexibility(eta, Tb, r, L), _numeric_flexibility(1.0, Tb, r, L)
+        assert SleeveShape.stiffness(eta, Tb, r, L) == pytest.approx(1 / Fs + 1 / (F1 - Fs), rel=1e-12)
+    # uniform-tension limit: the tent is piecewise linear and kappa = Tb / (L eta (1 - eta))
+    assert SleeveShape.stiffness(0.3, Tb, 1e-9, L) == pytest.approx(Tb / (L * 0.3 * 0.7), rel=1e-9)
+    eta = np.linspace(0, 1, 11)
+    np.testing.assert_allclose(SleeveShape.values(eta, 0.3, Tb, 1e-9, L),
+                               np.where(eta <= 0.3, eta / 0.3, (1 - eta) / 0.7), atol=1e-9)
+
+
+def _sleeve_compliance(p, l):
+    """Static deflection at the sleeve of guiding cable 1 per unit sleeve force (m/N), from K."""
+    model = model_for(p)
+    K = np.asarray(model.matrices(l, 0.0, 0.0, 0.0, 0.0, physical_vector(p))[2])
+    G = np.asarray(model.matrices(l, 0.0, 0.0, 0.0, 0.0, physical_vector(p))[4])
+    b = model.layout.blocks
+    idx = list(range(b["y1"].start, b["y1"].stop)) + list(range(b["s1"].start, b["s1"].stop))
+    w = G[2, idx]  # the sleeve constraint's row: y1(l/L) as a function of the guide coordinates
+    return w @ np.linalg.solve(K[np.ix_(idx, idx)], w)
+
+
+@pytest.mark.parametrize("l", [4.0, 120.0, 244.0])
+def test_static_correction_makes_sleeve_compliance_exact(l):
+    """y(l/L) under a unit sleeve force is 1/kappa for any guide-mode count with the tent; the
+    sines alone reach it only as an O(1/n) series (the cause of the creeping bucket torsion)."""
+    from hoist_ocp.modes import SleeveShape
+
+    p = ho.load_model("paper")
+    exact = 1 / SleeveShape.stiffness(l / p.L, p.Tb1, p.rho2 * p.g * p.L, p.L)
+    for n_guide in (2, 10):
+        q = p.replace(n=4, n_guide=n_guide, guide_basis="sine+static")
+        assert _sleeve_compliance(q, l) == pytest.approx(exact, rel=1e-12)
+    sines = [_sleeve_compliance(p.replace(n=4, n_guide=k, guide_basis="sine"), l) / exact - 1 for k in (10, 20, 40)]
+    assert all(-1 < e < -1e-3 for e in sines)       # too stiff, by a visible margin (68 % at l = 4 m)
+    assert abs(sines[2]) < abs(sines[1]) < abs(sines[0])
+
+
+def test_moving_tent_kinetic_energy_against_finite_differences():
+    """The guides' kinetic energy with a moving sleeve (v != 0), from the model's energy Function,
+    against 1/2 rho2 L int ydot^2 with ydot from a central difference of y(eta; l(t)) in time."""
+    from hoist_ocp.modes import SleeveShape
+
+    p = ho.load_model("paper", n=3, n_guide=4)
+    model, phys = model_for(p), physical_vector(p)
+    b = model.layout.blocks
+    rng = np.random.default_rng(3)
+    q, qd = np.zeros(model.n_q), np.zeros(model.n_q)
+    for name in ("y1", "s1"):
+        q[b[name]] = 0.01 * rng.standard_normal(b[name].stop - b[name].start)
+        qd[b[name]] = 0.05 * rng.standard_normal(b[name].stop - b[name].start)
+    l, v, h = 90.0, 5.0, 1e-5
+    guide = model.guide_basis
+    r = p.rho2 * p.g * p.L
+
+    def y(eta, t):  # guide 1 at time t, coordinates moving with qd, the sleeve with v
+        coords = q[b["y1"]] + t * qd[b["y1"]]
+        c = q[b["s1"]][0] + t * qd[b["s1"]][0]
+        return guide.values(eta) @ coords + c * SleeveShape.values(eta, (l + v * t) / p.L, p.Tb1, r, p.L)
+
+    x, w = gauss_legendre(200)
+    total = 0.0
+    eta_s = l / p.L
+    for lo, width in ((0.0, eta_s), (eta_s, 1 - eta_s)):
+        eta = lo + width * x
+        ydot = (y(eta, h) - y(eta, -h)) / (2 * h)
+        total += 0.5 * p.rho2 * p.L * width * np.sum(w * ydot**2)
+    T_all = float(model.energy(q, qd, l, v, 0.0, phys)[0])
+    T_rest = float(model.energy(np.zeros(model.n_q), np.zeros(model.n_q), l, v, 0.0, phys)[0])
+    assert T_all - T_rest == pytest.approx(total, rel=1e-7)
+
+
+def test_enriched_fields_include_the_tent():
+    """SimResult.field('y1') adds the tent, so the sleeve follows a theta1 (the constraint)."""
+    p = ho.load_model("paper", n=3)
+    r = ho.simulate(p, ho.trapezoid_profile(p), t_end=6.0, method="fixed")
+    y1 = r.field("y1", r.l / p.L)
+    assert np.abs(r.theta1).max() > 1e-4
+    np.testing.assert_allclose(np.diag(y1), p.a * r.theta1, atol=1e-10 * max(1.0, np.abs(r.theta1).max()))

@@ -17,10 +17,10 @@ def test_paper_values():
     assert (p.t_end, p.dt_out, p.n, p.g, p.lam, p.a, p.b) == (50.0, 0.01, 10, 9.81, 0.5, 1.0, 1.0)
 
 
-def test_rigid_rail_differs_only_in_preload_and_modes():
+def test_rigid_rail_differs_only_in_preload_modes_and_basis():
     p, r = ho.load_model("paper"), ho.load_model("rigid_rail")
-    assert (r.Tb1, r.Tb2, r.n) == (1e8, 1e8, 30)
-    assert p.replace(Tb1=1e8, Tb2=1e8, n=30) == r
+    assert (r.Tb1, r.Tb2, r.n, r.basis) == (1e8, 1e8, 30, "paper")  # the paper's Fig. 7 set-up
+    assert p.replace(Tb1=1e8, Tb2=1e8, n=30, basis="paper") == r
 
 
 def test_overrides_and_path(tmp_path):

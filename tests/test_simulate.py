@@ -14,7 +14,7 @@ def paper_runs():
     """The paper case (n = 10, paper basis, trapezoid, 50 s) for four swivels, fixed step 0.01 s."""
     runs = {}
     for lam in (0.5, 1.0, 0.0, 1e-5):
-        p = ho.load_model("paper", lam=lam)
+        p = ho.load_model("paper", lam=lam, basis="paper")
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             runs[lam] = ho.simulate(p, ho.trapezoid_profile(p), method="fixed")
@@ -76,7 +76,7 @@ def test_constraints_hold_along_the_trip(paper_runs):
 @pytest.fixture(scope="module")
 def stretch():
     """A 5 s stretch from rest at l = 100 m (S-curve), where the three paths can be compared tightly."""
-    p = ho.load_model("paper", l0=100.0, l_end=200.0)
+    p = ho.load_model("paper", l0=100.0, l_end=200.0, n=6)
     prof = ho.scurve_profile(p, jerk_max=1.0)
     out = {m: ho.simulate(p, prof, t_end=5.0, method=m, rtol=1e-9, atol=1e-11) for m in ("idas", "nullspace")}
     out["fixed"] = ho.simulate(p, prof, t_end=5.0, method="fixed", dt=0.01)
@@ -122,7 +122,7 @@ def test_free_swivel_every_path(method):
 def test_fixed_step_converged_over_full_trip(paper_runs):
     """dt = 0.01 s against dt = 0.0025 s (Radau IIA is fifth order: the latter is converged):
     whole u1(t) trace, phase included, within 2 % of its peak; peaks within 1 %."""
-    p = ho.load_model("paper", lam=0.5)
+    p = ho.load_model("paper", lam=0.5, basis="paper")
     fine = ho.simulate(p, ho.trapezoid_profile(p), method="fixed", dt=0.0025)
     coarse = paper_runs[0.5]
     assert _rel(coarse.u1, fine.u1) < 0.02
@@ -167,13 +167,13 @@ def test_bad_inputs():
     with pytest.raises(ho.ProfileError, match="within"):
         ho.simulate(p.replace(L=240.0, l_end=239.0), prof, method="fixed")
     with pytest.raises(ValueError, match="constraints"):
-        ho.simulate(p.replace(n=2), prof, t_end=0.1, method="fixed",
-                    initial=(np.ones(ho.build_model(2).n_q), np.zeros(ho.build_model(2).n_q)))
+        n_q = ho.model_for(p.replace(n=2)).n_q
+        ho.simulate(p.replace(n=2), prof, t_end=0.1, method="fixed", initial=(np.ones(n_q), np.zeros(n_q)))
 
 
 def test_rayleigh_damping_ratio_and_decay():
     from hoist_ocp.analysis import modal_analysis, rayleigh_damping
-    from hoist_ocp.model import build_model, physical_vector
+    from hoist_ocp.model import model_for, physical_vector
 
     p = rayleigh_damping(ho.load_model("paper", n=4, e_amp=0.0), 0.01)
     assert p.rayleigh_alpha > 0 and p.rayleigh_beta > 0
@@ -185,7 +185,7 @@ def test_rayleigh_damping_ratio_and_decay():
     q0 = 0.01 * shapes[:, 0] / np.abs(shapes[:, 0]).max()
     r = ho.simulate(p, ho.profiles.constant_profile(l, 5.0), t_end=5.0, dt_out=0.01, method="fixed",
                     initial=(q0, np.zeros_like(q0)))
-    model = build_model(p.n)
+    model = model_for(p)
     energy = model.energy.map(r.t.size)
     T, V = (np.asarray(x).ravel() for x in energy(r.q.T, r.qd.T, l, 0.0, 0.0, physical_vector(p)))
     E = T + V

@@ -1,0 +1,423 @@
+"""C code export of the hoist dynamics: self-contained C99, no Python and no CasADi runtime.
+
+:func:`export_c` writes, for one discretisation (n, basis, guide modes fixed at export; the
+physical parameters a runtime vector, :data:`~hoist_ocp.model.PHYSICAL_PARAMETERS`):
+
+* ``hoist_model.c`` / ``hoist_model.h`` — the CasADi-generated functions (standard CasADi C API:
+  ``f(arg, res, iw, w, mem)`` with ``f_work`` for the work sizes);
+* ``hoist.h`` / ``hoist.c`` — plain wrappers with documented signatures and one work struct;
+* ``example_main.c`` and ``Makefile`` — the paper case (trapezoid, 50 s) simulated in C, CSV out.
+
+Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s), acceleration
+(m/s^2), sheave-excitation velocity (m/s) and acceleration (m/s^2)):
+
+* ``hoist_dae_residual(x, xdot, z, drive, phys) -> res`` — the index-1 DAE of :mod:`._idas`,
+  x = (q, qd), z = (qdd, mu), with Baumgarte stabilisation; ``hoist_dae_jac`` its Jacobians
+  d res / d(x, xdot, z);
+* ``hoist_ode(xi, drive, phys) -> xi_dot`` — the null-space ODE (Eq. 19), xi = (q_i, qd_i);
+  ``hoist_ode_jac`` its Jacobian;
+* ``hoist_matrices(drive, phys) -> M, C, K, F, G`` — ``M qdd + C qd + K q = F + G^T mu``, ``G q = 0``;
+* ``hoist_step(xi, h, drive4, phys) -> xi_next`` — one step of the fixed-step 3-stage Radau IIA of
+  :mod:`._radau` (MG, CG, KG frozen at the step midpoint, FG at the stage times); ``drive4`` is
+  5 x 4 column-major: the drive at the midpoint, then at the three stage times t + c_i h;
+* ``hoist_outputs(xi, drive, phys) -> u1, theta1, theta_end`` — bucket displacement (m),
+  bucket rotation (rad), torsion of the cable at the bucket (rad).
+
+Generation is deterministic: the same model and options give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ._idas import BAUMGARTE_ALPHA
+from ._radau import RADAU_C, _LAM_C, _LAM_R, _ROW_A, _ROW_A2, _TC, _TINV, _TS
+from .model import PHYSICAL_PARAMETERS, HoistModel, model_for
+from .params import HoistParams
+
+DRIVE = ("l", "v", "a", "ed", "edd")
+FUNCTIONS = ("hoist_dae_residual", "hoist_dae_jac", "hoist_ode", "hoist_ode_jac", "hoist_matrices",
+             "hoist_step", "hoist_outputs")
+
+
+class ExportError(ValueError):
+    """The C export cannot be written (output directory, options)."""
+
+
+def _split_drive(d):
+    return [d[i] for i in range(len(DRIVE))]
+
+
+def dae_functions(model: HoistModel, alpha: float = BAUMGARTE_ALPHA):
+    """The index-1 DAE residual and its Jacobians as CasADi Functions (SX)."""
+    N = model.n_q
+    x, xdot = ca.SX.sym("x", 2 * N), ca.SX.sym("xdot", 2 * N)
+    z = ca.SX.sym("z", N + 4)
+    drive, phys = ca.SX.sym("drive", 5), ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))
+    q, qd, qdd, mu = x[:N], x[N:], z[:N], z[N:]
+    M, f, G, gamma, g, gdot = model.kkt(*_split_drive(drive), q, qd, phys)
+    res = ca.vertcat(xdot[:N] - qd, xdot[N:] - qdd,
+                     ca.mtimes(M, qdd) - f - ca.mtimes(G.T, mu),
+                     ca.mtimes(G, qdd) - gamma + 2 * alpha * gdot + alpha**2 * g)
+    names = ["x", "xdot", "z", "drive", "phys"]
+    residual = ca.Function("hoist_dae_residual", [x, xdot, z, drive, phys], [res], names, ["res"])
+    jac = ca.Function("hoist_dae_jac", [x, xdot, z, drive, phys],
+                      [ca.jacobian(res, x), ca.jacobian(res, xdot), ca.jacobian(res, z)],
+                      names, ["jac_x", "jac_xdot", "jac_z"])
+    return residual, jac
+
+
+def ode_functions(model: HoistModel):
+    """The null-space ODE right-hand side and its Jacobian (MX with a QR linear solve)."""
+    Ni = model.n_reduced
+    xi = ca.MX.sym("xi", 2 * Ni)
+    drive, phys = ca.MX.sym("drive", 5), ca.MX.sym("phys", len(PHYSICAL_PARAMETERS))
+    MG, CG, KG = model.reduced(*_split_drive(drive), phys)
+    FG = model.forcing(*_split_drive(drive), phys)
+    qi, qid = xi[:Ni], xi[Ni:]
+    qidd = ca.solve(MG, FG - ca.mtimes(CG, qid) - ca.mtimes(KG, qi), "qr")
+    rhs = ca.vertcat(qid, qidd)
+    names = ["xi", "drive", "phys"]
+    ode = ca.Function("hoist_ode", [xi, drive, phys], [rhs], names, ["xi_dot"])
+    jac = ca.Function("hoist_ode_jac", [xi, drive, phys], [ca.jacobian(rhs, xi)], names, ["jac_xi"])
+    return ode, jac
+
+
+def step_function(model: HoistModel):
+    """One Radau IIA step of :func:`hoist_ocp._radau.integrate_radau` as a CasADi Function.
+
+    The complex system ``(MG + h lam CG + h^2 lam^2 KG) w = r`` is solved in real form,
+    ``[[Ar, -Ai], [Ai, Ar]] [wr; wi] = [rr; ri]``.
+    """
+    Ni = model.n_reduced
+    xi = ca.MX.sym("xi", 2 * Ni)
+    h = ca.MX.sym("h")
+    drive4 = ca.MX.sym("drive4", 5, 4)
+    phys = ca.MX.sym("phys", len(PHYSICAL_PARAMETERS))
+    y_q, y_p = xi[:Ni], xi[Ni:]
+    MG, CG, KG = model.reduced(*_split_drive(drive4[:, 0]), phys)
+    FG = [model.forcing(*_split_drive(drive4[:, 1 + i]), phys) for i in range(3)]
+
+    def transformed(row):  # sum_j TINV[row, j] FG_j, real and imaginary parts
+        return (sum(float(_TINV[row, j].real) * FG[j] for j in range(3)),
+                sum(float(_TINV[row, j].imag) * FG[j] for j in range(3)))
+
+    Kq, Kp, Cp = ca.mtimes(KG, y_q), ca.mtimes(KG, y_p), ca.mtimes(CG, y_p)
+    base = Cp + Kq
+    f0r, _ = transformed(0)
+    r0 = f0r - float(_TS[0].real) * base - h * float(_TC[0].real) * Kp
+    f1r, f1i = transformed(1)
+    r1r = f1r - float(_TS[1].real) * base - h * float(_TC[1].real) * Kp
+    r1i = f1i - float(_TS[1].imag) * base - h * float(_TC[1].imag) * Kp
+    A_r = MG + h * _LAM_R * CG + h**2 * _LAM_R**2 * KG
+    lam2 = _LAM_C**2
+    Ac_r = MG + h * _LAM_C.real * CG + h**2 * lam2.real * KG
+    Ac_i = h * _LAM_C.imag * CG + h**2 * lam2.imag * KG
+    # Symmetric diagonal scaling before the QR solve: the coordinates' masses and stiffnesses span
+    # ~10 decades (cable torsion vs bucket), and unscaled Householder QR loses digits to that.
+    d_r = 1 / ca.sqrt(ca.fabs(ca.diag(A_r)))
+    w0 = d_r * ca.solve(A_r * ca.mtimes(d_r, d_r.T), d_r * r0, "qr")
+    A_c = ca.vertcat(ca.horzcat(Ac_r, -Ac_i), ca.horzcat(Ac_i, Ac_r))
+    d_c = ca.vertcat(d_r, d_r)
+    w1 = d_c * ca.solve(A_c * ca.mtimes(d_c, d_c.T), d_c * ca.vertcat(r1r, r1i), "qr")
+    w1r, w1i = w1[:Ni], w1[Ni:]
+
+    def combine(row):  # Re(row[0] w0 + 2 row[1] w1)
+        return (float(row[0].real) * w0 + 2 * (float(row[1].real) * w1r - float(row[1].imag) * w1i))
+
+    dp, dq = combine(_ROW_A), combine(_ROW_A2)
+    nxt = ca.vertcat(y_q + h * y_p + h * h * dq, y_p + h * dp)
+    return ca.Function("hoist_step", [xi, h, drive4, phys], [nxt], ["xi", "h", "drive4", "phys"], ["xi_next"])
+
+
+def outputs_function(model: HoistModel):
+    """u1, theta1 and theta(l, t) from the independent state.
+
+    u1 = u(1) and theta1 = lam theta(1) (the first two constraints, Eq. 10) involve the cable
+    coordinates only, which are all independent: no null-space basis is needed.
+    """
+    Ni = model.n_reduced
+    xi = ca.SX.sym("xi", 2 * Ni)
+    drive, phys = ca.SX.sym("drive", 5), ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))
+    ind = list(model.layout.independent)
+    blk = model.layout.blocks
+    end = model.cable_basis.values([1.0])[0]
+
+    def at_end(block):  # U(1) . q_block, with q_block read from the independent coordinates
+        return sum(float(end[k]) * xi[ind.index(i)] for k, i in enumerate(range(blk[block].start, blk[block].stop)))
+
+    theta_end = at_end("theta")
+    lam = phys[PHYSICAL_PARAMETERS.index("lam")]
+    return ca.Function("hoist_outputs", [xi, drive, phys], [at_end("u"), lam * theta_end, theta_end],
+                       ["xi", "drive", "phys"], ["u1", "theta1", "theta_end"])
+
+
+def matrices_function(model: HoistModel):
+    """M, C, K, F, G with the drive as one vector."""
+    drive, phys = ca.SX.sym("drive", 5), ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))
+    outs = model.matrices(*_split_drive(drive), phys)
+    return ca.Function("hoist_matrices", [drive, phys], list(outs), ["drive", "phys"], ["M", "C", "K", "F", "G"])
+
+
+def export_functions(model: HoistModel) -> list:
+    """All exported Functions, in :data:`FUNCTIONS` order."""
+    residual, dae_jac = dae_functions(model)
+    ode, ode_jac = ode_functions(model)
+    return [residual, dae_jac, ode, ode_jac, matrices_function(model), step_function(model),
+            outputs_function(model)]
+
+
+def export_c(p: HoistParams, outdir, force: bool = False) -> list:
+    """Write the C export for the discretisation of ``p`` into ``outdir``.
+
+    Parameters
+    ----------
+    p : HoistParams
+        Its n, basis and guide modes fix the model; its physical values go into the example
+        program only (the library takes them at run time).
+    outdir : path
+        Created; an existing non-empty directory is refused unless ``force``.  Files are written
+        to a temporary sibling and moved into place, so a failure leaves no partial directory.
+
+    Returns
+    -------
+    list of the written file names.
+    """
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise ExportError(f"--out {outdir}: exists and is not a directory")
+    if outdir.is_dir() and any(outdir.iterdir()) and not force:
+        raise ExportError(f"--out {outdir}: directory exists and is not empty (use --force to overwrite)")
+    model = model_for(p)
+    functions = export_functions(model)
+    parent = outdir.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.", dir=parent))
+    try:
+        cg = ca.CodeGenerator("hoist_model.c", {"with_header": True, "verbose": False})
+        for f in functions:
+            cg.add(f)
+        cg.generate(str(tmp) + "/")
+        sizes = _work_sizes(functions)
+        (tmp / "hoist.h").write_text(_header(p, model, functions, sizes))
+        (tmp / "hoist.c").write_text(_wrappers(functions))
+        (tmp / "example_main.c").write_text(_example(p, model))
+        (tmp / "Makefile").write_text(_MAKEFILE)
+        files = sorted(x.name for x in tmp.iterdir())
+        if outdir.exists():
+            shutil.rmtree(outdir)
+        tmp.rename(outdir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return files
+
+
+def _work_sizes(functions):
+    return {"arg": max(f.sz_arg() for f in functions), "res": max(f.sz_res() for f in functions),
+            "iw": max(max(f.sz_iw(), 1) for f in functions), "w": max(max(f.sz_w(), 1) for f in functions)}
+
+
+def _dims(f, io, i):
+    sp = f.sparsity_in(i) if io == "in" else f.sparsity_out(i)
+    dense = "dense" if sp.is_dense() else f"sparse, {sp.nnz()} nonzeros (CasADi CCS: see hoist_model.h)"
+    return f"{sp.size1()} x {sp.size2()} {dense}"
+
+
+def _header(p, model, functions, sizes):
+    lay = model.layout
+    blocks = ", ".join(f"{k} [{s.start}, {s.stop})" for k, s in lay.blocks.items() if s.stop > s.start)
+    indep = ", ".join(str(i) for i in lay.independent)
+    lines = [
+        "/* hoist.h - C export of the hoist_ocp model (generated; do not edit).",
+        " *",
+        f" * Discretisation fixed at export: n = {p.n} trial functions per hoisting-cable field, basis '{p.basis}',",
+        f" * {p.guide_modes} sine modes per guiding cable, static-correction shape: {'yes' if p.guide_static else 'no'}.",
+        " * Units SI throughout. All matrices are column-major. Outputs that are sparse (hoist_dae_jac,",
+        " * hoist_ode_jac, hoist_matrices) are written as their nonzeros in CasADi's compressed-column",
+        " * order; the sparsity patterns are in hoist_model.h (*_sparsity_out).",
+        " *",
+        f" * Full coordinates q ({lay.size}): {blocks}.",
+        f" * Independent coordinates q_i ({model.n_reduced}, the null-space state is xi = (q_i, qd_i)):",
+        f" *   indices into q: {indep}.",
+        " * drive = (l, v, a, ed, edd): cable length (m), speed (m/s), acceleration (m/s^2),",
+        " *   head-sheave excitation velocity (m/s) and acceleration (m/s^2).",
+        " * phys = (" + ", ".join(PHYSICAL_PARAMETERS) + ")",
+        " *   swivel coefficient (-), bucket mass (kg), bucket inertia (kg m^2), Q1 (N), Q23 (N m), Q4 (N m^2),",
+        " *   rho1 (kg/m), J1 (kg m), rho2 (kg/m), Tb1 (N), Tb2 (N), a (m), b (m), L (m), g (m/s^2),",
+        " *   Rayleigh alpha (1/s), Rayleigh beta (s).",
+        " *",
+        " * Every wrapper returns 0 on success. They keep no state: pass a hoist_work you own (it is",
+        " * large; allocate it statically or on the heap, one per thread).",
+        " */",
+        "#ifndef HOIST_H",
+        "#define HOIST_H",
+        "",
+        '#include "hoist_model.h"',
+        "",
+        f"#define HOIST_N_Q {lay.size}",
+        f"#define HOIST_N_I {model.n_reduced}",
+        f"#define HOIST_N_X {2 * lay.size}",
+        f"#define HOIST_N_XI {2 * model.n_reduced}",
+        f"#define HOIST_N_Z {lay.size + 4}",
+        f"#define HOIST_N_PHYS {len(PHYSICAL_PARAMETERS)}",
+        "#define HOIST_N_DRIVE 5",
+        "",
+        "/* Radau IIA stage nodes c_i: hoist_step wants the drive at t + h/2 and at t + c_i h. */",
+        "static const double HOIST_RADAU_C[3] = {" + ", ".join(f"{c:.17g}" for c in RADAU_C) + "};",
+        "",
+        "typedef struct {",
+        f"    const casadi_real *arg[{sizes['arg']}];",
+        f"    casadi_real *res[{sizes['res']}];",
+        f"    casadi_int iw[{sizes['iw']}];",
+        f"    casadi_real w[{sizes['w']}];",
+        "} hoist_work;",
+        "",
+    ]
+    for f in functions:
+        ins = ", ".join(f"const double *{f.name_in(i)}" for i in range(f.n_in()))
+        outs = ", ".join(f"double *{f.name_out(i)}" for i in range(f.n_out()))
+        lines.append(f"/* {f.name()}: " + "; ".join(f"{f.name_in(i)} {_dims(f, 'in', i)}" for i in range(f.n_in())))
+        lines.append(" *   -> " + "; ".join(f"{f.name_out(i)} {_dims(f, 'out', i)}" for i in range(f.n_out())) + " */")
+        lines.append(f"int {f.name()}_eval({ins}, {outs}, hoist_work *work);")
+        lines.append("")
+    lines += ["#endif /* HOIST_H */", ""]
+    return "\n".join(lines)
+
+
+def _wrappers(functions):
+    lines = ["/* hoist.c - plain wrappers around the CasADi-generated functions (generated; do not edit). */",
+             '#include "hoist.h"', ""]
+    for f in functions:
+        ins = ", ".join(f"const double *{f.name_in(i)}" for i in range(f.n_in()))
+        outs = ", ".join(f"double *{f.name_out(i)}" for i in range(f.n_out()))
+        lines.append(f"int {f.name()}_eval({ins}, {outs}, hoist_work *work) {{")
+        for i in range(f.n_in()):
+            lines.append(f"    work->arg[{i}] = {f.name_in(i)};")
+        for i in range(f.n_out()):
+            lines.append(f"    work->res[{i}] = {f.name_out(i)};")
+        lines.append(f"    return {f.name()}(work->arg, work->res, work->iw, work->w, 0);")
+        lines.append("}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+_MAKEFILE = """# Build the exported hoist model and the example program (C99, no other dependency).
+CC ?= cc
+CFLAGS ?= -O2 -Wall -Werror -std=c99
+LDLIBS = -lm
+
+all: example libhoist.so
+
+example: example_main.o hoist.o hoist_model.o
+\t$(CC) $(CFLAGS) -o $@ $^ $(LDLIBS)
+
+libhoist.so: hoist.c hoist_model.c
+\t$(CC) $(CFLAGS) -fPIC -shared -o $@ $^ $(LDLIBS)
+
+%.o: %.c hoist.h hoist_model.h
+\t$(CC) $(CFLAGS) -c -o $@ $<
+
+run: example
+\t./example > paper_case.csv
+
+clean:
+\trm -f example libhoist.so *.o paper_case.csv
+
+.PHONY: all run clean
+"""
+
+
+def _example(p, model):
+    phys = ", ".join(f"{getattr(p, name)!r}" for name in PHYSICAL_PARAMETERS)
+    return f"""/* example_main.c - the paper case simulated in C: trapezoidal profile, head-sheave excitation,
+ * fixed-step Radau IIA (hoist_step), from rest in static equilibrium. Writes CSV to stdout:
+ * t (s), u1 (m), theta1 (rad), theta_end (rad).   Usage: ./example [t_end] [dt]   (generated)
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include "hoist.h"
+
+/* model values of the export (same order as HOIST_N_PHYS in hoist.h) */
+static const double PHYS[HOIST_N_PHYS] = {{{phys}}};
+static const double L0 = {p.l0!r}, L_END = {p.l_end!r}, V_MAX = {p.v_max!r}, A_MAX = {p.a_max!r};
+static const double E_AMP = {p.e_amp!r}, E_OMEGA = {p.e_omega!r};
+
+/* trapezoid: accelerate at A_MAX, cruise at V_MAX, decelerate; a triangle when the trip is short */
+static double T1, T2, T3, DIR;
+
+static void trapezoid_setup(void) {{
+    double dist = fabs(L_END - L0), vpk = V_MAX;
+    DIR = L_END >= L0 ? 1.0 : -1.0;
+    if (vpk * vpk / A_MAX > dist) vpk = sqrt(dist * A_MAX);
+    T1 = vpk / A_MAX;
+    T2 = T1 + (dist - vpk * vpk / A_MAX) / vpk;
+    T3 = T2 + T1;
+}}
+
+static void profile(double t, int piece, double *drive) {{
+    /* piece: 0 accelerate, 1 cruise, 2 decelerate, 3 at rest (chosen by the caller per interval,
+       so a step never evaluates the profile across a kink) */
+    double l, v, a, vpk = A_MAX * T1, tau;
+    if (piece == 0) {{ tau = t; a = A_MAX; v = A_MAX * tau; l = 0.5 * A_MAX * tau * tau; }}
+    else if (piece == 1) {{ tau = t - T1; a = 0.0; v = vpk; l = 0.5 * vpk * T1 + vpk * tau; }}
+    else if (piece == 2) {{ tau = t - T2; a = -A_MAX; v = vpk - A_MAX * tau;
+                          l = 0.5 * vpk * T1 + vpk * (T2 - T1) + vpk * tau - 0.5 * A_MAX * tau * tau; }}
+    else {{ a = 0.0; v = 0.0; l = fabs(L_END - L0); }}
+    drive[0] = L0 + DIR * l;
+    drive[1] = DIR * v;
+    drive[2] = DIR * a;
+    drive[3] = E_AMP * E_OMEGA * cos(E_OMEGA * t);
+    drive[4] = -E_AMP * E_OMEGA * E_OMEGA * sin(E_OMEGA * t);
+}}
+
+static int piece_of(double tmid) {{
+    return tmid < T1 ? 0 : tmid < T2 ? 1 : tmid < T3 ? 2 : 3;
+}}
+
+int main(int argc, char **argv) {{
+    double t_end = argc > 1 ? atof(argv[1]) : {p.t_end!r};
+    double dt = argc > 2 ? atof(argv[2]) : {p.dt_out!r};
+    double xi[HOIST_N_XI] = {{0}}, next[HOIST_N_XI], drive4[5 * 4], drive[5];
+    double u1, theta1, theta_end, cuts[3];
+    long k, n_out;
+    int j, c;
+    hoist_work *work = malloc(sizeof(hoist_work));
+    if (!work) return 1;
+    trapezoid_setup();
+    cuts[0] = T1; cuts[1] = T2; cuts[2] = T3;
+    n_out = (long)floor(t_end / dt + 0.5);
+    printf("t,u1,theta1,theta_end\\n");
+    profile(0.0, 0, drive);
+    hoist_outputs_eval(xi, drive, PHYS, &u1, &theta1, &theta_end, work);
+    printf("%.17g,%.17g,%.17g,%.17g\\n", 0.0, u1, theta1, theta_end);
+    for (k = 0; k < n_out; ++k) {{
+        /* one output interval [ta, tb], split at the profile's kinks: never step across one */
+        double ta = k * dt, tb = (k + 1 == n_out) ? t_end : (k + 1) * dt, pts[5];
+        int npts = 0;
+        pts[npts++] = ta;
+        for (c = 0; c < 3; ++c)
+            if (cuts[c] > ta + 1e-9 && cuts[c] < tb - 1e-9) pts[npts++] = cuts[c];
+        pts[npts++] = tb;
+        for (j = 0; j + 1 < npts; ++j) {{
+            double t0 = pts[j], h = pts[j + 1] - pts[j];
+            int piece = piece_of(t0 + 0.5 * h);
+            profile(t0 + 0.5 * h, piece, drive4);
+            for (c = 0; c < 3; ++c) profile(t0 + HOIST_RADAU_C[c] * h, piece, drive4 + 5 * (c + 1));
+            if (hoist_step_eval(xi, &h, drive4, PHYS, next, work)) {{ free(work); return 1; }}
+            for (c = 0; c < HOIST_N_XI; ++c) xi[c] = next[c];
+        }}
+        profile(tb, piece_of(tb - 1e-12), drive);
+        hoist_outputs_eval(xi, drive, PHYS, &u1, &theta1, &theta_end, work);
+        printf("%.17g,%.17g,%.17g,%.17g\\n", tb, u1, theta1, theta_end);
+    }}
+    free(work);
+    return 0;
+}}
+"""

@@ -1,0 +1,124 @@
+"""C export: compiled with the system compiler, against the Python functions and the fixed path."""
+
+import filecmp
+import shutil
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import hoist_ocp as ho
+from hoist_ocp.codegen import FUNCTIONS, ExportError, export_c, export_functions
+from hoist_ocp.model import physical_vector
+
+CC = shutil.which("cc") or shutil.which("gcc")
+pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (cc/gcc) on PATH")
+N = 3  # mode count of the export under test (compile time grows fast with n; n = 10 in the benchmark)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    p = ho.load_model("paper", n=N)
+    out = tmp_path_factory.mktemp("export") / "c"
+    files = export_c(p, out)
+    build = subprocess.run(["make", "-C", str(out), f"CC={CC}", "CFLAGS=-O2 -Wall -Werror -std=c99"],
+                           capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr[-4000:]
+    return p, out, files
+
+
+def test_export_is_deterministic_and_complete(exported, tmp_path):
+    p, out, files = exported
+    assert {"hoist_model.c", "hoist_model.h", "hoist.h", "hoist.c", "example_main.c", "Makefile"} <= set(files)
+    again = export_c(p, tmp_path / "again")
+    assert again == files
+    for name in files:
+        assert filecmp.cmp(out / name, tmp_path / "again" / name, shallow=False), name
+    header = (out / "hoist.h").read_text()
+    for name in FUNCTIONS:
+        assert f"int {name}_eval(" in header
+    assert "phys = (lam, m, J, Q1, Q23, Q4, rho1, J1, rho2, Tb1, Tb2, a, b, L, g" in header
+
+
+def _random_inputs(f, rng, p):
+    args = []
+    for i in range(f.n_in()):
+        name, shape = f.name_in(i), f.size_in(i)
+        if name == "phys":
+            base = physical_vector(p)
+            x = base * rng.uniform(0.8, 1.2, base.size)
+            x[0] = rng.uniform(0.0, 1.0)  # any swivel: the library takes it at run time
+        elif name == "drive":
+            x = np.array([rng.uniform(4.0, 244.0), rng.uniform(-6, 6), rng.uniform(-2, 2),
+                          rng.uniform(-0.04, 0.04), rng.uniform(-0.5, 0.5)])
+        elif name == "drive4":
+            x = np.column_stack([[rng.uniform(4.0, 244.0), rng.uniform(-6, 6), rng.uniform(-2, 2),
+                                  rng.uniform(-0.04, 0.04), rng.uniform(-0.5, 0.5)] for _ in range(4)])
+        elif name == "h":
+            x = np.array([0.01])
+        else:
+            x = 1e-3 * rng.standard_normal(shape)
+        args.append(np.reshape(x, shape))
+    return args
+
+
+def test_every_exported_function_matches_python(exported):
+    p, out, _ = exported
+    rng = np.random.default_rng(7)
+    lib = str(out / "libhoist.so")
+    for f in export_functions(ho.model_for(p)):
+        compiled = ca.external(f.name(), lib)
+        for _ in range(5):
+            args = _random_inputs(f, rng, p)
+            for ref, got in zip(f.call(args), compiled.call(args)):
+                ref, got = np.asarray(ref), np.asarray(got)
+                scale = max(np.abs(ref).max(), 1e-300)
+                assert np.abs(got - ref).max() <= 1e-12 * scale, f.name()
+
+
+def test_example_program_matches_python_fixed_path(exported):
+    """The C program's CSV (paper case, trapezoid, 50 s) against ho.simulate(method='fixed')."""
+    p, out, _ = exported
+    run = subprocess.run([str(out / "example")], capture_output=True, text=True, check=True)
+    lines = run.stdout.splitlines()
+    assert lines[0] == "t,u1,theta1,theta_end"
+    data = np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
+    r = ho.simulate(p, ho.trapezoid_profile(p), method="fixed")
+    np.testing.assert_allclose(data[:, 0], r.t, atol=1e-9)
+    for col, series in ((1, r.u1), (2, r.theta1), (3, r.theta_end)):
+        assert np.abs(data[:, col] - series).max() <= 1e-9 * np.abs(series).max()
+
+
+def test_refuses_non_empty_directory_and_leaves_nothing_on_failure(tmp_path, monkeypatch):
+    p = ho.load_model("paper", n=2)
+    target = tmp_path / "busy"
+    target.mkdir()
+    (target / "keep.txt").write_text("x")
+    with pytest.raises(ExportError, match="not empty"):
+        export_c(p, target)
+    assert (target / "keep.txt").exists()
+
+    import hoist_ocp.codegen as cg
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(cg, "_example", broken)
+    with pytest.raises(RuntimeError, match="disk full"):
+        export_c(p, tmp_path / "fresh")
+    assert not (tmp_path / "fresh").exists()
+    assert [x.name for x in tmp_path.iterdir()] == ["busy"]  # no temporary left behind
+
+
+def test_cli_codegen(tmp_path):
+    from test_cli import run
+
+    out = tmp_path / "c"
+    r = run("codegen", "--model", "paper", "--swivel", "0.5", "--modes", "2", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert (out / "hoist.h").exists() and "make -C" in r.stderr
+    r = run("codegen", "--modes", "2", "--out", str(out))
+    assert r.returncode == 2 and "not empty" in r.stderr and "--force" in r.stderr
+    r = run("codegen", "--modes", "2", "--out", str(out), "--force", "--quiet")
+    assert r.returncode == 0 and r.stderr == ""

@@ -13,10 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import natural_frequencies, rayleigh_damping
+from .analysis import rayleigh_damping
 
 from .params import FIELD_NAMES, load_model
 from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
+from .ocp import SOLVERS as OCP_SOLVERS
+from .ocp import OcpError
 from .simulate import METHODS, SimulationError, simulate
 
 
@@ -203,6 +205,40 @@ def cmd_frequencies(args):
     return 0
 
 
+def cmd_optimize(args):
+    from . import ocp
+
+    p = _model_from_args(args)
+    out = _check_out(args.out, (".csv",))
+    report = _check_out(args.report, (".md",), "--report") if args.report else None
+    plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
+    sol = ocp.optimize_profile(p, args.duration, free_time=args.free_time, time_weight=args.time_weight,
+                               jerk_max=args.jerk_max if args.jerk_max > 0 else None, ocp_modes=args.ocp_modes,
+                               intervals=args.intervals, solver=args.solver, verbose=not args.quiet)
+    T = float(sol.profile.arrival)
+    # the comparison S-curve (1 m/s^3) of the same trip time, or its shortest if that is longer
+    s_time = max(T, ocp.minimum_duration(p, 1.0))
+    profiles = {"trapezoid": trapezoid_profile(p), "scurve": scurve_profile(p, 1.0, duration=s_time),
+                "optimized": sol.profile}
+    if not args.quiet:
+        print(f"verifying with the {p.basis} model, n = {p.n} (fixed step)", file=sys.stderr)
+    verified = ocp.verify(p, profiles)
+    predicted = ocp.predicted_metrics(sol)
+    ocp.write_profile_csv(out, sol.profile)
+    text = ocp.report_markdown(verified, predicted, sol.stats)
+    if report:
+        from .results import atomic_write
+
+        atomic_write(report, lambda fh: fh.write(text), mode="w")
+    if plot:
+        from .plots import plot_profile_comparison
+
+        plot_profile_comparison(plot, {k: v["result"] for k, v in verified.items()})
+    if not args.quiet:
+        print(text, file=sys.stderr)
+    return 0
+
+
 def cmd_codegen(args):
     from .codegen import export_c
 
@@ -260,6 +296,20 @@ def build_parser():
     fr.add_argument("--out", required=True, help="output .csv: columns l, f1, f2, ... (m, Hz)")
     fr.add_argument("--plot", default=None, help="Campbell diagram .png with the excitation frequency and crossings")
     fr.set_defaults(func=cmd_frequencies)
+    op = sub.add_parser("optimize", help="optimal hoisting profile by direct collocation, verified by simulation",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    _common(op, profile=False)
+    op.add_argument("--duration", type=float, default=45.0, help="trip time T (s); the initial guess with --free-time")
+    op.add_argument("--free-time", action="store_true", help="optimise T too, with --time-weight")
+    op.add_argument("--time-weight", type=float, default=1.0, help="weight of T / T_guess in the objective (-)")
+    op.add_argument("--jerk-max", type=float, default=20.0, help="jerk limit (m/s^3); 0: none")
+    op.add_argument("--ocp-modes", type=int, default=2, help="cable trial functions per field of the internal model")
+    op.add_argument("--intervals", type=int, default=225, help="collocation intervals")
+    op.add_argument("--solver", choices=OCP_SOLVERS, default="ipopt", help="NLP solver (FATROP: not yet, see README)")
+    op.add_argument("--out", required=True, help="profile .csv: t, l, v, a, jerk every 0.01 s")
+    op.add_argument("--report", default=None, help="metrics table .md (trapezoid, S-curve, optimized)")
+    op.add_argument("--plot", default=None, help=".png: profiles and u1, theta1 side by side")
+    op.set_defaults(func=cmd_optimize)
     cg = sub.add_parser("codegen", help="export the dynamics as self-contained C99 sources",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _common(cg, profile=False)
@@ -282,6 +332,9 @@ def main(argv=None):
     except (InputError, ValueError, FileNotFoundError) as exc:  # ParameterError, ProfileError are ValueErrors
         print(f"hoist-ocp: error: {exc}", file=sys.stderr)
         return 2
+    except OcpError as exc:
+        print(f"hoist-ocp: solver failed: {exc}", file=sys.stderr)
+        return 1
     except SimulationError as exc:
         print(f"hoist-ocp: solver failed (status {exc.status or 'unknown'}) at simulated time t = {exc.t_reached:g} s: "
               f"{str(exc).splitlines()[0]}", file=sys.stderr)

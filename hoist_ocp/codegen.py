@@ -33,7 +33,6 @@ import tempfile
 from pathlib import Path
 
 import casadi as ca
-import numpy as np
 
 from ._idas import BAUMGARTE_ALPHA
 from ._radau import RADAU_C, _LAM_C, _LAM_R, _ROW_A, _ROW_A2, _TC, _TINV, _TS

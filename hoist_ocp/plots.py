@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 from matplotlib.figure import Figure  # no pyplot: no global figure state, no display needed
 
 from .results import atomic_write
@@ -96,4 +95,24 @@ def plot_profiles_of_guides(path, eta, shapes, title):
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def plot_profile_comparison(path, runs):
+    """l(t), v(t), u1 and theta1 of several verified runs side by side: ``runs`` {label: SimResult}."""
+    fig, axes = _figure(4, 1, figsize=(8, 10), sharex=True)
+    for label, res in runs.items():
+        axes[0].plot(res.t, res.l, lw=1, label=label)
+        axes[1].plot(res.t, res.v, lw=1, label=label)
+        axes[2].plot(res.t, res.u1, lw=0.8, label=label)
+        axes[3].plot(res.t, res.theta1 if res.params.lam > 0 else res.theta_end, lw=0.8, label=label)
+    axes[0].set_ylabel("cable length l (m)")
+    axes[1].set_ylabel("speed v (m/s)")
+    axes[2].set_ylabel("bucket displacement u1 (m)")
+    lam0 = next(iter(runs.values())).params.lam == 0
+    axes[3].set_ylabel("θ(l, t) (rad)" if lam0 else "bucket torsion θ1 (rad)")
+    axes[3].set_xlabel("time t (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
     _save(fig, path)

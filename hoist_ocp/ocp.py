@@ -1,0 +1,631 @@
+"""Optimal hoisting profile by direct collocation.
+
+Problem (:func:`optimize_profile`), on N intervals of length h = T / N:
+
+* profile states l, v, a (m, m/s, m/s^2) at the interval starts and the jerk j (m/s^3) as a
+  piecewise-constant control, so l is an exact cubic on each interval (the profile the
+  simulators then follow, breakpoints at the interval boundaries);
+* cable/bucket states xi = (q_i, qd_i) of the null-space ODE (Eq. 19) of a small internal model
+  (enriched basis, ``ocp_modes`` cable modes, ``ocp_guide_modes`` guide modes plus the sleeve
+  shape), collocated at the ``degree`` Radau or Legendre points of each interval.  The dynamics
+  are imposed implicitly, ``MG xdot_p + CG qd_i + KG q_i - FG = 0`` at every collocation point,
+  with the collocation derivative xdot: no matrix is inverted, so the NLP stays sparse.  The
+  null-space ODE rather than the index-1 DAE: half the collocation variables (no q_dd, no
+  multipliers), and its partition is regular for every swivel;
+* the head-sheave excitation e(t) as the known function of time it is.
+
+Constraints: l(0) = l0, l(T) = l_end, v = a = 0 at both ends, start at rest in static
+equilibrium (xi = 0), 0 <= v <= v_max lowering (-v_max <= v <= 0 raising), |a| <= a_max,
+|j| <= jerk_max (optional), l between l0 and l_end (the bucket stays within the guides).
+
+Objective (each term divided by its value along the warm-start S-curve, so the weights are
+dimensionless relative importances; defaults in :class:`OcpOptions`):
+
+* ``w_theta``: int theta1^2 dt (rad^2 s); for the free-spinning swivel int theta(l)^2 dt;
+* ``w_u``: int (u1 - u1_qs(l, a))^2 dt (m^2 s), the dynamic part of the bucket bounce;
+* ``w_energy``: the vibration energy left at arrival, 1/2 qd_i^T MG qd_i + 1/2 q_i^T KG q_i (J);
+* ``w_jerk``: int j^2 dt (m^2/s^5);
+* ``time_weight`` (free time only): T (s), in units of the S-curve's duration.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .analysis import quasi_static_u1
+from .model import model_for, physical_vector
+from .params import HoistParams
+from .profiles import Profile, ProfileError, from_jerk_segments, scurve_profile, trapezoid_profile
+
+SCHEMES = ("radau", "legendre")
+MU_STRATEGIES = ("adaptive", "monotone")
+# FATROP is not offered yet: its structure detection needs the NLP declared stage by stage
+# (tried: the detection did not accept this collocation layout; see the optimizer issue's note).
+SOLVERS = ("ipopt",)
+
+
+class OcpError(RuntimeError):
+    """The NLP solver failed; ``stats`` holds its status, iterations and timings."""
+
+    def __init__(self, message, stats):
+        super().__init__(message)
+        self.stats = stats
+
+
+@dataclass(frozen=True)
+class OcpOptions:
+    """Options of :func:`optimize_profile` (validated; errors name the option and allowed values)."""
+
+    duration: float = 45.0          # s, trip time (the initial guess when free_time)
+    free_time: bool = False
+    time_weight: float = 1.0        # -, weight of T / T_ref with free time
+    jerk_max: float | None = 20.0   # m/s^3, None: unlimited
+    ocp_modes: int = 2              # trial functions per cable field of the internal model
+    ocp_guide_modes: int = 4        # sine modes per guiding cable of the internal model
+    intervals: int = 225
+    degree: int = 3
+    scheme: str = "radau"
+    solver: str = "ipopt"
+    max_iter: int = 500
+    tol: float = 1e-6
+    mu_strategy: str = "adaptive"   # IPOPT barrier update: adaptive solved the default problem, monotone
+                                    # the small test problems more directly (both measured)
+    w_theta: float = 1.0
+    w_u: float = 1.0
+    w_energy: float = 1.0
+    w_jerk: float = 1e-3
+    verbose: bool = True
+
+    def __post_init__(self):
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"scheme = {self.scheme!r}: allowed values are {', '.join(map(repr, SCHEMES))}")
+        if self.mu_strategy not in MU_STRATEGIES:
+            raise ValueError(f"mu_strategy = {self.mu_strategy!r}: allowed values are "
+                             f"{', '.join(map(repr, MU_STRATEGIES))}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver = {self.solver!r}: allowed values are {', '.join(map(repr, SOLVERS))}")
+        for name in ("ocp_modes", "ocp_guide_modes", "intervals", "degree", "max_iter"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} = {value!r}: must be an integer >= 1")
+        if not self.duration > 0:
+            raise ValueError(f"duration = {self.duration!r} s: must be > 0")
+        if self.jerk_max is not None and not self.jerk_max > 0:
+            raise ValueError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0 (or None for no limit)")
+        for name in ("w_theta", "w_u", "w_energy", "w_jerk", "time_weight"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must be >= 0")
+
+
+@dataclass
+class OcpSolution:
+    """Result of :func:`optimize_profile`.
+
+    ``profile`` is usable by :func:`hoist_ocp.simulate`; ``predicted`` holds the internal model's
+    time series at the interval boundaries (t, l, v, a, jerk, u1, theta1, theta_end, u1_qs);
+    ``stats`` the solver's status, iterations and wall time.
+    """
+
+    profile: Profile
+    predicted: dict
+    stats: dict
+    options: OcpOptions
+    params: HoistParams = field(repr=False)
+
+
+def collocation(degree: int, scheme: str):
+    """Collocation points tau (with tau_0 = 0), derivative matrix C, continuity D, quadrature B.
+
+    For the Lagrange basis L_r on tau_0..tau_d: ``C[r, j] = L_r'(tau_j)`` (j = 1..d),
+    ``D[r] = L_r(1)``, ``B[j] = int_0^1 L_j``.  Radau IIA includes tau_d = 1 (stiffly accurate,
+    L-stable, order 2d - 1); Legendre (Gauss) has order 2d.
+    """
+    tau = np.append(0.0, ca.collocation_points(degree, scheme))
+    d = degree
+    C = np.zeros((d + 1, d + 1))
+    D = np.zeros(d + 1)
+    B = np.zeros(d + 1)
+    for r in range(d + 1):
+        poly = np.poly1d([1.0])
+        for s in range(d + 1):
+            if s != r:
+                poly *= np.poly1d([1.0, -tau[s]]) / (tau[r] - tau[s])
+        D[r] = poly(1.0)
+        dpoly = np.polyder(poly)
+        for j in range(d + 1):
+            C[r, j] = dpoly(tau[j])
+        B[r] = np.polyint(poly)(1.0)
+    return tau, C[:, 1:], D, B[1:]
+
+
+def minimum_duration(p: HoistParams, jerk_max: float | None, l0=None, l_end=None) -> float:
+    """Shortest trip for the limits v_max, a_max (and jerk_max): trapezoid or S-curve."""
+    if jerk_max is None:
+        return float(trapezoid_profile(p, l0, l_end).arrival)
+    return float(scurve_profile(p, jerk_max, l0=l0, l_end=l_end).arrival)
+
+
+def internal_model_params(p: HoistParams, options: OcpOptions) -> HoistParams:
+    """The optimizer's small model: enriched basis (static shapes in cable and guides)."""
+    return p.replace(n=options.ocp_modes, n_guide=options.ocp_guide_modes, basis="enriched", guide_basis="auto")
+
+
+def output_rows(model, phys) -> np.ndarray:
+    """Rows mapping xi = (q_i, qd_i) to (u1, theta1, theta(l)): u1 = u(1), theta1 = lam theta(1)."""
+    ind = list(model.layout.independent)
+    blk = model.layout.blocks
+    end = model.cable_basis.values([1.0])[0]
+    rows = np.zeros((3, 2 * len(ind)))
+    for k, i in enumerate(range(blk["u"].start, blk["u"].stop)):
+        rows[0, ind.index(i)] = end[k]
+    for k, i in enumerate(range(blk["theta"].start, blk["theta"].stop)):
+        rows[2, ind.index(i)] = end[k]
+    rows[1] = phys[0] * rows[2]  # lam is the first physical parameter
+    return rows
+
+
+def _quasi_static_table(p: HoistParams, lo: float, hi: float, a_max: float):
+    """u1_qs(l, a) of the internal model as a cubic B-spline over [lo, hi] x [-a_max, a_max]."""
+    ls = np.linspace(lo, hi, 49)
+    acc = np.linspace(-a_max, a_max, 5)
+    L, A = np.meshgrid(ls, acc, indexing="ij")
+    values = quasi_static_u1(p, L, A)
+    return ca.interpolant("u1_qs", "bspline", [ls, acc], values.ravel(order="F"))
+
+
+def _warm_start(p_int, profile, t_grid):
+    """The internal model simulated along ``profile``: xi at the times ``t_grid``."""
+    from .simulate import simulate
+
+    res = simulate(p_int, profile, t_end=float(t_grid[-1]) + 1e-9, dt_out=0.005, method="fixed")
+    ind = list(model_for(p_int).layout.independent)
+    x = np.column_stack([res.q[:, ind], res.qd[:, ind]])
+    return np.column_stack([np.interp(t_grid, res.t, x[:, k]) for k in range(x.shape[1])]).T, res
+
+
+def drive_polynomial(model, phys, degree: int = 2):
+    """MG, CG, KG, FG as polynomials in (v, a, ed, edd) with coefficients depending on l only.
+
+    Returns (monomial exponents, coefficient Function l -> [c_alpha]), and checks at random
+    points that the polynomial is exact (it is, of degree 2: 1, v, v^2, a, edd, v ed).
+    """
+    import itertools
+
+    l, z = ca.SX.sym("l"), ca.SX.sym("z", 4)
+    MG, CG, KG = model.reduced(l, z[0], z[1], z[2], z[3], phys)
+    FG = model.forcing(l, z[0], z[1], z[2], z[3], phys)
+    F = ca.vertcat(ca.vec(MG), ca.vec(CG), ca.vec(KG), FG)
+    alphas, coeffs = [], []
+    for alpha in itertools.product(range(degree + 1), repeat=4):
+        if sum(alpha) > degree:
+            continue
+        d = F
+        for i, k in enumerate(alpha):
+            for _ in range(k):
+                d = ca.jacobian(d, z[i])
+        c = ca.substitute(d, z, ca.DM.zeros(4)) / float(np.prod([math.factorial(k) for k in alpha]))
+        if c.nnz() and not ca.simplify(c).is_zero():
+            alphas.append(alpha)
+            coeffs.append(c)
+    coeff_fn = ca.Function("drive_coefficients", [l], [ca.horzcat(*coeffs)])
+    exact = ca.Function("drive_exact", [l, z], [F])
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        lv, zv = rng.uniform(5.0, 240.0), rng.uniform(-1, 1, 4) * np.array([6.0, 2.0, 0.05, 0.6])
+        ref = np.asarray(exact(lv, zv)).ravel()
+        mono = np.array([np.prod(zv ** np.array(a)) for a in alphas])
+        rec = np.asarray(coeff_fn(lv)) @ mono
+        if np.abs(rec - ref).max() > 1e-9 * np.abs(ref).max():
+            raise ValueError(f"the reduced matrices are not polynomials of degree {degree} in (v, a, ed, edd)")
+    return alphas, coeff_fn
+
+
+def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_grid: int = 241):
+    """The collocation residual with the l-dependence of MG, CG, KG, FG tabulated as cubic B-splines.
+
+    The reduced matrices are exact polynomials in (v, a, ed, edd) (:func:`drive_polynomial`); their
+    coefficients depend on l alone and are smooth, so they are sampled once on Chebyshev-Lobatto
+    points of [lo, hi] (dense near the ends, where the stiffness ~ 1/l varies fastest).  Each
+    collocation point then costs a spline lookup instead of the full symbolic model: the NLP's
+    derivatives are cheap to build and to evaluate.  Returns (Function (x, xd, drive, row) ->
+    residual factors, worst interpolation error at the midpoints of the table relative to the
+    largest term of the same matrix at the ``typical_drive`` magnitudes (v, a, ed, edd)).
+    """
+    alphas, coeff_fn = drive_polynomial(model, phys)
+    Ni = model.n_reduced
+    grid = lo + (hi - lo) * 0.5 * (1 - np.cos(np.pi * np.arange(n_grid) / (n_grid - 1)))
+    table = np.stack([np.asarray(coeff_fn(x)) for x in grid])  # (n_grid, entries, monomials)
+    # Size of each term at typical drive values, per matrix (MG, CG, KG, FG): entries below 1e-12
+    # of their matrix's largest term are round-off (FG at rest, say) and are dropped.
+    typical_z = np.asarray(typical_drive)
+    weight = np.array([np.prod(typical_z ** np.array(a)) for a in alphas])
+    block = np.minimum(np.arange(table.shape[1]) // (Ni * Ni), 3)
+    size = np.abs(table).max(axis=0) * weight[None, :]  # (entries, monomials)
+    block_scale = np.array([size[block == b].max() for b in range(4)])
+    keep = size > 1e-12 * block_scale[block][:, None]
+    rows, monos = np.nonzero(keep)
+    values = table[:, rows, monos]  # (n_grid, n_kept)
+    spline = ca.interpolant("drive_coefficient_spline", "bspline", [grid], values.ravel(order="C"))
+    mids = 0.5 * (grid[1:] + grid[:-1])
+    approx = np.asarray(spline(mids[None, :])).reshape(len(rows), -1)
+    exact = np.stack([np.asarray(coeff_fn(x))[rows, monos] for x in mids], axis=1)
+    rel = np.abs(approx - exact) * weight[monos][:, None] / block_scale[block[rows]][:, None]
+    error = float(rel.max())
+    # scatter matrices: F = sum_alpha z^alpha (P_alpha c)
+    scatter = []
+    for k in range(len(alphas)):
+        sel = np.nonzero(monos == k)[0]
+        scatter.append(ca.DM.triplet(rows[sel].tolist(), sel.tolist(), [1.0] * sel.size, keep.shape[0], len(rows)))
+    x, xd, drive = ca.MX.sym("x", 2 * Ni), ca.MX.sym("xd", 2 * Ni), ca.MX.sym("drive", 5)
+    c = spline(drive[0])
+    z = drive[1:]
+    F = 0
+    for alpha, P in zip(alphas, scatter):
+        mono = 1
+        for i, k in enumerate(alpha):
+            mono = mono * z[i] ** k if k else mono
+        F = F + mono * ca.mtimes(P, c)
+    n2 = Ni * Ni
+    MG = ca.reshape(F[:n2], Ni, Ni)
+    CG = ca.reshape(F[n2:2 * n2], Ni, Ni)
+    KG = ca.reshape(F[2 * n2:3 * n2], Ni, Ni)
+    FG = F[3 * n2:]
+    force = ca.mtimes(MG, xd[Ni:]) + ca.mtimes(CG, x[Ni:]) + ca.mtimes(KG, x[:Ni]) - FG
+    fn = ca.Function("collocation_point", [x, xd, drive], [xd[:Ni] - x[Ni:], force],
+                     ["x", "xd", "drive"], ["kinematic", "force"])
+    return fn, error
+
+
+def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSolution:
+    """Plan l(t) from l0 to l_end minimising torsion, dynamic bounce and residual vibration.
+
+    Parameters
+    ----------
+    p : HoistParams
+        The hoist (its l0, l_end, v_max, a_max, excitation and swivel).
+    duration : float
+        Trip time T (s); the initial guess with ``free_time=True``.
+    **options
+        Fields of :class:`OcpOptions`.
+
+    Raises
+    ------
+    ProfileError
+        ``duration`` below the minimum feasible one for the limits (the message gives it).
+    RuntimeError
+        The solver failed (the message gives its status).
+    """
+    opt = OcpOptions(duration=duration, **options)
+    t_min = minimum_duration(p, opt.jerk_max)
+    if duration < t_min * (1 - 1e-9):
+        limit = f", jerk {opt.jerk_max:g} m/s^3" if opt.jerk_max else ""
+        raise ProfileError(f"duration = {duration!r} s: below the minimum {t_min:.3f} s for v_max = {p.v_max:g} m/s, "
+                           f"a_max = {p.a_max:g} m/s^2{limit}")
+    started = time.perf_counter()
+    p_int = internal_model_params(p, opt)
+    model = model_for(p_int)
+    phys = physical_vector(p_int)
+    Ni = model.n_reduced
+    nx = 2 * Ni
+    N, d = opt.intervals, opt.degree
+    tau, Cc, Dc, Bc = collocation(d, opt.scheme)
+    sgn = 1.0 if p.l_end > p.l0 else -1.0
+    lo, hi = min(p.l0, p.l_end), max(p.l0, p.l_end)
+
+    # --- warm start: the S-curve of the same duration (jerk limit: the option or 1 m/s^3) -------
+    jerk_guess = opt.jerk_max if opt.jerk_max else 1.0
+    try:
+        guess_profile = scurve_profile(p, min(jerk_guess, 2.0), duration=duration)
+    except ProfileError:
+        guess_profile = scurve_profile(p, jerk_guess, duration=duration)
+    t_nodes = duration * np.arange(N + 1) / N
+    t_coll = (duration / N) * (np.arange(N)[None, :] + tau[1:, None])  # (d, N)
+    x_nodes, guess_res = _warm_start(p_int, guess_profile, t_nodes)
+    x_coll = np.stack([_warm_start_interp(guess_res, model, t_coll[j]) for j in range(d)])  # (d, nx, N)
+    l_g, v_g, a_g = guess_profile.evaluate(t_nodes)[:3]
+    j_g = np.diff(a_g) / (duration / N)
+
+    # scales: states from the warm start, outputs' references for the objective
+    x_scale = np.maximum(np.abs(x_nodes).max(axis=1), 1e-6 * max(1.0, np.abs(x_nodes).max()))
+    rows = output_rows(model, phys)
+    u1_qs_fn = _quasi_static_table(p_int, lo, hi, p.a_max)
+    out_g = rows @ x_nodes
+    qs_g = np.asarray(u1_qs_fn(np.vstack([l_g, a_g]))).ravel()
+    torsion_row = 1 if p.lam > 0 else 2
+    h_g = duration / N
+    ref_theta = max(float(np.sum(out_g[torsion_row] ** 2) * h_g), 1e-12)
+    ref_u = max(float(np.sum((out_g[0] - qs_g) ** 2) * h_g), 1e-12)
+    MG_end, _, KG_end = (np.asarray(m) for m in model.reduced(p.l_end, 0, 0, 0, 0, phys))
+    xe = x_nodes[:, -1]
+    ref_energy = max(0.5 * xe[Ni:] @ MG_end @ xe[Ni:] + 0.5 * xe[:Ni] @ KG_end @ xe[:Ni], 1e-12)
+    ref_jerk = max(float(np.sum(j_g**2) * h_g), 1e-12)
+
+    # --- the NLP -------------------------------------------------------------------------------
+    opti = ca.Opti()
+    X = opti.variable(nx, N + 1)              # cable state at interval starts, scaled
+    XC = [opti.variable(nx, N) for _ in range(d)]  # at collocation point j of every interval, scaled
+    S = opti.variable(3, N + 1)               # (l, v, a) at interval starts, scaled by (l range, v_max, a_max)
+    Jk = opti.variable(1, N)                  # jerk per interval, scaled by the jerk scale
+    T = opti.variable() if opt.free_time else duration
+    h = T / N
+    xs = ca.DM(x_scale)
+    s_scale = ca.DM([max(hi, 1.0), p.v_max, p.a_max])
+    j_scale = opt.jerk_max if opt.jerk_max else 10.0
+    Xp = ca.diag(xs) @ X
+    XCp = [ca.diag(xs) @ xc for xc in XC]
+    Sp = ca.diag(s_scale) @ S
+    Jp = j_scale * Jk
+    l_k, v_k, a_k = Sp[0, :N], Sp[1, :N], Sp[2, :N]
+
+    # profile: exact cubic per interval (scaled next state)
+    S_next = ca.vertcat(l_k + v_k * h + a_k * h**2 / 2 + Jp * h**3 / 6, v_k + a_k * h + Jp * h**2 / 2,
+                        a_k + Jp * h) / ca.repmat(s_scale, 1, N)
+    # Bounds on the interior nodes only: the end values are fixed by equalities, and an equality
+    # holding a variable on its own bound makes the interior-point KKT system degenerate.
+    v_lo, v_hi = (0, 1) if sgn > 0 else (-1, 0)
+
+    def stage_bounds(cols):
+        out = [opti.bounded(lo / s_scale[0], S[0, cols], hi / s_scale[0]), opti.bounded(v_lo, S[1, cols], v_hi),
+               opti.bounded(-1, S[2, cols], 1)]
+        return out
+
+    start = [Sp[:, 0] == ca.DM([p.l0, 0.0, 0.0]), X[:, 0] == 0]  # at rest in static equilibrium (q = 0)
+    final = [Sp[:, N] == ca.DM([p.l_end, 0.0, 0.0])]
+    if opt.free_time:
+        opti.subject_to(opti.bounded(t_min, T, 3 * duration))
+
+    # dynamics at the collocation points, vectorised over all intervals with one mapped Function
+    point, interp_error = interpolated_dynamics(model, phys, lo, hi,
+                                                (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2))
+    MG0 = np.asarray(model.reduced(0.5 * (lo + hi), 0, 0, 0, 0, phys)[0])
+    KG0 = np.asarray(model.reduced(0.5 * (lo + hi), 0, 0, 0, 0, phys)[2])
+    # row scaling: each equation in units of its coordinate's scale (kinematic) or of its inertial
+    # and elastic force at the scale (dynamic), times h, so that every residual is O(1)
+    row_kin = h_g / x_scale[:Ni]
+    row_dyn = h_g / (np.abs(np.diag(MG0)) * x_scale[Ni:] + np.abs(np.diag(KG0)) * x_scale[:Ni] * h_g)
+    mapped = point.map(N * d)
+    e_amp, w = p.e_amp, p.e_omega
+    cols_x, cols_xd, cols_drive = [], [], []
+    Z = [Xp[:, :N]] + XCp
+    for j in range(d):
+        xdot = sum(float(Cc[r, j]) * Z[r] for r in range(d + 1)) / h
+        th = tau[1 + j] * h
+        lj = l_k + v_k * th + a_k * th**2 / 2 + Jp * th**3 / 6
+        vj = v_k + a_k * th + Jp * th**2 / 2
+        aj = a_k + Jp * th
+        tj = (ca.DM(np.arange(N)).T + tau[1 + j]) * h
+        ed = e_amp * w * ca.cos(w * tj)
+        edd = -e_amp * w**2 * ca.sin(w * tj)
+        cols_x.append(XCp[j])
+        cols_xd.append(xdot)
+        cols_drive.append(ca.vertcat(lj, vj, aj, ed, edd))
+    Xall, XDall, Dall = ca.horzcat(*cols_x), ca.horzcat(*cols_xd), ca.horzcat(*cols_drive)
+    kinematic, force = mapped(Xall, XDall, Dall)
+    kinematic, force = ca.diag(ca.DM(row_kin)) @ kinematic, ca.diag(ca.DM(row_dyn)) @ force
+    # continuity: the interval's polynomial at tau = 1 (scaled variables: the relation is linear)
+    X_next = float(Dc[0]) * X[:, :N] + sum(float(Dc[r]) * XC[r - 1] for r in range(1, d + 1))
+    for c in start + final + stage_bounds(slice(1, N)):
+        opti.subject_to(c)
+    opti.subject_to(S[:, 1:] == S_next)
+    opti.subject_to(X[:, 1:] == X_next)
+    opti.subject_to(kinematic == 0)
+    opti.subject_to(force == 0)
+    if opt.jerk_max:
+        opti.subject_to(opti.bounded(-1, Jk, 1))
+    # objective terms by the collocation quadrature
+    outs = ca.DM(rows) @ Xall                               # (3, N d)
+    qs = u1_qs_fn(ca.vertcat(Dall[0, :], Dall[2, :]))
+    weights = ca.horzcat(*[float(Bc[j]) * ca.DM.ones(1, N) for j in range(d)]) * h
+    torsion = ca.sum2(weights * outs[torsion_row, :] ** 2)
+    bounce = ca.sum2(weights * (outs[0, :] - qs) ** 2)
+    xe = Xp[:, N]
+    energy = 0.5 * ca.mtimes([xe[Ni:].T, MG_end, xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, KG_end, xe[:Ni]])
+    jerk = ca.sum2(Jp**2) * h
+    objective = (opt.w_theta * torsion / ref_theta + opt.w_u * bounce / ref_u + opt.w_energy * energy / ref_energy
+                 + opt.w_jerk * jerk / ref_jerk)
+    if opt.free_time:
+        objective = objective + opt.time_weight * T / duration
+    opti.minimize(objective)
+
+    # --- initial guess ---------------------------------------------------------------------------
+    X0 = x_nodes / x_scale[:, None]
+    XC0 = [x_coll[j] / x_scale[:, None] for j in range(d)]
+    S0 = np.vstack([l_g, v_g, a_g]) / np.asarray(s_scale)
+    J0 = j_g / j_scale
+    opti.set_initial(X, X0)
+    for j in range(d):
+        opti.set_initial(XC[j], XC0[j])
+    opti.set_initial(S, S0)
+    opti.set_initial(Jk, J0)
+    if opt.free_time:
+        opti.set_initial(T, duration)
+
+    plugin_opts, solver_opts = _solver_options(opt)
+    opti.solver(opt.solver, plugin_opts, solver_opts)
+    if opt.verbose:
+        violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))
+
+        def report(i):
+            print(f"{opt.solver} iteration {i:4d}: objective {float(opti.debug.value(objective)):.6g}, "
+                  f"infeasibility {float(np.max(opti.debug.value(violation))):.3g}", file=sys.stderr, flush=True)
+        opti.callback(report)
+    built = time.perf_counter() - started
+
+    try:
+        sol = opti.solve()
+        stats = opti.stats()
+        status, success = stats.get("return_status", "ok"), True
+    except RuntimeError as exc:
+        try:  # the solver ran and failed: its statistics exist
+            stats = opti.stats()
+            sol, objective_value = opti.debug, float(opti.debug.value(objective))
+        except RuntimeError:  # it could not start (set-up error): no statistics
+            stats, objective_value = {}, float("nan")
+        status, success = stats.get("return_status", str(exc).strip().splitlines()[-1]), False
+    if success:
+        objective_value = float(sol.value(objective))
+    info = {"solver": opt.solver, "status": status, "success": success,
+            "iterations": int(stats.get("iter_count", -1)), "solve_time": time.perf_counter() - started - built,
+            "build_time": built, "objective": objective_value,
+            "variables": int(opti.nx), "constraints": int(opti.ng),
+            "interpolation_error": interp_error,
+            "timings": {k[7:]: float(v) for k, v in stats.items() if k.startswith("t_wall_")}}
+    if not success:
+        raise OcpError(f"{opt.solver} failed: {status} after {info['iterations']} iterations", info)
+    Tval = float(sol.value(T)) if opt.free_time else duration
+    Sv = np.asarray(sol.value(Sp))
+    Jv = np.atleast_1d(np.asarray(sol.value(Jp))).ravel()
+    Xv = np.asarray(sol.value(Xp))
+    hv = Tval / N
+    profile = from_jerk_segments(p.l0, [(hv, float(Sv[2, k]), float(Jv[k])) for k in range(N)], "optimized")
+    t_nodes = Tval * np.arange(N + 1) / N
+    out_v = rows @ Xv
+    predicted = {"t": t_nodes, "l": Sv[0], "v": Sv[1], "a": Sv[2], "jerk": np.append(Jv, 0.0),
+                 "u1": out_v[0], "theta1": out_v[1], "theta_end": out_v[2],
+                 "u1_qs": np.asarray(u1_qs_fn(np.vstack([Sv[0], Sv[2]]))).ravel()}
+    return OcpSolution(profile=profile, predicted=predicted, stats=info, options=opt, params=p)
+
+
+def _warm_start_interp(res, model, t):
+    ind = list(model.layout.independent)
+    x = np.column_stack([res.q[:, ind], res.qd[:, ind]])
+    return np.column_stack([np.interp(t, res.t, x[:, k]) for k in range(x.shape[1])]).T
+
+
+def _solver_options(opt: OcpOptions):
+    """(plugin options, solver options) for ``Opti.solver``; progress is printed by a callback."""
+    # expand=False: the mapped spline dynamics keep the derivative graphs small; expanding the
+    # NLP to SX was 2x slower to set up here (measured, 60 intervals)
+    return ({"expand": False, "print_time": False},
+            # adaptive mu solved the default problem where monotone failed (Error_In_Step_Computation
+            # after 115 iterations); "acceptable" stops it where it would leave a near-optimal point
+            # and wander off (the small test problem, measured). METIS ordering: 4-5x faster MUMPS
+            # factorisations than the default here (measured).
+            {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0, "sb": "yes", "mu_strategy": opt.mu_strategy,
+             "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": 5})
+
+
+#: Metrics of :func:`profile_metrics`: name -> (unit, meaning).
+METRICS = {
+    "peak_theta1": ("rad", "max |theta1| (bucket torsion)"),
+    "peak_theta_end": ("rad", "max |theta(l, t)| (cable torsion at the bucket)"),
+    "peak_u1_dyn": ("m", "max |u1 - u1_qs(l, a)| (dynamic bucket bounce)"),
+    "residual_u1": ("m", "max |u1 - u1_qs| over [T, T + after]"),
+    "residual_theta1": ("rad", "max |theta1| over [T, T + after]"),
+    "peak_guide_force": ("N", "max |guide-sleeve force| (either guide)"),
+    "transit_time": ("s", "trip time T"),
+}
+
+
+def profile_metrics(p: HoistParams, result, arrival: float) -> dict:
+    """The metrics of :data:`METRICS` for a simulation ``result`` of a trip arriving at ``arrival``.
+
+    One function for every profile, so comparisons are fair: the quasi-static bounce u1_qs(l, a)
+    is the model's own (:func:`hoist_ocp.quasi_static_u1`) along the simulated l(t), a(t).
+    """
+    u1_qs = _quasi_static_along(p, result.l, result.a)
+    dyn = np.abs(result.u1 - u1_qs)
+    after = result.t >= arrival - 1e-9
+    guide = np.abs(result.multipliers[:, 2:4]).max()
+    return {"peak_theta1": float(np.abs(result.theta1).max()),
+            "peak_theta_end": float(np.abs(result.theta_end).max()),
+            "peak_u1_dyn": float(dyn.max()),
+            "residual_u1": float(dyn[after].max()),
+            "residual_theta1": float(np.abs(result.theta1[after]).max()),
+            "peak_guide_force": float(guide),
+            "transit_time": float(arrival)}
+
+
+def _quasi_static_along(p, l, a):
+    """u1_qs at many (l, a): exact at the distinct accelerations on a table in l, interpolated."""
+    lo, hi = float(np.min(l)), float(np.max(l))
+    grid = np.linspace(lo, hi, 121) if hi > lo else np.array([lo])
+    out = np.empty_like(np.asarray(l, dtype=float))
+    a = np.asarray(a, dtype=float)
+    # u1_qs is affine in a up to the (tiny) a-dependence of KG: tabulate at three accelerations
+    acc = np.array([-p.a_max, 0.0, p.a_max])
+    table = quasi_static_u1(p, grid[:, None], acc[None, :])  # (len(grid), 3)
+    at = np.stack([np.interp(l, grid, table[:, k]) for k in range(3)])  # (3, len(l))
+    # quadratic Lagrange interpolation in a on the three nodes
+    x0, x1, x2 = acc
+    w0 = (a - x1) * (a - x2) / ((x0 - x1) * (x0 - x2))
+    w1 = (a - x0) * (a - x2) / ((x1 - x0) * (x1 - x2))
+    w2 = (a - x0) * (a - x1) / ((x2 - x0) * (x2 - x1))
+    out[...] = w0 * at[0] + w1 * at[1] + w2 * at[2]
+    return out
+
+
+def verify(p: HoistParams, profiles: dict, after: float = 7.0, method: str = "fixed", progress=None) -> dict:
+    """Re-simulate each profile with the model ``p`` (converged by default) and compute its metrics.
+
+    ``profiles`` maps a label to a :class:`Profile`; each runs to its arrival + ``after`` seconds,
+    the excitation continuing.  ``fixed`` is the default path: it agrees with IDAS to < 1e-4 of
+    the u1 and theta1 peaks on the paper case (README, speed table) at a fraction of the time.
+    """
+    from .simulate import simulate
+
+    out = {}
+    for name, prof in profiles.items():
+        T = float(prof.arrival)
+        res = simulate(p, prof, t_end=T + after, method=method, progress=progress)
+        out[name] = {"metrics": profile_metrics(p, res, T), "result": res}
+    return out
+
+
+def profile_table(profile: Profile, dt: float = 0.01) -> np.ndarray:
+    """Samples (t, l, v, a, jerk) of a profile every ``dt`` seconds and at every breakpoint."""
+    t = np.union1d(np.arange(0.0, profile.arrival, dt), profile.breaks)
+    t = t[np.concatenate([[True], np.diff(t) > 1e-9])]  # a breakpoint on a sample time up to round-off
+    l, v, a = profile.evaluate(t)[:3]
+    # jerk of the piece each sample starts (the last sample: at rest)
+    k = np.clip(np.searchsorted(profile.breaks, t, side="right") - 1, 0, profile.coeffs.shape[0] - 1)
+    tau = t - profile.breaks[k]
+    c = profile.coeffs[k]
+    jerk = 6 * c[:, 3] + 24 * c[:, 4] * tau + 60 * c[:, 5] * tau**2
+    jerk[t >= profile.arrival] = 0.0
+    return np.column_stack([t, l, v, a, jerk])
+
+
+def write_profile_csv(path, profile: Profile, dt: float = 0.01):
+    """CSV with columns t, l, v, a, jerk (s, m, m/s, m/s^2, m/s^3); ``hoist-ocp simulate --profile`` reads it."""
+    from .results import atomic_write
+
+    table = profile_table(profile, dt)
+    atomic_write(path, lambda fh: np.savetxt(fh, table, delimiter=",", header="t,l,v,a,jerk", comments="",
+                                             fmt="%.12g"), mode="w")
+
+
+def predicted_metrics(solution: OcpSolution) -> dict:
+    """The metrics the optimizer's internal model predicts (over [0, T], at the interval nodes).
+
+    Residuals after arrival and the guide force are not predicted (the NLP ends at T); they are
+    taken from the verification run and marked as such in the report.
+    """
+    pr = solution.predicted
+    dyn = np.abs(pr["u1"] - pr["u1_qs"])
+    return {"peak_theta1": float(np.abs(pr["theta1"]).max()), "peak_theta_end": float(np.abs(pr["theta_end"]).max()),
+            "peak_u1_dyn": float(dyn.max()), "residual_u1": float(dyn[-1]),
+            "residual_theta1": float(abs(pr["theta1"][-1])), "peak_guide_force": float("nan"),
+            "transit_time": float(pr["t"][-1])}
+
+
+def report_markdown(verified: dict, predicted: dict, stats: dict) -> str:
+    """The metrics table: trapezoid, S-curve, optimized (predicted and verified), % of the trapezoid."""
+    trap = verified["trapezoid"]["metrics"]
+    lines = ["| metric | unit | trapezoid | S-curve | optimized, predicted | optimized, verified | verified / trapezoid |",
+             "|---|---|---|---|---|---|---|"]
+    for name, (unit, _) in METRICS.items():
+        s, o = verified["scurve"]["metrics"][name], verified["optimized"]["metrics"][name]
+        pr = predicted.get(name, float("nan"))
+        ratio = f"{100 * o / trap[name]:.1f} %" if trap[name] else "—"
+        lines.append(f"| {name} | {unit} | {trap[name]:.4g} | {s:.4g} | {pr:.4g} | {o:.4g} | {ratio} |")
+    lines += ["", f"Solver {stats['solver']}: {stats['status']}, {stats['iterations']} iterations, "
+              f"{stats['solve_time']:.1f} s (+ {stats['build_time']:.1f} s to build); {stats['variables']} variables, "
+              f"{stats['constraints']} constraints. Predicted residuals are the values at arrival (the NLP ends at T)."]
+    return "\n".join(lines) + "\n"

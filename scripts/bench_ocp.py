@@ -1,0 +1,47 @@
+"""Profile optimizer benchmark: the default problem (paper case, lam = 0.5, T = 45 s) solved, then
+verified by re-simulating the trapezoid, the S-curve and the optimum with the converged model.
+
+Usage: python scripts/bench_ocp.py [--swivel 0.5] [--duration 45] [--intervals 225]
+                                   [--jerk-max 20] [--json FILE]
+Prints the solver's time and iterations and the metrics table (markdown).
+"""
+
+import argparse
+import json
+import platform
+import time
+
+import hoist_ocp as ho
+from hoist_ocp import ocp
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--swivel", type=float, default=0.5)
+    ap.add_argument("--duration", type=float, default=45.0)
+    ap.add_argument("--intervals", type=int, default=225)
+    ap.add_argument("--jerk-max", type=float, default=20.0)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    p = ho.load_model("paper", lam=args.swivel)
+    t0 = time.perf_counter()
+    sol = ocp.optimize_profile(p, args.duration, intervals=args.intervals,
+                               jerk_max=args.jerk_max or None, verbose=False)
+    wall = time.perf_counter() - t0
+    s_time = max(args.duration, ocp.minimum_duration(p, 1.0))
+    verified = ocp.verify(p, {"trapezoid": ho.trapezoid_profile(p), "scurve": ho.scurve_profile(p, 1.0, duration=s_time),
+                              "optimized": sol.profile})
+    predicted = ocp.predicted_metrics(sol)
+    st = sol.stats
+    print(f"{platform.machine()}, Python {platform.python_version()}; lam = {args.swivel:g}, T = {args.duration:g} s, "
+          f"{args.intervals} intervals, {st['solver']}: {st['status']}, {st['iterations']} iterations, "
+          f"{st['solve_time']:.1f} s solve + {st['build_time']:.1f} s build ({wall:.1f} s wall incl. warm start)\n")
+    print(ocp.report_markdown(verified, predicted, st))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"stats": {k: v for k, v in st.items()}, "predicted": predicted,
+                       "verified": {k: v["metrics"] for k, v in verified.items()}}, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,116 @@
+"""The profile optimizer: collocation order, a small OCP checked by re-simulation, limits, raising."""
+
+import numpy as np
+import pytest
+
+import hoist_ocp as ho
+from hoist_ocp import ocp
+
+
+@pytest.mark.parametrize("scheme, degree, order", [("radau", 3, 5), ("legendre", 3, 6), ("radau", 2, 3)])
+def test_collocation_convergence_order(scheme, degree, order):
+    """y' = -y + cos t, y(0) = 0 (exact: (sin t + cos t - e^-t) / 2) on [0, 2] by the package's
+    collocation coefficients: the end-point error falls like h^order (2d - 1 Radau, 2d Gauss)."""
+    tau, C, D, B = ocp.collocation(degree, scheme)
+    exact = 0.5 * (np.sin(2.0) + np.cos(2.0) - np.exp(-2.0))
+    errors = []
+    for N in (4, 8, 16):
+        h, y = 2.0 / N, 0.0
+        for k in range(N):
+            t = (k + tau[1:]) * h
+            # sum_r C[r, j] Z_r = h (-Z_j + cos t_j), Z_0 = y: a linear system for Z_1..Z_d
+            A = C[1:, :].T + h * np.eye(degree)
+            rhs = h * np.cos(t) - C[0, :] * y
+            Z = np.linalg.solve(A, rhs)
+            y = D[0] * y + D[1:] @ Z
+        errors.append(abs(y - exact))
+    rates = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert rates[-1] == pytest.approx(order, abs=0.3)
+    assert B.sum() == pytest.approx(1.0)
+
+
+@pytest.fixture(scope="module")
+def short_trip():
+    """A short trip (4 -> 40 m in 12 s), internal model n = 2, coarse grid, no sheave excitation."""
+    p = ho.load_model("paper", l_end=40.0, e_amp=0.0, n=4)
+    # monotone: 36 iterations here, where adaptive wandered (>100); raising is the other way round
+    sol = ocp.optimize_profile(p, 12.0, intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone")
+    return p, sol
+
+
+def test_small_ocp_solves_and_respects_limits(short_trip):
+    p, sol = short_trip
+    assert sol.stats["success"] and sol.stats["iterations"] > 0
+    prof = sol.profile
+    assert prof.arrival == pytest.approx(12.0)
+    table = ocp.profile_table(prof, 0.01)
+    t, l, v, a, jerk = table.T
+    assert l[0] == pytest.approx(p.l0) and l[-1] == pytest.approx(p.l_end, abs=1e-6)
+    assert abs(v[-1]) < 1e-6 and abs(a[-1]) < 1e-6
+    assert v.min() >= -1e-6 and v.max() <= p.v_max + 1e-6
+    assert np.abs(a).max() <= p.a_max + 1e-6 and np.abs(jerk).max() <= 5.0 + 1e-6
+    assert np.all((l >= p.l0 - 1e-6) & (l <= p.l_end + 1e-6))
+
+
+def test_small_ocp_prediction_matches_resimulation(short_trip):
+    """The optimum re-simulated with the optimizer's own model: u1 and theta1 at the interval
+    nodes agree with the NLP's prediction (the collocation is accurate, not only feasible) to 5 %
+    of the peak on this coarse grid (h = 0.3 s; measured 3.2 % for u1, at arrival)."""
+    p, sol = short_trip
+    p_int = ocp.internal_model_params(p, sol.options)
+    res = ho.simulate(p_int, sol.profile, t_end=12.0, method="fixed", dt=0.005)
+    pr = sol.predicted
+    for name in ("u1", "theta1"):
+        sim = np.interp(pr["t"], res.t, getattr(res, name))
+        assert np.abs(sim - pr[name]).max() < 0.05 * np.abs(sim).max(), name
+
+
+def test_small_ocp_beats_the_scurve_on_the_converged_model(short_trip):
+    p, sol = short_trip
+    runs = ocp.verify(p, {"scurve": ho.scurve_profile(p, 5.0, duration=12.0), "optimized": sol.profile}, after=3.0)
+    s, o = runs["scurve"]["metrics"], runs["optimized"]["metrics"]
+    assert o["peak_theta1"] < s["peak_theta1"] and o["peak_u1_dyn"] < s["peak_u1_dyn"]
+    assert o["transit_time"] == pytest.approx(12.0)
+
+
+def test_raising_and_bad_durations():
+    p = ho.load_model("paper", l0=40.0, l_end=4.0, e_amp=0.0, n=3)
+    sol = ocp.optimize_profile(p, 12.0, intervals=30, jerk_max=5.0, verbose=False)  # adaptive: 62 iterations
+    t, l, v, a, jerk = ocp.profile_table(sol.profile).T
+    assert l[0] == pytest.approx(40.0) and l[-1] == pytest.approx(4.0, abs=1e-6)
+    assert v.max() <= 1e-6 and v.min() >= -p.v_max - 1e-6
+    with pytest.raises(ho.ProfileError, match="below the minimum"):
+        ocp.optimize_profile(p, 3.0, verbose=False)
+    with pytest.raises(ValueError, match="solver = 'snopt': allowed values are 'ipopt'"):
+        ocp.optimize_profile(p, 12.0, solver="snopt")
+
+
+def test_profile_csv_round_trip(short_trip, tmp_path):
+    p, sol = short_trip
+    path = tmp_path / "profile.csv"
+    ocp.write_profile_csv(path, sol.profile)
+    assert path.read_text().splitlines()[0] == "t,l,v,a,jerk"
+    back = ho.profile_from_csv(path, p)
+    t = np.linspace(0, 12.0, 97)
+    np.testing.assert_allclose(back.evaluate(t)[0], sol.profile.evaluate(t)[0], atol=1e-9)
+
+
+def test_cli_optimize(tmp_path):
+    from test_cli import run
+
+    out, report, png = tmp_path / "profile.csv", tmp_path / "report.md", tmp_path / "cmp.png"
+    small = ["--set", "l_end=40", "--set", "e_amp=0", "--modes", "3", "--intervals", "30", "--jerk-max", "5"]
+    r = run("optimize", *small, "--duration", "12", "--out", str(out), "--report", str(report), "--plot", str(png))
+    assert r.returncode == 0, r.stderr
+    assert out.read_text().splitlines()[0] == "t,l,v,a,jerk"
+    assert "ipopt iteration" in r.stderr and "infeasibility" in r.stderr
+    text = report.read_text()
+    for name in ocp.METRICS:
+        assert f"| {name} |" in text
+    assert png.stat().st_size > 10_000
+    r = run("simulate", "--set", "l_end=40", "--modes", "3", "--profile", str(out), "--t-end", "13",
+            "--out", str(tmp_path / "run.npz"), "--quiet")
+    assert r.returncode == 0, r.stderr
+    bad = tmp_path / "bad.csv"
+    r = run("optimize", *small, "--duration", "3", "--out", str(bad))
+    assert r.returncode == 2 and "below the minimum" in r.stderr and not bad.exists()

@@ -135,24 +135,12 @@ def step_function(model: HoistModel):
 
 
 def outputs_function(model: HoistModel):
-    """u1, theta1 and theta(l, t) from the independent state.
-
-    u1 = u(1) and theta1 = lam theta(1) (the first two constraints, Eq. 10) involve the cable
-    coordinates only, which are all independent: no null-space basis is needed.
-    """
-    Ni = model.n_reduced
-    xi = ca.SX.sym("xi", 2 * Ni)
+    """u1, theta1 and theta(l, t) from the independent state (:meth:`HoistModel.bucket_end_rows`)."""
+    xi = ca.SX.sym("xi", 2 * model.n_reduced)
     drive, phys = ca.SX.sym("drive", 5), ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))
-    ind = list(model.layout.independent)
-    blk = model.layout.blocks
-    end = model.cable_basis.values([1.0])[0]
-
-    def at_end(block):  # U(1) . q_block, with q_block read from the independent coordinates
-        return sum(float(end[k]) * xi[ind.index(i)] for k, i in enumerate(range(blk[block].start, blk[block].stop)))
-
-    theta_end = at_end("theta")
+    u_end, theta_end = (ca.mtimes(ca.DM(row).T, xi) for row in model.bucket_end_rows())
     lam = phys[PHYSICAL_PARAMETERS.index("lam")]
-    return ca.Function("hoist_outputs", [xi, drive, phys], [at_end("u"), lam * theta_end, theta_end],
+    return ca.Function("hoist_outputs", [xi, drive, phys], [u_end, lam * theta_end, theta_end],
                        ["xi", "drive", "phys"], ["u1", "theta1", "theta_end"])
 
 

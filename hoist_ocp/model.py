@@ -211,6 +211,21 @@ class HoistModel:
             self._maps[key] = BatchEvaluator(getattr(self, name), chunk)
         return self._maps[key](*columns)
 
+    def bucket_end_rows(self) -> np.ndarray:
+        """Rows (2, 2 n_i) giving u(1) and theta(1) from the independent state xi = (q_i, qd_i).
+
+        u1 = u(1) and theta1 = lam theta(1) (the first two constraints, Eq. 10) involve the cable
+        coordinates only, which are all independent: no null-space basis is needed.
+        """
+        ind = list(self.layout.independent)
+        blk = self.layout.blocks
+        end = self.cable_basis.values([1.0])[0]
+        rows = np.zeros((2, 2 * len(ind)))
+        for r, block in enumerate(("u", "theta")):
+            for k, i in enumerate(range(blk[block].start, blk[block].stop)):
+                rows[r, ind.index(i)] = end[k]
+        return rows
+
     @property
     def n_q(self) -> int:
         return self.layout.size

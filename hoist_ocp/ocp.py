@@ -156,18 +156,10 @@ def internal_model_params(p: HoistParams, options: OcpOptions) -> HoistParams:
     return p.replace(n=options.ocp_modes, n_guide=options.ocp_guide_modes, basis="enriched", guide_basis="auto")
 
 
-def output_rows(model, phys) -> np.ndarray:
+def output_rows(model, lam: float) -> np.ndarray:
     """Rows mapping xi = (q_i, qd_i) to (u1, theta1, theta(l)): u1 = u(1), theta1 = lam theta(1)."""
-    ind = list(model.layout.independent)
-    blk = model.layout.blocks
-    end = model.cable_basis.values([1.0])[0]
-    rows = np.zeros((3, 2 * len(ind)))
-    for k, i in enumerate(range(blk["u"].start, blk["u"].stop)):
-        rows[0, ind.index(i)] = end[k]
-    for k, i in enumerate(range(blk["theta"].start, blk["theta"].stop)):
-        rows[2, ind.index(i)] = end[k]
-    rows[1] = phys[0] * rows[2]  # lam is the first physical parameter
-    return rows
+    u_end, theta_end = model.bucket_end_rows()
+    return np.vstack([u_end, lam * theta_end, theta_end])
 
 
 def _quasi_static_table(p: HoistParams, lo: float, hi: float, a_max: float):
@@ -179,14 +171,11 @@ def _quasi_static_table(p: HoistParams, lo: float, hi: float, a_max: float):
     return ca.interpolant("u1_qs", "bspline", [ls, acc], values.ravel(order="F"))
 
 
-def _warm_start(p_int, profile, t_grid):
-    """The internal model simulated along ``profile``: xi at the times ``t_grid``."""
+def _warm_start(p_int, profile, t_end):
+    """The internal model simulated along ``profile`` to ``t_end`` (output every 5 ms)."""
     from .simulate import simulate
 
-    res = simulate(p_int, profile, t_end=float(t_grid[-1]) + 1e-9, dt_out=0.005, method="fixed")
-    ind = list(model_for(p_int).layout.independent)
-    x = np.column_stack([res.q[:, ind], res.qd[:, ind]])
-    return np.column_stack([np.interp(t_grid, res.t, x[:, k]) for k in range(x.shape[1])]).T, res
+    return simulate(p_int, profile, t_end=float(t_end) + 1e-9, dt_out=0.005, method="fixed")
 
 
 def drive_polynomial(model, phys, degree: int = 2):
@@ -326,14 +315,15 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         guess_profile = scurve_profile(p, jerk_guess, duration=duration)
     t_nodes = duration * np.arange(N + 1) / N
     t_coll = (duration / N) * (np.arange(N)[None, :] + tau[1:, None])  # (d, N)
-    x_nodes, guess_res = _warm_start(p_int, guess_profile, t_nodes)
+    guess_res = _warm_start(p_int, guess_profile, duration)
+    x_nodes = _warm_start_interp(guess_res, model, t_nodes)
     x_coll = np.stack([_warm_start_interp(guess_res, model, t_coll[j]) for j in range(d)])  # (d, nx, N)
     l_g, v_g, a_g = guess_profile.evaluate(t_nodes)[:3]
     j_g = np.diff(a_g) / (duration / N)
 
     # scales: states from the warm start, outputs' references for the objective
     x_scale = np.maximum(np.abs(x_nodes).max(axis=1), 1e-6 * max(1.0, np.abs(x_nodes).max()))
-    rows = output_rows(model, phys)
+    rows = output_rows(model, p_int.lam)
     u1_qs_fn = _quasi_static_table(p_int, lo, hi, p.a_max)
     out_g = rows @ x_nodes
     qs_g = np.asarray(u1_qs_fn(np.vstack([l_g, a_g]))).ravel()
@@ -383,8 +373,7 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     # dynamics at the collocation points, vectorised over all intervals with one mapped Function
     point, interp_error = interpolated_dynamics(model, phys, lo, hi,
                                                 (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2))
-    MG0 = np.asarray(model.reduced(0.5 * (lo + hi), 0, 0, 0, 0, phys)[0])
-    KG0 = np.asarray(model.reduced(0.5 * (lo + hi), 0, 0, 0, 0, phys)[2])
+    MG0, _, KG0 = (np.asarray(m) for m in model.reduced(0.5 * (lo + hi), 0, 0, 0, 0, phys))
     # row scaling: each equation in units of its coordinate's scale (kinematic) or of its inertial
     # and elastic force at the scale (dynamic), times h, so that every residual is O(1)
     row_kin = h_g / x_scale[:Ni]
@@ -493,6 +482,7 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
 
 
 def _warm_start_interp(res, model, t):
+    """xi = (q_i, qd_i) of a simulation result, linearly interpolated at the times ``t``: (n_x, len(t))."""
     ind = list(model.layout.independent)
     x = np.column_stack([res.q[:, ind], res.qd[:, ind]])
     return np.column_stack([np.interp(t, res.t, x[:, k]) for k in range(x.shape[1])]).T

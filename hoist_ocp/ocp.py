@@ -287,8 +287,8 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     ------
     ProfileError
         ``duration`` below the minimum feasible one for the limits (the message gives it).
-    RuntimeError
-        The solver failed (the message gives its status).
+    OcpError
+        The solver failed (the message gives its status; ``.stats`` its statistics).
     """
     opt = OcpOptions(duration=duration, **options)
     t_min = minimum_duration(p, opt.jerk_max)
@@ -307,7 +307,8 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     sgn = 1.0 if p.l_end > p.l0 else -1.0
     lo, hi = min(p.l0, p.l_end), max(p.l0, p.l_end)
 
-    # --- warm start: the S-curve of the same duration (jerk limit: the option or 1 m/s^3) -------
+    # --- warm start: the S-curve of the same duration, jerk min(limit, 2 m/s^3) (or the limit if
+    # that is too gentle for the duration) ------------------------------------------------------
     jerk_guess = opt.jerk_max if opt.jerk_max else 1.0
     try:
         guess_profile = scurve_profile(p, min(jerk_guess, 2.0), duration=duration)

@@ -315,11 +315,13 @@ def sleeve_correction_energy(guide, quadrature, y, yd, c, cd, l, v, Tb, P):
     return kinetic, potential
 
 
+@lru_cache(maxsize=64)
 def discretisation(n: int, basis: str = "paper", n_guide: int | None = None,
                    guide_static: bool | None = None):
     """Trial functions and coordinate layout of a model: (cable Basis, guide Basis, layout).
 
-    Pure and cheap (no CasADi), so results can be post-processed without building the model.
+    Pure and cheap (no CasADi), so results can be post-processed without building the model;
+    cached, so each Basis (and its orthonormalised static shape) is set up once.
     ``guide_static`` None follows ``basis`` (True for ``"enriched"``).
     """
     if basis not in ("paper", "enriched"):

@@ -111,20 +111,16 @@ class SimResult:
         if np.any((x < 0) | (x > 1)):
             raise ValueError("field: points must lie in [0, 1]")
         if name in ("u", "theta"):
-            shapes = self.cable_basis.values(x)
-        elif name in ("y1", "y2"):
-            shapes = self.guide_basis.values(x)
-            out = self._block(name) @ shapes.T
-            static = "s" + name[1]
-            if self.layout.n_static:
-                p = self.params
-                tb = p.Tb1 if name == "y1" else p.Tb2
-                tent = SleeveShape.values(x[None, :], (self.l / p.L)[:, None], tb, p.rho2 * p.g * p.L, p.L)
-                out = out + self._block(static) * tent
-            return out
-        else:
+            return self._block(name) @ self.cable_basis.values(x).T
+        if name not in ("y1", "y2"):
             raise ValueError(f"field {name!r}: allowed values are 'u', 'theta', 'y1', 'y2'")
-        return self._block(name) @ shapes.T
+        out = self._block(name) @ self.guide_basis.values(x).T
+        if self.layout.n_static:  # plus the tent of amplitude s1 / s2, its kink at the sleeve l/L
+            p = self.params
+            tb = p.Tb1 if name == "y1" else p.Tb2
+            tent = SleeveShape.values(x[None, :], (self.l / p.L)[:, None], tb, p.rho2 * p.g * p.L, p.L)
+            out = out + self._block("s" + name[1]) * tent
+        return out
 
     def peak(self, name: str) -> float:
         return float(np.max(np.abs(self.series(name))))

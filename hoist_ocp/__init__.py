@@ -9,6 +9,7 @@ from .params import HoistParams, ParameterError, describe, load_model
 from .profiles import Profile, ProfileError, profile_from_csv, scurve_profile, trapezoid_profile
 from .results import SimResult
 from .simulate import SimulationError, simulate
+from .sweeps import SweepSpec, sweep
 
 __all__ = [
     "HoistParams", "ParameterError", "describe", "load_model",
@@ -17,4 +18,5 @@ __all__ = [
     "MULTIPLIERS", "PHYSICAL_PARAMETERS", "build_model", "model_for",
     "ConvergenceWarning", "check_convergence", "natural_frequencies", "quasi_static_u1", "rayleigh_damping",
     "resonance_time", "export_c", "OcpError", "optimize_profile", "profile_metrics",
+    "SweepSpec", "sweep",
 ]

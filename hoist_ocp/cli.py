@@ -20,6 +20,8 @@ from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
 from .ocp import SOLVERS as OCP_SOLVERS
 from .ocp import OcpError
 from .simulate import METHODS, SimulationError, simulate
+from .sweeps import METRIC_NAMES as SWEEP_METRICS
+from .sweeps import SWEEP_PROFILES
 
 
 class InputError(Exception):
@@ -239,6 +241,55 @@ def cmd_optimize(args):
     return 0
 
 
+def _sweep_spec(args):
+    from .sweeps import SweepSpec, parse_vary
+
+    overrides = _parse_set(args.set)
+    if args.swivel is not None:
+        overrides["lam"] = args.swivel
+    if args.modes is not None:
+        overrides["n"] = args.modes
+    axes = tuple(parse_vary(v) for v in args.vary)
+    return SweepSpec(model=args.model, axes=axes, overrides=tuple(sorted(overrides.items())), profile=args.profile,
+                     method=args.method, jerk_max=args.jerk_max, duration=args.duration, after=args.after)
+
+
+def cmd_sweep(args):
+    from .sweeps import SweepProgress, metric_unit, sweep
+
+    spec = _sweep_spec(args)
+    load_model(args.model, **dict(spec.overrides))  # the fixed part must be valid before any point runs
+    out = _check_out(args.out, (".csv",))
+    plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
+    metric_unit(args.metric)
+    if args.workers < 1:
+        raise InputError(f"--workers {args.workers}: must be >= 1")
+    total = len(spec.points())
+    if not args.quiet:
+        where = f"dask scheduler {args.scheduler}" if args.scheduler else (
+            f"{args.workers} local processes" if args.workers > 1 else "in-process")
+        print(f"sweep: {total} points ({' x '.join(f'{a.name}[{len(a.values)}]' for a in spec.axes)}), "
+              f"{spec.profile} profile, {spec.method} method, {where}", file=sys.stderr)
+    try:
+        res = sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                    progress=SweepProgress(args.quiet))
+    except KeyboardInterrupt:
+        print(f"hoist-ocp: interrupted; the finished points are in {out}: rerun the same command with --resume",
+              file=sys.stderr)
+        return 130
+    failed = [r for r in res.rows if r["status"] != "ok"]
+    if plot:
+        from .plots import plot_sweep
+
+        plot_sweep(res.rows, spec.names, args.metric, plot)
+    if not args.quiet:
+        print(f"{out}: {len(res.rows)} points ({res.computed} computed now, {res.skipped} already there), "
+              f"{len(failed)} failed, {res.wall_time:.1f} s", file=sys.stderr)
+    for r in failed:
+        print(f"hoist-ocp: point {r['point']} failed: {r['message']}", file=sys.stderr)
+    return 1 if res.rows and len(failed) == len(res.rows) else 0
+
+
 def cmd_codegen(args):
     from .codegen import export_c
 
@@ -316,6 +367,27 @@ def build_parser():
     cg.add_argument("--out", required=True, help="output directory (created; refused if not empty)")
     cg.add_argument("--force", action="store_true", help="overwrite a non-empty output directory")
     cg.set_defaults(func=cmd_codegen)
+    sw = sub.add_parser("sweep", help="profile metrics over a grid of model parameters (in-process, processes, dask)",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    _common(sw, profile=False)
+    sw.add_argument("--vary", action="append", required=True, metavar="NAME=V1,V2|NAME=START:STOP:COUNT",
+                    help="a varied model field (repeatable; the grid is the product; the last varies fastest)")
+    sw.add_argument("--profile", choices=SWEEP_PROFILES, default="trapezoid",
+                    help="the profile at each point, built for that point's limits")
+    sw.add_argument("--method", choices=METHODS, default="fixed", help="integration path")
+    sw.add_argument("--jerk-max", type=float, default=1.0, help="jerk limit of the S-curve and the optimizer (m/s^3)")
+    sw.add_argument("--duration", type=float, default=None,
+                    help="trip time (s) of scurve/optimize; default: shortest S-curve, trapezoid time + 2 s")
+    sw.add_argument("--after", type=float, default=7.0, help="time simulated after arrival (s)")
+    sw.add_argument("--out", required=True, help="output .csv, one row per point, appended as points complete")
+    sw.add_argument("--resume", action="store_true", help="continue --out: compute only the points not in it")
+    sw.add_argument("--plot", default=None, help=".png: heat map over the first two varied fields, lines for one")
+    sw.add_argument("--metric", default="peak_theta1", help=f"metric of the plot: {', '.join(SWEEP_METRICS)}")
+    where = sw.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=1, help="local worker processes")
+    where.add_argument("--scheduler", default=None,
+                       help="address of a running dask.distributed scheduler (pip install 'hoist_ocp[distributed]')")
+    sw.set_defaults(func=cmd_sweep)
     rp = sub.add_parser("reproduce", help="the paper's Figs. 2-7 and a summary table",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     rp.add_argument("--out", required=True, help="output directory (created; files fig2.png ... fig7.png, summary.md)")

@@ -26,6 +26,7 @@ Constraints (Eq. 10): ``u(1) - u1 = 0``, ``lam theta(1) - theta1 = 0``,
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -57,9 +58,12 @@ class BatchEvaluator:
     Converting CasADi DM results to numpy element by element costs more than the evaluation
     itself for matrices of this size; the buffer interface writes the nonzeros straight into
     numpy arrays, which are then scattered into dense arrays with precomputed indices.
+    The buffers are shared state: threads of one process (an in-process Dask worker, say) take
+    turns on one evaluator.
     """
 
     def __init__(self, fn: ca.Function, chunk: int):
+        self.lock = threading.Lock()
         self.fn = fn
         self.chunk = chunk
         self.mapped = fn.map(chunk)
@@ -88,6 +92,10 @@ class BatchEvaluator:
         cols = [np.atleast_2d(np.asarray(c, dtype=float)) for c in columns]
         if len(cols) != len(self.args):
             raise ValueError(f"{self.fn.name()}: expected {len(self.args)} inputs, got {len(cols)}")
+        with self.lock:
+            return self._evaluate(cols)
+
+    def _evaluate(self, cols):
         npts = max(c.shape[1] for c in cols)
         chunk = self.chunk
         outs = [np.zeros((npts, nr, nc)) for nr, nc in self.shapes]
@@ -339,9 +347,15 @@ def discretisation_for(p: HoistParams):
     return discretisation(p.n, p.basis, p.guide_modes, p.guide_static)
 
 
+#: Threads sharing this process (an in-process Dask worker, say) build each model once, and never
+#: two CasADi graphs at the same time.
+_BUILD_LOCK = threading.Lock()
+
+
 def model_for(p: HoistParams) -> HoistModel:
-    """The (cached) model for the discretisation of ``p``."""
-    return build_model(p.n, p.basis, p.guide_modes, p.guide_static)
+    """The (cached) model for the discretisation of ``p``; built once per process."""
+    with _BUILD_LOCK:
+        return build_model(p.n, p.basis, p.guide_modes, p.guide_static)
 
 
 @lru_cache(maxsize=16)

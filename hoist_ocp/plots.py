@@ -116,3 +116,49 @@ def plot_profile_comparison(path, runs):
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     _save(fig, path)
+
+
+def plot_sweep(rows, names, metric, path):
+    """A sweep metric: lines over the one varied field, or a heat map over the first two (the
+    maximum over any further varied fields, said in the title).  Failed points are left blank."""
+    import math
+
+    import numpy as np
+
+    from .sweeps import field_label, grid_of, metric_unit
+
+    unit = metric_unit(metric)
+    label = f"{metric} ({unit})" if unit != "-" else metric
+    failed = sum(r["status"] != "ok" for r in rows)
+    note = f"; {failed} failed point(s) left out" if failed else ""
+    if len(names) == 1:
+        name = names[0]
+        ok = sorted((r[name], r[metric]) for r in rows if r["status"] == "ok" and math.isfinite(r[metric]))
+        fig, ax = _figure(figsize=(7, 4))
+        ax.plot([x for x, _ in ok], [y for _, y in ok], "o-")
+        ax.set_xlabel(field_label(name))
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.set_title(f"{metric} over {name}{note}")
+        _save(fig, path)
+        return
+    xs, ys, Z = grid_of(rows, names, metric)
+    fig, ax = _figure(figsize=(1.2 * len(xs) + 3, 0.6 * len(ys) + 2.5))
+    # cells on an index grid, labelled with the values: uneven or non-numeric steps stay readable
+    mesh = ax.pcolormesh(np.arange(len(xs) + 1) - 0.5, np.arange(len(ys) + 1) - 0.5, np.ma.masked_invalid(Z),
+                         cmap="viridis", shading="flat")
+    fig.colorbar(mesh, ax=ax, label=label)
+    ax.set_xticks(range(len(xs)), [f"{x:g}" if isinstance(x, (int, float)) else str(x) for x in xs])
+    ax.set_yticks(range(len(ys)), [f"{y:g}" if isinstance(y, (int, float)) else str(y) for y in ys])
+    ax.set_xlabel(field_label(names[0]))
+    ax.set_ylabel(field_label(names[1]))
+    finite = Z[np.isfinite(Z)]
+    mid = 0.5 * (finite.min() + finite.max()) if finite.size else 0.0
+    for i in range(len(ys)):
+        for j in range(len(xs)):
+            if np.isfinite(Z[i, j]):
+                ax.text(j, i, f"{Z[i, j]:.3g}", ha="center", va="center", fontsize=7,
+                        color="white" if Z[i, j] < mid else "black")
+    rest = f" (max over {', '.join(names[2:])})" if len(names) > 2 else ""
+    ax.set_title(f"{metric}{rest}{note}")
+    _save(fig, path)

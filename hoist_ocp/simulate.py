@@ -13,6 +13,11 @@ the output times and the breakpoints, and each grid interval lies inside one pol
 
 from __future__ import annotations
 
+import os
+import re
+import sys
+import tempfile
+import threading
 import time
 from dataclasses import dataclass
 
@@ -24,30 +29,28 @@ from .profiles import DEGREE, Profile
 from .results import SimResult
 
 METHODS = ("idas", "nullspace", "fixed")
+#: fd 2 is process-wide: threads that capture the solver's messages take turns.
+_STDERR_LOCK = threading.Lock()
 
 
 def run_capturing_solver_messages(fn, *args, **kwargs):
     """Call ``fn``; on failure turn the SUNDIALS message printed on the C-level stderr ("At t = ...")
     into a SimulationError carrying the time reached. The message is passed on to stderr as well."""
-    import os
-    import re
-    import sys
-    import tempfile
-
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        os.dup2(tmp.fileno(), 2)
-        try:
-            result = fn(*args, **kwargs)
-            error = None
-        except RuntimeError as exc:
-            result, error = None, exc
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-        tmp.seek(0)
-        text = tmp.read().decode(errors="replace")
+    with _STDERR_LOCK:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        with tempfile.TemporaryFile(mode="w+b") as tmp:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                result = fn(*args, **kwargs)
+                error = None
+            except RuntimeError as exc:
+                result, error = None, exc
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode(errors="replace")
     if text:
         sys.stderr.write(text)
     if error is None:

@@ -26,3 +26,17 @@ def test_bench_simulate_tiny(tmp_path):
     fixed = {r["name"]: r for r in rows}
     # the finer step is the more accurate one: the accuracy columns measure something
     assert fixed["fixed dt=0.005"]["u1_trace_err"] < fixed["fixed dt=0.01"]["u1_trace_err"]
+
+
+def test_bench_sweep_tiny(tmp_path):
+    out = tmp_path / "sweep.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_sweep.py"), "--lam", "0.5,1", "--m", "1500,2500",
+                           "--set", "n=2", "--set", "l_end=40", "--json", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "| workers | points |" in proc.stdout
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["workers"] for r in rows] == [1, 2] and all(r["points"] == 4 for r in rows)
+    for r in rows:
+        assert r["wall_time"] > 0 and r["points_per_s"] == r["points"] / r["wall_time"]
+    assert rows[0]["speedup"] == 1.0

@@ -1,0 +1,492 @@
+"""Design sweeps: the profile metrics over a grid of model parameters, in-process, on a local
+process pool, or on a ``dask.distributed`` cluster.
+
+A sweep is a :class:`SweepSpec` (the model, the varied fields as :class:`Axis` objects, the
+profile and the integration path); its points are the Cartesian product of the axes, numbered
+in row-major order (the last axis varies fastest).  Each point is evaluated by
+:func:`evaluate_point`, which never raises: a point that fails (a value out of range, a solver
+failure) becomes a row with ``status = "failed"`` and the message.  Rows are appended to the
+output CSV as points complete, one line per point, flushed and fsynced, so an interrupted
+sweep leaves a valid file and ``resume=True`` computes only the points that are not in it yet.
+
+Every worker (process or Dask worker) builds the symbolic model once per distinct
+discretisation (mode count, basis) and reuses it: :func:`hoist_ocp.model_for` is cached per
+process.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .ocp import METRICS
+from .params import _FIELDS, FIELD_NAMES, ParameterError, _coerce
+from .simulate import METHODS
+
+#: Hoisting profiles a sweep can use at every point.
+SWEEP_PROFILES = ("trapezoid", "scurve", "optimize")
+#: Point status values.
+STATUSES = ("ok", "failed")
+METRIC_NAMES = tuple(METRICS)
+
+
+class SweepError(ValueError):
+    """A sweep specification or its output file is not usable (bad --vary, mismatching --resume)."""
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One varied model field and its values (in the field's unit, see :func:`hoist_ocp.describe`)."""
+
+    name: str
+    values: tuple
+
+    def __post_init__(self):
+        if self.name not in FIELD_NAMES:
+            raise SweepError(f"--vary {self.name}: unknown model field; known fields: {', '.join(FIELD_NAMES)}")
+        if not self.values:
+            raise SweepError(f"--vary {self.name}: no values")
+        if len(set(self.values)) != len(self.values):
+            raise SweepError(f"--vary {self.name}: repeated values {list(self.values)}")
+
+
+def parse_vary(text: str) -> Axis:
+    """``NAME=V1,V2,...`` (a list) or ``NAME=START:STOP:COUNT`` (COUNT values, evenly spaced).
+
+    Values are converted to the field's type (a number, an integer, or a choice such as
+    ``basis``); a value of the right type that is out of range (``lam=1.5``) is accepted here and
+    fails at its point, with the model's validation message, without stopping the sweep.
+    """
+    if "=" not in text:
+        raise SweepError(f"--vary {text!r}: expected NAME=V1,V2,... or NAME=START:STOP:COUNT")
+    name, spec = (s.strip() for s in text.split("=", 1))
+    if name not in FIELD_NAMES:
+        raise SweepError(f"--vary {name}: unknown model field; known fields: {', '.join(FIELD_NAMES)}")
+    try:
+        if ":" in spec:
+            parts = spec.split(":")
+            if len(parts) != 3:
+                raise SweepError(f"--vary {text!r}: a range is START:STOP:COUNT, e.g. m=1500:2500:5")
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+            if count < 1:
+                raise SweepError(f"--vary {text!r}: COUNT must be >= 1")
+            raw = [start] if count == 1 else list(np.linspace(start, stop, count))
+            # round-off of linspace would put 1e-13 into printed values: round to 12 digits
+            raw = [float(f"{v:.12g}") for v in raw]
+        else:
+            raw = [s.strip() for s in spec.split(",") if s.strip()]
+        values = tuple(_coerce(name, v) for v in raw)
+    except SweepError:
+        raise
+    except ParameterError as exc:
+        raise SweepError(f"--vary {text!r}: {exc}") from None
+    except ValueError:
+        raise SweepError(f"--vary {text!r}: START and STOP must be numbers and COUNT an integer") from None
+    return Axis(name, values)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What a sweep computes at each point (everything but where it runs).
+
+    Parameters
+    ----------
+    model : str
+        Model name in ``models/`` or path to a TOML file.
+    axes : tuple of Axis
+        The varied fields; the points are their Cartesian product.
+    overrides : tuple of (name, value)
+        Fixed changes to the model applied at every point before the varied values.
+    profile : {"trapezoid", "scurve", "optimize"}
+        The hoisting profile at each point, built for that point's limits (v_max, a_max, l0, l_end).
+    method : {"idas", "nullspace", "fixed"}
+        Integration path of the (verifying) simulation.
+    jerk_max : float
+        Jerk limit (m/s^3) of the S-curve, and of the optimizer (``profile="optimize"``).
+    duration : float, optional
+        Trip time (s) of the S-curve and of the optimized profile; default: the S-curve's shortest
+        for its limits, and the trapezoid's trip time + 2 s for the optimizer.
+    after : float
+        Time simulated after arrival (s), the excitation continuing (the metrics' window).
+    """
+
+    model: str = "paper"
+    axes: tuple = ()
+    overrides: tuple = ()
+    profile: str = "trapezoid"
+    method: str = "fixed"
+    jerk_max: float = 1.0
+    duration: float | None = None
+    after: float = 7.0
+
+    def __post_init__(self):
+        if self.profile not in SWEEP_PROFILES:
+            raise SweepError(f"profile = {self.profile!r}: allowed values are {', '.join(map(repr, SWEEP_PROFILES))}")
+        if self.method not in METHODS:
+            raise SweepError(f"method = {self.method!r}: allowed values are {', '.join(map(repr, METHODS))}")
+        if not self.axes:
+            raise SweepError("a sweep needs at least one varied field (--vary NAME=...)")
+        names = [a.name for a in self.axes]
+        if len(set(names)) != len(names):
+            raise SweepError(f"--vary: a field is varied twice ({', '.join(names)})")
+        clash = set(names) & {k for k, _ in self.overrides}
+        if clash:
+            raise SweepError(f"{', '.join(sorted(clash))}: both varied and set")
+        if not self.jerk_max > 0:
+            raise SweepError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0")
+        if self.duration is not None and not self.duration > 0:
+            raise SweepError(f"duration = {self.duration!r} s: must be > 0")
+        if not self.after >= 0:
+            raise SweepError(f"after = {self.after!r} s: must be >= 0")
+
+    @classmethod
+    def build(cls, model="paper", vary=(), overrides=None, **options) -> "SweepSpec":
+        """A spec from plain values: ``vary`` is ``{"lam": [0, 0.5, 1], "m": [1500, 2500]}`` or a
+        list of ``--vary`` strings (``["lam=0,0.5,1", "m=1500:2500:5"]``); ``overrides`` a dict of
+        fixed model fields; ``options`` the other fields of :class:`SweepSpec`."""
+        if isinstance(vary, dict):
+            axes = []
+            for name, values in vary.items():
+                if name not in FIELD_NAMES:
+                    raise SweepError(f"vary {name}: unknown model field; known fields: {', '.join(FIELD_NAMES)}")
+                try:
+                    axes.append(Axis(name, tuple(_coerce(name, v) for v in values)))
+                except ParameterError as exc:
+                    raise SweepError(f"vary {name}: {exc}") from None
+        else:
+            axes = [parse_vary(v) for v in vary]
+        return cls(model=str(model), axes=tuple(axes), overrides=tuple(sorted((overrides or {}).items())), **options)
+
+    @property
+    def names(self) -> tuple:
+        return tuple(a.name for a in self.axes)
+
+    def points(self) -> list:
+        """``[(index, {name: value})]`` in row-major order."""
+        return [(i, dict(zip(self.names, combo)))
+                for i, combo in enumerate(itertools.product(*(a.values for a in self.axes)))]
+
+    @property
+    def columns(self) -> tuple:
+        """The output CSV's columns."""
+        return ("point",) + self.names + METRIC_NAMES + ("wall_time", "status", "message")
+
+
+def _profile_for(spec: SweepSpec, p):
+    from .profiles import scurve_profile, trapezoid_profile
+
+    if spec.profile == "trapezoid":
+        return trapezoid_profile(p)
+    if spec.profile == "scurve":
+        return scurve_profile(p, spec.jerk_max, duration=spec.duration)
+    from .ocp import optimize_profile
+
+    duration = spec.duration if spec.duration is not None else trapezoid_profile(p).arrival + 2.0
+    return optimize_profile(p, duration, jerk_max=spec.jerk_max, verbose=False).profile
+
+
+def evaluate_point(spec: SweepSpec, index: int, values: dict) -> dict:
+    """One sweep point: build the model, the profile, simulate to arrival + ``after`` and compute
+    the metrics of :func:`hoist_ocp.profile_metrics`.  Never raises (but for KeyboardInterrupt):
+    a failure is a row with ``status = "failed"``, NaN metrics and the message."""
+    from .ocp import profile_metrics
+    from .params import load_model
+    from .simulate import simulate
+
+    started = time.perf_counter()
+    row = {"point": index, **values}
+    try:
+        p = load_model(spec.model, **dict(spec.overrides), **values)
+        prof = _profile_for(spec, p)
+        T = float(prof.arrival)
+        res = simulate(p, prof, t_end=T + spec.after, method=spec.method)
+        row.update(profile_metrics(p, res, T))
+        row.update(status="ok", message="")
+    except Exception as exc:  # a failed point must never stop the sweep
+        row.update({m: math.nan for m in METRIC_NAMES})
+        text = str(exc).strip().splitlines()
+        row.update(status="failed", message=f"{type(exc).__name__}: {text[0] if text else ''}")
+    row["wall_time"] = time.perf_counter() - started
+    return row
+
+
+# ---- the output file --------------------------------------------------------------------------
+
+
+def _format(value) -> str:
+    if isinstance(value, float):
+        return repr(value)  # round-trips exactly, so results compare bit for bit
+    return str(value)
+
+
+def _line(columns, row) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([_format(row[c]) for c in columns])
+    return buf.getvalue()
+
+
+def _parse(names, rec: dict) -> dict:
+    row = {"point": int(rec["point"])}
+    for name in names:
+        row[name] = _coerce(name, rec[name])
+    for m in METRIC_NAMES:
+        row[m] = float(rec[m])
+    row["wall_time"] = float(rec["wall_time"])
+    if rec["status"] not in STATUSES:
+        raise ValueError(f"status {rec['status']!r}")
+    row["status"], row["message"] = rec["status"], rec["message"]
+    return row
+
+
+def read_sweep(path, spec: SweepSpec | None = None) -> list:
+    """The rows of a sweep CSV, sorted by point; a torn last line (an interrupted write) is
+    ignored.  With ``spec``, the columns must be the spec's and each row's values those of its
+    point (so that ``resume`` never mixes two sweeps)."""
+    path = Path(path)
+    lines = path.read_text().splitlines(keepends=True)
+    if lines and not lines[-1].endswith("\n"):
+        lines = lines[:-1]  # torn write: that point was not finished
+    if not lines:
+        return []
+    reader = csv.DictReader(lines)
+    if spec is not None and tuple(reader.fieldnames) != spec.columns:
+        raise SweepError(f"{path}: its columns ({', '.join(reader.fieldnames)}) are not this sweep's "
+                         f"({', '.join(spec.columns)}); use another output file or the command that wrote it")
+    names = spec.names if spec is not None else tuple(c for c in reader.fieldnames if c in FIELD_NAMES)
+    expected = dict(spec.points()) if spec is not None else None
+    rows = {}
+    for k, rec in enumerate(reader, start=2):
+        try:
+            row = _parse(names, rec)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SweepError(f"{path}, line {k}: not a sweep row ({exc})") from None
+        if expected is not None:
+            want = expected.get(row["point"])
+            if want is None or any(row[n] != v for n, v in want.items()):
+                got = {n: row[n] for n in names}
+                raise SweepError(f"{path}, line {k}: point {row['point']} has {got}, this sweep's point "
+                                 f"{row['point']} is {want}; the file was written by another sweep")
+        rows[row["point"]] = row
+    return [rows[i] for i in sorted(rows)]
+
+
+class _Appender:
+    """Appends one complete line per point and makes it durable before the next."""
+
+    def __init__(self, path, columns, fresh):
+        self.path = Path(path)
+        self.columns = columns
+        if fresh:
+            with open(self.path, "w", newline="") as fh:
+                fh.write(",".join(columns) + "\n")
+        else:
+            self._drop_torn_line()
+        self.fh = open(self.path, "a", newline="")
+
+    def _drop_torn_line(self):
+        data = self.path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            with open(self.path, "r+b") as fh:
+                fh.truncate(data.rfind(b"\n") + 1)
+
+    def write(self, row):
+        # one write of one whole line: a kill leaves at most a torn last line, which readers skip
+        self.fh.write(_line(self.columns, row))
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
+
+    def close(self):
+        self.fh.close()
+
+
+# ---- execution ----------------------------------------------------------------------------------
+
+
+@dataclass
+class SweepResult:
+    """Rows of every point (sorted by point), and what this run did."""
+
+    rows: list
+    computed: int
+    skipped: int
+    wall_time: float
+    path: Path | None = None
+    workers: str = "in-process"
+    columns: tuple = field(default=())
+
+    def column(self, name) -> np.ndarray:
+        return np.array([r[name] for r in self.rows])
+
+
+def _serial(tasks, spec):
+    for index, values in tasks:
+        yield evaluate_point(spec, index, values)
+
+
+def _process_pool(tasks, spec, workers):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn, not fork: a forked CasADi/BLAS state is not safe to reuse, and spawn behaves the same
+    # on every platform
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = [pool.submit(evaluate_point, spec, i, v) for i, v in tasks]
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+
+
+def _dask(tasks, spec, scheduler):
+    try:
+        from distributed import Client, as_completed
+    except ImportError:  # pragma: no cover - depends on the installation
+        raise SweepError("--scheduler needs dask.distributed: pip install 'hoist_ocp[distributed]'") from None
+    own = not isinstance(scheduler, Client)
+    client = Client(scheduler, set_as_default=False) if own else scheduler
+    try:
+        # pure=False: every point is computed once even where two specs hash alike
+        futures = [client.submit(evaluate_point, spec, i, v, pure=False) for i, v in tasks]
+        try:
+            for fut in as_completed(futures, loop=client.loop):
+                yield fut.result()
+        except BaseException:
+            client.cancel(futures)
+            raise
+    finally:
+        if own:
+            client.close()
+
+
+def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume: bool = False,
+          progress=None) -> SweepResult:
+    """Run a design sweep.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        What to compute (see :class:`SweepSpec`); ``hoist_ocp.sweep.parse_vary`` builds the axes.
+    out : path, optional
+        CSV the rows are appended to as points complete (columns :attr:`SweepSpec.columns`).  An
+        existing non-empty file is refused unless ``resume``.
+    workers : int
+        1: in this process; N > 1: a local pool of N processes.
+    scheduler : str or distributed.Client, optional
+        Address of a running ``dask.distributed`` scheduler (or a Client): the points run on its
+        workers, which need ``hoist_ocp`` installed.  Excludes ``workers > 1``.
+    resume : bool
+        Keep the rows already in ``out`` (which must come from the same sweep) and compute only
+        the missing points.
+    progress : callable, optional
+        ``progress(done, total, row)`` after each point.
+
+    Returns
+    -------
+    SweepResult
+    """
+    if not isinstance(spec, SweepSpec):
+        raise TypeError("spec must be a SweepSpec")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise SweepError(f"workers = {workers!r}: must be an integer >= 1")
+    if scheduler is not None and workers > 1:
+        raise SweepError("workers and scheduler exclude each other: the scheduler's cluster sets the workers")
+    started = time.perf_counter()
+    points = spec.points()
+    done_rows = []
+    path = Path(out) if out is not None else None
+    if path is not None:
+        if not path.resolve().parent.is_dir():
+            raise SweepError(f"out = {str(path)!r}: directory {str(path.parent)!r} does not exist")
+        exists = path.exists() and path.stat().st_size > 0
+        if exists and not resume:
+            raise SweepError(f"{path} exists: resume=True (--resume) continues it; remove it to start over")
+        if resume and exists:
+            done_rows = read_sweep(path, spec)
+    elif resume:
+        raise SweepError("resume needs an output file")
+    have = {r["point"] for r in done_rows}
+    tasks = [(i, v) for i, v in points if i not in have]
+    appender = _Appender(path, spec.columns, fresh=not done_rows) if path is not None else None
+    if scheduler is not None:
+        stream, where = _dask(tasks, spec, scheduler), f"dask scheduler {scheduler}"
+    elif workers > 1 and len(tasks) > 1:
+        stream, where = _process_pool(tasks, spec, workers), f"{workers} local processes"
+    else:
+        stream, where = _serial(tasks, spec), "in-process"
+    new_rows = []
+    try:
+        for row in stream:
+            if appender is not None:
+                appender.write(row)
+            new_rows.append(row)
+            if progress is not None:
+                progress(len(have) + len(new_rows), len(points), row)
+    finally:
+        if appender is not None:
+            appender.close()
+    rows = sorted(done_rows + new_rows, key=lambda r: r["point"])
+    return SweepResult(rows=rows, computed=len(new_rows), skipped=len(have),
+                       wall_time=time.perf_counter() - started, path=path, workers=where, columns=spec.columns)
+
+
+class SweepProgress:
+    """``[k/N] point i ok (3.2 s), ETA`` on stderr after each point."""
+
+    def __init__(self, quiet=False, stream=None):
+        self.quiet = quiet
+        self.stream = stream or sys.stderr
+        self.start = time.perf_counter()
+        self.count = 0
+
+    def __call__(self, done, total, row):
+        self.count += 1
+        if self.quiet:
+            return
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / self.count * (total - done)
+        what = row["status"] if row["status"] == "ok" else f"FAILED: {row['message']}"
+        print(f"[{done}/{total}] point {row['point']} {what} ({row['wall_time']:.2f} s); "
+              f"elapsed {elapsed:.0f} s, about {eta:.0f} s left", file=self.stream, flush=True)
+
+
+def metric_unit(metric: str) -> str:
+    if metric not in METRICS:
+        raise SweepError(f"metric = {metric!r}: allowed values are {', '.join(map(repr, METRICS))}")
+    return METRICS[metric][0]
+
+
+def grid_of(rows, names, metric):
+    """``(values of names[0], values of names[1], Z)`` with Z[i, j] the metric at those two values,
+    the maximum over any further varied fields (NaN where every such point failed)."""
+    xs = sorted({r[names[0]] for r in rows}, key=_order)
+    ys = sorted({r[names[1]] for r in rows}, key=_order)
+    Z = np.full((len(ys), len(xs)), np.nan)
+    for r in rows:
+        v = r[metric]
+        if r["status"] != "ok" or not math.isfinite(v):
+            continue
+        j, i = xs.index(r[names[0]]), ys.index(r[names[1]])
+        Z[i, j] = v if math.isnan(Z[i, j]) else max(Z[i, j], v)
+    return xs, ys, Z
+
+
+def _order(v):
+    return (0, v, "") if isinstance(v, (int, float)) else (1, 0, str(v))
+
+
+def field_label(name):
+    unit = _FIELDS[name].metadata["unit"]
+    return f"{name} ({unit})" if unit != "-" else name

@@ -40,13 +40,18 @@ def _parse_set(items):
     return out
 
 
-def _model_from_args(args):
+def _overrides_from_args(args):
+    """The model fields changed by --set, --swivel and --modes."""
     overrides = _parse_set(args.set)
     if args.swivel is not None:
         overrides["lam"] = args.swivel
     if args.modes is not None:
         overrides["n"] = args.modes
-    return load_model(args.model, **overrides)
+    return overrides
+
+
+def _model_from_args(args):
+    return load_model(args.model, **_overrides_from_args(args))
 
 
 def _profile_from_args(args, p):
@@ -244,11 +249,7 @@ def cmd_optimize(args):
 def _sweep_spec(args):
     from .sweeps import SweepSpec, parse_vary
 
-    overrides = _parse_set(args.set)
-    if args.swivel is not None:
-        overrides["lam"] = args.swivel
-    if args.modes is not None:
-        overrides["n"] = args.modes
+    overrides = _overrides_from_args(args)
     axes = tuple(parse_vary(v) for v in args.vary)
     return SweepSpec(model=args.model, axes=axes, overrides=tuple(sorted(overrides.items())), profile=args.profile,
                      method=args.method, jerk_max=args.jerk_max, duration=args.duration, after=args.after)

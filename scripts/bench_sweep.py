@@ -21,7 +21,7 @@ from hoist_ocp.sweeps import SweepSpec, parse_vary
 # 1 worker runs in this process: measure it in a fresh interpreter too, so no model is cached yet
 CHILD = r"""
 import json, sys, time
-from hoist_ocp.sweeps import SweepSpec, parse_vary
+from hoist_ocp.sweeps import SweepSpec, parse_vary, sweep
 args = json.loads(sys.argv[1])
 spec = SweepSpec(axes=tuple(parse_vary(v) for v in args["vary"]), overrides=tuple(args["set"]))
 t0 = time.perf_counter()

@@ -231,8 +231,14 @@ def cmd_optimize(args):
         print(f"verifying with the {p.basis} model, n = {p.n} (fixed step)", file=sys.stderr)
     verified = ocp.verify(p, profiles)
     predicted = ocp.predicted_metrics(sol)
+    internal = ocp.collocation_check(sol)
     ocp.write_profile_csv(out, sol.profile)
-    text = ocp.report_markdown(verified, predicted, sol.stats)
+    text = ocp.report_markdown(verified, predicted, sol.stats, internal)
+    key = "peak_theta1" if p.lam > 0 else "peak_theta_end"
+    if abs(predicted[key] - internal[key]) > 0.25 * internal[key]:
+        print(f"hoist-ocp: warning: the collocation grid under-resolves the dynamics: {key} predicted "
+              f"{predicted[key]:.4g}, {internal[key]:.4g} when the same internal model is re-simulated; "
+              "raise --intervals", file=sys.stderr)
     if report:
         from .results import atomic_write
 

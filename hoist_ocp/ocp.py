@@ -606,17 +606,41 @@ def predicted_metrics(solution: OcpSolution) -> dict:
             "transit_time": float(pr["t"][-1])}
 
 
-def report_markdown(verified: dict, predicted: dict, stats: dict) -> str:
+def collocation_check(solution: OcpSolution, dt: float = 0.0025) -> dict:
+    """The optimizer's own internal model re-simulated along the optimum (``fixed``, step ``dt``).
+
+    The NLP's prediction differs from this only by the collocation error of the grid, so the two
+    side by side say whether ``intervals`` and ``degree`` resolve the dynamics: on the default
+    grid (225 intervals of 0.2 s, Radau 3) the guide and torsion modes of 0.5-2.7 Hz are
+    under-resolved, and the re-simulated max|theta1| is ~2.6x the predicted one (measured), while
+    the converged model agrees with this re-simulation to ~2 %: the grid, not the mode count,
+    limits the prediction.  Returns the metrics of :data:`METRICS` over [0, T].
+    """
+    from .simulate import simulate
+
+    p_int = internal_model_params(solution.params, solution.options)
+    T = float(solution.profile.arrival)
+    res = simulate(p_int, solution.profile, t_end=T, method="fixed", dt=dt)
+    return profile_metrics(p_int, res, T)
+
+
+def report_markdown(verified: dict, predicted: dict, stats: dict, internal: dict | None = None) -> str:
     """The metrics table: trapezoid, S-curve, optimized (predicted and verified), % of the trapezoid."""
     trap = verified["trapezoid"]["metrics"]
-    lines = ["| metric | unit | trapezoid | S-curve | optimized, predicted | optimized, verified | verified / trapezoid |",
-             "|---|---|---|---|---|---|---|"]
+    extra = " optimized, internal model re-simulated |" if internal is not None else ""
+    lines = ["| metric | unit | trapezoid | S-curve | optimized, predicted |" + extra
+             + " optimized, verified | verified / trapezoid |",
+             "|---|---|---|---|---|" + ("---|" if internal is not None else "") + "---|---|"]
     for name, (unit, _) in METRICS.items():
         s, o = verified["scurve"]["metrics"][name], verified["optimized"]["metrics"][name]
         pr = predicted.get(name, float("nan"))
         ratio = f"{100 * o / trap[name]:.1f} %" if trap[name] else "—"
-        lines.append(f"| {name} | {unit} | {trap[name]:.4g} | {s:.4g} | {pr:.4g} | {o:.4g} | {ratio} |")
+        mid = f" {internal[name]:.4g} |" if internal is not None else ""
+        lines.append(f"| {name} | {unit} | {trap[name]:.4g} | {s:.4g} | {pr:.4g} |{mid} {o:.4g} | {ratio} |")
     lines += ["", f"Solver {stats['solver']}: {stats['status']}, {stats['iterations']} iterations, "
               f"{stats['solve_time']:.1f} s (+ {stats['build_time']:.1f} s to build); {stats['variables']} variables, "
               f"{stats['constraints']} constraints. Predicted residuals are the values at arrival (the NLP ends at T)."]
+    if internal is not None:
+        lines += ["", "Re-simulated: the optimizer's internal model along the optimum over [0, T] (fixed step "
+                  "0.0025 s); its difference from the prediction is the collocation error of the grid."]
     return "\n".join(lines) + "\n"

@@ -33,14 +33,15 @@ def main():
     verified = ocp.verify(p, {"trapezoid": ho.trapezoid_profile(p), "scurve": ho.scurve_profile(p, 1.0, duration=s_time),
                               "optimized": sol.profile})
     predicted = ocp.predicted_metrics(sol)
+    internal = ocp.collocation_check(sol)
     st = sol.stats
     print(f"{platform.machine()}, Python {platform.python_version()}; lam = {args.swivel:g}, T = {args.duration:g} s, "
           f"{args.intervals} intervals, {args.ocp_modes} internal modes, {st['solver']}: {st['status']}, {st['iterations']} iterations, "
           f"{st['solve_time']:.1f} s solve + {st['build_time']:.1f} s build ({wall:.1f} s wall incl. warm start)\n")
-    print(ocp.report_markdown(verified, predicted, st))
+    print(ocp.report_markdown(verified, predicted, st, internal))
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"stats": {k: v for k, v in st.items()}, "predicted": predicted,
+            json.dump({"stats": {k: v for k, v in st.items()}, "predicted": predicted, "internal": internal,
                        "verified": {k: v["metrics"] for k, v in verified.items()}}, fh, indent=1)
 
 

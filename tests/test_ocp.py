@@ -63,6 +63,11 @@ def test_small_ocp_prediction_matches_resimulation(short_trip):
     for name in ("u1", "theta1"):
         sim = np.interp(pr["t"], res.t, getattr(res, name))
         assert np.abs(sim - pr[name]).max() < 0.05 * np.abs(sim).max(), name
+    # the same check as the report's column: the torsion peak of the re-simulation against the
+    # prediction (the dynamic bounce here is 0.2 mm of ringing between the nodes: not compared)
+    internal, predicted = ocp.collocation_check(sol, dt=0.005), ocp.predicted_metrics(sol)
+    assert predicted["peak_theta1"] == pytest.approx(internal["peak_theta1"], rel=0.1)
+    assert internal["transit_time"] == pytest.approx(12.0)
 
 
 def test_small_ocp_beats_the_scurve_on_the_converged_model(short_trip):
@@ -107,6 +112,7 @@ def test_cli_optimize(tmp_path):
     text = report.read_text()
     for name in ocp.METRICS:
         assert f"| {name} |" in text
+    assert "internal model re-simulated" in text
     assert png.stat().st_size > 10_000
     r = run("simulate", "--set", "l_end=40", "--modes", "3", "--profile", str(out), "--t-end", "13",
             "--out", str(tmp_path / "run.npz"), "--quiet")

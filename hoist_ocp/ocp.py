@@ -69,6 +69,10 @@ class OcpOptions:
     ocp_modes: int = 2              # trial functions per cable field of the internal model
     ocp_guide_modes: int = 4        # sine modes per guiding cable of the internal model
     intervals: int = 225
+    # Degree 3 on 225 intervals of 0.2 s under-resolves the 0.5-2.7 Hz guide/torsion modes: it
+    # predicts max|theta1| 2.6x too small (collocation_check). Degree 5 with 3 modes and w_u = 2.5
+    # resolves them and meets the lam = 0.5 targets, but IPOPT's restoration fails at once for
+    # lam = 0 there (measured), so it is not the default yet (README).
     degree: int = 3
     scheme: str = "radau"
     solver: str = "ipopt"

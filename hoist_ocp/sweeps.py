@@ -378,7 +378,7 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
     Parameters
     ----------
     spec : SweepSpec
-        What to compute (see :class:`SweepSpec`); ``hoist_ocp.sweep.parse_vary`` builds the axes.
+        What to compute (see :class:`SweepSpec`); ``hoist_ocp.sweeps.parse_vary`` or :meth:`SweepSpec.build` builds it.
     out : path, optional
         CSV the rows are appended to as points complete (columns :attr:`SweepSpec.columns`).  An
         existing non-empty file is refused unless ``resume``.

@@ -19,7 +19,10 @@ Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s
 * ``hoist_matrices(drive, phys) -> M, C, K, F, G`` — ``M qdd + C qd + K q = F + G^T mu``, ``G q = 0``;
 * ``hoist_step(xi, h, drive4, phys) -> xi_next`` — one step of the fixed-step 3-stage Radau IIA of
   :mod:`._radau` (MG, CG, KG frozen at the step midpoint, FG at the stage times); ``drive4`` is
-  5 x 4 column-major: the drive at the midpoint, then at the three stage times t + c_i h;
+  5 x 4 column-major: the drive at the midpoint, then at the three stage times t + c_i h.
+  Hand-written C (in ``hoist.c``): it takes the two stage systems from the generated
+  ``hoist_step_system`` and solves them by LU with partial pivoting (7x faster than CasADi's
+  generated QR at n = 10, measured); :func:`step_reference` is its numpy twin, equal to rounding;
 * ``hoist_outputs(xi, drive, phys) -> u1, theta1, theta_end`` — bucket displacement (m),
   bucket rotation (rad), torsion of the cable at the bucket (rad).
 
@@ -33,6 +36,7 @@ import tempfile
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from ._idas import BAUMGARTE_ALPHA
 from ._radau import RADAU_C, _LAM_C, _LAM_R, _ROW_A, _ROW_A2, _TC, _TINV, _TS
@@ -41,7 +45,7 @@ from .params import HoistParams
 
 DRIVE = ("l", "v", "a", "ed", "edd")
 FUNCTIONS = ("hoist_dae_residual", "hoist_dae_jac", "hoist_ode", "hoist_ode_jac", "hoist_matrices",
-             "hoist_step", "hoist_outputs")
+             "hoist_step_system", "hoist_step", "hoist_outputs")
 
 
 class ExportError(ValueError):
@@ -87,11 +91,12 @@ def ode_functions(model: HoistModel):
     return ode, jac
 
 
-def step_function(model: HoistModel):
-    """One Radau IIA step of :func:`hoist_ocp._radau.integrate_radau` as a CasADi Function.
+def _step_parts(model: HoistModel):
+    """Symbolic pieces of one Radau IIA step of :func:`hoist_ocp._radau.integrate_radau`.
 
-    The complex system ``(MG + h lam CG + h^2 lam^2 KG) w = r`` is solved in real form,
-    ``[[Ar, -Ai], [Ai, Ar]] [wr; wi] = [rr; ri]``.
+    Returns the inputs (xi, h, drive4, phys) and the two stage systems in real form: the real one
+    ``A_r w0 = r0`` and the complex one ``(Ac_r + i Ac_i) w1 = r1r + i r1i``, with
+    ``A = MG + h lam CG + h^2 lam^2 KG`` (lam the eigenvalues of the Radau matrix).
     """
     Ni = model.n_reduced
     xi = ca.MX.sym("xi", 2 * Ni)
@@ -117,6 +122,27 @@ def step_function(model: HoistModel):
     lam2 = _LAM_C**2
     Ac_r = MG + h * _LAM_C.real * CG + h**2 * lam2.real * KG
     Ac_i = h * _LAM_C.imag * CG + h**2 * lam2.imag * KG
+    return (xi, h, drive4, phys), (A_r, Ac_r, Ac_i, r0, r1r, r1i)
+
+
+def step_system_function(model: HoistModel):
+    """The stage systems of one step as a CasADi Function (exported; the C step solves them)."""
+    ins, outs = _step_parts(model)
+    # dense outputs: the hand-written C solver reads them as plain column-major arrays
+    return ca.Function("hoist_step_system", list(ins), [ca.densify(x) for x in outs], ["xi", "h", "drive4", "phys"],
+                       ["A_r", "Ac_r", "Ac_i", "r0", "r1r", "r1i"])
+
+
+def step_function(model: HoistModel):
+    """One Radau IIA step of :func:`hoist_ocp._radau.integrate_radau` as a CasADi Function.
+
+    The Python reference of the exported C ``hoist_step_eval`` (which solves the same two systems
+    by LU with partial pivoting). The complex system is solved in real form,
+    ``[[Ar, -Ai], [Ai, Ar]] [wr; wi] = [rr; ri]``.
+    """
+    (xi, h, drive4, phys), (A_r, Ac_r, Ac_i, r0, r1r, r1i) = _step_parts(model)
+    Ni = model.n_reduced
+    y_q, y_p = xi[:Ni], xi[Ni:]
     # Symmetric diagonal scaling before the QR solve: the coordinates' masses and stiffnesses span
     # ~10 decades (cable torsion vs bucket), and unscaled Householder QR loses digits to that.
     d_r = 1 / ca.sqrt(ca.fabs(ca.diag(A_r)))
@@ -132,6 +158,105 @@ def step_function(model: HoistModel):
     dp, dq = combine(_ROW_A), combine(_ROW_A2)
     nxt = ca.vertcat(y_q + h * y_p + h * h * dq, y_p + h * dp)
     return ca.Function("hoist_step", [xi, h, drive4, phys], [nxt], ["xi", "h", "drive4", "phys"], ["xi_next"])
+
+
+def _lu_real(a):
+    """LU with partial pivoting, the operations of ``hoist_lu_real`` in the same order (so the C
+    step and :func:`step_reference` agree to rounding, whatever the matrix's condition)."""
+    a = a.copy()
+    n = a.shape[0]
+    piv = np.zeros(n, dtype=int)
+    for k in range(n):
+        p = k + int(np.argmax(np.abs(a[k:, k])))  # first maximum, as the C loop's strict '>'
+        piv[k] = p
+        if p != k:
+            a[[k, p], :] = a[[p, k], :]
+        a[k + 1:, k] *= 1.0 / a[k, k]
+        a[k + 1:, k + 1:] -= np.outer(a[k + 1:, k], a[k, k + 1:])
+    return a, piv
+
+
+def _lu_solve(a, piv, b):
+    b = b.copy()
+    for k, p in enumerate(piv):
+        if p != k:
+            b[[k, p]] = b[[p, k]]
+    n = b.size
+    for k in range(n):
+        b[k + 1:] -= a[k + 1:, k] * b[k]
+    for k in range(n - 1, -1, -1):
+        b[k] /= a[k, k]
+        b[:k] -= a[:k, k] * b[k]
+    return b
+
+
+def _lu_complex(ar, ai):
+    """``hoist_lu_complex`` in numpy: real and imaginary parts apart, the C formulas verbatim
+    (numpy's complex division rounds differently, and the stage matrices amplify rounding)."""
+    ar, ai = ar.copy(), ai.copy()
+    n = ar.shape[0]
+    piv = np.zeros(n, dtype=int)
+    for k in range(n):
+        mag = ar[k:, k] * ar[k:, k] + ai[k:, k] * ai[k:, k]
+        p = k + int(np.argmax(mag))
+        piv[k] = p
+        if p != k:
+            ar[[k, p], :] = ar[[p, k], :]
+            ai[[k, p], :] = ai[[p, k], :]
+        den = mag[p - k]
+        ir, ii = ar[k, k] / den, -ai[k, k] / den
+        xr, xi = ar[k + 1:, k].copy(), ai[k + 1:, k].copy()
+        ar[k + 1:, k] = xr * ir - xi * ii
+        ai[k + 1:, k] = xr * ii + xi * ir
+        lr, li = ar[k + 1:, k], ai[k + 1:, k]
+        ur, ui = ar[k, k + 1:], ai[k, k + 1:]
+        ar[k + 1:, k + 1:] -= np.outer(lr, ur) - np.outer(li, ui)
+        ai[k + 1:, k + 1:] -= np.outer(lr, ui) + np.outer(li, ur)
+    return ar, ai, piv
+
+
+def _lu_solve_complex(ar, ai, piv, br, bi):
+    br, bi = br.copy(), bi.copy()
+    for k, p in enumerate(piv):
+        if p != k:
+            br[[k, p]] = br[[p, k]]
+            bi[[k, p]] = bi[[p, k]]
+    n = br.size
+    for k in range(n):
+        r, i = br[k], bi[k]
+        br[k + 1:] -= ar[k + 1:, k] * r - ai[k + 1:, k] * i
+        bi[k + 1:] -= ar[k + 1:, k] * i + ai[k + 1:, k] * r
+    for k in range(n - 1, -1, -1):
+        dr, di = ar[k, k], ai[k, k]
+        den = dr * dr + di * di
+        xr, xi = (br[k] * dr + bi[k] * di) / den, (bi[k] * dr - br[k] * di) / den
+        br[k], bi[k] = xr, xi
+        br[:k] -= ar[:k, k] * xr - ai[:k, k] * xi
+        bi[:k] -= ar[:k, k] * xi + ai[:k, k] * xr
+    return br, bi
+
+
+def step_reference(step_system: ca.Function, xi, h, drive4, phys) -> np.ndarray:
+    """numpy twin of the C ``hoist_step_eval``: the stage systems of ``step_system`` (the Function
+    of :func:`step_system_function`) scaled and solved by LU with partial pivoting, as in C.
+
+    Real and imaginary parts are kept apart with the C formulas, so the two agree to rounding.
+    """
+    A_r, Ac_r, Ac_i, r0, r1r, r1i = (np.asarray(x, dtype=float) for x in step_system(xi, h, drive4, phys))
+    d = 1.0 / np.sqrt(np.abs(np.diag(A_r)))
+    s = np.outer(d, d)
+    a, piv = _lu_real(A_r * s)
+    w0 = d * _lu_solve(a, piv, d * r0.ravel())
+    cr, ci, pivc = _lu_complex(Ac_r * s, Ac_i * s)
+    wr, wi = _lu_solve_complex(cr, ci, pivc, d * r1r.ravel(), d * r1i.ravel())
+    wr, wi = d * wr, d * wi
+    a0, a1, b0, b1 = _ROW_A[0], _ROW_A[1], _ROW_A2[0], _ROW_A2[1]
+    dp = a0.real * w0 + 2 * (a1.real * wr - a1.imag * wi)
+    dq = b0.real * w0 + 2 * (b1.real * wr - b1.imag * wi)
+    xi = np.asarray(xi, dtype=float).ravel()
+    h = float(h)
+    n = d.size
+    return np.concatenate([xi[:n] + h * xi[n:] + h * h * dq, xi[n:] + h * dp])
 
 
 def outputs_function(model: HoistModel):
@@ -152,10 +277,11 @@ def matrices_function(model: HoistModel):
 
 
 def export_functions(model: HoistModel) -> list:
-    """All exported Functions, in :data:`FUNCTIONS` order."""
+    """The CasADi-generated Functions of the export (all of :data:`FUNCTIONS` but the hand-written
+    ``hoist_step``)."""
     residual, dae_jac = dae_functions(model)
     ode, ode_jac = ode_functions(model)
-    return [residual, dae_jac, ode, ode_jac, matrices_function(model), step_function(model),
+    return [residual, dae_jac, ode, ode_jac, matrices_function(model), step_system_function(model),
             outputs_function(model)]
 
 
@@ -245,6 +371,7 @@ def _header(p, model, functions, sizes):
         "#ifndef HOIST_H",
         "#define HOIST_H",
         "",
+        "#include <stddef.h>",
         '#include "hoist_model.h"',
         "",
         f"#define HOIST_N_Q {lay.size}",
@@ -263,7 +390,23 @@ def _header(p, model, functions, sizes):
         f"    casadi_real *res[{sizes['res']}];",
         f"    casadi_int iw[{sizes['iw']}];",
         f"    casadi_real w[{sizes['w']}];",
+        "    /* hoist_step: the stage systems (column-major), their right-hand sides, scaling, pivots */",
+        "    double step_ar[HOIST_N_I * HOIST_N_I], step_cr[HOIST_N_I * HOIST_N_I], step_ci[HOIST_N_I * HOIST_N_I];",
+        "    double step_r0[HOIST_N_I], step_r1r[HOIST_N_I], step_r1i[HOIST_N_I], step_d[HOIST_N_I];",
+        "    int step_piv[HOIST_N_I];",
         "} hoist_work;",
+        "",
+        "/* hoist_step (hand-written, hoist.c): one step of the fixed-step 3-stage Radau IIA (order 5,",
+        " *   L-stable) of the null-space ODE, the Python 'fixed' path's step: xi (2 N_I) the state at t,",
+        " *   h (s) the step, drive4 5 x 4 column-major the drive at t + h/2 (MG, CG, KG frozen there)",
+        " *   and at the stage times t + c_i h (FG), phys the parameters -> xi_next the state at t + h.",
+        " *   Solves the two stage systems of hoist_step_system by LU with partial pivoting after a",
+        " *   symmetric diagonal scaling. Returns 0, or 1 if a stage matrix is singular. */",
+        "int hoist_step_eval(const double *xi, const double *h, const double *drive4, const double *phys,",
+        "                    double *xi_next, hoist_work *work);",
+        "",
+        "/* sizeof(hoist_work), for callers through a foreign-function interface. */",
+        "size_t hoist_work_size(void);",
         "",
     ]
     for f in functions:
@@ -277,8 +420,163 @@ def _header(p, model, functions, sizes):
     return "\n".join(lines)
 
 
+def _step_source():
+    """C source of ``hoist_step_eval``: the stage systems from ``hoist_step_system``, solved by LU.
+
+    Mirrors :func:`step_function` (and the numpy loop of :mod:`hoist_ocp._radau`): the real system
+    and the complex one (real and imaginary parts kept apart), both scaled symmetrically by
+    d = 1 / sqrt(|diag A_r|), factorised with partial pivoting (O(N_I^3 / 3) each, where CasADi's
+    generated QR of the 2 N_I real form cost ~10x more), then combined into the new state.
+    """
+    def lit(x):
+        return repr(float(x))
+    a0, a1 = _ROW_A[0], _ROW_A[1]
+    b0, b1 = _ROW_A2[0], _ROW_A2[1]
+    return f"""
+#include <math.h>
+
+/* In-place LU with partial pivoting of the n x n column-major a; 1 if singular. */
+static int hoist_lu_real(int n, double *a, int *piv) {{
+    int i, j, k;
+    for (k = 0; k < n; ++k) {{
+        int p = k;
+        double big = fabs(a[k + k * n]), inv;
+        for (i = k + 1; i < n; ++i)
+            if (fabs(a[i + k * n]) > big) {{ big = fabs(a[i + k * n]); p = i; }}
+        piv[k] = p;
+        if (big == 0.0) return 1;
+        if (p != k)
+            for (j = 0; j < n; ++j) {{ double t = a[k + j * n]; a[k + j * n] = a[p + j * n]; a[p + j * n] = t; }}
+        inv = 1.0 / a[k + k * n];
+        for (i = k + 1; i < n; ++i) a[i + k * n] *= inv;
+        for (j = k + 1; j < n; ++j) {{
+            double ukj = a[k + j * n];
+            double *cj = a + j * n, *ck = a + k * n;
+            if (ukj != 0.0)
+                for (i = k + 1; i < n; ++i) cj[i] -= ck[i] * ukj;
+        }}
+    }}
+    return 0;
+}}
+
+static void hoist_lu_solve_real(int n, const double *a, const int *piv, double *b) {{
+    int i, k;
+    /* all row interchanges first: the factorisation swapped whole rows, L's included */
+    for (k = 0; k < n; ++k)
+        if (piv[k] != k) {{ double t = b[k]; b[k] = b[piv[k]]; b[piv[k]] = t; }}
+    for (k = 0; k < n; ++k)
+        for (i = k + 1; i < n; ++i) b[i] -= a[i + k * n] * b[k];
+    for (k = n - 1; k >= 0; --k) {{
+        b[k] /= a[k + k * n];
+        for (i = 0; i < k; ++i) b[i] -= a[i + k * n] * b[k];
+    }}
+}}
+
+/* The same for the complex matrix ar + i ai (pivot on |a_ik|^2). */
+static int hoist_lu_complex(int n, double *ar, double *ai, int *piv) {{
+    int i, j, k;
+    for (k = 0; k < n; ++k) {{
+        int p = k;
+        double big = ar[k + k * n] * ar[k + k * n] + ai[k + k * n] * ai[k + k * n], den, ir, ii;
+        for (i = k + 1; i < n; ++i) {{
+            double m = ar[i + k * n] * ar[i + k * n] + ai[i + k * n] * ai[i + k * n];
+            if (m > big) {{ big = m; p = i; }}
+        }}
+        piv[k] = p;
+        if (big == 0.0) return 1;
+        if (p != k)
+            for (j = 0; j < n; ++j) {{
+                double t = ar[k + j * n]; ar[k + j * n] = ar[p + j * n]; ar[p + j * n] = t;
+                t = ai[k + j * n]; ai[k + j * n] = ai[p + j * n]; ai[p + j * n] = t;
+            }}
+        den = big;
+        ir = ar[k + k * n] / den;   /* 1 / a_kk = conj(a_kk) / |a_kk|^2 */
+        ii = -ai[k + k * n] / den;
+        for (i = k + 1; i < n; ++i) {{
+            double xr = ar[i + k * n], xi_ = ai[i + k * n];
+            ar[i + k * n] = xr * ir - xi_ * ii;
+            ai[i + k * n] = xr * ii + xi_ * ir;
+        }}
+        for (j = k + 1; j < n; ++j) {{
+            double ur = ar[k + j * n], ui = ai[k + j * n];
+            double *cr = ar + j * n, *ci = ai + j * n, *lr = ar + k * n, *li = ai + k * n;
+            if (ur != 0.0 || ui != 0.0)
+                for (i = k + 1; i < n; ++i) {{
+                    cr[i] -= lr[i] * ur - li[i] * ui;
+                    ci[i] -= lr[i] * ui + li[i] * ur;
+                }}
+        }}
+    }}
+    return 0;
+}}
+
+static void hoist_lu_solve_complex(int n, const double *ar, const double *ai, const int *piv, double *br, double *bi) {{
+    int i, k;
+    for (k = 0; k < n; ++k)
+        if (piv[k] != k) {{
+            double t = br[k]; br[k] = br[piv[k]]; br[piv[k]] = t;
+            t = bi[k]; bi[k] = bi[piv[k]]; bi[piv[k]] = t;
+        }}
+    for (k = 0; k < n; ++k) {{
+        for (i = k + 1; i < n; ++i) {{
+            br[i] -= ar[i + k * n] * br[k] - ai[i + k * n] * bi[k];
+            bi[i] -= ar[i + k * n] * bi[k] + ai[i + k * n] * br[k];
+        }}
+    }}
+    for (k = n - 1; k >= 0; --k) {{
+        double dr = ar[k + k * n], di = ai[k + k * n], den = dr * dr + di * di;
+        double xr = (br[k] * dr + bi[k] * di) / den, xi_ = (bi[k] * dr - br[k] * di) / den;
+        br[k] = xr; bi[k] = xi_;
+        for (i = 0; i < k; ++i) {{
+            br[i] -= ar[i + k * n] * xr - ai[i + k * n] * xi_;
+            bi[i] -= ar[i + k * n] * xi_ + ai[i + k * n] * xr;
+        }}
+    }}
+}}
+
+size_t hoist_work_size(void) {{ return sizeof(hoist_work); }}
+
+int hoist_step_eval(const double *xi, const double *h, const double *drive4, const double *phys,
+                    double *xi_next, hoist_work *work) {{
+    const int n = HOIST_N_I;
+    double *ar = work->step_ar, *cr = work->step_cr, *ci = work->step_ci, *d = work->step_d;
+    double *r0 = work->step_r0, *r1r = work->step_r1r, *r1i = work->step_r1i;
+    int i, j, flag;
+    flag = hoist_step_system_eval(xi, h, drive4, phys, ar, cr, ci, r0, r1r, r1i, work);
+    if (flag) return flag;
+    /* symmetric diagonal scaling: masses and stiffnesses span ~10 decades */
+    for (i = 0; i < n; ++i) {{
+        double a = fabs(ar[i + i * n]);
+        if (a == 0.0) return 1;
+        d[i] = 1.0 / sqrt(a);
+    }}
+    for (j = 0; j < n; ++j)
+        for (i = 0; i < n; ++i) {{
+            double s = d[i] * d[j];
+            ar[i + j * n] *= s; cr[i + j * n] *= s; ci[i + j * n] *= s;
+        }}
+    for (i = 0; i < n; ++i) {{ r0[i] *= d[i]; r1r[i] *= d[i]; r1i[i] *= d[i]; }}
+    if (hoist_lu_real(n, ar, work->step_piv)) return 1;
+    hoist_lu_solve_real(n, ar, work->step_piv, r0);
+    if (hoist_lu_complex(n, cr, ci, work->step_piv)) return 1;
+    hoist_lu_solve_complex(n, cr, ci, work->step_piv, r1r, r1i);
+    for (i = 0; i < n; ++i) {{
+        double w0 = d[i] * r0[i], wr = d[i] * r1r[i], wi = d[i] * r1i[i];
+        /* Re(row[0] w0 + 2 row[1] w1) for the rows of a and a^2 at the last stage */
+        double dp = {lit(a0.real)} * w0 + 2 * ({lit(a1.real)} * wr - {lit(a1.imag)} * wi);
+        double dq = {lit(b0.real)} * w0 + 2 * ({lit(b1.real)} * wr - {lit(b1.imag)} * wi);
+        double hh = *h;
+        xi_next[i] = xi[i] + hh * xi[n + i] + hh * hh * dq;
+        xi_next[n + i] = xi[n + i] + hh * dp;
+    }}
+    return 0;
+}}
+"""
+
+
 def _wrappers(functions):
-    lines = ["/* hoist.c - plain wrappers around the CasADi-generated functions (generated; do not edit). */",
+    lines = ["/* hoist.c - plain wrappers around the CasADi-generated functions, and the hand-written",
+             " * fixed-step integrator step hoist_step_eval (generated; do not edit). */",
              '#include "hoist.h"', ""]
     for f in functions:
         ins = ", ".join(f"const double *{f.name_in(i)}" for i in range(f.n_in()))
@@ -291,7 +589,7 @@ def _wrappers(functions):
         lines.append(f"    return {f.name()}(work->arg, work->res, work->iw, work->w, 0);")
         lines.append("}")
         lines.append("")
-    return "\n".join(lines)
+    return "\n".join(lines) + _step_source()
 
 
 _MAKEFILE = """# Build the exported hoist model and the example program (C99, no other dependency).

@@ -66,14 +66,14 @@ class OcpOptions:
     free_time: bool = False
     time_weight: float = 1.0        # -, weight of T / T_ref with free time
     jerk_max: float | None = 20.0   # m/s^3, None: unlimited
-    ocp_modes: int = 2              # trial functions per cable field of the internal model
+    ocp_modes: int = 3              # trial functions per cable field of the internal model
     ocp_guide_modes: int = 4        # sine modes per guiding cable of the internal model
     intervals: int = 225
-    # Degree 3 on 225 intervals of 0.2 s under-resolves the 0.5-2.7 Hz guide/torsion modes: it
-    # predicts max|theta1| 2.6x too small (collocation_check). Degree 5 with 3 modes and w_u = 2.5
-    # resolves them and meets the lam = 0.5 targets, but IPOPT's restoration fails at once for
-    # lam = 0 there (measured), so it is not the default yet (README).
-    degree: int = 3
+    hold: float = 0.0               # s, time after arrival kept in the NLP (l held at l_end, the
+                                    # excitation continuing), so the objective sees the residual vibration
+    # Degree 5: degree 3 on 225 intervals of 0.2 s under-resolved the 0.5-2.7 Hz guide/torsion
+    # modes and predicted max|theta1| 2.6x too small (collocation_check; measured, README).
+    degree: int = 5
     scheme: str = "radau"
     solver: str = "ipopt"
     max_iter: int = 500
@@ -81,7 +81,7 @@ class OcpOptions:
     mu_strategy: str = "adaptive"   # IPOPT barrier update: adaptive solved the default problem, monotone
                                     # the small test problems more directly (both measured)
     w_theta: float = 1.0
-    w_u: float = 1.0
+    w_u: float = 2.5                # 2.5 with 3 modes met the lam = 0.5 bounce targets where 1.0 did not
     w_energy: float = 1.0
     w_jerk: float = 1e-3
     verbose: bool = True
@@ -100,6 +100,8 @@ class OcpOptions:
                 raise ValueError(f"{name} = {value!r}: must be an integer >= 1")
         if not self.duration > 0:
             raise ValueError(f"duration = {self.duration!r} s: must be > 0")
+        if not self.hold >= 0:
+            raise ValueError(f"hold = {self.hold!r} s: must be >= 0")
         if self.jerk_max is not None and not self.jerk_max > 0:
             raise ValueError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0 (or None for no limit)")
         for name in ("w_theta", "w_u", "w_energy", "w_jerk", "time_weight"):
@@ -318,11 +320,17 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         guess_profile = scurve_profile(p, min(jerk_guess, 2.0), duration=duration)
     except ProfileError:
         guess_profile = scurve_profile(p, jerk_guess, duration=duration)
+    h_g = duration / N
+    Nh = int(round(opt.hold / h_g))  # hold intervals after arrival, of the same length h
     t_nodes = duration * np.arange(N + 1) / N
-    t_coll = (duration / N) * (np.arange(N)[None, :] + tau[1:, None])  # (d, N)
-    guess_res = _warm_start(p_int, guess_profile, duration)
+    t_coll = h_g * (np.arange(N)[None, :] + tau[1:, None])  # (d, N)
+    guess_res = _warm_start(p_int, guess_profile, duration + Nh * h_g)
     x_nodes = _warm_start_interp(guess_res, model, t_nodes)
     x_coll = np.stack([_warm_start_interp(guess_res, model, t_coll[j]) for j in range(d)])  # (d, nx, N)
+    t_hold = duration + h_g * np.arange(1, Nh + 1)
+    t_coll_hold = duration + h_g * (np.arange(Nh)[None, :] + tau[1:, None])  # (d, Nh)
+    x_hold = _warm_start_interp(guess_res, model, t_hold)
+    x_coll_hold = np.stack([_warm_start_interp(guess_res, model, t_coll_hold[j]) for j in range(d)])
     l_g, v_g, a_g = guess_profile.evaluate(t_nodes)[:3]
     j_g = np.diff(a_g) / (duration / N)
 
@@ -333,7 +341,6 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     out_g = rows @ x_nodes
     qs_g = np.asarray(u1_qs_fn(np.vstack([l_g, a_g]))).ravel()
     torsion_row = 1 if p.lam > 0 else 2
-    h_g = duration / N
     ref_theta = max(float(np.sum(out_g[torsion_row] ** 2) * h_g), 1e-12)
     ref_u = max(float(np.sum((out_g[0] - qs_g) ** 2) * h_g), 1e-12)
     MG_end, _, KG_end = (np.asarray(m) for m in model.reduced(p.l_end, 0, 0, 0, 0, phys))
@@ -347,6 +354,8 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     XC = [opti.variable(nx, N) for _ in range(d)]  # at collocation point j of every interval, scaled
     S = opti.variable(3, N + 1)               # (l, v, a) at interval starts, scaled by (l range, v_max, a_max)
     Jk = opti.variable(1, N)                  # jerk per interval, scaled by the jerk scale
+    XH = opti.variable(nx, Nh)                # cable state at the ends of the hold intervals, scaled
+    XCH = [opti.variable(nx, Nh) for _ in range(d)]  # at the hold's collocation points, scaled
     T = opti.variable() if opt.free_time else duration
     h = T / N
     xs = ca.DM(x_scale)
@@ -383,10 +392,14 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     # and elastic force at the scale (dynamic), times h, so that every residual is O(1)
     row_kin = h_g / x_scale[:Ni]
     row_dyn = h_g / (np.abs(np.diag(MG0)) * x_scale[Ni:] + np.abs(np.diag(KG0)) * x_scale[:Ni] * h_g)
-    mapped = point.map(N * d)
+    mapped = point.map((N + Nh) * d)
     e_amp, w = p.e_amp, p.e_omega
     cols_x, cols_xd, cols_drive = [], [], []
     Z = [Xp[:, :N]] + XCp
+    # hold after arrival: l = l_end, v = a = 0, the excitation continuing
+    XHp = ca.diag(xs) @ XH
+    XCHp = [ca.diag(xs) @ xc for xc in XCH]
+    ZH = [ca.horzcat(Xp[:, N], XHp[:, :Nh - 1])] + XCHp if Nh else []
     for j in range(d):
         xdot = sum(float(Cc[r, j]) * Z[r] for r in range(d + 1)) / h
         th = tau[1 + j] * h
@@ -399,6 +412,12 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         cols_x.append(XCp[j])
         cols_xd.append(xdot)
         cols_drive.append(ca.vertcat(lj, vj, aj, ed, edd))
+        if Nh:
+            th_hold = T + (ca.DM(np.arange(Nh)).T + tau[1 + j]) * h
+            cols_x.append(XCHp[j])
+            cols_xd.append(sum(float(Cc[r, j]) * ZH[r] for r in range(d + 1)) / h)
+            cols_drive.append(ca.vertcat(p.l_end * ca.DM.ones(1, Nh), ca.DM.zeros(2, Nh),
+                                         e_amp * w * ca.cos(w * th_hold), -e_amp * w**2 * ca.sin(w * th_hold)))
     Xall, XDall, Dall = ca.horzcat(*cols_x), ca.horzcat(*cols_xd), ca.horzcat(*cols_drive)
     kinematic, force = mapped(Xall, XDall, Dall)
     kinematic, force = ca.diag(ca.DM(row_kin)) @ kinematic, ca.diag(ca.DM(row_dyn)) @ force
@@ -408,6 +427,9 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         opti.subject_to(c)
     opti.subject_to(S[:, 1:] == S_next)
     opti.subject_to(X[:, 1:] == X_next)
+    if Nh:  # continuity through the hold (scaled: linear)
+        ZH_s = [ca.horzcat(X[:, N], XH[:, :Nh - 1])] + XCH
+        opti.subject_to(XH == sum(float(Dc[r]) * ZH_s[r] for r in range(d + 1)))
     opti.subject_to(kinematic == 0)
     opti.subject_to(force == 0)
     if opt.jerk_max:
@@ -415,7 +437,8 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     # objective terms by the collocation quadrature
     outs = ca.DM(rows) @ Xall                               # (3, N d)
     qs = u1_qs_fn(ca.vertcat(Dall[0, :], Dall[2, :]))
-    weights = ca.horzcat(*[float(Bc[j]) * ca.DM.ones(1, N) for j in range(d)]) * h
+    weights = ca.horzcat(*[float(Bc[j]) * ca.DM.ones(1, n_cols) for j in range(d) for n_cols in
+                           ((N, Nh) if Nh else (N,))]) * h
     torsion = ca.sum2(weights * outs[torsion_row, :] ** 2)
     bounce = ca.sum2(weights * (outs[0, :] - qs) ** 2)
     xe = Xp[:, N]
@@ -437,6 +460,10 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         opti.set_initial(XC[j], XC0[j])
     opti.set_initial(S, S0)
     opti.set_initial(Jk, J0)
+    if Nh:
+        opti.set_initial(XH, x_hold / x_scale[:, None])
+        for j in range(d):
+            opti.set_initial(XCH[j], x_coll_hold[j] / x_scale[:, None])
     if opt.free_time:
         opti.set_initial(T, duration)
 
@@ -468,7 +495,7 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
             "iterations": int(stats.get("iter_count", -1)), "solve_time": time.perf_counter() - started - built,
             "build_time": built, "objective": objective_value,
             "variables": int(opti.nx), "constraints": int(opti.ng),
-            "interpolation_error": interp_error,
+            "interpolation_error": interp_error, "hold": Nh * duration / N,
             "timings": {k[7:]: float(v) for k, v in stats.items() if k.startswith("t_wall_")}}
     if not success:
         raise OcpError(f"{opt.solver} failed: {status} after {info['iterations']} iterations", info)
@@ -483,6 +510,11 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     predicted = {"t": t_nodes, "l": Sv[0], "v": Sv[1], "a": Sv[2], "jerk": np.append(Jv, 0.0),
                  "u1": out_v[0], "theta1": out_v[1], "theta_end": out_v[2],
                  "u1_qs": np.asarray(u1_qs_fn(np.vstack([Sv[0], Sv[2]]))).ravel()}
+    if Nh:  # the hold after arrival, at its interval ends
+        out_h = rows @ np.atleast_2d(np.asarray(sol.value(XHp))).reshape(nx, Nh)
+        predicted["hold"] = {"t": Tval + hv * np.arange(1, Nh + 1), "u1": out_h[0], "theta1": out_h[1],
+                             "theta_end": out_h[2],
+                             "u1_qs": np.asarray(u1_qs_fn(np.vstack([np.full(Nh, p.l_end), np.zeros(Nh)]))).ravel()}
     return OcpSolution(profile=profile, predicted=predicted, stats=info, options=opt, params=p)
 
 
@@ -501,9 +533,13 @@ def _solver_options(opt: OcpOptions):
             # adaptive mu solved the default problem where monotone failed (Error_In_Step_Computation
             # after 115 iterations); "acceptable" stops it where it would leave a near-optimal point
             # and wander off (the small test problem, measured). METIS ordering: 4-5x faster MUMPS
-            # factorisations than the default here (measured).
+            # factorisations than the default here (measured). MUMPS's own scalings off: with them
+            # the degree-5 KKT matrix of the free-spinning swivel was reported singular at every
+            # regularisation (INFO(1) = -10, restoration failure at iteration 1); without them it
+            # solves, and lam = 0.5 takes 130 s instead of 150 s (measured, 225 intervals).
             {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0, "sb": "yes", "mu_strategy": opt.mu_strategy,
-             "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": 5})
+             "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": 5,
+             "mumps_permuting_scaling": 0, "mumps_scaling": 0})
 
 
 #: Metrics of :func:`profile_metrics`: name -> (unit, meaning).
@@ -599,14 +635,17 @@ def write_profile_csv(path, profile: Profile, dt: float = 0.01):
 def predicted_metrics(solution: OcpSolution) -> dict:
     """The metrics the optimizer's internal model predicts (over [0, T], at the interval nodes).
 
-    Residuals after arrival and the guide force are not predicted (the NLP ends at T); they are
-    taken from the verification run and marked as such in the report.
+    Residuals: the values at arrival, or the maxima over the hold when the NLP has one
+    (``hold`` > 0), which still ends before the metrics' 7 s. The guide force is not predicted.
     """
     pr = solution.predicted
     dyn = np.abs(pr["u1"] - pr["u1_qs"])
+    hold = pr.get("hold")
+    res_u = np.abs(hold["u1"] - hold["u1_qs"]).max() if hold else 0.0
+    res_th = np.abs(hold["theta1"]).max() if hold else 0.0
     return {"peak_theta1": float(np.abs(pr["theta1"]).max()), "peak_theta_end": float(np.abs(pr["theta_end"]).max()),
-            "peak_u1_dyn": float(dyn.max()), "residual_u1": float(dyn[-1]),
-            "residual_theta1": float(abs(pr["theta1"][-1])), "peak_guide_force": float("nan"),
+            "peak_u1_dyn": float(dyn.max()), "residual_u1": float(max(dyn[-1], res_u)),
+            "residual_theta1": float(max(abs(pr["theta1"][-1]), res_th)), "peak_guide_force": float("nan"),
             "transit_time": float(pr["t"][-1])}
 
 
@@ -643,7 +682,9 @@ def report_markdown(verified: dict, predicted: dict, stats: dict, internal: dict
         lines.append(f"| {name} | {unit} | {trap[name]:.4g} | {s:.4g} | {pr:.4g} |{mid} {o:.4g} | {ratio} |")
     lines += ["", f"Solver {stats['solver']}: {stats['status']}, {stats['iterations']} iterations, "
               f"{stats['solve_time']:.1f} s (+ {stats['build_time']:.1f} s to build); {stats['variables']} variables, "
-              f"{stats['constraints']} constraints. Predicted residuals are the values at arrival (the NLP ends at T)."]
+              f"{stats['constraints']} constraints. "
+              + (f"Predicted residuals are the maxima over the NLP's {stats['hold']:g} s hold after arrival."
+                 if stats.get("hold") else "Predicted residuals are the values at arrival (the NLP ends at T).")]
     if internal is not None:
         lines += ["", "Re-simulated: the optimizer's internal model along the optimum over [0, T] (fixed step "
                   "0.0025 s); its difference from the prediction is the collocation error of the grid."]

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import hoist_ocp as ho
-from hoist_ocp.codegen import export_functions
+from hoist_ocp.codegen import export_functions, step_function
 from hoist_ocp.model import physical_vector
 
 BENCH_C = r"""
@@ -79,6 +79,7 @@ def main():
     c_sim = median_time(lambda: subprocess.run([str(out / "example")], stdout=subprocess.DEVNULL, check=True),
                        args.repeat)
     fns = {f.name(): f for f in export_functions(ho.model_for(p))}
+    fns["hoist_step"] = step_function(ho.model_for(p))  # the CasADi Function a Python user calls
     xi = 1e-4 * (np.arange(2 * ho.model_for(p).n_reduced) % 7)
     drive = np.array([120.0, 6.0, 0.0, 0.01, -0.1])
     drive4 = np.tile(drive[:, None], (1, 4))

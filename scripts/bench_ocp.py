@@ -2,7 +2,7 @@
 verified by re-simulating the trapezoid, the S-curve and the optimum with the converged model.
 
 Usage: python scripts/bench_ocp.py [--swivel 0.5] [--duration 45] [--intervals 225]
-                                   [--jerk-max 20] [--ocp-modes 2] [--degree 3] [--w-u 1] [--json FILE]
+                                   [--jerk-max 20] [--ocp-modes 3] [--degree 5] [--w-u 2.5] [--w-theta 1] [--hold 0] [--json FILE]
 Prints the solver's time and iterations and the metrics table (markdown).
 """
 
@@ -21,15 +21,17 @@ def main():
     ap.add_argument("--duration", type=float, default=45.0)
     ap.add_argument("--intervals", type=int, default=225)
     ap.add_argument("--jerk-max", type=float, default=20.0)
-    ap.add_argument("--ocp-modes", type=int, default=2, help="cable trial functions of the internal model")
-    ap.add_argument("--degree", type=int, default=3, help="Radau collocation degree")
-    ap.add_argument("--w-u", type=float, default=1.0, help="weight of the dynamic-bounce term")
+    ap.add_argument("--ocp-modes", type=int, default=3, help="cable trial functions of the internal model")
+    ap.add_argument("--degree", type=int, default=5, help="Radau collocation degree")
+    ap.add_argument("--w-u", type=float, default=2.5, help="weight of the dynamic-bounce term")
+    ap.add_argument("--w-theta", type=float, default=1.0, help="weight of the torsion term")
+    ap.add_argument("--hold", type=float, default=0.0, help="seconds after arrival kept in the NLP")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     p = ho.load_model("paper", lam=args.swivel)
     t0 = time.perf_counter()
     sol = ocp.optimize_profile(p, args.duration, intervals=args.intervals, ocp_modes=args.ocp_modes,
-                               degree=args.degree, w_u=args.w_u,
+                               degree=args.degree, w_u=args.w_u, w_theta=args.w_theta, hold=args.hold,
                                jerk_max=args.jerk_max or None, verbose=False)
     wall = time.perf_counter() - t0
     s_time = max(args.duration, ocp.minimum_duration(p, 1.0))
@@ -40,6 +42,7 @@ def main():
     st = sol.stats
     print(f"{platform.machine()}, Python {platform.python_version()}; lam = {args.swivel:g}, T = {args.duration:g} s, "
           f"{args.intervals} intervals, {args.ocp_modes} internal modes, degree {args.degree}, w_u {args.w_u:g}, "
+          f"w_theta {args.w_theta:g}, hold {args.hold:g} s, "
           f"{st['solver']}: {st['status']}, {st['iterations']} iterations, "
           f"{st['solve_time']:.1f} s solve + {st['build_time']:.1f} s build ({wall:.1f} s wall incl. warm start)\n")
     print(ocp.report_markdown(verified, predicted, st, internal))

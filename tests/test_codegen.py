@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import hoist_ocp as ho
-from hoist_ocp.codegen import FUNCTIONS, ExportError, export_c, export_functions
+from hoist_ocp.codegen import (FUNCTIONS, ExportError, export_c, export_functions, step_function, step_reference,
+                               step_system_function)
 from hoist_ocp.model import physical_vector
 
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -75,6 +76,32 @@ def test_every_exported_function_matches_python(exported):
                 ref, got = np.asarray(ref), np.asarray(got)
                 scale = max(np.abs(ref).max(), 1e-300)
                 assert np.abs(got - ref).max() <= 1e-12 * scale, f.name()
+
+
+def test_hand_written_step_matches_its_python_twin(exported):
+    """hoist_step_eval (LU in C) against step_reference (the same LU in numpy) to 1e-12 on random
+    inputs, and against the CasADi Function with QR solves to the rounding the stage matrices
+    amplify (condition ~1e7 unscaled: measured <= 5e-10 relative at n = 3 and 10)."""
+    import ctypes
+
+    p, out, _ = exported
+    lib = ctypes.CDLL(str(out / "libhoist.so"))
+    lib.hoist_work_size.restype = ctypes.c_size_t
+    work = ctypes.create_string_buffer(lib.hoist_work_size())
+    model = ho.model_for(p)
+    system, qr_step = step_system_function(model), step_function(model)
+    ptr = ctypes.POINTER(ctypes.c_double)
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        xi, h, drive4, phys = (np.asarray(a, dtype=float) for a in _random_inputs(system, rng, p))
+        got = np.zeros(xi.size)
+        flat = np.asfortranarray(drive4).ravel(order="F")
+        args = [np.ascontiguousarray(x).ravel() for x in (xi, h, flat, phys)]
+        assert lib.hoist_step_eval(*(a.ctypes.data_as(ptr) for a in args), got.ctypes.data_as(ptr), work) == 0
+        twin = step_reference(system, xi, float(h.ravel()[0]), drive4, phys)
+        assert np.abs(got - twin).max() <= 1e-12 * np.abs(twin).max()
+        ref = np.asarray(qr_step(xi, h, drive4, phys)).ravel()
+        assert np.abs(got - ref).max() <= 1e-8 * np.abs(ref).max()
 
 
 def test_example_program_matches_python_fixed_path(exported):

@@ -33,8 +33,11 @@ def test_collocation_convergence_order(scheme, degree, order):
 def short_trip():
     """A short trip (4 -> 40 m in 12 s), internal model n = 2, coarse grid, no sheave excitation."""
     p = ho.load_model("paper", l_end=40.0, e_amp=0.0, n=4)
-    # monotone: 36 iterations here, where adaptive wandered (>100); raising is the other way round
-    sol = ocp.optimize_profile(p, 12.0, intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone")
+    # monotone: 36 iterations here, where adaptive wandered (>100); raising is the other way round.
+    # 2 modes and degree 3 keep this fixture at ~15 s (the defaults, 3 and 5, took 71 s);
+    # test_raising_and_bad_durations runs the defaults.
+    sol = ocp.optimize_profile(p, 12.0, intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone",
+                               ocp_modes=2, degree=3, w_u=1.0)
     return p, sol
 
 
@@ -104,7 +107,8 @@ def test_cli_optimize(tmp_path):
     from test_cli import run
 
     out, report, png = tmp_path / "profile.csv", tmp_path / "report.md", tmp_path / "cmp.png"
-    small = ["--set", "l_end=40", "--set", "e_amp=0", "--modes", "3", "--intervals", "30", "--jerk-max", "5"]
+    small = ["--set", "l_end=40", "--set", "e_amp=0", "--modes", "3", "--intervals", "30", "--jerk-max", "5",
+             "--ocp-modes", "2", "--degree", "3"]
     r = run("optimize", *small, "--duration", "12", "--out", str(out), "--report", str(report), "--plot", str(png))
     assert r.returncode == 0, r.stderr
     assert out.read_text().splitlines()[0] == "t,l,v,a,jerk"
@@ -120,3 +124,28 @@ def test_cli_optimize(tmp_path):
     bad = tmp_path / "bad.csv"
     r = run("optimize", *small, "--duration", "3", "--out", str(bad))
     assert r.returncode == 2 and "below the minimum" in r.stderr and not bad.exists()
+
+
+def test_hold_phase_after_arrival_is_collocated_and_predicts_the_residual():
+    """With ``hold`` the NLP continues past arrival (l held): its predicted bucket bounce there
+    matches the optimizer's own model re-simulated along the optimum past T. No sheave excitation
+    (degree 3 on 0.3 s intervals does not resolve a 2 Hz forcing), and u1 only: on this grid the
+    0.5-2.7 Hz torsion is not resolved either (theta1 in the hold agreed at degree 5, 2 modes, to 5 %
+    of its peak, in 124 s on a loaded machine: too slow for the suite)."""
+    p = ho.load_model("paper", l_end=40.0, n=3, e_amp=0.0)
+    hold = 2.4
+    sol = ocp.optimize_profile(p, 12.0, intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone",
+                               ocp_modes=2, degree=3, w_u=1.0, hold=hold)
+    h = 12.0 / 40
+    held = sol.predicted["hold"]
+    assert sol.stats["hold"] == pytest.approx(hold) and held["t"].size == round(hold / h)
+    assert held["t"][-1] == pytest.approx(12.0 + hold)
+    p_int = ocp.internal_model_params(p, sol.options)
+    res = ho.simulate(p_int, sol.profile, t_end=12.0 + hold, method="fixed", dt=0.005)
+    sim = np.interp(held["t"], res.t, res.u1)
+    assert np.abs(sim - held["u1"]).max() < 0.05 * np.abs(res.u1).max()
+    predicted = ocp.predicted_metrics(sol)
+    dyn = np.abs(held["u1"] - held["u1_qs"]).max()
+    assert predicted["residual_u1"] == pytest.approx(max(dyn, abs(sol.predicted["u1"][-1] - sol.predicted["u1_qs"][-1])))
+    with pytest.raises(ValueError, match="hold = -1"):
+        ocp.optimize_profile(p, 12.0, hold=-1.0)

@@ -221,7 +221,7 @@ def cmd_optimize(args):
     plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
     sol = ocp.optimize_profile(p, args.duration, free_time=args.free_time, time_weight=args.time_weight,
                                jerk_max=args.jerk_max if args.jerk_max > 0 else None, ocp_modes=args.ocp_modes,
-                               degree=args.degree, w_u=args.w_u, hold=args.hold,
+                               degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
                                intervals=args.intervals, solver=args.solver, verbose=not args.quiet)
     T = float(sol.profile.arrival)
     # the comparison S-curve (1 m/s^3) of the same trip time, or its shortest if that is longer
@@ -367,7 +367,10 @@ def build_parser():
     op.add_argument("--w-u", type=float, default=2.5, help="weight of the dynamic-bounce term (-)")
     op.add_argument("--hold", type=float, default=0.0,
                     help="seconds after arrival kept in the NLP (l held, excitation on), so the residual "
-                         "vibration is optimised too (s)")
+                         "vibration is optimised too (s; whole intervals)")
+    op.add_argument("--w-hold", type=float, default=1.0,
+                    help="factor on the torsion and bounce integrands over the hold (-); 10 with --hold 3 "
+                         "met the T = 44 s targets")
     op.add_argument("--intervals", type=int, default=225, help="collocation intervals")
     op.add_argument("--solver", choices=OCP_SOLVERS, default="ipopt", help="NLP solver (FATROP: not yet, see README)")
     op.add_argument("--out", required=True, help="profile .csv: t, l, v, a, jerk every 0.01 s")

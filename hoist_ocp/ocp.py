@@ -26,6 +26,10 @@ dimensionless relative importances; defaults in :class:`OcpOptions`):
 * ``w_energy``: the vibration energy left at arrival, 1/2 qd_i^T MG qd_i + 1/2 q_i^T KG q_i (J);
 * ``w_jerk``: int j^2 dt (m^2/s^5);
 * ``time_weight`` (free time only): T (s), in units of the S-curve's duration.
+
+With ``hold`` > 0 the NLP continues that long past arrival (l = l_end, v = a = 0, the excitation
+continuing, the cable states collocated on intervals of the same length); the torsion and bounce
+integrals run over it too, their integrands multiplied by ``w_hold``.
 """
 
 from __future__ import annotations
@@ -70,7 +74,9 @@ class OcpOptions:
     ocp_guide_modes: int = 4        # sine modes per guiding cable of the internal model
     intervals: int = 225
     hold: float = 0.0               # s, time after arrival kept in the NLP (l held at l_end, the
-                                    # excitation continuing), so the objective sees the residual vibration
+                                    # excitation continuing), so the objective sees the residual vibration;
+                                    # rounded to whole intervals of T / intervals
+    w_hold: float = 1.0             # -, factor on the torsion and bounce integrands over the hold
     # Degree 5: degree 3 on 225 intervals of 0.2 s under-resolved the 0.5-2.7 Hz guide/torsion
     # modes and predicted max|theta1| 2.6x too small (collocation_check; measured, README).
     degree: int = 5
@@ -104,7 +110,7 @@ class OcpOptions:
             raise ValueError(f"hold = {self.hold!r} s: must be >= 0")
         if self.jerk_max is not None and not self.jerk_max > 0:
             raise ValueError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0 (or None for no limit)")
-        for name in ("w_theta", "w_u", "w_energy", "w_jerk", "time_weight"):
+        for name in ("w_theta", "w_u", "w_energy", "w_jerk", "time_weight", "w_hold"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must be >= 0")
 
@@ -437,8 +443,8 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     # objective terms by the collocation quadrature
     outs = ca.DM(rows) @ Xall                               # (3, N d)
     qs = u1_qs_fn(ca.vertcat(Dall[0, :], Dall[2, :]))
-    weights = ca.horzcat(*[float(Bc[j]) * ca.DM.ones(1, n_cols) for j in range(d) for n_cols in
-                           ((N, Nh) if Nh else (N,))]) * h
+    weights = ca.horzcat(*[float(Bc[j]) * factor * ca.DM.ones(1, n_cols) for j in range(d) for n_cols, factor in
+                           (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * h
     torsion = ca.sum2(weights * outs[torsion_row, :] ** 2)
     bounce = ca.sum2(weights * (outs[0, :] - qs) ** 2)
     xe = Xp[:, N]

@@ -2,7 +2,7 @@
 verified by re-simulating the trapezoid, the S-curve and the optimum with the converged model.
 
 Usage: python scripts/bench_ocp.py [--swivel 0.5] [--duration 45] [--intervals 225]
-                                   [--jerk-max 20] [--ocp-modes 3] [--degree 5] [--w-u 2.5] [--w-theta 1] [--hold 0] [--json FILE]
+                                   [--jerk-max 20] [--ocp-modes 3] [--degree 5] [--w-u 2.5] [--w-theta 1] [--hold 0] [--w-hold 1] [--json FILE]
 Prints the solver's time and iterations and the metrics table (markdown).
 """
 
@@ -26,12 +26,13 @@ def main():
     ap.add_argument("--w-u", type=float, default=2.5, help="weight of the dynamic-bounce term")
     ap.add_argument("--w-theta", type=float, default=1.0, help="weight of the torsion term")
     ap.add_argument("--hold", type=float, default=0.0, help="seconds after arrival kept in the NLP")
+    ap.add_argument("--w-hold", type=float, default=1.0, help="factor on the integrands over the hold")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     p = ho.load_model("paper", lam=args.swivel)
     t0 = time.perf_counter()
     sol = ocp.optimize_profile(p, args.duration, intervals=args.intervals, ocp_modes=args.ocp_modes,
-                               degree=args.degree, w_u=args.w_u, w_theta=args.w_theta, hold=args.hold,
+                               degree=args.degree, w_u=args.w_u, w_theta=args.w_theta, hold=args.hold, w_hold=args.w_hold,
                                jerk_max=args.jerk_max or None, verbose=False)
     wall = time.perf_counter() - t0
     s_time = max(args.duration, ocp.minimum_duration(p, 1.0))
@@ -42,7 +43,7 @@ def main():
     st = sol.stats
     print(f"{platform.machine()}, Python {platform.python_version()}; lam = {args.swivel:g}, T = {args.duration:g} s, "
           f"{args.intervals} intervals, {args.ocp_modes} internal modes, degree {args.degree}, w_u {args.w_u:g}, "
-          f"w_theta {args.w_theta:g}, hold {args.hold:g} s, "
+          f"w_theta {args.w_theta:g}, hold {args.hold:g} s (x{args.w_hold:g}), "
           f"{st['solver']}: {st['status']}, {st['iterations']} iterations, "
           f"{st['solve_time']:.1f} s solve + {st['build_time']:.1f} s build ({wall:.1f} s wall incl. warm start)\n")
     print(ocp.report_markdown(verified, predicted, st, internal))

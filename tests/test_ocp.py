@@ -108,7 +108,7 @@ def test_cli_optimize(tmp_path):
 
     out, report, png = tmp_path / "profile.csv", tmp_path / "report.md", tmp_path / "cmp.png"
     small = ["--set", "l_end=40", "--set", "e_amp=0", "--modes", "3", "--intervals", "30", "--jerk-max", "5",
-             "--ocp-modes", "2", "--degree", "3"]
+             "--ocp-modes", "2", "--degree", "3", "--hold", "0.8", "--w-hold", "2"]
     r = run("optimize", *small, "--duration", "12", "--out", str(out), "--report", str(report), "--plot", str(png))
     assert r.returncode == 0, r.stderr
     assert out.read_text().splitlines()[0] == "t,l,v,a,jerk"
@@ -117,6 +117,7 @@ def test_cli_optimize(tmp_path):
     for name in ocp.METRICS:
         assert f"| {name} |" in text
     assert "internal model re-simulated" in text
+    assert "0.8 s hold after arrival" in text  # 2 intervals of 0.4 s
     assert png.stat().st_size > 10_000
     r = run("simulate", "--set", "l_end=40", "--modes", "3", "--profile", str(out), "--t-end", "13",
             "--out", str(tmp_path / "run.npz"), "--quiet")

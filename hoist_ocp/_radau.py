@@ -74,8 +74,8 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
 
         (MG + h lam_k CG + h^2 lam_k^2 KG) W_k = [(T^-1 (x) I) R]_k,   stage accelerations = (T (x) I) W,
 
-    whose inverses are formed for a whole chunk of steps at once, leaving matrix-vector products
-    in the time loop. Freezing the slowly varying matrices (time scale l/v >= 0.6 s against
+    whose LU factors (inverses for small systems) are formed for a whole chunk of steps at once,
+    leaving two triangular solves (matrix-vector products) per step in the time loop. Freezing the slowly varying matrices (time scale l/v >= 0.6 s against
     h = 0.01 s) costs little accuracy; ``exact_stages=True`` solves the full coupled stage system
     with the matrices at each stage time (slower; the reference for the tests).
 
@@ -102,8 +102,27 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
         _, ed, edd = excitation_at(p, ts)
         FG = model.evaluate("forcing", lv, vv, av, ed, edd, phys[:, None])[0].reshape(nk, 3, Ni)
         hh = hc[:, None, None]
-        inv_r = np.linalg.inv(MG + hh * _LAM_R * CG + hh**2 * _LAM_R**2 * KG)
-        inv_c = np.linalg.inv(MG + hh * _LAM_C * CG + hh**2 * _LAM_C**2 * KG)
+        S_r = MG + hh * _LAM_R * CG + hh**2 * _LAM_R**2 * KG
+        S_c = MG + hh * _LAM_C * CG + hh**2 * _LAM_C**2 * KG
+        if Ni >= _LU_FROM:
+            # batched LU factors (scipy >= 1.15 batches lu_factor): a third of the cost of inverting;
+            # two triangular solves per step in the loop
+            lu_r, lu_c = lu_factor(S_r, check_finite=False), lu_factor(S_c, check_finite=False)
+
+            def solve_r(k, r):
+                return lu_solve((lu_r[0][k], lu_r[1][k]), r, check_finite=False)
+
+            def solve_c(k, r):
+                return lu_solve((lu_c[0][k], lu_c[1][k]), r, check_finite=False)
+        else:
+            # small systems: a solve call costs more than the whole inverse's matrix-vector product
+            inv_r, inv_c = np.linalg.inv(S_r), np.linalg.inv(S_c)
+
+            def solve_r(k, r):
+                return inv_r[k] @ r
+
+            def solve_c(k, r):
+                return inv_c[k] @ r
         # stage-independent part of the right-hand sides, transformed by T^-1
         FGt = np.einsum("ij,kjn->kin", _TINV, FG)
         for k in range(nk):
@@ -115,8 +134,8 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
             base = Cp + Kq
             r0 = FGt[k, 0] - _TS[0] * base - hk * _TC[0] * Kp
             r1 = FGt[k, 1] - _TS[1] * base - hk * _TC[1] * Kp
-            w0 = inv_r[k] @ r0.real
-            w1 = inv_c[k] @ r1
+            w0 = solve_r(k, r0.real)
+            w1 = solve_c(k, r1)
             dp = (_ROW_A[0] * w0 + 2 * (_ROW_A[1] * w1)).real
             dq = (_ROW_A2[0] * w0 + 2 * (_ROW_A2[1] * w1)).real
             y_q = y_q + hk * y_p + hk * hk * dq
@@ -133,6 +152,10 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
     stats = {"steps": int(nsteps), "factorizations": int(2 * nsteps), "dt_max": float(h.max())}
     return Q[grid.output], Pv[grid.output], stats
 
+
+# Independent coordinates from which batched LU factors beat batched inverses (measured per 500
+# steps, inverses vs LU: 7.9 vs 16.7 ms at 14, 22 vs 22 at 26, 49 vs 33 at 38, 77 vs 43 at 46)
+_LU_FROM = 26
 
 # T^-1 applied to the stage-constant vector (1, 1, 1) and to the stage nodes c
 _TS = _TINV @ np.ones(3)

@@ -75,8 +75,8 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_step
         (MG + h lam_k CG + h^2 lam_k^2 KG) W_k = [(T^-1 (x) I) R]_k,   stage accelerations = (T (x) I) W,
 
     whose LU factors (inverses for small systems) are formed for a whole chunk of steps at once,
-    leaving two triangular solves (matrix-vector products) per step in the time loop. Freezing the slowly varying matrices (time scale l/v >= 0.6 s against
-    h = 0.01 s) costs little accuracy; ``exact_stages=True`` solves the full coupled stage system
+    leaving two triangular solves (matrix-vector products) per step in the time loop. Freezing the
+    slowly varying matrices (time scale l/v >= 0.6 s against h = 0.01 s) costs little accuracy; ``exact_stages=True`` solves the full coupled stage system
     with the matrices at each stage time (slower; the reference for the tests).
 
     Returns the independent coordinates and velocities at the output times, and statistics.

@@ -136,8 +136,9 @@ def step_system_function(model: HoistModel):
 def step_function(model: HoistModel):
     """One Radau IIA step of :func:`hoist_ocp._radau.integrate_radau` as a CasADi Function.
 
-    The Python reference of the exported C ``hoist_step_eval`` (which solves the same two systems
-    by LU with partial pivoting). The complex system is solved in real form,
+    The same step with CasADi's QR solves: the Function a Python user calls (the C
+    ``hoist_step_eval`` solves the same two systems by LU; its operation-for-operation twin is
+    :func:`step_reference`). The complex system is solved in real form,
     ``[[Ar, -Ai], [Ai, Ar]] [wr; wi] = [rr; ri]``.
     """
     (xi, h, drive4, phys), (A_r, Ac_r, Ac_i, r0, r1r, r1i) = _step_parts(model)

@@ -65,97 +65,127 @@ _TINV = np.linalg.inv(_T)
 _ROW_A, _ROW_A2 = RADAU_A[2] @ _T, RADAU_A2[2] @ _T
 
 
-def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, chunk_steps=500, exact_stages=False):
+# Frozen-matrix blocks of the fixed path: 4 steps (0.04 s at the default 0.01 s step); see the
+# README's speed table for the error against freeze_steps = 1.
+FREEZE_STEPS = 4
+
+
+def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_steps=FREEZE_STEPS,
+                    chunk_steps=1280, exact_stages=False):
     """Integrate the reduced ODE on ``grid`` with steps no longer than ``dt``.
 
-    Default (``exact_stages=False``): MG, CG, KG are frozen at the step midpoint while FG is taken
-    at the three stage times. The stage system then decouples through the eigenvectors of the
-    Radau matrix, a = T diag(lam) T^-1, into one real and one complex system of size 4n - 2,
+    Default (``exact_stages=False``): MG, CG, KG are frozen over blocks of up to ``freeze_steps``
+    consecutive steps of one profile piece and one step length, at the block's midpoint, while FG
+    is taken at every stage time. The stage system then decouples through the eigenvectors of
+    the Radau matrix, a = T diag(lam) T^-1, into one real and one complex system of size 4n - 2,
 
         (MG + h lam_k CG + h^2 lam_k^2 KG) W_k = [(T^-1 (x) I) R]_k,   stage accelerations = (T (x) I) W,
 
-    whose LU factors (inverses for small systems) are formed for a whole chunk of steps at once,
-    leaving two triangular solves (matrix-vector products) per step in the time loop. Freezing the
-    slowly varying matrices (time scale l/v >= 0.6 s against h = 0.01 s) costs little accuracy; ``exact_stages=True`` solves the full coupled stage system
-    with the matrices at each stage time (slower; the reference for the tests).
+    whose inverses (after a symmetric diagonal scaling) are formed once per block, all blocks of a
+    chunk at once; the stage forces' part of W as well, W_k = f_k - inv_k (TS_k (CG p + KG q)
+    + h TC_k KG p), leaving five matrix-vector products per step in the time loop. Freezing the slowly
+    varying matrices (time scale l/v >= 0.6 s against blocks of 0.04 s) costs little accuracy
+    (see the README's speed table; the sheave excitation makes them vary at its 2 Hz too, which is
+    what limits the block length); ``freeze_steps=1`` freezes them per step, at its midpoint;
+    ``exact_stages=True`` solves the full coupled stage system with the matrices at each stage
+    time (slower; the reference for the tests).
 
     Returns the independent coordinates and velocities at the output times, and statistics.
     """
+    if not (isinstance(freeze_steps, (int, np.integer)) and freeze_steps >= 1):
+        raise ValueError(f"freeze_steps = {freeze_steps!r}: must be an integer >= 1")
     if exact_stages:
         return _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps)
     from .simulate import drive_at, excitation_at
 
     t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)
     nsteps, Ni = t_start.size, Q.shape[1]
-    y_q, y_p = Q[0].copy(), Pv[0].copy()
-    for c0 in range(0, nsteps, chunk_steps):
-        c1 = min(c0 + chunk_steps, nsteps)
-        nk = c1 - c0
-        hc = h[c0:c1]
-        tm = t_start[c0:c1] + 0.5 * hc
-        lv, vv, av = drive_at(grid.seg_coeffs[interval[c0:c1]], grid.seg_start[interval[c0:c1]], tm)
+    first = _blocks(interval, h, grid, int(freeze_steps))
+    block_of_step = np.repeat(np.arange(first.size - 1), np.diff(first))
+    ts0, tc0, ts1, tc1 = float(_TS[0].real), float(_TC[0].real), complex(_TS[1]), complex(_TC[1])
+    comb = np.array([[_ROW_A2[0].real, 2 * _ROW_A2[1]], [_ROW_A[0].real, 2 * _ROW_A[1]]])
+    y = np.stack([Q[0], Pv[0]])  # rows q, p
+    b0 = 0
+    while b0 < first.size - 1:
+        # whole blocks, about chunk_steps steps (bounds the memory of the stacked matrices)
+        b1 = max(b0 + 1, int(np.searchsorted(first, first[b0] + chunk_steps, side="right")) - 1)
+        b1 = min(b1, first.size - 1)
+        s0, s1 = first[b0], first[b1]
+        starts, lasts = first[b0:b1], first[b0 + 1:b1 + 1] - 1
+        nb, ns = b1 - b0, s1 - s0
+        hb = h[starts]
+        tm = 0.5 * (t_start[starts] + t_start[lasts] + h[lasts])
+        lv, vv, av = drive_at(grid.seg_coeffs[interval[starts]], grid.seg_start[interval[starts]], tm)
         _, ed, edd = excitation_at(p, tm)
-        MG, CG, KG = model.evaluate("reduced", lv, vv, av, ed, edd, phys[:, None])
-        ts = (t_start[c0:c1, None] + RADAU_C[None, :] * hc[:, None]).ravel()
-        iv = np.repeat(interval[c0:c1], 3)
+        MG, CG, KG = model.evaluate("reduced", lv, vv, av, ed, edd, phys[:, None], chunk=_map_size(nb))
+        ts = (t_start[s0:s1, None] + RADAU_C[None, :] * h[s0:s1, None]).ravel()
+        iv = np.repeat(interval[s0:s1], 3)
         lv, vv, av = drive_at(grid.seg_coeffs[iv], grid.seg_start[iv], ts)
         _, ed, edd = excitation_at(p, ts)
-        FG = model.evaluate("forcing", lv, vv, av, ed, edd, phys[:, None])[0].reshape(nk, 3, Ni)
-        hh = hc[:, None, None]
-        S_r = MG + hh * _LAM_R * CG + hh**2 * _LAM_R**2 * KG
-        S_c = MG + hh * _LAM_C * CG + hh**2 * _LAM_C**2 * KG
-        if Ni >= _LU_FROM:
-            # batched LU factors (scipy >= 1.15 batches lu_factor): a third of the cost of inverting;
-            # two triangular solves per step in the loop
-            lu_r, lu_c = lu_factor(S_r, check_finite=False), lu_factor(S_c, check_finite=False)
-
-            def solve_r(k, r):
-                return lu_solve((lu_r[0][k], lu_r[1][k]), r, check_finite=False)
-
-            def solve_c(k, r):
-                return lu_solve((lu_c[0][k], lu_c[1][k]), r, check_finite=False)
-        else:
-            # small systems: a solve call costs more than the whole inverse's matrix-vector product
-            inv_r, inv_c = np.linalg.inv(S_r), np.linalg.inv(S_c)
-
-            def solve_r(k, r):
-                return inv_r[k] @ r
-
-            def solve_c(k, r):
-                return inv_c[k] @ r
-        # stage-independent part of the right-hand sides, transformed by T^-1
-        FGt = np.einsum("ij,kjn->kin", _TINV, FG)
-        for k in range(nk):
-            hk = hc[k]
-            Kq = KG[k] @ y_q
-            Kp = KG[k] @ y_p
-            Cp = CG[k] @ y_p
-            # R_i = FG_i - CG p - KG (q + h c_i p);  (T^-1 R)_m = FGt_m - s_m (Cp + Kq) - h t_m Kp
-            base = Cp + Kq
-            r0 = FGt[k, 0] - _TS[0] * base - hk * _TC[0] * Kp
-            r1 = FGt[k, 1] - _TS[1] * base - hk * _TC[1] * Kp
-            w0 = solve_r(k, r0.real)
-            w1 = solve_c(k, r1)
-            dp = (_ROW_A[0] * w0 + 2 * (_ROW_A[1] * w1)).real
-            dq = (_ROW_A2[0] * w0 + 2 * (_ROW_A2[1] * w1)).real
-            y_q = y_q + hk * y_p + hk * hk * dq
-            y_p = y_p + hk * dp
-            g = grid_of_step_end[c0 + k]
-            if g >= 0:
-                Q[g], Pv[g] = y_q, y_p
-        if not (np.all(np.isfinite(y_q)) and np.all(np.isfinite(y_p))):
+        FG = model.evaluate("forcing", lv, vv, av, ed, edd, phys[:, None])[0].reshape(ns, 3, Ni)
+        FGt = np.einsum("ij,kjn->kin", _TINV, FG)  # stage forces in the eigenbasis
+        hh = hb[:, None, None]
+        inv_r = _scaled_inverse(MG + hh * _LAM_R * CG + hh**2 * _LAM_R**2 * KG)
+        inv_c = _scaled_inverse(MG + hh * _LAM_C * CG + hh**2 * _LAM_C**2 * KG)
+        local = block_of_step[s0:s1] - b0
+        # stage forces through the inverses, all steps of the chunk at once
+        f0 = np.einsum("kij,kj->ki", inv_r[local], FGt[:, 0].real)
+        f1 = np.einsum("kij,kj->ki", inv_c[local], FGt[:, 1])
+        KGt = KG.transpose(0, 2, 1)
+        ends = grid_of_step_end[s0:s1]
+        hs = h[s0:s1]
+        for k in range(ns):
+            b, hk = local[k], hs[k]
+            # R_m = (T^-1 FG)_m - TS_m (CG p + KG q) - h TC_m KG p;  w_m = inv_m R_m
+            kq, kp = y @ KGt[b]
+            base = CG[b] @ y[1] + kq
+            w0 = f0[k] - inv_r[b] @ (ts0 * base + hk * tc0 * kp)
+            w1 = f1[k] - inv_c[b] @ (ts1 * base + hk * tc1 * kp)
+            # last stage: q + h p + h^2 Re(RA2_0 w0 + 2 RA2_1 w1), p + h Re(RA_0 w0 + 2 RA_1 w1)
+            d = (comb[:, :1] * w0 + comb[:, 1:] * w1).real
+            y = np.stack([y[0] + hk * y[1] + hk * hk * d[0], y[1] + hk * d[1]])
+            if ends[k] >= 0:
+                Q[ends[k]], Pv[ends[k]] = y
+        if not np.all(np.isfinite(y)):
             from .simulate import SimulationError
 
-            raise SimulationError("fixed-step state is not finite", t_reached=float(t_start[c0]), status="NONFINITE")
+            raise SimulationError("fixed-step state is not finite", t_reached=float(t_start[s0]), status="NONFINITE")
         if progress is not None:
-            progress(float(t_start[c1 - 1] + h[c1 - 1]), float(grid.t[-1]))
-    stats = {"steps": int(nsteps), "factorizations": int(2 * nsteps), "dt_max": float(h.max())}
+            progress(float(t_start[s1 - 1] + h[s1 - 1]), float(grid.t[-1]))
+        b0 = b1
+    stats = {"steps": int(nsteps), "factorizations": int(2 * (first.size - 1)), "dt_max": float(h.max()),
+             "freeze_steps": int(freeze_steps)}
     return Q[grid.output], Pv[grid.output], stats
 
 
-# Independent coordinates from which batched LU factors beat batched inverses (measured per 500
-# steps, inverses vs LU: 7.9 vs 16.7 ms at 14, 22 vs 22 at 26, 49 vs 33 at 38, 77 vs 43 at 46)
-_LU_FROM = 26
+def _map_size(n):
+    """Size of the CasADi map for n points: a power of two >= 16, so that few sizes are built."""
+    return max(16, 1 << (int(n) - 1).bit_length())
+
+
+def _scaled_inverse(S):
+    """Inverses of the stacked matrices S after the symmetric diagonal scaling D S D,
+    D = |diag S|^-1/2: the coordinates' masses and stiffnesses span ~10 decades (cable torsion vs
+    bucket), and the scaling keeps the inverse's error at the scaled matrix's condition."""
+    d = 1.0 / np.sqrt(np.abs(np.einsum("kii->ki", S)))
+    return d[:, :, None] * np.linalg.inv(S * d[:, :, None] * d[:, None, :]) * d[:, None, :]
+
+
+def _blocks(interval, h, grid, freeze_steps):
+    """First step of each block of at most ``freeze_steps`` consecutive steps sharing the
+    profile piece and the step length (and the step count at the end); a run of such steps
+    is cut into blocks of equal size, up to one step."""
+    piece = grid.seg_start[interval]
+    new = np.ones(interval.size, dtype=bool)
+    new[1:] = (piece[1:] != piece[:-1]) | (np.abs(h[1:] - h[:-1]) > 1e-9 * h[1:])
+    run_starts = np.flatnonzero(new)
+    run_ends = np.append(run_starts[1:], interval.size)
+    first = []
+    for r0, r1 in zip(run_starts, run_ends):
+        nb = -(-(r1 - r0) // freeze_steps)
+        first.extend(r0 + (np.arange(nb) * (r1 - r0)) // nb)
+    return np.array(first + [interval.size], dtype=int)
+
 
 # T^-1 applied to the stage-constant vector (1, 1, 1) and to the stage nodes c
 _TS = _TINV @ np.ones(3)

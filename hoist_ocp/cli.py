@@ -103,7 +103,7 @@ def cmd_simulate(args):
     plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
     progress = Progress(args.quiet)
     res = simulate(p, prof, t_end=args.t_end, dt_out=args.dt, method=args.method, rtol=args.rtol,
-                   max_steps=args.max_steps, progress=progress)
+                   max_steps=args.max_steps, freeze_steps=args.freeze_steps, progress=progress)
     progress.done()
     res.save(out)
     if args.check_convergence:
@@ -339,6 +339,9 @@ def build_parser():
     sim.add_argument("--method", choices=METHODS, default="fixed", help="integration path")
     sim.add_argument("--t-end", type=float, default=None, help="simulated time (s); default: the model's t_end")
     sim.add_argument("--dt", type=float, default=None, help="output step (s); default: the model's dt_out")
+    sim.add_argument("--freeze-steps", type=int, default=None,
+                     help="fixed: steps sharing the frozen reduced matrices and one factorisation (-); "
+                          "default 4, 1 = per step (as the exported C step run alone)")
     sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance of idas and nullspace (-)")
     sim.add_argument("--max-steps", type=int, default=1_000_000, help="step limit of idas and nullspace (-)")
     sim.add_argument("--damping-ratio", type=float, default=None,

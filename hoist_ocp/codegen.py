@@ -18,11 +18,14 @@ Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s
   ``hoist_ode_jac`` its Jacobian;
 * ``hoist_matrices(drive, phys) -> M, C, K, F, G`` — ``M qdd + C qd + K q = F + G^T mu``, ``G q = 0``;
 * ``hoist_step(xi, h, drive4, phys) -> xi_next`` — one step of the fixed-step 3-stage Radau IIA of
-  :mod:`._radau` (MG, CG, KG frozen at the step midpoint, FG at the stage times); ``drive4`` is
-  5 x 4 column-major: the drive at the midpoint, then at the three stage times t + c_i h.
-  Hand-written C (in ``hoist.c``): it takes the two stage systems from the generated
-  ``hoist_step_system`` and solves them by LU with partial pivoting (7x faster than CasADi's
-  generated QR at n = 10, measured); :func:`step_reference` is its numpy twin, equal to rounding;
+  :mod:`._radau` (MG, CG, KG frozen at drive4's first column, FG at the stage times); ``drive4`` is
+  5 x 4 column-major: the drive where the matrices are frozen, then at the three stage times
+  t + c_i h. Hand-written C (in ``hoist.c``) in two parts, as the fixed path runs it:
+  ``hoist_step_factor`` factorises the stage systems of a block of steps (generated
+  ``hoist_step_matrices``) once, ``hoist_step_apply`` advances one step of the block (generated
+  ``hoist_step_forces``, hand-written products and two triangular solves); LU with partial
+  pivoting (7x faster than CasADi's generated QR at n = 10, measured); :func:`step_reference` is
+  its numpy twin, equal to rounding;
 * ``hoist_outputs(xi, drive, phys) -> u1, theta1, theta_end`` — bucket displacement (m),
   bucket rotation (rad), torsion of the cable at the bucket (rad).
 
@@ -39,13 +42,13 @@ import casadi as ca
 import numpy as np
 
 from ._idas import BAUMGARTE_ALPHA
-from ._radau import RADAU_C, _LAM_C, _LAM_R, _ROW_A, _ROW_A2, _TC, _TINV, _TS
+from ._radau import FREEZE_STEPS, RADAU_C, _LAM_C, _LAM_R, _ROW_A, _ROW_A2, _TC, _TINV, _TS
 from .model import PHYSICAL_PARAMETERS, HoistModel, model_for
 from .params import HoistParams
 
 DRIVE = ("l", "v", "a", "ed", "edd")
 FUNCTIONS = ("hoist_dae_residual", "hoist_dae_jac", "hoist_ode", "hoist_ode_jac", "hoist_matrices",
-             "hoist_step_system", "hoist_step", "hoist_outputs")
+             "hoist_step_matrices", "hoist_step_forces", "hoist_step", "hoist_outputs")
 
 
 class ExportError(ValueError):
@@ -94,56 +97,78 @@ def ode_functions(model: HoistModel):
 def _step_parts(model: HoistModel):
     """Symbolic pieces of one Radau IIA step of :func:`hoist_ocp._radau.integrate_radau`.
 
-    Returns the inputs (xi, h, drive4, phys) and the two stage systems in real form: the real one
-    ``A_r w0 = r0`` and the complex one ``(Ac_r + i Ac_i) w1 = r1r + i r1i``, with
-    ``A = MG + h lam CG + h^2 lam^2 KG`` (lam the eigenvalues of the Radau matrix).
+    The step is split as the fixed path splits it: the stage matrices of a block of steps, with
+    MG, CG, KG frozen at one drive (``h``, ``drive``), and the stage forces of one step (the
+    drive at t + c_i h, ``drive3``). In real form the two stage systems are ``A_r w0 = r0`` and
+    ``(Ac_r + i Ac_i) w1 = r1r + i r1i``, with ``A = MG + h lam CG + h^2 lam^2 KG`` (lam the
+    eigenvalues of the Radau matrix) and ``r_m = f_m - TS_m (CG p + KG q) - h TC_m KG p``,
+    ``f_m = (T^-1 FG)_m`` (real part of row 0, real and imaginary parts of row 1).
+    Returns (``hoist_step_matrices``, ``hoist_step_forces``); MX, so that the generated code calls
+    the model's ``reduced`` and ``forcing`` instead of inlining a copy of them.
     """
-    Ni = model.n_reduced
-    xi = ca.MX.sym("xi", 2 * Ni)
     h = ca.MX.sym("h")
-    drive4 = ca.MX.sym("drive4", 5, 4)
+    drive = ca.MX.sym("drive", 5)
     phys = ca.MX.sym("phys", len(PHYSICAL_PARAMETERS))
-    y_q, y_p = xi[:Ni], xi[Ni:]
-    MG, CG, KG = model.reduced(*_split_drive(drive4[:, 0]), phys)
-    FG = [model.forcing(*_split_drive(drive4[:, 1 + i]), phys) for i in range(3)]
-
-    def transformed(row):  # sum_j TINV[row, j] FG_j, real and imaginary parts
-        return (sum(float(_TINV[row, j].real) * FG[j] for j in range(3)),
-                sum(float(_TINV[row, j].imag) * FG[j] for j in range(3)))
-
-    Kq, Kp, Cp = ca.mtimes(KG, y_q), ca.mtimes(KG, y_p), ca.mtimes(CG, y_p)
-    base = Cp + Kq
-    f0r, _ = transformed(0)
-    r0 = f0r - float(_TS[0].real) * base - h * float(_TC[0].real) * Kp
-    f1r, f1i = transformed(1)
-    r1r = f1r - float(_TS[1].real) * base - h * float(_TC[1].real) * Kp
-    r1i = f1i - float(_TS[1].imag) * base - h * float(_TC[1].imag) * Kp
+    MG, CG, KG = model.reduced(*_split_drive(drive), phys)
     A_r = MG + h * _LAM_R * CG + h**2 * _LAM_R**2 * KG
     lam2 = _LAM_C**2
     Ac_r = MG + h * _LAM_C.real * CG + h**2 * lam2.real * KG
     Ac_i = h * _LAM_C.imag * CG + h**2 * lam2.imag * KG
-    return (xi, h, drive4, phys), (A_r, Ac_r, Ac_i, r0, r1r, r1i)
-
-
-def step_system_function(model: HoistModel):
-    """The stage systems of one step as a CasADi Function (exported; the C step solves them)."""
-    ins, outs = _step_parts(model)
     # dense outputs: the hand-written C solver reads them as plain column-major arrays
-    return ca.Function("hoist_step_system", list(ins), [ca.densify(x) for x in outs], ["xi", "h", "drive4", "phys"],
-                       ["A_r", "Ac_r", "Ac_i", "r0", "r1r", "r1i"])
+    matrices = ca.Function("hoist_step_matrices", [h, drive, phys],
+                           [ca.densify(x) for x in (A_r, Ac_r, Ac_i, CG, KG)],
+                           ["h", "drive", "phys"], ["A_r", "Ac_r", "Ac_i", "CG", "KG"])
+    drive3 = ca.MX.sym("drive3", 5, 3)
+    FG = [model.forcing(*_split_drive(drive3[:, i]), phys) for i in range(3)]
+
+    def transformed(row, part):  # sum_j TINV[row, j] FG_j, real or imaginary part
+        return sum(float(getattr(_TINV[row, j], part)) * FG[j] for j in range(3))
+
+    forces = ca.Function("hoist_step_forces", [drive3, phys],
+                         [ca.densify(transformed(0, "real")), ca.densify(transformed(1, "real")),
+                          ca.densify(transformed(1, "imag"))],
+                         ["drive3", "phys"], ["f0r", "f1r", "f1i"])
+    return matrices, forces
+
+
+def step_system_functions(model: HoistModel):
+    """``hoist_step_matrices`` and ``hoist_step_forces`` (exported; the C step solves their systems)."""
+    return _step_parts(model)
+
+
+# the scalars of the right-hand sides, as hoist.c spells them
+_TS0R, _TC0R = float(_TS[0].real), float(_TC[0].real)
+_TS1R, _TC1R, _TS1I, _TC1I = float(_TS[1].real), float(_TC[1].real), float(_TS[1].imag), float(_TC[1].imag)
+
+
+def _matvec(A, x):
+    """A x column by column, the order of ``hoist_matvec`` (so the sums round alike)."""
+    acc = np.zeros(A.shape[0])
+    for j in range(A.shape[1]):
+        acc = acc + A[:, j] * x[j]
+    return acc
 
 
 def step_function(model: HoistModel):
     """One Radau IIA step of :func:`hoist_ocp._radau.integrate_radau` as a CasADi Function.
 
-    The same step with CasADi's QR solves: the Function a Python user calls (the C
-    ``hoist_step_eval`` solves the same two systems by LU; its operation-for-operation twin is
-    :func:`step_reference`). The complex system is solved in real form,
-    ``[[Ar, -Ai], [Ai, Ar]] [wr; wi] = [rr; ri]``.
+    ``hoist_step(xi, h, drive4, phys)``, drive4 the drive at the point where MG, CG, KG are
+    frozen (column 0) and at the three stage times: the Function a Python user calls, with
+    CasADi's QR solves (the C ``hoist_step_eval`` solves the same two systems by LU; its
+    operation-for-operation twin is :func:`step_reference`). The complex system is solved in
+    real form, ``[[Ar, -Ai], [Ai, Ar]] [wr; wi] = [rr; ri]``.
     """
-    (xi, h, drive4, phys), (A_r, Ac_r, Ac_i, r0, r1r, r1i) = _step_parts(model)
+    matrices, forces = _step_parts(model)
     Ni = model.n_reduced
+    xi, h = ca.MX.sym("xi", 2 * Ni), ca.MX.sym("h")
+    drive4, phys = ca.MX.sym("drive4", 5, 4), ca.MX.sym("phys", len(PHYSICAL_PARAMETERS))
+    A_r, Ac_r, Ac_i, CG, KG = matrices(h, drive4[:, 0], phys)
     y_q, y_p = xi[:Ni], xi[Ni:]
+    Kq, Kp, Cp = ca.mtimes(KG, y_q), ca.mtimes(KG, y_p), ca.mtimes(CG, y_p)
+    f0r, f1r, f1i = forces(drive4[:, 1:], phys)
+    r0 = f0r - float(_TS[0].real) * (Cp + Kq) - h * float(_TC[0].real) * Kp
+    r1r = f1r - float(_TS[1].real) * (Cp + Kq) - h * float(_TC[1].real) * Kp
+    r1i = f1i - float(_TS[1].imag) * (Cp + Kq) - h * float(_TC[1].imag) * Kp
     # Symmetric diagonal scaling before the QR solve: the coordinates' masses and stiffnesses span
     # ~10 decades (cable torsion vs bucket), and unscaled Householder QR loses digits to that.
     d_r = 1 / ca.sqrt(ca.fabs(ca.diag(A_r)))
@@ -237,26 +262,36 @@ def _lu_solve_complex(ar, ai, piv, br, bi):
     return br, bi
 
 
-def step_reference(step_system: ca.Function, xi, h, drive4, phys) -> np.ndarray:
-    """numpy twin of the C ``hoist_step_eval``: the stage systems of ``step_system`` (the Function
-    of :func:`step_system_function`) scaled and solved by LU with partial pivoting, as in C.
+def step_reference(step_functions, xi, h, drive4, phys) -> np.ndarray:
+    """numpy twin of the C ``hoist_step_eval`` (``hoist_step_factor`` then ``hoist_step_apply``):
+    the stage systems of ``step_functions`` (:func:`step_system_functions`) scaled and solved by
+    LU with partial pivoting, as in C.
 
     Real and imaginary parts are kept apart with the C formulas, so the two agree to rounding.
     """
-    A_r, Ac_r, Ac_i, r0, r1r, r1i = (np.asarray(x, dtype=float) for x in step_system(xi, h, drive4, phys))
+    matrices, forces = step_functions
+    drive4 = np.asarray(drive4, dtype=float)
+    xi = np.asarray(xi, dtype=float).ravel()
+    h = float(np.asarray(h).ravel()[0])
+    A_r, Ac_r, Ac_i, CG, KG = (np.asarray(x, dtype=float) for x in matrices(h, drive4[:, 0], phys))
+    f0r, f1r, f1i = (np.asarray(x, dtype=float).ravel() for x in forces(drive4[:, 1:], phys))
+    n = A_r.shape[0]
+    q, p = xi[:n], xi[n:]
+    kq, kp, cp = _matvec(KG, q), _matvec(KG, p), _matvec(CG, p)
+    base = cp + kq
+    r0 = f0r - _TS0R * base - h * _TC0R * kp
+    r1r = f1r - _TS1R * base - h * _TC1R * kp
+    r1i = f1i - _TS1I * base - h * _TC1I * kp
     d = 1.0 / np.sqrt(np.abs(np.diag(A_r)))
     s = np.outer(d, d)
     a, piv = _lu_real(A_r * s)
-    w0 = d * _lu_solve(a, piv, d * r0.ravel())
+    w0 = d * _lu_solve(a, piv, d * r0)
     cr, ci, pivc = _lu_complex(Ac_r * s, Ac_i * s)
-    wr, wi = _lu_solve_complex(cr, ci, pivc, d * r1r.ravel(), d * r1i.ravel())
+    wr, wi = _lu_solve_complex(cr, ci, pivc, d * r1r, d * r1i)
     wr, wi = d * wr, d * wi
     a0, a1, b0, b1 = _ROW_A[0], _ROW_A[1], _ROW_A2[0], _ROW_A2[1]
     dp = a0.real * w0 + 2 * (a1.real * wr - a1.imag * wi)
     dq = b0.real * w0 + 2 * (b1.real * wr - b1.imag * wi)
-    xi = np.asarray(xi, dtype=float).ravel()
-    h = float(h)
-    n = d.size
     return np.concatenate([xi[:n] + h * xi[n:] + h * h * dq, xi[n:] + h * dp])
 
 
@@ -282,7 +317,7 @@ def export_functions(model: HoistModel) -> list:
     ``hoist_step``)."""
     residual, dae_jac = dae_functions(model)
     ode, ode_jac = ode_functions(model)
-    return [residual, dae_jac, ode, ode_jac, matrices_function(model), step_system_function(model),
+    return [residual, dae_jac, ode, ode_jac, matrices_function(model), *step_system_functions(model),
             outputs_function(model)]
 
 
@@ -366,8 +401,9 @@ def _header(p, model, functions, sizes):
         " *   rho1 (kg/m), J1 (kg m), rho2 (kg/m), Tb1 (N), Tb2 (N), a (m), b (m), L (m), g (m/s^2),",
         " *   Rayleigh alpha (1/s), Rayleigh beta (s).",
         " *",
-        " * Every wrapper returns 0 on success. They keep no state: pass a hoist_work you own (it is",
-        " * large; allocate it statically or on the heap, one per thread).",
+        " * Every wrapper returns 0 on success. They keep no state of their own: pass a hoist_work you own",
+        " * (it is large; allocate it zeroed, statically or with calloc, one per thread). The only state",
+        " * in it that outlives a call is hoist_step_factor's factorisation, which hoist_step_apply uses.",
         " */",
         "#ifndef HOIST_H",
         "#define HOIST_H",
@@ -391,18 +427,28 @@ def _header(p, model, functions, sizes):
         f"    casadi_real *res[{sizes['res']}];",
         f"    casadi_int iw[{sizes['iw']}];",
         f"    casadi_real w[{sizes['w']}];",
-        "    /* hoist_step: the stage systems (column-major), their right-hand sides, scaling, pivots */",
+        "    /* hoist_step: the factorised stage systems (column-major), the frozen CG and KG, the step,",
+        "       right-hand sides, scaling, pivots */",
         "    double step_ar[HOIST_N_I * HOIST_N_I], step_cr[HOIST_N_I * HOIST_N_I], step_ci[HOIST_N_I * HOIST_N_I];",
+        "    double step_cg[HOIST_N_I * HOIST_N_I], step_kg[HOIST_N_I * HOIST_N_I], step_h;",
         "    double step_r0[HOIST_N_I], step_r1r[HOIST_N_I], step_r1i[HOIST_N_I], step_d[HOIST_N_I];",
-        "    int step_piv[HOIST_N_I];",
+        "    double step_kq[HOIST_N_I], step_kp[HOIST_N_I], step_cp[HOIST_N_I];",
+        "    int step_piv[HOIST_N_I], step_pivc[HOIST_N_I], step_ready;",
         "} hoist_work;",
         "",
-        "/* hoist_step (hand-written, hoist.c): one step of the fixed-step 3-stage Radau IIA (order 5,",
-        " *   L-stable) of the null-space ODE, the Python 'fixed' path's step: xi (2 N_I) the state at t,",
-        " *   h (s) the step, drive4 5 x 4 column-major the drive at t + h/2 (MG, CG, KG frozen there)",
-        " *   and at the stage times t + c_i h (FG), phys the parameters -> xi_next the state at t + h.",
-        " *   Solves the two stage systems of hoist_step_system by LU with partial pivoting after a",
-        " *   symmetric diagonal scaling. Returns 0, or 1 if a stage matrix is singular. */",
+        "/* The fixed-step 3-stage Radau IIA (order 5, L-stable) of the null-space ODE, the Python 'fixed'",
+        " * path's step (hand-written, hoist.c), in two parts, as that path runs it: MG, CG, KG are frozen",
+        " * over a block of consecutive steps of one profile piece and one step length h (s), at the",
+        " * block's midpoint drive (5), and the two stage systems factorised once per block by LU with",
+        " * partial pivoting after a symmetric diagonal scaling (hoist_step_factor); each step of the",
+        " * block then takes the state xi (2 N_I) at t and drive3 (5 x 3, column-major) the drive at the",
+        " * stage times t + c_i h to xi_next at t + h (hoist_step_apply: the stage forces, two",
+        " * triangular solves). hoist_step_eval is one step alone: drive4 (5 x 4) = the drive at",
+        " * t + h/2, then the three stage drives. Each returns 0, or 1 if a stage matrix is singular",
+        " * (hoist_step_apply: 2 if no block is factorised in work). */",
+        "int hoist_step_factor(const double *h, const double *drive, const double *phys, hoist_work *work);",
+        "int hoist_step_apply(const double *xi, const double *drive3, const double *phys, double *xi_next,",
+        "                     hoist_work *work);",
         "int hoist_step_eval(const double *xi, const double *h, const double *drive4, const double *phys,",
         "                    double *xi_next, hoist_work *work);",
         "",
@@ -422,7 +468,8 @@ def _header(p, model, functions, sizes):
 
 
 def _step_source():
-    """C source of ``hoist_step_eval``: the stage systems from ``hoist_step_system``, solved by LU.
+    """C source of ``hoist_step_factor`` / ``hoist_step_apply`` / ``hoist_step_eval``: the stage
+    systems from ``hoist_step_matrices`` and ``hoist_step_forces``, solved by LU.
 
     Mirrors :func:`step_function` (and the numpy loop of :mod:`hoist_ocp._radau`): the real system
     and the complex one (real and imaginary parts kept apart), both scaled symmetrically by
@@ -537,13 +584,12 @@ static void hoist_lu_solve_complex(int n, const double *ar, const double *ai, co
 
 size_t hoist_work_size(void) {{ return sizeof(hoist_work); }}
 
-int hoist_step_eval(const double *xi, const double *h, const double *drive4, const double *phys,
-                    double *xi_next, hoist_work *work) {{
+int hoist_step_factor(const double *h, const double *drive, const double *phys, hoist_work *work) {{
     const int n = HOIST_N_I;
     double *ar = work->step_ar, *cr = work->step_cr, *ci = work->step_ci, *d = work->step_d;
-    double *r0 = work->step_r0, *r1r = work->step_r1r, *r1i = work->step_r1i;
     int i, j, flag;
-    flag = hoist_step_system_eval(xi, h, drive4, phys, ar, cr, ci, r0, r1r, r1i, work);
+    work->step_ready = 0;
+    flag = hoist_step_matrices_eval(h, drive, phys, ar, cr, ci, work->step_cg, work->step_kg, work);
     if (flag) return flag;
     /* symmetric diagonal scaling: masses and stiffnesses span ~10 decades */
     for (i = 0; i < n; ++i) {{
@@ -556,21 +602,59 @@ int hoist_step_eval(const double *xi, const double *h, const double *drive4, con
             double s = d[i] * d[j];
             ar[i + j * n] *= s; cr[i + j * n] *= s; ci[i + j * n] *= s;
         }}
-    for (i = 0; i < n; ++i) {{ r0[i] *= d[i]; r1r[i] *= d[i]; r1i[i] *= d[i]; }}
     if (hoist_lu_real(n, ar, work->step_piv)) return 1;
-    hoist_lu_solve_real(n, ar, work->step_piv, r0);
-    if (hoist_lu_complex(n, cr, ci, work->step_piv)) return 1;
-    hoist_lu_solve_complex(n, cr, ci, work->step_piv, r1r, r1i);
+    if (hoist_lu_complex(n, cr, ci, work->step_pivc)) return 1;
+    work->step_h = *h;
+    work->step_ready = 1;
+    return 0;
+}}
+
+static void hoist_matvec(int n, const double *a, const double *x, double *y) {{
+    int i, j;
+    for (i = 0; i < n; ++i) y[i] = 0.0;
+    for (j = 0; j < n; ++j) {{
+        const double xj = x[j], *aj = a + j * n;
+        for (i = 0; i < n; ++i) y[i] += aj[i] * xj;
+    }}
+}}
+
+int hoist_step_apply(const double *xi, const double *drive3, const double *phys, double *xi_next,
+                     hoist_work *work) {{
+    const int n = HOIST_N_I;
+    const double *d = work->step_d, hh = work->step_h;
+    double *r0 = work->step_r0, *r1r = work->step_r1r, *r1i = work->step_r1i;
+    double *kq = work->step_kq, *kp = work->step_kp, *cp = work->step_cp;
+    int i, flag;
+    if (!work->step_ready) return 2;
+    flag = hoist_step_forces_eval(drive3, phys, r0, r1r, r1i, work);
+    if (flag) return flag;
+    /* r_m = f_m - TS_m (CG p + KG q) - h TC_m KG p, then the scaling */
+    hoist_matvec(n, work->step_kg, xi, kq);
+    hoist_matvec(n, work->step_kg, xi + n, kp);
+    hoist_matvec(n, work->step_cg, xi + n, cp);
+    for (i = 0; i < n; ++i) {{
+        double base = cp[i] + kq[i];
+        r0[i] = (r0[i] - {lit(_TS0R)} * base - hh * {lit(_TC0R)} * kp[i]) * d[i];
+        r1r[i] = (r1r[i] - {lit(_TS1R)} * base - hh * {lit(_TC1R)} * kp[i]) * d[i];
+        r1i[i] = (r1i[i] - {lit(_TS1I)} * base - hh * {lit(_TC1I)} * kp[i]) * d[i];
+    }}
+    hoist_lu_solve_real(n, work->step_ar, work->step_piv, r0);
+    hoist_lu_solve_complex(n, work->step_cr, work->step_ci, work->step_pivc, r1r, r1i);
     for (i = 0; i < n; ++i) {{
         double w0 = d[i] * r0[i], wr = d[i] * r1r[i], wi = d[i] * r1i[i];
         /* Re(row[0] w0 + 2 row[1] w1) for the rows of a and a^2 at the last stage */
         double dp = {lit(a0.real)} * w0 + 2 * ({lit(a1.real)} * wr - {lit(a1.imag)} * wi);
         double dq = {lit(b0.real)} * w0 + 2 * ({lit(b1.real)} * wr - {lit(b1.imag)} * wi);
-        double hh = *h;
         xi_next[i] = xi[i] + hh * xi[n + i] + hh * hh * dq;
         xi_next[n + i] = xi[n + i] + hh * dp;
     }}
     return 0;
+}}
+
+int hoist_step_eval(const double *xi, const double *h, const double *drive4, const double *phys,
+                    double *xi_next, hoist_work *work) {{
+    int flag = hoist_step_factor(h, drive4, phys, work);
+    return flag ? flag : hoist_step_apply(xi, drive4 + 5, phys, xi_next, work);
 }}
 """
 
@@ -621,9 +705,11 @@ clean:
 
 def _example(p, model):
     phys = ", ".join(f"{getattr(p, name)!r}" for name in PHYSICAL_PARAMETERS)
+    t_end, dt_out, freeze = repr(p.t_end), repr(p.dt_out), FREEZE_STEPS
     return f"""/* example_main.c - the paper case simulated in C: trapezoidal profile, head-sheave excitation,
- * fixed-step Radau IIA (hoist_step), from rest in static equilibrium. Writes CSV to stdout:
- * t (s), u1 (m), theta1 (rad), theta_end (rad).   Usage: ./example [t_end] [dt]   (generated)
+ * fixed-step Radau IIA (hoist_step_factor / hoist_step_apply), from rest in static equilibrium.
+ * Writes CSV to stdout: t (s), u1 (m), theta1 (rad), theta_end (rad).
+ * Usage: ./example [t_end (s)] [dt (s)] [freeze (steps sharing one factorisation)]   (generated)
  */
 #include <math.h>
 #include <stdio.h>
@@ -667,24 +753,44 @@ static int piece_of(double tmid) {{
     return tmid < T1 ? 0 : tmid < T2 ? 1 : tmid < T3 ? 2 : 3;
 }}
 
+/* Blocks of at most `freeze` consecutive steps of one profile piece and one step length share
+   MG, CG, KG (frozen at the block's midpoint) and one factorisation: a run of such steps is cut
+   into ceil(len / freeze) blocks of equal size, up to one step (as hoist_ocp's fixed path). */
+static long next_block(const double *hs, const int *ps, long s, long nsteps, int freeze,
+                       long *run_start, long *run_end) {{
+    long r0 = *run_start, r1 = *run_end, nb, i;
+    if (s >= r1) {{  /* a new run starts at s */
+        r0 = s;
+        r1 = s + 1;
+        while (r1 < nsteps && ps[r1] == ps[r0] && fabs(hs[r1] - hs[r1 - 1]) <= 1e-9 * hs[r1]) ++r1;
+        *run_start = r0; *run_end = r1;
+    }}
+    nb = (r1 - r0 + freeze - 1) / freeze;
+    for (i = 0; i < nb; ++i)
+        if (r0 + (i * (r1 - r0)) / nb == s) return r0 + ((i + 1) * (r1 - r0)) / nb;
+    return s + 1;  /* not reached */
+}}
+
 int main(int argc, char **argv) {{
-    double t_end = argc > 1 ? atof(argv[1]) : {p.t_end!r};
-    double dt = argc > 2 ? atof(argv[2]) : {p.dt_out!r};
-    double xi[HOIST_N_XI] = {{0}}, next[HOIST_N_XI], drive4[5 * 4], drive[5];
-    double u1, theta1, theta_end, cuts[3];
-    long k, n_out;
-    int j, c;
-    hoist_work *work = malloc(sizeof(hoist_work));
-    if (!work) return 1;
+    double t_end = argc > 1 ? atof(argv[1]) : {t_end};
+    double dt = argc > 2 ? atof(argv[2]) : {dt_out};
+    int freeze = argc > 3 ? atoi(argv[3]) : {freeze};
+    double xi[HOIST_N_XI] = {{0}}, next[HOIST_N_XI], drive3[5 * 3], drive[5];
+    double u1, theta1, theta_end, cuts[3], *ts, *hs;
+    long k, n_out, nsteps = 0, s, s1, run_start = 0, run_end = 0, *out_of;
+    int j, c, *ps, status = 0;
+    hoist_work *work = calloc(1, sizeof(hoist_work));
+    if (!work || freeze < 1) return 1;
     trapezoid_setup();
     cuts[0] = T1; cuts[1] = T2; cuts[2] = T3;
     n_out = (long)floor(t_end / dt + 0.5);
-    printf("t,u1,theta1,theta_end\\n");
-    profile(0.0, 0, drive);
-    hoist_outputs_eval(xi, drive, PHYS, &u1, &theta1, &theta_end, work);
-    printf("%.17g,%.17g,%.17g,%.17g\\n", 0.0, u1, theta1, theta_end);
+    /* the steps: each output interval [ta, tb], split at the profile's kinks (never step across one) */
+    ts = malloc(sizeof(double) * 4 * (n_out + 1));
+    hs = malloc(sizeof(double) * 4 * (n_out + 1));
+    ps = malloc(sizeof(int) * 4 * (n_out + 1));
+    out_of = malloc(sizeof(long) * 4 * (n_out + 1));  /* output index a step ends on, or -1 */
+    if (!ts || !hs || !ps || !out_of) return 1;
     for (k = 0; k < n_out; ++k) {{
-        /* one output interval [ta, tb], split at the profile's kinks: never step across one */
         double ta = k * dt, tb = (k + 1 == n_out) ? t_end : (k + 1) * dt, pts[5];
         int npts = 0;
         pts[npts++] = ta;
@@ -692,18 +798,36 @@ int main(int argc, char **argv) {{
             if (cuts[c] > ta + 1e-9 && cuts[c] < tb - 1e-9) pts[npts++] = cuts[c];
         pts[npts++] = tb;
         for (j = 0; j + 1 < npts; ++j) {{
-            double t0 = pts[j], h = pts[j + 1] - pts[j];
-            int piece = piece_of(t0 + 0.5 * h);
-            profile(t0 + 0.5 * h, piece, drive4);
-            for (c = 0; c < 3; ++c) profile(t0 + HOIST_RADAU_C[c] * h, piece, drive4 + 5 * (c + 1));
-            if (hoist_step_eval(xi, &h, drive4, PHYS, next, work)) {{ free(work); return 1; }}
-            for (c = 0; c < HOIST_N_XI; ++c) xi[c] = next[c];
+            ts[nsteps] = pts[j];
+            hs[nsteps] = pts[j + 1] - pts[j];
+            ps[nsteps] = piece_of(pts[j] + 0.5 * hs[nsteps]);
+            out_of[nsteps] = j + 2 == npts ? k + 1 : -1;
+            ++nsteps;
         }}
-        profile(tb, piece_of(tb - 1e-12), drive);
-        hoist_outputs_eval(xi, drive, PHYS, &u1, &theta1, &theta_end, work);
-        printf("%.17g,%.17g,%.17g,%.17g\\n", tb, u1, theta1, theta_end);
     }}
-    free(work);
-    return 0;
+    printf("t,u1,theta1,theta_end\\n");
+    profile(0.0, 0, drive);
+    hoist_outputs_eval(xi, drive, PHYS, &u1, &theta1, &theta_end, work);
+    printf("%.17g,%.17g,%.17g,%.17g\\n", 0.0, u1, theta1, theta_end);
+    for (s = 0; s < nsteps && !status; s = s1) {{
+        double tm;
+        s1 = next_block(hs, ps, s, nsteps, freeze, &run_start, &run_end);
+        tm = 0.5 * (ts[s] + ts[s1 - 1] + hs[s1 - 1]);
+        profile(tm, ps[s], drive);
+        status = hoist_step_factor(&hs[s], drive, PHYS, work);
+        for (k = s; k < s1 && !status; ++k) {{
+            for (c = 0; c < 3; ++c) profile(ts[k] + HOIST_RADAU_C[c] * hs[k], ps[k], drive3 + 5 * c);
+            status = hoist_step_apply(xi, drive3, PHYS, next, work);
+            for (c = 0; c < HOIST_N_XI; ++c) xi[c] = next[c];
+            if (out_of[k] >= 0) {{
+                double tb = (out_of[k] == n_out) ? t_end : out_of[k] * dt;
+                profile(tb, piece_of(tb - 1e-12), drive);
+                hoist_outputs_eval(xi, drive, PHYS, &u1, &theta1, &theta_end, work);
+                printf("%.17g,%.17g,%.17g,%.17g\\n", tb, u1, theta1, theta_end);
+            }}
+        }}
+    }}
+    free(work); free(ts); free(hs); free(ps); free(out_of);
+    return status;
 }}
 """

@@ -140,8 +140,9 @@ def excitation_at(p: HoistParams, t):
 
 
 def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_out: float | None = None,
-             method: str = "idas", *, dt: float | None = None, rtol: float = 1e-6, atol: float | None = None,
-             max_steps: int = 1_000_000, initial=None, progress=None) -> SimResult:
+             method: str = "idas", *, dt: float | None = None, freeze_steps: int | None = None,
+             rtol: float = 1e-6, atol: float | None = None, max_steps: int = 1_000_000, initial=None,
+             progress=None) -> SimResult:
     """Simulate the hoist along a hoisting profile, from rest in static equilibrium.
 
     Parameters
@@ -157,6 +158,10 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     dt : float, optional
         Step of the ``fixed`` method (s); default ``dt_out``. Each output interval is split
         into equal steps no longer than ``dt``.
+    freeze_steps : int, optional
+        ``fixed`` method: consecutive steps (of one profile piece) that share the reduced
+        matrices MG, CG, KG, frozen at their common midpoint, and one factorisation; default 4.
+        1 freezes them per step.
     rtol, atol : float
         Tolerances of the ``idas`` and ``nullspace`` methods; ``atol`` defaults to ``rtol * 1e-3``
         (displacements are of order 0.1 m, rotations up to tens of rad).
@@ -174,6 +179,9 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     """
     if method not in METHODS:
         raise ValueError(f"method = {method!r}: allowed values are {', '.join(map(repr, METHODS))}")
+    if freeze_steps is not None and method != "fixed":
+        raise ValueError(f"freeze_steps = {freeze_steps!r}: only the 'fixed' method freezes matrices "
+                         f"(method = {method!r})")
     t_end = p.t_end if t_end is None else float(t_end)
     dt_out = p.dt_out if dt_out is None else float(dt_out)
     profile.check_within(p, t_end)
@@ -198,10 +206,11 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
                                                  atol=atol or rtol * 1e-3,
                                                  max_steps=max_steps, progress=progress)
         else:
-            from ._radau import integrate_radau
+            from ._radau import FREEZE_STEPS, integrate_radau
 
             qi, qid, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
-                                             progress=progress)
+                                                   progress=progress,
+                                                   freeze_steps=FREEZE_STEPS if freeze_steps is None else freeze_steps)
         q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid)
     stats = dict(stats, wall_time=time.perf_counter() - started)
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
@@ -238,7 +247,9 @@ def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid, chunk=500):
 
     ``q = Phi qi``, ``qd = Phi qid + Phid qi``, ``qdd = Phi qidd + 2 Phid qid + Phidd qi``, and the
     multipliers from the dependent coordinates' rows of the dynamics, ``G_d^T mu = (M qdd - f)_d``,
-    with the reduced accelerations ``qidd`` from Eq. (19) at the output times.
+    with the reduced accelerations ``qidd`` from Eq. (19) at the output times (with the matrices
+    of the output time: the multipliers are differences of large terms, and the fixed path's
+    frozen matrices would shift the swivel torque by tens of percent).
     """
     idx = grid.output
     drive = _grid_drive(p, grid, idx)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import hoist_ocp as ho
+from hoist_ocp._radau import FREEZE_STEPS
 from hoist_ocp.codegen import export_functions, step_function
 from hoist_ocp.model import physical_vector
 
@@ -29,13 +30,15 @@ int main(void) {
     static hoist_work work;
     double xi[HOIST_N_XI] = {0}, out[HOIST_N_XI], drive4[20], h = 0.01, phys[HOIST_N_PHYS] = {%PHYS%};
     int k, reps = 2000;
-    double t0, t_step, t_ode;
+    double t0, t_step, t_ode, t_factor, t_apply;
     for (k = 0; k < 4; ++k) { drive4[5*k] = 120.0; drive4[5*k+1] = 6.0; drive4[5*k+2] = 0.0;
                               drive4[5*k+3] = 0.01; drive4[5*k+4] = -0.1; }
     for (k = 0; k < HOIST_N_XI; ++k) xi[k] = 1e-4 * (k %% 7);
     t0 = now(); for (k = 0; k < reps; ++k) hoist_step_eval(xi, &h, drive4, phys, out, &work); t_step = (now() - t0) / reps;
     t0 = now(); for (k = 0; k < reps; ++k) hoist_ode_eval(xi, drive4, phys, out, &work); t_ode = (now() - t0) / reps;
-    printf("%.9g %.9g\n", t_step, t_ode);
+    t0 = now(); for (k = 0; k < reps; ++k) hoist_step_factor(&h, drive4, phys, &work); t_factor = (now() - t0) / reps;
+    t0 = now(); for (k = 0; k < reps; ++k) hoist_step_apply(xi, drive4 + 5, phys, out, &work); t_apply = (now() - t0) / reps;
+    printf("%.9g %.9g %.9g %.9g\n", t_step, t_ode, t_factor, t_apply);
     return 0;
 }
 """.replace("%%", "%")
@@ -74,10 +77,12 @@ def main():
     subprocess.run([cc, "-O2", "-std=c99", "-D_POSIX_C_SOURCE=199309L", "-o", str(out / "bench"),
                     str(out / "bench_main.c"), str(out / "hoist.o"), str(out / "hoist_model.o"), "-lm"],
                    check=True, capture_output=True)
-    c_step, c_ode = (float(x) for x in subprocess.run([str(out / "bench")], capture_output=True, text=True,
-                                                      check=True).stdout.split())
+    c_step, c_ode, c_factor, c_apply = (
+        float(x) for x in subprocess.run([str(out / "bench")], capture_output=True, text=True, check=True).stdout.split())
     c_sim = median_time(lambda: subprocess.run([str(out / "example")], stdout=subprocess.DEVNULL, check=True),
                        args.repeat)
+    c_sim1 = median_time(lambda: subprocess.run([str(out / "example"), str(p.t_end), str(p.dt_out), "1"],
+                                                stdout=subprocess.DEVNULL, check=True), args.repeat)
     fns = {f.name(): f for f in export_functions(ho.model_for(p))}
     fns["hoist_step"] = step_function(ho.model_for(p))  # the CasADi Function a Python user calls
     xi = 1e-4 * (np.arange(2 * ho.model_for(p).n_reduced) % 7)
@@ -90,10 +95,15 @@ def main():
     py_step = per_call(fns["hoist_step"], [xi, 0.01, drive4, phys])
     py_ode = per_call(fns["hoist_ode"], [xi, drive, phys])
     py_sim = median_time(lambda: ho.simulate(p, ho.trapezoid_profile(p), method="fixed"), args.repeat)
+    py_sim1 = median_time(lambda: ho.simulate(p, ho.trapezoid_profile(p), method="fixed", freeze_steps=1), args.repeat)
+    k = FREEZE_STEPS
     rows = [
-        ("hoist_step, one call", c_step, py_step),
+        ("hoist_step (factor + apply), one call", c_step, py_step),
+        ("hoist_step_factor, once per block", c_factor, float("nan")),
+        ("hoist_step_apply, every step", c_apply, float("nan")),
         ("hoist_ode, one call", c_ode, py_ode),
-        ("paper case, 50 s at dt = 0.01 s (5,000 steps, CSV out)", c_sim, py_sim),
+        (f"paper case, 50 s at dt = 0.01 s (5,000 steps, CSV out), blocks of {k} steps", c_sim, py_sim),
+        ("the same, matrices per step (freeze 1)", c_sim1, py_sim1),
     ]
     print(f"C export, n = {args.modes} (basis {p.basis}), {platform.processor() or platform.machine()}, "
           f"{platform.python_version()}; export {t_export:.2f} s, build (cc -O2) {t_build:.1f} s; "
@@ -101,7 +111,10 @@ def main():
     print("| what | C | Python (CasADi Function / ho.simulate fixed) | speed-up |")
     print("|---|---|---|---|")
     for name, c, py in rows:
-        print(f"| {name} | {c * 1e3:.3f} ms | {py * 1e3:.3f} ms | {py / c:.1f}x |")
+        if np.isnan(py):
+            print(f"| {name} | {c * 1e3:.3f} ms | | |")
+        else:
+            print(f"| {name} | {c * 1e3:.3f} ms | {py * 1e3:.3f} ms | {py / c:.1f}x |")
     target = 0.050
     print(f"\nTarget: the C simulation of the paper case in <= {target * 1e3:.0f} ms: "
           f"{'met' if c_sim <= target else 'NOT met'} ({c_sim * 1e3:.0f} ms, process start and CSV included).")

@@ -123,6 +123,9 @@ def run_row(spec):
 def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=2.0):
     out = [
         ("fixed dt=0.01", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.01})),
+        ("fixed dt=0.01, matrices per step (freeze 1)", dict(kind="hoist_ocp", method="fixed",
+                                                             options={"dt": 0.01, "freeze_steps": 1})),
+        ("fixed dt=0.01, freeze 8", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.01, "freeze_steps": 8})),
         ("fixed dt=0.005", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.005})),
         ("idas 1% Rayleigh", dict(kind="hoist_ocp", method="idas", damping=0.01, options={"rtol": 1e-6, "atol": 1e-8})),
         ("numpy trapezoid dt=2ms", dict(kind="trapezoid", dt=0.002)),

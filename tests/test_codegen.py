@@ -10,7 +10,7 @@ import pytest
 
 import hoist_ocp as ho
 from hoist_ocp.codegen import (FUNCTIONS, ExportError, export_c, export_functions, step_function, step_reference,
-                               step_system_function)
+                               step_system_functions)
 from hoist_ocp.model import physical_vector
 
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -53,9 +53,9 @@ def _random_inputs(f, rng, p):
         elif name == "drive":
             x = np.array([rng.uniform(4.0, 244.0), rng.uniform(-6, 6), rng.uniform(-2, 2),
                           rng.uniform(-0.04, 0.04), rng.uniform(-0.5, 0.5)])
-        elif name == "drive4":
+        elif name in ("drive3", "drive4"):
             x = np.column_stack([[rng.uniform(4.0, 244.0), rng.uniform(-6, 6), rng.uniform(-2, 2),
-                                  rng.uniform(-0.04, 0.04), rng.uniform(-0.5, 0.5)] for _ in range(4)])
+                                  rng.uniform(-0.04, 0.04), rng.uniform(-0.5, 0.5)] for _ in range(shape[1])])
         elif name == "h":
             x = np.array([0.01])
         else:
@@ -89,11 +89,11 @@ def test_hand_written_step_matches_its_python_twin(exported):
     lib.hoist_work_size.restype = ctypes.c_size_t
     work = ctypes.create_string_buffer(lib.hoist_work_size())
     model = ho.model_for(p)
-    system, qr_step = step_system_function(model), step_function(model)
+    system, qr_step = step_system_functions(model), step_function(model)
     ptr = ctypes.POINTER(ctypes.c_double)
     rng = np.random.default_rng(11)
     for _ in range(10):
-        xi, h, drive4, phys = (np.asarray(a, dtype=float) for a in _random_inputs(system, rng, p))
+        xi, h, drive4, phys = (np.asarray(a, dtype=float) for a in _random_inputs(qr_step, rng, p))
         got = np.zeros(xi.size)
         flat = np.asfortranarray(drive4).ravel(order="F")
         args = [np.ascontiguousarray(x).ravel() for x in (xi, h, flat, phys)]
@@ -105,16 +105,19 @@ def test_hand_written_step_matches_its_python_twin(exported):
 
 
 def test_example_program_matches_python_fixed_path(exported):
-    """The C program's CSV (paper case, trapezoid, 50 s) against ho.simulate(method='fixed')."""
+    """The C program's CSV (paper case, trapezoid, 50 s) against ho.simulate(method='fixed'), with
+    the matrices frozen over the default blocks and per step (the program's third argument)."""
     p, out, _ = exported
-    run = subprocess.run([str(out / "example")], capture_output=True, text=True, check=True)
-    lines = run.stdout.splitlines()
-    assert lines[0] == "t,u1,theta1,theta_end"
-    data = np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
-    r = ho.simulate(p, ho.trapezoid_profile(p), method="fixed")
-    np.testing.assert_allclose(data[:, 0], r.t, atol=1e-9)
-    for col, series in ((1, r.u1), (2, r.theta1), (3, r.theta_end)):
-        assert np.abs(data[:, col] - series).max() <= 1e-9 * np.abs(series).max()
+    for freeze in (None, 1):
+        args = [str(out / "example")] + ([] if freeze is None else [str(p.t_end), str(p.dt_out), str(freeze)])
+        run = subprocess.run(args, capture_output=True, text=True, check=True)
+        lines = run.stdout.splitlines()
+        assert lines[0] == "t,u1,theta1,theta_end"
+        data = np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
+        r = ho.simulate(p, ho.trapezoid_profile(p), method="fixed", freeze_steps=freeze)
+        np.testing.assert_allclose(data[:, 0], r.t, atol=1e-9)
+        for col, series in ((1, r.u1), (2, r.theta1), (3, r.theta_end)):
+            assert np.abs(data[:, col] - series).max() <= 1e-9 * np.abs(series).max(), (freeze, col)
 
 
 def test_refuses_non_empty_directory_and_leaves_nothing_on_failure(tmp_path, monkeypatch):

@@ -194,7 +194,9 @@ def test_rayleigh_damping_ratio_and_decay():
 
 def test_frozen_matrix_radau_matches_exact_stages():
     """The decoupled step (MG, CG, KG frozen at the step midpoint) against the coupled stage system
-    with the matrices at every stage time, over the most strongly varying stretch (l = 4..64 m)."""
+    with the matrices at every stage time, over the most strongly varying stretch (l = 4..64 m);
+    and the default blocks of frozen matrices: their error against a 10x finer solution is that
+    of the exact-stage step (the freezing costs less than the step's own discretisation error)."""
     import importlib
 
     from hoist_ocp import _radau
@@ -203,11 +205,27 @@ def test_frozen_matrix_radau_matches_exact_stages():
     sim = importlib.import_module("hoist_ocp.simulate")
     p = ho.load_model("paper", n=6)
     m = ho.model_for(p)
+    phys = physical_vector(p)
     grid = sim.TimeGrid.build(ho.trapezoid_profile(p), 12.0, 0.01)
     z = np.zeros(m.n_reduced)
-    fast = _radau.integrate_radau(m, p, physical_vector(p), grid, z, z, 0.01)
-    exact = _radau.integrate_radau(m, p, physical_vector(p), grid, z, z, 0.01, exact_stages=True)
+    per_step = _radau.integrate_radau(m, p, phys, grid, z, z, 0.01, freeze_steps=1)
+    blocks = _radau.integrate_radau(m, p, phys, grid, z, z, 0.01)
+    exact = _radau.integrate_radau(m, p, phys, grid, z, z, 0.01, exact_stages=True)
+    fine = _radau.integrate_radau(m, p, phys, grid, z, z, 0.001, freeze_steps=1)
+    assert blocks[2]["freeze_steps"] == _radau.FREEZE_STEPS > 1
+    assert blocks[2]["factorizations"] < per_step[2]["factorizations"] / 3
     iu = list(m.layout.independent).index(m.layout.blocks["u"].start)
-    for a, b in zip(fast[:2], exact[:2]):  # coordinates and velocities
+    for a, b, c, ref in zip(per_step[:2], exact[:2], blocks[:2], fine[:2]):  # coordinates and velocities
         scale = np.abs(b[:, iu]).max()
         assert np.abs(a[:, iu] - b[:, iu]).max() < 1e-3 * scale
+        exact_error = np.abs(b[:, iu] - ref[:, iu]).max()
+        assert np.abs(c[:, iu] - ref[:, iu]).max() < 1.25 * exact_error
+
+
+def test_freeze_steps_is_validated():
+    p = ho.load_model("paper", n=2)
+    prof = ho.trapezoid_profile(p)
+    with pytest.raises(ValueError, match="freeze_steps = 0"):
+        ho.simulate(p, prof, t_end=1.0, method="fixed", freeze_steps=0)
+    with pytest.raises(ValueError, match="only the 'fixed' method"):
+        ho.simulate(p, prof, t_end=1.0, method="idas", freeze_steps=4)

@@ -190,6 +190,7 @@ class HoistModel:
     * ``kkt(l, v, a, ed, edd, q, qd, phys) -> (M, f, G, gamma, g, gdot)``;
     * ``nullspace(l, v, a, ed, edd, phys) -> (Phi, Phid, Phidd, MG, CG, KG, FG)``: Eqs. (17)-(20);
       ``reduced`` -> (MG, CG, KG) and ``forcing`` -> FG are its parts, for the fixed-step path;
+    * ``lift(qi, qid, l, v, a, ed, edd, phys) -> (q, qd)``: q = Phi qi, qd = Phi qid + Phid qi;
     * ``outputs(q, phys) -> (u1, theta1, theta_end, g)``;
     * ``energy(q, qd, l, v, ed, phys) -> (T, V)``.
     """
@@ -204,6 +205,7 @@ class HoistModel:
     reduced: ca.Function = field(repr=False)
     forcing: ca.Function = field(repr=False)
     recover: ca.Function = field(repr=False)
+    lift: ca.Function = field(repr=False)
     outputs: ca.Function = field(repr=False)
     energy: ca.Function = field(repr=False)
     _maps: dict = field(default_factory=dict, repr=False, compare=False)
@@ -513,6 +515,8 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
                           [q_full, qd_full, mu, ca.mtimes(Gx, q_full)],
                           ["qi", "qid", "qidd"] + drive_names + ["phys"], ["q", "qd", "mu", "g"])
     forcing = ca.Function("forcing", drive_in + [phys], [FG], drive_names + ["phys"], ["FG"])
+    lift = ca.Function("lift", [qi, qid] + drive_in + [phys], [q_full, qd_full],
+                       ["qi", "qid"] + drive_names + ["phys"], ["q", "qd"])
 
     theta_end = ca.mtimes(U1, q[blk["theta"]])
     outputs = ca.Function("outputs", [q, l, phys], [q[i_u1], q[i_th1], theta_end, gx],
@@ -522,5 +526,5 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
                          ["q", "qd", "l", "v", "ed", "phys"], ["T", "V"])
 
     return HoistModel(layout=layout, cable_basis=cable, guide_basis=guide, eom=eom,
-                      matrices=matrices, kkt=kkt, nullspace=nullspace, reduced=reduced, forcing=forcing, recover=recover,
+                      matrices=matrices, kkt=kkt, nullspace=nullspace, reduced=reduced, forcing=forcing, recover=recover, lift=lift,
                       outputs=outputs, energy=energy)

@@ -245,24 +245,34 @@ def _grid_drive(p, grid, idx):
 def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid, chunk=500):
     """Full coordinates, velocities and multipliers from the reduced (independent) ones.
 
-    ``q = Phi qi``, ``qd = Phi qid + Phid qi``, ``qdd = Phi qidd + 2 Phid qid + Phidd qi``, and the
-    multipliers from the dependent coordinates' rows of the dynamics, ``G_d^T mu = (M qdd - f)_d``,
-    with the reduced accelerations ``qidd`` from Eq. (19) at the output times (with the matrices
-    of the output time: the multipliers are differences of large terms, and the fixed path's
-    frozen matrices would shift the swivel torque by tens of percent).
+    ``q = Phi qi`` and ``qd = Phi qid + Phid qi`` (``lift``); the multipliers from the saddle-point
+    system of the full model at the output times, ``M qdd = f + G^T mu``, ``G qdd = gamma``, by its
+    Schur complement: with ``y = M^-1 f`` and ``Z = M^-1 G^T``, ``(G Z) mu = gamma - G y``. For the
+    consistent states of the reduced paths this is Eq. (19)'s answer (equal to 1e-12, measured),
+    and the full model's matrices cost half the reduced ones (no null-space products).
     """
     idx = grid.output
     drive = _grid_drive(p, grid, idx)
-    qidd = np.empty_like(qi)
+    q, qd = (x[..., 0] for x in model.evaluate("lift", qi.T, qid.T, *drive, phys[:, None]))
+    mu = np.empty((idx.size, 4))
     for start in range(0, idx.size, chunk):  # chunks bound the memory of the stacked matrices
         part = slice(start, min(start + chunk, idx.size))
         sub = [d[part] for d in drive]
-        MG, CG, KG = model.evaluate("reduced", *sub, phys[:, None])
-        FG = model.evaluate("forcing", *sub, phys[:, None])[0][..., 0]
-        rhs = FG - _mv(CG, qid[part]) - _mv(KG, qi[part])
-        qidd[part] = np.linalg.solve(MG, rhs[..., None])[..., 0]
-    q, qd, mu, _ = model.evaluate("recover", qi.T, qid.T, qidd.T, *drive, phys[:, None])
-    return q[..., 0], qd[..., 0], mu[..., 0]
+        M, f, G, gamma, _, _ = model.evaluate("kkt", *sub, q[part].T, qd[part].T, phys[:, None])
+        mu[part] = _multipliers(M, f[..., 0], G, gamma[..., 0])
+    return q, qd, mu
+
+
+def _multipliers(M, f, G, gamma):
+    """mu of ``M qdd = f + G^T mu``, ``G qdd = gamma`` for stacked (k, N, N), (k, N), (k, m, N), (k, m).
+
+    M is diagonally scaled first (D M D, D = |diag M|^-1/2): its diagonal spans ~10 decades
+    (cable torsion against the bucket)."""
+    d = 1.0 / np.sqrt(np.abs(np.einsum("kii->ki", M)))
+    rhs = np.concatenate([f[..., None], G.transpose(0, 2, 1)], axis=2) * d[..., None]
+    X = np.linalg.solve(M * d[:, :, None] * d[:, None, :], rhs) * d[..., None]  # M^-1 [f, G^T]
+    S = G @ X[..., 1:]
+    return np.linalg.solve(S, (gamma - _mv(G, X[..., 0]))[..., None])[..., 0]
 
 
 def _mv(mats, vecs):

@@ -229,3 +229,32 @@ def test_freeze_steps_is_validated():
         ho.simulate(p, prof, t_end=1.0, method="fixed", freeze_steps=0)
     with pytest.raises(ValueError, match="only the 'fixed' method"):
         ho.simulate(p, prof, t_end=1.0, method="idas", freeze_steps=4)
+
+
+def test_output_multipliers_from_the_full_model_equal_eq19():
+    """reduced_to_full takes mu from the full saddle-point system; on consistent states it must be
+    Eq. (19)'s answer (recover with qidd from MG qidd = FG - CG qid - KG qi), for both swivels."""
+    import importlib
+
+    from hoist_ocp.model import physical_vector
+
+    sim = importlib.import_module("hoist_ocp.simulate")
+    rng = np.random.default_rng(3)
+    for lam in (0.0, 0.5):
+        p = ho.load_model("paper", n=4, lam=lam)
+        m, phys = ho.model_for(p), physical_vector(p)
+        prof = ho.trapezoid_profile(p)
+        grid = sim.TimeGrid.build(prof, 20.0, 0.5)
+        k = grid.output.size
+        qi, qid = 1e-2 * rng.standard_normal((k, m.n_reduced)), 1e-2 * rng.standard_normal((k, m.n_reduced))
+        q, qd, mu = sim.reduced_to_full(m, p, phys, grid, qi, qid)
+        drive = sim._grid_drive(p, grid, grid.output)
+        for i in range(k):
+            d = [x[i] for x in drive]
+            MG, CG, KG = (np.asarray(x) for x in m.reduced(*d, phys))
+            FG = np.asarray(m.forcing(*d, phys)).ravel()
+            qidd = np.linalg.solve(MG, FG - CG @ qid[i] - KG @ qi[i])
+            q_r, qd_r, mu_r, _ = (np.asarray(x).ravel() for x in m.recover(qi[i], qid[i], qidd, *d, phys))
+            np.testing.assert_allclose(q[i], q_r, rtol=0, atol=1e-12 * np.abs(q_r).max())
+            np.testing.assert_allclose(qd[i], qd_r, rtol=0, atol=1e-12 * np.abs(qd_r).max())
+            np.testing.assert_allclose(mu[i], mu_r, rtol=0, atol=1e-9 * np.abs(mu_r).max())

@@ -34,7 +34,10 @@ integrals run over it too, their integrands multiplied by ``w_hold``.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -49,9 +52,11 @@ from .profiles import Profile, ProfileError, from_jerk_segments, scurve_profile,
 
 SCHEMES = ("radau", "legendre")
 MU_STRATEGIES = ("adaptive", "monotone")
-# FATROP is not offered yet: its structure detection needs the NLP declared stage by stage
-# (tried: the detection did not accept this collocation layout; see the optimizer issue's note).
-SOLVERS = ("ipopt",)
+# FATROP's structure detection needs the NLP declared stage by stage: with solver "fatrop" the
+# variables are created per interval (state, then its collocation points and jerk) and every
+# interval's constraints are added in order, the gap-closing one first.
+SOLVERS = ("ipopt", "fatrop")
+_STAGEWISE = ("fatrop",)  # solvers that get the stage-by-stage declaration
 
 
 class OcpError(RuntimeError):
@@ -100,6 +105,9 @@ class OcpOptions:
                              f"{', '.join(map(repr, MU_STRATEGIES))}")
         if self.solver not in SOLVERS:
             raise ValueError(f"solver = {self.solver!r}: allowed values are {', '.join(map(repr, SOLVERS))}")
+        if self.solver == "fatrop" and self.free_time:
+            raise ValueError("free_time = True: not with solver = 'fatrop' (its stage structure has no variable "
+                             "shared by all stages); use solver = 'ipopt'")
         for name in ("ocp_modes", "ocp_guide_modes", "intervals", "degree", "max_iter"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -356,12 +364,12 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
 
     # --- the NLP -------------------------------------------------------------------------------
     opti = ca.Opti()
-    X = opti.variable(nx, N + 1)              # cable state at interval starts, scaled
-    XC = [opti.variable(nx, N) for _ in range(d)]  # at collocation point j of every interval, scaled
-    S = opti.variable(3, N + 1)               # (l, v, a) at interval starts, scaled by (l range, v_max, a_max)
-    Jk = opti.variable(1, N)                  # jerk per interval, scaled by the jerk scale
-    XH = opti.variable(nx, Nh)                # cable state at the ends of the hold intervals, scaled
-    XCH = [opti.variable(nx, Nh) for _ in range(d)]  # at the hold's collocation points, scaled
+    stagewise = opt.solver in _STAGEWISE
+    # X: cable state at interval starts; XC[j]: at collocation point j of every interval; S: (l, v, a)
+    # at interval starts, scaled by (l range, v_max, a_max); Jk: jerk per interval, scaled by the jerk
+    # scale; XH, XCH[j]: the same for the hold intervals (all scaled)
+    X, XC, S, Jk, XH, XCH, stage_vars = _declare(opti, nx, d, N, Nh, stagewise)
+    stages = stage_vars[0] if stagewise else None
     T = opti.variable() if opt.free_time else duration
     h = T / N
     xs = ca.DM(x_scale)
@@ -429,17 +437,43 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     kinematic, force = ca.diag(ca.DM(row_kin)) @ kinematic, ca.diag(ca.DM(row_dyn)) @ force
     # continuity: the interval's polynomial at tau = 1 (scaled variables: the relation is linear)
     X_next = float(Dc[0]) * X[:, :N] + sum(float(Dc[r]) * XC[r - 1] for r in range(1, d + 1))
-    for c in start + final + stage_bounds(slice(1, N)):
-        opti.subject_to(c)
-    opti.subject_to(S[:, 1:] == S_next)
-    opti.subject_to(X[:, 1:] == X_next)
     if Nh:  # continuity through the hold (scaled: linear)
         ZH_s = [ca.horzcat(X[:, N], XH[:, :Nh - 1])] + XCH
-        opti.subject_to(XH == sum(float(Dc[r]) * ZH_s[r] for r in range(d + 1)))
-    opti.subject_to(kinematic == 0)
-    opti.subject_to(force == 0)
-    if opt.jerk_max:
-        opti.subject_to(opti.bounded(-1, Jk, 1))
+        XH_next = sum(float(Dc[r]) * ZH_s[r] for r in range(d + 1))
+    if not stagewise:
+        for c in start + final + stage_bounds(slice(1, N)):
+            opti.subject_to(c)
+        opti.subject_to(S[:, 1:] == S_next)
+        opti.subject_to(X[:, 1:] == X_next)
+        if Nh:
+            opti.subject_to(XH == XH_next)
+        opti.subject_to(kinematic == 0)
+        opti.subject_to(force == 0)
+        if opt.jerk_max:
+            opti.subject_to(opti.bounded(-1, Jk, 1))
+    else:
+        # stage k: its gap-closing constraint (the next state alone on the left), then its own
+        # constraints; the columns of the mapped dynamics of stage k are j (N + Nh) + k
+        for k in range(N + Nh):
+            nxt = ca.vertcat(X_next[:, k], S_next[:, k]) if k < N else XH_next[:, k - N]
+            opti.subject_to(stages[k + 1] == nxt)
+            if k == 0:
+                for c in start:
+                    opti.subject_to(c)
+            elif k < N:
+                for c in stage_bounds(slice(k, k + 1)):
+                    opti.subject_to(c)
+            elif k == N:
+                for c in final:
+                    opti.subject_to(c)
+            cols = [j * (N + Nh) + k for j in range(d)]
+            opti.subject_to(ca.vec(kinematic[:, cols]) == 0)
+            opti.subject_to(ca.vec(force[:, cols]) == 0)
+            if k < N and opt.jerk_max:
+                opti.subject_to(opti.bounded(-1, Jk[k], 1))
+        if not Nh:
+            for c in final:
+                opti.subject_to(c)
     # objective terms by the collocation quadrature
     outs = ca.DM(rows) @ Xall                               # (3, N d)
     qs = u1_qs_fn(ca.vertcat(Dall[0, :], Dall[2, :]))
@@ -461,21 +495,34 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     XC0 = [x_coll[j] / x_scale[:, None] for j in range(d)]
     S0 = np.vstack([l_g, v_g, a_g]) / np.asarray(s_scale)
     J0 = j_g / j_scale
-    opti.set_initial(X, X0)
-    for j in range(d):
-        opti.set_initial(XC[j], XC0[j])
-    opti.set_initial(S, S0)
-    opti.set_initial(Jk, J0)
-    if Nh:
-        opti.set_initial(XH, x_hold / x_scale[:, None])
+    if not stagewise:
+        opti.set_initial(X, X0)
         for j in range(d):
-            opti.set_initial(XCH[j], x_coll_hold[j] / x_scale[:, None])
+            opti.set_initial(XC[j], XC0[j])
+        opti.set_initial(S, S0)
+        opti.set_initial(Jk, J0)
+        if Nh:
+            opti.set_initial(XH, x_hold / x_scale[:, None])
+            for j in range(d):
+                opti.set_initial(XCH[j], x_coll_hold[j] / x_scale[:, None])
+    else:  # Opti sets initial values on variables, not on the blocks assembled from them
+        states, controls = stage_vars
+        XH0 = x_hold / x_scale[:, None] if Nh else None
+        XCH0 = [x_coll_hold[j] / x_scale[:, None] for j in range(d)] if Nh else None
+        for k in range(N + Nh + 1):
+            opti.set_initial(states[k], np.concatenate([X0[:, k], S0[:, k]]) if k <= N else XH0[:, k - N - 1])
+            if k < N:
+                opti.set_initial(controls[k], np.concatenate([XC0[j][:, k] for j in range(d)] + [[J0[k]]]))
+            elif k < N + Nh:
+                opti.set_initial(controls[k], np.concatenate([XCH0[j][:, k - N] for j in range(d)]))
     if opt.free_time:
         opti.set_initial(T, duration)
 
     plugin_opts, solver_opts = _solver_options(opt)
+    if stagewise and opt.verbose:
+        solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
     opti.solver(opt.solver, plugin_opts, solver_opts)
-    if opt.verbose:
+    if opt.verbose and not stagewise:
         violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))
 
         def report(i):
@@ -485,9 +532,12 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     built = time.perf_counter() - started
 
     try:
-        sol = opti.solve()
+        with _stdout_to_stderr() if stagewise and opt.verbose else contextlib.nullcontext():
+            sol = opti.solve()
         stats = opti.stats()
         status, success = stats.get("return_status", "ok"), True
+        if not isinstance(status, str):  # FATROP reports an integer code, 0 on success
+            status = f"Solve_Succeeded (fatrop code {status})"
     except RuntimeError as exc:
         try:  # the solver ran and failed: its statistics exist
             stats = opti.stats()
@@ -524,6 +574,49 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     return OcpSolution(profile=profile, predicted=predicted, stats=info, options=opt, params=p)
 
 
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Send the C-level stdout (FATROP's iteration log) to stderr, where solver progress goes."""
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        libc.fflush(None)  # what the solver left in C's stdout buffer belongs to stderr too
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _declare(opti, nx, d, N, Nh, stagewise):
+    """The NLP's variables (X, XC, S, Jk, XH, XCH) as blocks, and the per-stage states.
+
+    Declared as whole matrices for IPOPT; stage by stage for FATROP (whose structure detection
+    reads the declaration order): stage k < N has the state (X_k, S_k) and the controls (its d
+    collocation states, its jerk); stage N the arrival state; the hold stages N + m their cable
+    state and collocation states. Returns (per-stage states, per-stage controls) as the last item
+    (None for the block declaration).
+    """
+    if not stagewise:
+        return (opti.variable(nx, N + 1), [opti.variable(nx, N) for _ in range(d)], opti.variable(3, N + 1),
+                opti.variable(1, N), opti.variable(nx, Nh), [opti.variable(nx, Nh) for _ in range(d)], None)
+    states, controls = [], []
+    for k in range(N + Nh + 1):
+        states.append(opti.variable(nx + 3 if k <= N else nx))
+        if k < N + Nh:
+            controls.append(opti.variable(nx * d + (1 if k < N else 0)))
+    X = ca.horzcat(*[states[k][:nx] for k in range(N + 1)])
+    S = ca.horzcat(*[states[k][nx:] for k in range(N + 1)])
+    XC = [ca.horzcat(*[controls[k][j * nx:(j + 1) * nx] for k in range(N)]) for j in range(d)]
+    Jk = ca.horzcat(*[controls[k][nx * d] for k in range(N)])
+    XH = ca.horzcat(*[states[k] for k in range(N + 1, N + Nh + 1)]) if Nh else ca.MX(nx, 0)
+    XCH = [ca.horzcat(*[controls[k][j * nx:(j + 1) * nx] for k in range(N, N + Nh)]) if Nh else ca.MX(nx, 0)
+           for j in range(d)]
+    return X, XC, S, Jk, XH, XCH, (states, controls)
+
+
 def _warm_start_interp(res, model, t):
     """xi = (q_i, qd_i) of a simulation result, linearly interpolated at the times ``t``: (n_x, len(t))."""
     ind = list(model.layout.independent)
@@ -533,6 +626,11 @@ def _warm_start_interp(res, model, t):
 
 def _solver_options(opt: OcpOptions):
     """(plugin options, solver options) for ``Opti.solver``; progress is printed by a callback."""
+    if opt.solver == "fatrop":
+        # structure_detection "auto": FATROP finds the stages from the declaration order (see
+        # _declare); expand=False as for IPOPT (the spline tables do not fit in SX)
+        return ({"expand": False, "print_time": False, "structure_detection": "auto", "debug": False},
+                {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0})
     # expand=False: the mapped spline dynamics keep the derivative graphs small; expanding the
     # NLP to SX was 2x slower to set up here (measured, 60 intervals)
     return ({"expand": False, "print_time": False},

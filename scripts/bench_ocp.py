@@ -27,13 +27,14 @@ def main():
     ap.add_argument("--w-theta", type=float, default=1.0, help="weight of the torsion term")
     ap.add_argument("--hold", type=float, default=0.0, help="seconds after arrival kept in the NLP")
     ap.add_argument("--w-hold", type=float, default=1.0, help="factor on the integrands over the hold")
+    ap.add_argument("--solver", choices=ocp.SOLVERS, default="ipopt")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     p = ho.load_model("paper", lam=args.swivel)
     t0 = time.perf_counter()
     sol = ocp.optimize_profile(p, args.duration, intervals=args.intervals, ocp_modes=args.ocp_modes,
                                degree=args.degree, w_u=args.w_u, w_theta=args.w_theta, hold=args.hold, w_hold=args.w_hold,
-                               jerk_max=args.jerk_max or None, verbose=False)
+                               jerk_max=args.jerk_max or None, solver=args.solver, verbose=False)
     wall = time.perf_counter() - t0
     s_time = max(args.duration, ocp.minimum_duration(p, 1.0))
     verified = ocp.verify(p, {"trapezoid": ho.trapezoid_profile(p), "scurve": ho.scurve_profile(p, 1.0, duration=s_time),

@@ -150,3 +150,30 @@ def test_hold_phase_after_arrival_is_collocated_and_predicts_the_residual():
     assert predicted["residual_u1"] == pytest.approx(max(dyn, abs(sol.predicted["u1"][-1] - sol.predicted["u1_qs"][-1])))
     with pytest.raises(ValueError, match="hold = -1"):
         ocp.optimize_profile(p, 12.0, hold=-1.0)
+
+
+def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip, monkeypatch):
+    """FATROP needs the NLP declared stage by stage. That declaration has the block declaration's
+    variables and constraints (counts equal) in another order; IPOPT on it and FATROP both solve
+    it within the limits. The problem has more than one local optimum and which one a solver
+    reaches depends on its path: measured here IPOPT (block) 0.4441, IPOPT (stage-wise) and FATROP
+    0.4825 (8.6 % higher); with a 0.9 s hold IPOPT 0.4453 both ways, FATROP 0.4869. So the
+    objectives are held to [1, 1.15] x IPOPT's block optimum, not to equality. Free time with
+    FATROP is refused."""
+    p, sol = short_trip
+    kw = dict(intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone", ocp_modes=2, degree=3, w_u=1.0)
+    monkeypatch.setattr(ocp, "_STAGEWISE", ("fatrop", "ipopt"))
+    staged = ocp.optimize_profile(p, 12.0, **kw)
+    monkeypatch.setattr(ocp, "_STAGEWISE", ("fatrop",))
+    fat = ocp.optimize_profile(p, 12.0, **dict(kw, solver="fatrop"))
+    for name in ("variables", "constraints"):
+        assert staged.stats[name] == fat.stats[name] == sol.stats[name]
+    assert fat.stats["success"] and fat.stats["solver"] == "fatrop" and fat.stats["iterations"] > 0
+    for other in (staged, fat):
+        assert sol.stats["objective"] * (1 - 1e-6) <= other.stats["objective"] <= 1.15 * sol.stats["objective"]
+    table = ocp.profile_table(fat.profile, 0.01)
+    assert np.abs(table[:, 3]).max() <= p.a_max + 1e-6 and np.abs(table[:, 4]).max() <= 5.0 + 1e-6
+    assert table[-1, 1] == pytest.approx(p.l_end, abs=1e-6) and abs(table[-1, 2]) < 1e-6
+    assert table[:, 2].min() >= -1e-6 and table[:, 2].max() <= p.v_max + 1e-6
+    with pytest.raises(ValueError, match="free_time = True: not with solver = 'fatrop'"):
+        ocp.OcpOptions(solver="fatrop", free_time=True)

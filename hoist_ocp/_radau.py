@@ -95,7 +95,8 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
     if not (isinstance(freeze_steps, (int, np.integer)) and freeze_steps >= 1):
         raise ValueError(f"freeze_steps = {freeze_steps!r}: must be an integer >= 1")
     if exact_stages:
-        return _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps)
+        # the coupled system's stacked 3 (4n - 2) matrices: smaller chunks
+        return _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, min(chunk_steps, 500))
     from .simulate import drive_at, excitation_at
 
     t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)

@@ -375,7 +375,8 @@ def build_parser():
                     help="factor on the torsion and bounce integrands over the hold (-); 10 with --hold 3 "
                          "met the T = 44 s targets")
     op.add_argument("--intervals", type=int, default=225, help="collocation intervals")
-    op.add_argument("--solver", choices=OCP_SOLVERS, default="ipopt", help="NLP solver: ipopt, or fatrop (the stage structure declared; fixed duration only)")
+    op.add_argument("--solver", choices=OCP_SOLVERS, default="ipopt",
+                    help="NLP solver: ipopt, or fatrop (the stage structure declared; fixed duration only)")
     op.add_argument("--out", required=True, help="profile .csv: t, l, v, a, jerk every 0.01 s")
     op.add_argument("--report", default=None, help="metrics table .md (trapezoid, S-curve, optimized)")
     op.add_argument("--plot", default=None, help=".png: profiles and u1, theta1 side by side")

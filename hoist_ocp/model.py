@@ -526,5 +526,5 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
                          ["q", "qd", "l", "v", "ed", "phys"], ["T", "V"])
 
     return HoistModel(layout=layout, cable_basis=cable, guide_basis=guide, eom=eom,
-                      matrices=matrices, kkt=kkt, nullspace=nullspace, reduced=reduced, forcing=forcing, recover=recover, lift=lift,
-                      outputs=outputs, energy=energy)
+                      matrices=matrices, kkt=kkt, nullspace=nullspace, reduced=reduced, forcing=forcing,
+                      recover=recover, lift=lift, outputs=outputs, energy=energy)

@@ -209,8 +209,8 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
             from ._radau import FREEZE_STEPS, integrate_radau
 
             qi, qid, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
-                                                   progress=progress,
-                                                   freeze_steps=FREEZE_STEPS if freeze_steps is None else freeze_steps)
+                                             progress=progress,
+                                             freeze_steps=FREEZE_STEPS if freeze_steps is None else freeze_steps)
         q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid)
     stats = dict(stats, wall_time=time.perf_counter() - started)
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
@@ -254,7 +254,7 @@ def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid, chunk=500):
     idx = grid.output
     drive = _grid_drive(p, grid, idx)
     q, qd = (x[..., 0] for x in model.evaluate("lift", qi.T, qid.T, *drive, phys[:, None]))
-    mu = np.empty((idx.size, 4))
+    mu = np.empty((idx.size, model.kkt.size1_out("G")))
     for start in range(0, idx.size, chunk):  # chunks bound the memory of the stacked matrices
         part = slice(start, min(start + chunk, idx.size))
         sub = [d[part] for d in drive]

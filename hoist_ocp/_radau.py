@@ -164,11 +164,16 @@ def _map_size(n):
     return max(16, 1 << (int(n) - 1).bit_length())
 
 
+def diagonal_scaling(S):
+    """d = |diag S|^-1/2 of the stacked matrices S (k, n, n), for the symmetric scaling D S D: the
+    coordinates' masses and stiffnesses span ~10 decades (cable torsion vs bucket), and the scaling
+    keeps the error of an inverse or a solve at the scaled matrix's condition."""
+    return 1.0 / np.sqrt(np.abs(np.einsum("kii->ki", S)))
+
+
 def _scaled_inverse(S):
-    """Inverses of the stacked matrices S after the symmetric diagonal scaling D S D,
-    D = |diag S|^-1/2: the coordinates' masses and stiffnesses span ~10 decades (cable torsion vs
-    bucket), and the scaling keeps the inverse's error at the scaled matrix's condition."""
-    d = 1.0 / np.sqrt(np.abs(np.einsum("kii->ki", S)))
+    """Inverses of the stacked matrices S, through D S D (:func:`diagonal_scaling`)."""
+    d = diagonal_scaling(S)
     return d[:, :, None] * np.linalg.inv(S * d[:, :, None] * d[:, None, :]) * d[:, None, :]
 
 

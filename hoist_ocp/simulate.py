@@ -266,9 +266,11 @@ def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid, chunk=500):
 def _multipliers(M, f, G, gamma):
     """mu of ``M qdd = f + G^T mu``, ``G qdd = gamma`` for stacked (k, N, N), (k, N), (k, m, N), (k, m).
 
-    M is diagonally scaled first (D M D, D = |diag M|^-1/2): its diagonal spans ~10 decades
-    (cable torsion against the bucket)."""
-    d = 1.0 / np.sqrt(np.abs(np.einsum("kii->ki", M)))
+    M is diagonally scaled first (D M D, :func:`hoist_ocp._radau.diagonal_scaling`): its diagonal
+    spans ~10 decades (cable torsion against the bucket)."""
+    from ._radau import diagonal_scaling
+
+    d = diagonal_scaling(M)
     rhs = np.concatenate([f[..., None], G.transpose(0, 2, 1)], axis=2) * d[..., None]
     X = np.linalg.solve(M * d[:, :, None] * d[:, None, :], rhs) * d[..., None]  # M^-1 [f, G^T]
     S = G @ X[..., 1:]

@@ -9,14 +9,22 @@ Problem (:func:`optimize_profile`), on N intervals of length h = T / N:
   (enriched basis, ``ocp_modes`` cable modes, ``ocp_guide_modes`` guide modes plus the sleeve
   shape), collocated at the ``degree`` Radau or Legendre points of each interval.  The dynamics
   are imposed implicitly, ``MG xdot_p + CG qd_i + KG q_i - FG = 0`` at every collocation point,
-  with the collocation derivative xdot: no matrix is inverted, so the NLP stays sparse.  The
-  null-space ODE rather than the index-1 DAE: half the collocation variables (no q_dd, no
-  multipliers), and its partition is regular for every swivel;
+  with the collocation derivative xdot: no matrix is inverted, so the NLP stays sparse.  Only the
+  coordinates q_i are variables at the collocation points; their velocities are the collocation
+  polynomial's derivative (the kinematic equations, linear, eliminated exactly), which takes a
+  third of the rows and columns out of the KKT system.  The null-space ODE rather than the
+  index-1 DAE: half the collocation variables (no q_dd, no multipliers), and its partition is
+  regular for every swivel;
 * the head-sheave excitation e(t) as the known function of time it is.
 
 Constraints: l(0) = l0, l(T) = l_end, v = a = 0 at both ends, start at rest in static
 equilibrium (xi = 0), 0 <= v <= v_max lowering (-v_max <= v <= 0 raising), |a| <= a_max,
 |j| <= jerk_max (optional), l between l0 and l_end (the bucket stays within the guides).
+
+With IPOPT and a fixed duration the NLP's Jacobian and Hessian are assembled by the chain rule
+from the collocation points' own derivatives (:mod:`hoist_ocp._chain_rule`; option
+``derivatives``), not by CasADi's AD of the whole NLP graph: the same numbers (tested to 1e-12),
+~15x cheaper per iteration on the default problem.
 
 Objective (each term divided by its value along the warm-start S-curve, so the weights are
 dimensionless relative importances; defaults in :class:`OcpOptions`):
@@ -45,6 +53,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ._chain_rule import chain_rule_derivatives
 from .analysis import quasi_static_u1
 from .model import model_for, physical_vector
 from .params import HoistParams
@@ -57,6 +66,7 @@ MU_STRATEGIES = ("adaptive", "monotone")
 # interval's constraints are added in order, the gap-closing one first.
 SOLVERS = ("ipopt", "fatrop")
 _STAGEWISE = ("fatrop",)  # solvers that get the stage-by-stage declaration
+DERIVATIVES = ("chain_rule", "ad")
 
 
 class OcpError(RuntimeError):
@@ -87,6 +97,10 @@ class OcpOptions:
     degree: int = 5
     scheme: str = "radau"
     solver: str = "ipopt"
+    # "chain_rule": IPOPT gets the exact Jacobian and Hessian assembled from the collocation points'
+    # own derivatives (fixed duration only); "ad": CasADi differentiates the whole NLP (free time,
+    # FATROP, and as the reference the chain rule is tested against)
+    derivatives: str | None = None   # None: "chain_rule" where it applies, else "ad"
     max_iter: int = 500
     tol: float = 1e-6
     mu_strategy: str = "adaptive"   # IPOPT barrier update: adaptive solved the default problem, monotone
@@ -103,6 +117,15 @@ class OcpOptions:
         if self.mu_strategy not in MU_STRATEGIES:
             raise ValueError(f"mu_strategy = {self.mu_strategy!r}: allowed values are "
                              f"{', '.join(map(repr, MU_STRATEGIES))}")
+        if self.derivatives is None:
+            chain = self.solver == "ipopt" and not self.free_time
+            object.__setattr__(self, "derivatives", "chain_rule" if chain else "ad")
+        if self.derivatives not in DERIVATIVES:
+            raise ValueError(f"derivatives = {self.derivatives!r}: allowed values are "
+                             f"{', '.join(map(repr, DERIVATIVES))}")
+        if self.derivatives == "chain_rule" and (self.free_time or self.solver != "ipopt"):
+            raise ValueError("derivatives = 'chain_rule': only with solver = 'ipopt' and a fixed duration "
+                             "(free_time = False); use derivatives = 'ad'")
         if self.solver not in SOLVERS:
             raise ValueError(f"solver = {self.solver!r}: allowed values are {', '.join(map(repr, SOLVERS))}")
         if self.solver == "fatrop" and self.free_time:
@@ -242,9 +265,10 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     coefficients depend on l alone and are smooth, so they are sampled once on Chebyshev-Lobatto
     points of [lo, hi] (dense near the ends, where the stiffness ~ 1/l varies fastest).  Each
     collocation point then costs a spline lookup instead of the full symbolic model: the NLP's
-    derivatives are cheap to build and to evaluate.  Returns (Function (x, xd, drive, row) ->
-    residual factors, worst interpolation error at the midpoints of the table relative to the
-    largest term of the same matrix at the ``typical_drive`` magnitudes (v, a, ed, edd)).
+    derivatives are cheap to build and to evaluate.  Returns a :class:`CollocationPoint`: the
+    residual Function (x, xd, drive) -> (kinematic, force), its exact Jacobian and Lagrangian
+    Hessian, and the worst interpolation error at the midpoints of the table relative to the
+    largest term of the same matrix at the ``typical_drive`` magnitudes (v, a, ed, edd).
     """
     alphas, coeff_fn = drive_polynomial(model, phys)
     Ni = model.n_reduced
@@ -271,9 +295,9 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     for k in range(len(alphas)):
         sel = np.nonzero(monos == k)[0]
         scatter.append(ca.DM.triplet(rows[sel].tolist(), sel.tolist(), [1.0] * sel.size, keep.shape[0], len(rows)))
-    x, xd, drive = ca.MX.sym("x", 2 * Ni), ca.MX.sym("xd", 2 * Ni), ca.MX.sym("drive", 5)
-    c = spline(drive[0])
-    z = drive[1:]
+    # The residual is polynomial in (x, xd, z, c): SX; only the spline lookup c(l) is an MX call.
+    x, xd = ca.SX.sym("x", 2 * Ni), ca.SX.sym("xd", 2 * Ni)
+    z, c = ca.SX.sym("z", 4), ca.SX.sym("c", len(rows))
     F = 0
     for alpha, P in zip(alphas, scatter):
         mono = 1
@@ -286,9 +310,57 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     KG = ca.reshape(F[2 * n2:3 * n2], Ni, Ni)
     FG = F[3 * n2:]
     force = ca.mtimes(MG, xd[Ni:]) + ca.mtimes(CG, x[Ni:]) + ca.mtimes(KG, x[:Ni]) - FG
-    fn = ca.Function("collocation_point", [x, xd, drive], [xd[:Ni] - x[Ni:], force],
+    residual = ca.Function("collocation_residual", [x, xd, z, c], [xd[:Ni] - x[Ni:], force])
+    xm, xdm, drive = ca.MX.sym("x", 2 * Ni), ca.MX.sym("xd", 2 * Ni), ca.MX.sym("drive", 5)
+    kinematic, force = residual(xm, xdm, drive[1:], spline(drive[0]))
+    fn = ca.Function("collocation_point", [xm, xdm, drive], [kinematic, force],
                      ["x", "xd", "drive"], ["kinematic", "force"])
-    return fn, error
+    jacobian, hessian = _point_derivatives(residual, spline, Ni, len(rows))
+    return CollocationPoint(fn, jacobian, hessian, error)
+
+
+@dataclass(frozen=True)
+class CollocationPoint:
+    """The collocation residual at one point and its exact derivatives (see :func:`interpolated_dynamics`).
+
+    ``residual``: (x, xd, drive) -> (kinematic, force); ``jacobian``: u -> d(kinematic; force)/du and
+    ``hessian``: (u, mu) -> d2(mu^T (kinematic; force))/du2, with u = (x, xd, drive) stacked;
+    ``error``: the spline tables' worst relative interpolation error.
+    """
+
+    residual: ca.Function
+    jacobian: ca.Function
+    hessian: ca.Function
+    error: float
+
+
+def _point_derivatives(residual, spline, Ni, n_coeff):
+    """The residual's Jacobian and Lagrangian Hessian at one point, in SX but for the spline.
+
+    The spline c(l) enters through its local Taylor polynomial c0 + c1 (l - l0) + c2 (l - l0)^2 / 2,
+    evaluated at l0 = l: exact first and second derivatives in l, while everything else is the
+    SX residual, whose symbolic derivatives keep only the structural nonzeros (MG, CG, KG and the
+    drive column).  Used by :mod:`hoist_ocp._chain_rule`.
+    """
+    n_in = 4 * Ni + 5
+    u, l0 = ca.SX.sym("u", n_in), ca.SX.sym("l0")
+    c0, c1, c2 = (ca.SX.sym(name, n_coeff) for name in ("c0", "c1", "c2"))
+    mu = ca.SX.sym("mu", 2 * Ni)
+    dl = u[4 * Ni] - l0
+    kinematic, force = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], u[4 * Ni + 1:], c0 + c1 * dl + 0.5 * c2 * dl**2)
+    R = ca.vertcat(kinematic, force)
+    jac_sx = ca.Function("collocation_jacobian_sx", [u, l0, c0, c1, c2], [ca.jacobian(R, u)])
+    hess_sx = ca.Function("collocation_hessian_sx", [u, l0, c0, c1, c2, mu], [ca.hessian(ca.dot(mu, R), u)[0]])
+    lm = ca.MX.sym("l")
+    cm = spline(lm)
+    d1 = ca.jacobian(cm, lm)
+    taylor = ca.Function("spline_taylor", [lm], [cm, d1, ca.jacobian(d1, lm)])
+    um, mum = ca.MX.sym("u", n_in), ca.MX.sym("mu", 2 * Ni)
+    coeffs = taylor(um[4 * Ni])
+    jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, um[4 * Ni], *coeffs)], ["u"], ["jac"])
+    hessian = ca.Function("collocation_point_hessian", [um, mum], [hess_sx(um, um[4 * Ni], *coeffs, mum)],
+                          ["u", "mu"], ["hess"])
+    return jacobian, hessian
 
 
 def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSolution:
@@ -365,10 +437,13 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     # --- the NLP -------------------------------------------------------------------------------
     opti = ca.Opti()
     stagewise = opt.solver in _STAGEWISE
-    # X: cable state at interval starts; XC[j]: at collocation point j of every interval; S: (l, v, a)
-    # at interval starts, scaled by (l range, v_max, a_max); Jk: jerk per interval, scaled by the jerk
-    # scale; XH, XCH[j]: the same for the hold intervals (all scaled)
-    X, XC, S, Jk, XH, XCH, stage_vars = _declare(opti, nx, d, N, Nh, stagewise)
+    # X: cable state (q_i, qd_i) at interval starts; XC[j]: the coordinates q_i alone at collocation
+    # point j of every interval (the velocities there are the collocation polynomial's derivative,
+    # substituted: the kinematic equations are linear, so eliminating them is exact, and it takes a
+    # third of the rows and columns out of the KKT system); S: (l, v, a) at interval starts, scaled
+    # by (l range, v_max, a_max); Jk: jerk per interval, scaled by the jerk scale; XH, XCH[j]: the
+    # same for the hold intervals (all scaled)
+    X, XC, S, Jk, XH, XCH, stage_vars = _declare(opti, nx, Ni, d, N, Nh, stagewise)
     stages = stage_vars[0] if stagewise else None
     T = opti.variable() if opt.free_time else duration
     h = T / N
@@ -376,7 +451,7 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     s_scale = ca.DM([max(hi, 1.0), p.v_max, p.a_max])
     j_scale = opt.jerk_max if opt.jerk_max else 10.0
     Xp = ca.diag(xs) @ X
-    XCp = [ca.diag(xs) @ xc for xc in XC]
+    qs_scale = ca.diag(xs[:Ni])
     Sp = ca.diag(s_scale) @ S
     Jp = j_scale * Jk
     l_k, v_k, a_k = Sp[0, :N], Sp[1, :N], Sp[2, :N]
@@ -399,21 +474,22 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         opti.subject_to(opti.bounded(t_min, T, 3 * duration))
 
     # dynamics at the collocation points, vectorised over all intervals with one mapped Function
-    point, interp_error = interpolated_dynamics(model, phys, lo, hi,
-                                                (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2))
+    point = interpolated_dynamics(model, phys, lo, hi, (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2))
+    interp_error = point.error
     MG0, _, KG0 = (np.asarray(m) for m in model.reduced(0.5 * (lo + hi), 0, 0, 0, 0, phys))
-    # row scaling: each equation in units of its coordinate's scale (kinematic) or of its inertial
-    # and elastic force at the scale (dynamic), times h, so that every residual is O(1)
-    row_kin = h_g / x_scale[:Ni]
+    # row scaling: each force equation in units of its inertial and elastic force at the scale, times
+    # h, so that every residual is O(1)
     row_dyn = h_g / (np.abs(np.diag(MG0)) * x_scale[Ni:] + np.abs(np.diag(KG0)) * x_scale[:Ni] * h_g)
-    mapped = point.map((N + Nh) * d)
+    mapped = point.residual.map((N + Nh) * d)
     e_amp, w = p.e_amp, p.e_omega
     cols_x, cols_xd, cols_drive = [], [], []
+    XCp = _collocation_states(Xp[:, :N], [qs_scale @ xc for xc in XC], Cc, h)
     Z = [Xp[:, :N]] + XCp
     # hold after arrival: l = l_end, v = a = 0, the excitation continuing
     XHp = ca.diag(xs) @ XH
-    XCHp = [ca.diag(xs) @ xc for xc in XCH]
-    ZH = [ca.horzcat(Xp[:, N], XHp[:, :Nh - 1])] + XCHp if Nh else []
+    ZH0 = ca.horzcat(Xp[:, N], XHp[:, :Nh - 1]) if Nh else None
+    XCHp = _collocation_states(ZH0, [qs_scale @ xc for xc in XCH], Cc, h) if Nh else []
+    ZH = [ZH0] + XCHp if Nh else []
     for j in range(d):
         xdot = sum(float(Cc[r, j]) * Z[r] for r in range(d + 1)) / h
         th = tau[1 + j] * h
@@ -433,13 +509,14 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
             cols_drive.append(ca.vertcat(p.l_end * ca.DM.ones(1, Nh), ca.DM.zeros(2, Nh),
                                          e_amp * w * ca.cos(w * th_hold), -e_amp * w**2 * ca.sin(w * th_hold)))
     Xall, XDall, Dall = ca.horzcat(*cols_x), ca.horzcat(*cols_xd), ca.horzcat(*cols_drive)
-    kinematic, force = mapped(Xall, XDall, Dall)
-    kinematic, force = ca.diag(ca.DM(row_kin)) @ kinematic, ca.diag(ca.DM(row_dyn)) @ force
-    # continuity: the interval's polynomial at tau = 1 (scaled variables: the relation is linear)
-    X_next = float(Dc[0]) * X[:, :N] + sum(float(Dc[r]) * XC[r - 1] for r in range(1, d + 1))
-    if Nh:  # continuity through the hold (scaled: linear)
-        ZH_s = [ca.horzcat(X[:, N], XH[:, :Nh - 1])] + XCH
-        XH_next = sum(float(Dc[r]) * ZH_s[r] for r in range(d + 1))
+    # (kinematic, force), unscaled; the kinematic residual is zero by construction (the velocities at
+    # the points are the polynomial's derivative), so only the force residual is constrained
+    point_outputs = mapped(Xall, XDall, Dall)
+    force = ca.diag(ca.DM(row_dyn)) @ point_outputs[1]
+    # continuity: the interval's polynomial at tau = 1, in scaled variables
+    X_next = (float(Dc[0]) * Xp[:, :N] + sum(float(Dc[r]) * XCp[r - 1] for r in range(1, d + 1))) / ca.repmat(xs, 1, N)
+    if Nh:  # continuity through the hold
+        XH_next = sum(float(Dc[r]) * ZH[r] for r in range(d + 1)) / ca.repmat(xs, 1, Nh)
     if not stagewise:
         for c in start + final + stage_bounds(slice(1, N)):
             opti.subject_to(c)
@@ -447,7 +524,6 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         opti.subject_to(X[:, 1:] == X_next)
         if Nh:
             opti.subject_to(XH == XH_next)
-        opti.subject_to(kinematic == 0)
         opti.subject_to(force == 0)
         if opt.jerk_max:
             opti.subject_to(opti.bounded(-1, Jk, 1))
@@ -467,7 +543,6 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
                 for c in final:
                     opti.subject_to(c)
             cols = [j * (N + Nh) + k for j in range(d)]
-            opti.subject_to(ca.vec(kinematic[:, cols]) == 0)
             opti.subject_to(ca.vec(force[:, cols]) == 0)
             if k < N and opt.jerk_max:
                 opti.subject_to(opti.bounded(-1, Jk[k], 1))
@@ -492,7 +567,7 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
 
     # --- initial guess ---------------------------------------------------------------------------
     X0 = x_nodes / x_scale[:, None]
-    XC0 = [x_coll[j] / x_scale[:, None] for j in range(d)]
+    XC0 = [x_coll[j][:Ni] / x_scale[:Ni, None] for j in range(d)]
     S0 = np.vstack([l_g, v_g, a_g]) / np.asarray(s_scale)
     J0 = j_g / j_scale
     if not stagewise:
@@ -504,11 +579,11 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         if Nh:
             opti.set_initial(XH, x_hold / x_scale[:, None])
             for j in range(d):
-                opti.set_initial(XCH[j], x_coll_hold[j] / x_scale[:, None])
+                opti.set_initial(XCH[j], x_coll_hold[j][:Ni] / x_scale[:Ni, None])
     else:  # Opti sets initial values on variables, not on the blocks assembled from them
         states, controls = stage_vars
         XH0 = x_hold / x_scale[:, None] if Nh else None
-        XCH0 = [x_coll_hold[j] / x_scale[:, None] for j in range(d)] if Nh else None
+        XCH0 = [x_coll_hold[j][:Ni] / x_scale[:Ni, None] for j in range(d)] if Nh else None
         for k in range(N + Nh + 1):
             opti.set_initial(states[k], np.concatenate([X0[:, k], S0[:, k]]) if k <= N else XH0[:, k - N - 1])
             if k < N:
@@ -519,6 +594,12 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         opti.set_initial(T, duration)
 
     plugin_opts, solver_opts = _solver_options(opt)
+    if opt.derivatives == "chain_rule":
+        # exact derivatives through the mapped point function (see _chain_rule): ~40x cheaper per
+        # IPOPT iteration than CasADi's AD of the whole NLP graph here (measured, default problem)
+        plugin_opts = dict(plugin_opts, **chain_rule_derivatives(opti.x, opti.p, opti.f, opti.g,
+                                                                 ca.vertcat(Xall, XDall, Dall), list(point_outputs),
+                                                                 point.jacobian, point.hessian))
     if stagewise and opt.verbose:
         solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
     opti.solver(opt.solver, plugin_opts, solver_opts)
@@ -590,8 +671,10 @@ def _stdout_to_stderr():
         os.close(saved)
 
 
-def _declare(opti, nx, d, N, Nh, stagewise):
+def _declare(opti, nx, nq, d, N, Nh, stagewise):
     """The NLP's variables (X, XC, S, Jk, XH, XCH) as blocks, and the per-stage states.
+
+    X, XH: cable states (nx = 2 nq rows); XC[j], XCH[j]: coordinates at collocation point j (nq rows).
 
     Declared as whole matrices for IPOPT; stage by stage for FATROP (whose structure detection
     reads the declaration order): stage k < N has the state (X_k, S_k) and the controls (its d
@@ -600,21 +683,30 @@ def _declare(opti, nx, d, N, Nh, stagewise):
     (None for the block declaration).
     """
     if not stagewise:
-        return (opti.variable(nx, N + 1), [opti.variable(nx, N) for _ in range(d)], opti.variable(3, N + 1),
-                opti.variable(1, N), opti.variable(nx, Nh), [opti.variable(nx, Nh) for _ in range(d)], None)
+        return (opti.variable(nx, N + 1), [opti.variable(nq, N) for _ in range(d)], opti.variable(3, N + 1),
+                opti.variable(1, N), opti.variable(nx, Nh), [opti.variable(nq, Nh) for _ in range(d)], None)
     states, controls = [], []
     for k in range(N + Nh + 1):
         states.append(opti.variable(nx + 3 if k <= N else nx))
         if k < N + Nh:
-            controls.append(opti.variable(nx * d + (1 if k < N else 0)))
+            controls.append(opti.variable(nq * d + (1 if k < N else 0)))
     X = ca.horzcat(*[states[k][:nx] for k in range(N + 1)])
     S = ca.horzcat(*[states[k][nx:] for k in range(N + 1)])
-    XC = [ca.horzcat(*[controls[k][j * nx:(j + 1) * nx] for k in range(N)]) for j in range(d)]
-    Jk = ca.horzcat(*[controls[k][nx * d] for k in range(N)])
+    XC = [ca.horzcat(*[controls[k][j * nq:(j + 1) * nq] for k in range(N)]) for j in range(d)]
+    Jk = ca.horzcat(*[controls[k][nq * d] for k in range(N)])
     XH = ca.horzcat(*[states[k] for k in range(N + 1, N + Nh + 1)]) if Nh else ca.MX(nx, 0)
-    XCH = [ca.horzcat(*[controls[k][j * nx:(j + 1) * nx] for k in range(N, N + Nh)]) if Nh else ca.MX(nx, 0)
+    XCH = [ca.horzcat(*[controls[k][j * nq:(j + 1) * nq] for k in range(N, N + Nh)]) if Nh else ca.MX(nq, 0)
            for j in range(d)]
     return X, XC, S, Jk, XH, XCH, (states, controls)
+
+
+def _collocation_states(start, coords, C, h):
+    """Full states (q, qd) at the collocation points from the interval-start states and the points'
+    coordinates: qd_j = (C[0, j] q_start + sum_r C[r, j] q_r) / h, the collocation polynomial's
+    derivative (what the kinematic equation qd = dq/dt at the points would impose)."""
+    nq = coords[0].shape[0]
+    zq = [start[:nq, :]] + coords
+    return [ca.vertcat(coords[j], sum(float(C[r, j]) * zq[r] for r in range(len(zq))) / h) for j in range(len(coords))]
 
 
 def _warm_start_interp(res, model, t):

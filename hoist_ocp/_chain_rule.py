@@ -1,0 +1,102 @@
+"""Exact NLP derivatives by the chain rule through one mapped point function.
+
+The collocation NLP of :mod:`hoist_ocp.ocp` has all its nonlinearity in one mapped call
+r_m = R(u_m), m = 1..M (the dynamics at the collocation points), whose inputs are affine in the
+decision vector w (fixed duration) and whose outputs enter the constraints linearly::
+
+    u = P w + b,          g(w) = A w + B r + g0,
+
+so that
+
+    J_g(w)  = A + B · blkdiag_m(dR/du (u_m)) · P,
+    H(w)    = lam_f ∇²f(w) + P^T · blkdiag_m(∇²_u (mu_m^T R)(u_m)) · P,     mu = B^T lam_g.
+
+CasADi's own AD reaches the same numbers by sweeping the whole NLP graph once per colour of the
+Jacobian (several hundred here); these products cost one small Jacobian (or Hessian) per point
+and two sparse matrix products.  :func:`chain_rule_derivatives` checks both affinities (it
+raises ``ValueError`` otherwise), so it cannot silently return a wrong derivative.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+
+def _block_diagonal(block: ca.Sparsity, count: int) -> ca.Sparsity:
+    """``count`` copies of ``block`` on the diagonal.  Its column-major nonzeros are those of
+    ``count`` horizontally concatenated copies in the same order (block by block), which is how a
+    mapped Function returns them, so :func:`casadi.sparsity_cast` turns one into the other."""
+    rows, cols = (np.asarray(v, dtype=np.int64) for v in block.get_triplet())
+    n_r, n_c = block.shape
+    offsets = np.arange(count, dtype=np.int64)[:, None]
+    return ca.Sparsity.triplet(n_r * count, n_c * count, (rows[None, :] + n_r * offsets).ravel().tolist(),
+                               (cols[None, :] + n_c * offsets).ravel().tolist())
+
+
+def _constant_jacobian(expr: ca.MX, wrt: ca.MX, symbols: list, what: str) -> ca.DM:
+    """d expr / d wrt, required to be constant (expr affine in wrt); ValueError names ``what``."""
+    jac = ca.jacobian(expr, wrt)
+    if ca.depends_on(jac, ca.veccat(*symbols)):
+        raise ValueError(f"{what} is not affine in the decision variables: no chain-rule derivatives")
+    fn = ca.Function("constant_jacobian", symbols, [jac])
+    return ca.sparsify(fn(*[ca.DM.zeros(s.sparsity()) for s in symbols]))
+
+
+def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX, outputs: list,
+                           point_jacobian: ca.Function, point_hessian: ca.Function) -> dict:
+    """IPOPT's ``jac_g`` and ``hess_lag`` Functions for an NLP whose nonlinearity is one mapped call.
+
+    Parameters
+    ----------
+    x, p : MX
+        The NLP's decision vector and parameter vector (purely symbolic, e.g. ``opti.x``, ``opti.p``).
+    f, g : MX
+        Objective and constraint vector in x (``opti.f``, ``opti.g``).
+    inputs : MX
+        (n_in, M): column m is the input u_m of the mapped call; must be affine in x.
+    outputs : list of MX
+        The mapped call's outputs as they occur in g, each (n_k, M); stacked per column they are
+        r_m = R(u_m) (n_r = sum n_k rows).  g must be affine in x and in these outputs.
+    point_jacobian : Function
+        u (n_in) -> dR/du (n_r x n_in).
+    point_hessian : Function
+        (u, mu) -> d2 (mu^T R) / du2 (n_in x n_in), mu (n_r).
+
+    Returns
+    -------
+    dict
+        ``{"jac_g": (x, p) -> (g, jac_g_x), "hess_lag": (x, p, lam_f, lam_g) -> triu_hess_gamma_x_x}``,
+        the signatures CasADi's IPOPT interface calls.
+    """
+    n_in, M = inputs.shape
+    symbols = [x, p]
+    r = ca.MX.sym("r", sum(o.shape[0] for o in outputs), M)
+    pieces, row = [], 0
+    for o in outputs:
+        pieces.append(r[row:row + o.shape[0], :])
+        row += o.shape[0]
+    g_lin = ca.graph_substitute(g, outputs, pieces)
+    f_lin = ca.graph_substitute(f, outputs, pieces)
+    if ca.depends_on(f_lin, ca.vec(r)):
+        raise ValueError("the objective depends on the mapped call's outputs: not supported by the chain rule")
+    P = _constant_jacobian(ca.vec(inputs), x, symbols, "the point inputs")
+    b = ca.Function("point_inputs", symbols, [ca.vec(inputs)])(ca.DM.zeros(x.sparsity()), ca.DM.zeros(p.sparsity()))
+    A = _constant_jacobian(g_lin, x, symbols + [r], "the constraints")
+    B = _constant_jacobian(g_lin, ca.vec(r), symbols + [r], "the constraints (in the mapped outputs)")
+
+    xs, ps = ca.MX.sym("x", x.sparsity()), ca.MX.sym("p", p.sparsity())
+    U = ca.reshape(ca.mtimes(P, xs) + b, n_in, M)
+    jac_blocks = ca.sparsity_cast(point_jacobian.map(M)(U), _block_diagonal(point_jacobian.sparsity_out(0), M))
+    g_fn = ca.Function("nlp_constraints", symbols, [g])
+    jac = A + ca.mtimes(B, ca.mtimes(jac_blocks, P))
+    jac_g = ca.Function("nlp_jac_g", [xs, ps], [g_fn(xs, ps), jac], ["x", "p"], ["g", "jac_g_x"])
+
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+    mu = ca.reshape(ca.mtimes(B.T, lam_g), r.shape[0], M)
+    hess_blocks = ca.sparsity_cast(point_hessian.map(M)(U, mu), _block_diagonal(point_hessian.sparsity_out(0), M))
+    hess_f = ca.Function("objective_hessian", symbols, [ca.hessian(f, x)[0]])
+    hess = lam_f * hess_f(xs, ps) + ca.mtimes([P.T, hess_blocks, P])
+    hess_lag = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [ca.triu(hess)],
+                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    return {"jac_g": jac_g, "hess_lag": hess_lag}

@@ -44,7 +44,8 @@ def _constant_jacobian(expr: ca.MX, wrt: ca.MX, symbols: list, what: str) -> ca.
 
 
 def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX, outputs: list,
-                           point_jacobian: ca.Function, point_hessian: ca.Function) -> dict:
+                           point_jacobian: ca.Function, point_hessian: ca.Function,
+                           objective_points: tuple | None = None) -> dict:
     """IPOPT's ``jac_g`` and ``hess_lag`` Functions for an NLP whose nonlinearity is one mapped call.
 
     Parameters
@@ -62,6 +63,11 @@ def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX
         u (n_in) -> dR/du (n_r x n_in).
     point_hessian : Function
         (u, mu) -> d2 (mu^T R) / du2 (n_in x n_in), mu (n_r).
+    objective_points : (MX, Function, DM), optional
+        ``(f_rest, phi_hessian, c)`` when the objective is f = f_rest(x) + sum_m phi(u_m, c_m) (the
+        caller builds f that way, from a mapped phi): then ∇²f = ∇²f_rest + P^T blkdiag(∇²phi) P,
+        with ``phi_hessian``: (u, c_m) -> d2 phi / du2 and ``c`` (n_c, M) constant; otherwise
+        CasADi differentiates f as a whole.
 
     Returns
     -------
@@ -95,8 +101,15 @@ def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
     mu = ca.reshape(ca.mtimes(B.T, lam_g), r.shape[0], M)
     hess_blocks = ca.sparsity_cast(point_hessian.map(M)(U, mu), _block_diagonal(point_hessian.sparsity_out(0), M))
-    hess_f = ca.Function("objective_hessian", symbols, [ca.hessian(f, x)[0]])
-    hess = lam_f * hess_f(xs, ps) + ca.mtimes([P.T, hess_blocks, P])
+    if objective_points is None:
+        hess_f = ca.Function("objective_hessian", symbols, [ca.hessian(f, x)[0]])(xs, ps)
+    else:
+        f_rest, phi_hessian, coeffs = objective_points
+        phi_blocks = ca.sparsity_cast(phi_hessian.map(M)(U, ca.DM(coeffs)),
+                                      _block_diagonal(phi_hessian.sparsity_out(0), M))
+        hess_f = (ca.Function("objective_rest_hessian", symbols, [ca.hessian(f_rest, x)[0]])(xs, ps)
+                  + ca.mtimes([P.T, phi_blocks, P]))
+    hess = lam_f * hess_f + ca.mtimes([P.T, hess_blocks, P])
     hess_lag = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [ca.triu(hess)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     return {"jac_g": jac_g, "hess_lag": hess_lag}

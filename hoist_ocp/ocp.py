@@ -549,18 +549,25 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         if not Nh:
             for c in final:
                 opti.subject_to(c)
-    # objective terms by the collocation quadrature
-    outs = ca.DM(rows) @ Xall                               # (3, N d)
-    qs = u1_qs_fn(ca.vertcat(Dall[0, :], Dall[2, :]))
+    # objective: the torsion and bounce integrals by the collocation quadrature, as one mapped point
+    # Function (its Hessian enters the chain rule), phi(u, c) = c_t (theta row . x)^2 +
+    # c_u (u1 row . x - u1_qs(l, a))^2, c = quadrature weight x term weight / its reference
+    U_all = ca.vertcat(Xall, XDall, Dall)
     weights = ca.horzcat(*[float(Bc[j]) * factor * ca.DM.ones(1, n_cols) for j in range(d) for n_cols, factor in
                            (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * h
-    torsion = ca.sum2(weights * outs[torsion_row, :] ** 2)
-    bounce = ca.sum2(weights * (outs[0, :] - qs) ** 2)
+    u_pt, c_pt = ca.MX.sym("u", U_all.shape[0]), ca.MX.sym("c", 2)
+    out_pt = ca.DM(rows) @ u_pt[:nx]
+    integrand = (c_pt[0] * out_pt[torsion_row] ** 2
+                 + c_pt[1] * (out_pt[0] - u1_qs_fn(ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))) ** 2)
+    objective_point = ca.Function("objective_point", [u_pt, c_pt], [integrand])
+    objective_point_hessian = ca.Function("objective_point_hessian", [u_pt, c_pt], [ca.hessian(integrand, u_pt)[0]])
+    objective_coeffs = ca.vertcat(opt.w_theta / ref_theta * weights, opt.w_u / ref_u * weights)
+    integrals = ca.sum2(objective_point.map(U_all.shape[1])(U_all, objective_coeffs))
     xe = Xp[:, N]
     energy = 0.5 * ca.mtimes([xe[Ni:].T, MG_end, xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, KG_end, xe[:Ni]])
     jerk = ca.sum2(Jp**2) * h
-    objective = (opt.w_theta * torsion / ref_theta + opt.w_u * bounce / ref_u + opt.w_energy * energy / ref_energy
-                 + opt.w_jerk * jerk / ref_jerk)
+    objective_rest = opt.w_energy * energy / ref_energy + opt.w_jerk * jerk / ref_jerk
+    objective = integrals + objective_rest
     if opt.free_time:
         objective = objective + opt.time_weight * T / duration
     opti.minimize(objective)
@@ -597,9 +604,9 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     if opt.derivatives == "chain_rule":
         # exact derivatives through the mapped point function (see _chain_rule): ~40x cheaper per
         # IPOPT iteration than CasADi's AD of the whole NLP graph here (measured, default problem)
-        plugin_opts = dict(plugin_opts, **chain_rule_derivatives(opti.x, opti.p, opti.f, opti.g,
-                                                                 ca.vertcat(Xall, XDall, Dall), list(point_outputs),
-                                                                 point.jacobian, point.hessian))
+        plugin_opts = dict(plugin_opts, **chain_rule_derivatives(
+            opti.x, opti.p, opti.f, opti.g, U_all, list(point_outputs), point.jacobian, point.hessian,
+            objective_points=(objective_rest, objective_point_hessian, objective_coeffs)))
     if stagewise and opt.verbose:
         solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
     opti.solver(opt.solver, plugin_opts, solver_opts)

@@ -28,13 +28,22 @@ def _toy(nonaffine_inputs=False, nonlinear_in_outputs=False):
     g = ca.vertcat(r0.T + 2 * w[:M], ca.mtimes(B, r1.T) - w[M:M + 5], ca.sum1(w))
     if nonlinear_in_outputs:
         g = ca.vertcat(g, ca.sum2(r0 ** 2))
-    f = ca.sumsqr(w) ** 2 + ca.exp(w[0] * w[1])
-    return w, p, f, g, U, [r0, r1], jac, hess
+    # objective: a rest in w plus a mapped point term phi(u_m, c_m)
+    c = ca.MX.sym("c", 2)
+    phi_expr = c[0] * u[0] ** 2 * u[1] + c[1] * ca.sin(u[2]) * u[0]
+    phi = ca.Function("phi", [u, c], [phi_expr])
+    phi_hess = ca.Function("phi_hess", [u, c], [ca.hessian(phi_expr, u)[0]])
+    coeffs = ca.DM(rng.standard_normal((2, M)))
+    f_rest = ca.sumsqr(w) ** 2 + ca.exp(w[0] * w[1])
+    f = f_rest + ca.sum2(phi.map(M)(U, coeffs))
+    return w, p, f, g, U, [r0, r1], jac, hess, (f_rest, phi_hess, coeffs)
 
 
-def test_chain_rule_equals_ad_on_a_toy_nlp():
-    w, p, f, g, U, outs, jac, hess = _toy()
-    cr = chain_rule_derivatives(w, p, f, g, U, outs, jac, hess)
+@pytest.mark.parametrize("split_objective", [False, True])
+def test_chain_rule_equals_ad_on_a_toy_nlp(split_objective):
+    w, p, f, g, U, outs, jac, hess, objective_points = _toy()
+    cr = chain_rule_derivatives(w, p, f, g, U, outs, jac, hess,
+                                objective_points=objective_points if split_objective else None)
     ad = ca.nlpsol("toy", "ipopt", {"x": w, "p": p, "f": f, "g": g}, {"print_time": False})
     rng = np.random.default_rng(4)
     for _ in range(3):
@@ -51,6 +60,6 @@ def test_chain_rule_equals_ad_on_a_toy_nlp():
 
 @pytest.mark.parametrize("flag", ["nonaffine_inputs", "nonlinear_in_outputs"])
 def test_chain_rule_refuses_what_it_cannot_differentiate(flag):
-    args = _toy(**{flag: True})
+    args = _toy(**{flag: True})[:-1]
     with pytest.raises(ValueError, match="not affine"):
         chain_rule_derivatives(*args)

@@ -177,3 +177,46 @@ def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip, 
     assert table[:, 2].min() >= -1e-6 and table[:, 2].max() <= p.v_max + 1e-6
     with pytest.raises(ValueError, match="free_time = True: not with solver = 'fatrop'"):
         ocp.OcpOptions(solver="fatrop", free_time=True)
+
+
+
+def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch):
+    """The Jacobian and Hessian IPOPT gets by default (the chain rule through the collocation
+    points) against CasADi's AD of the same NLP, on a small problem with the sheave excitation and
+    a hold after arrival (every part of the NLP), at random points: equal to round-off.  (The
+    solver's path is not compared: on this problem it is sensitive to round-off, measured: equal
+    to 8 digits for 4 iterations, then apart.)"""
+    import casadi as ca
+
+    captured = {}
+    build = ocp.chain_rule_derivatives
+
+    def capture(x, p_, f, g, *args, **kwargs):
+        captured.update(x=x, p=p_, f=f, g=g, derivatives=build(x, p_, f, g, *args, **kwargs))
+        return captured["derivatives"]
+
+    def no_solve(self):
+        raise RuntimeError("not solved: the test compares derivatives")
+
+    monkeypatch.setattr(ocp, "chain_rule_derivatives", capture)
+    monkeypatch.setattr(ca.Opti, "solve", no_solve)
+    p = ho.load_model("paper", l_end=40.0, n=4)
+    with pytest.raises(ocp.OcpError):
+        ocp.optimize_profile(p, 12.0, intervals=12, jerk_max=5.0, verbose=False, ocp_modes=2, degree=3, hold=1.0)
+    x, g = captured["x"], captured["g"]
+    ad = ca.nlpsol("ad", "ipopt", {"x": x, "p": captured["p"], "f": captured["f"], "g": g}, {"expand": False})
+    chain = captured["derivatives"]
+    rng = np.random.default_rng(7)
+    for scale in (0.05, 0.5):
+        xv, lam = scale * rng.standard_normal(x.shape[0]), rng.standard_normal(g.shape[0])
+        J_ad, J_cr = ad.get_function("nlp_jac_g")(xv, [])[1], chain["jac_g"](xv, [])[1]
+        assert J_cr.sparsity() == J_ad.sparsity()
+        assert np.abs((J_cr - J_ad).full()).max() <= 1e-12 * np.abs(J_ad.full()).max()
+        H_ad, H_cr = ad.get_function("nlp_hess_l")(xv, [], 0.8, lam), chain["hess_lag"](xv, [], 0.8, lam)
+        assert np.abs((H_cr - H_ad).full()).max() <= 1e-12 * np.abs(H_ad.full()).max()
+    with pytest.raises(ValueError, match="derivatives = 'chain_rule'"):
+        ocp.OcpOptions(free_time=True, derivatives="chain_rule")
+    with pytest.raises(ValueError, match="allowed values are 'chain_rule', 'ad'"):
+        ocp.OcpOptions(derivatives="exact")
+    assert ocp.OcpOptions(free_time=True).derivatives == "ad"
+    assert ocp.OcpOptions(solver="fatrop").derivatives == "ad"

@@ -18,6 +18,7 @@ from .analysis import rayleigh_damping
 from .params import FIELD_NAMES, load_model
 from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
 from .ocp import SOLVERS as OCP_SOLVERS
+from .ocp import OcpOptions
 from .ocp import OcpError
 from .simulate import METHODS, SimulationError, simulate
 from .sweeps import METRIC_NAMES as SWEEP_METRICS
@@ -368,12 +369,11 @@ def build_parser():
     op.add_argument("--ocp-modes", type=int, default=3, help="cable trial functions per field of the internal model")
     op.add_argument("--degree", type=int, default=5, help="collocation points per interval (Radau)")
     op.add_argument("--w-u", type=float, default=2.5, help="weight of the dynamic-bounce term (-)")
-    op.add_argument("--hold", type=float, default=0.0,
+    op.add_argument("--hold", type=float, default=OcpOptions.hold,
                     help="seconds after arrival kept in the NLP (l held, excitation on), so the residual "
-                         "vibration is optimised too (s; whole intervals)")
-    op.add_argument("--w-hold", type=float, default=1.0,
-                    help="factor on the torsion and bounce integrands over the hold (-); 10 with --hold 3 "
-                         "met the T = 44 s targets")
+                         "vibration is optimised too (s; whole intervals; default %(default)s, 0: none)")
+    op.add_argument("--w-hold", type=float, default=OcpOptions.w_hold,
+                    help="factor on the torsion and bounce integrands over the hold (-; default %(default)s)")
     op.add_argument("--intervals", type=int, default=225, help="collocation intervals")
     op.add_argument("--solver", choices=OCP_SOLVERS, default="ipopt",
                     help="NLP solver: ipopt, or fatrop (the stage structure declared; fixed duration only)")

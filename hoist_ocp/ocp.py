@@ -24,7 +24,7 @@ equilibrium (xi = 0), 0 <= v <= v_max lowering (-v_max <= v <= 0 raising), |a| <
 With IPOPT and a fixed duration the NLP's Jacobian and Hessian are assembled by the chain rule
 from the collocation points' own derivatives (:mod:`hoist_ocp._chain_rule`; option
 ``derivatives``), not by CasADi's AD of the whole NLP graph: the same numbers (tested to 1e-12),
-~15x cheaper per iteration on the default problem.
+8-14x cheaper per evaluation on the default problem (measured).
 
 Objective (each term divided by its value along the warm-start S-curve, so the weights are
 dimensionless relative importances; defaults in :class:`OcpOptions`):
@@ -88,10 +88,14 @@ class OcpOptions:
     ocp_modes: int = 3              # trial functions per cable field of the internal model
     ocp_guide_modes: int = 4        # sine modes per guiding cable of the internal model
     intervals: int = 225
-    hold: float = 0.0               # s, time after arrival kept in the NLP (l held at l_end, the
+    # 3 s of hold weighted 10x: the residual vibration in the objective, not only the energy at
+    # arrival (T = 45 / 47 s: residual_u1 9.0 / 6.6 % of the trapezoid's with it, 14.6 / 14.7 %
+    # without, at about the same cost per iteration; but T = 50 s does not converge with it, and
+    # does with hold = 0; measured, README)
+    hold: float = 3.0               # s, time after arrival kept in the NLP (l held at l_end, the
                                     # excitation continuing), so the objective sees the residual vibration;
-                                    # rounded to whole intervals of T / intervals
-    w_hold: float = 1.0             # -, factor on the torsion and bounce integrands over the hold
+                                    # rounded to whole intervals of T / intervals; 0: none
+    w_hold: float = 10.0            # -, factor on the torsion and bounce integrands over the hold
     # Degree 5: degree 3 on 225 intervals of 0.2 s under-resolved the 0.5-2.7 Hz guide/torsion
     # modes and predicted max|theta1| 2.6x too small (collocation_check; measured, README).
     degree: int = 5
@@ -635,7 +639,7 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         status, success = stats.get("return_status", str(exc).strip().splitlines()[-1]), False
     if success:
         objective_value = float(sol.value(objective))
-    info = {"solver": opt.solver, "status": status, "success": success,
+    info = {"solver": opt.solver, "derivatives": opt.derivatives, "status": status, "success": success,
             "iterations": int(stats.get("iter_count", -1)), "solve_time": time.perf_counter() - started - built,
             "build_time": built, "objective": objective_value,
             "variables": int(opti.nx), "constraints": int(opti.ng),

@@ -2,7 +2,8 @@
 verified by re-simulating the trapezoid, the S-curve and the optimum with the converged model.
 
 Usage: python scripts/bench_ocp.py [--swivel 0.5] [--duration 45] [--intervals 225]
-                                   [--jerk-max 20] [--ocp-modes 3] [--degree 5] [--w-u 2.5] [--w-theta 1] [--hold 0] [--w-hold 1] [--json FILE]
+                                   [--jerk-max 20] [--ocp-modes 3] [--degree 5] [--w-u 2.5] [--w-theta 1] [--hold 3]
+                                   [--w-hold 10] [--solver ipopt|fatrop] [--derivatives chain_rule|ad] [--json FILE]
 Prints the solver's time and iterations and the metrics table (markdown).
 """
 
@@ -25,16 +26,19 @@ def main():
     ap.add_argument("--degree", type=int, default=5, help="Radau collocation degree")
     ap.add_argument("--w-u", type=float, default=2.5, help="weight of the dynamic-bounce term")
     ap.add_argument("--w-theta", type=float, default=1.0, help="weight of the torsion term")
-    ap.add_argument("--hold", type=float, default=0.0, help="seconds after arrival kept in the NLP")
-    ap.add_argument("--w-hold", type=float, default=1.0, help="factor on the integrands over the hold")
+    ap.add_argument("--hold", type=float, default=ocp.OcpOptions.hold, help="seconds after arrival kept in the NLP")
+    ap.add_argument("--w-hold", type=float, default=ocp.OcpOptions.w_hold, help="factor on the integrands over the hold")
     ap.add_argument("--solver", choices=ocp.SOLVERS, default="ipopt")
+    ap.add_argument("--derivatives", choices=ocp.DERIVATIVES, default=None,
+                    help="chain_rule (default with IPOPT and a fixed duration) or ad (CasADi's AD of the NLP)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     p = ho.load_model("paper", lam=args.swivel)
     t0 = time.perf_counter()
     sol = ocp.optimize_profile(p, args.duration, intervals=args.intervals, ocp_modes=args.ocp_modes,
                                degree=args.degree, w_u=args.w_u, w_theta=args.w_theta, hold=args.hold, w_hold=args.w_hold,
-                               jerk_max=args.jerk_max or None, solver=args.solver, verbose=False)
+                               jerk_max=args.jerk_max or None, solver=args.solver, derivatives=args.derivatives,
+                               verbose=False)
     wall = time.perf_counter() - t0
     s_time = max(args.duration, ocp.minimum_duration(p, 1.0))
     verified = ocp.verify(p, {"trapezoid": ho.trapezoid_profile(p), "scurve": ho.scurve_profile(p, 1.0, duration=s_time),

@@ -270,8 +270,8 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     points of [lo, hi] (dense near the ends, where the stiffness ~ 1/l varies fastest).  Each
     collocation point then costs a spline lookup instead of the full symbolic model: the NLP's
     derivatives are cheap to build and to evaluate.  Returns a :class:`CollocationPoint`: the
-    residual Function (x, xd, drive) -> (kinematic, force), its exact Jacobian and Lagrangian
-    Hessian, and the worst interpolation error at the midpoints of the table relative to the
+    residual Function (x, xd, drive) -> MG xd_p + CG qd + KG q - FG, its exact Jacobian and
+    Lagrangian Hessian, and the worst interpolation error at the midpoints of the table relative to the
     largest term of the same matrix at the ``typical_drive`` magnitudes (v, a, ed, edd).
     """
     alphas, coeff_fn = drive_polynomial(model, phys)
@@ -314,11 +314,12 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     KG = ca.reshape(F[2 * n2:3 * n2], Ni, Ni)
     FG = F[3 * n2:]
     force = ca.mtimes(MG, xd[Ni:]) + ca.mtimes(CG, x[Ni:]) + ca.mtimes(KG, x[:Ni]) - FG
-    residual = ca.Function("collocation_residual", [x, xd, z, c], [xd[:Ni] - x[Ni:], force])
+    # (the kinematic part of xd - f(x) is no residual: the NLP makes the points' velocities the
+    # collocation polynomial's derivative)
+    residual = ca.Function("collocation_residual", [x, xd, z, c], [force])
     xm, xdm, drive = ca.MX.sym("x", 2 * Ni), ca.MX.sym("xd", 2 * Ni), ca.MX.sym("drive", 5)
-    kinematic, force = residual(xm, xdm, drive[1:], spline(drive[0]))
-    fn = ca.Function("collocation_point", [xm, xdm, drive], [kinematic, force],
-                     ["x", "xd", "drive"], ["kinematic", "force"])
+    fn = ca.Function("collocation_point", [xm, xdm, drive], [residual(xm, xdm, drive[1:], spline(drive[0]))],
+                     ["x", "xd", "drive"], ["force"])
     jacobian, hessian = _point_derivatives(residual, spline, Ni, len(rows))
     return CollocationPoint(fn, jacobian, hessian, error)
 
@@ -327,8 +328,8 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
 class CollocationPoint:
     """The collocation residual at one point and its exact derivatives (see :func:`interpolated_dynamics`).
 
-    ``residual``: (x, xd, drive) -> (kinematic, force); ``jacobian``: u -> d(kinematic; force)/du and
-    ``hessian``: (u, mu) -> d2(mu^T (kinematic; force))/du2, with u = (x, xd, drive) stacked;
+    ``residual``: (x, xd, drive) -> force residual (Ni); ``jacobian``: u -> d force / du and
+    ``hessian``: (u, mu) -> d2(mu^T force)/du2, with u = (x, xd, drive) stacked;
     ``error``: the spline tables' worst relative interpolation error.
     """
 
@@ -349,17 +350,16 @@ def _point_derivatives(residual, spline, Ni, n_coeff):
     n_in = 4 * Ni + 5
     u, l0 = ca.SX.sym("u", n_in), ca.SX.sym("l0")
     c0, c1, c2 = (ca.SX.sym(name, n_coeff) for name in ("c0", "c1", "c2"))
-    mu = ca.SX.sym("mu", 2 * Ni)
+    mu = ca.SX.sym("mu", Ni)
     dl = u[4 * Ni] - l0
-    kinematic, force = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], u[4 * Ni + 1:], c0 + c1 * dl + 0.5 * c2 * dl**2)
-    R = ca.vertcat(kinematic, force)
+    R = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], u[4 * Ni + 1:], c0 + c1 * dl + 0.5 * c2 * dl**2)
     jac_sx = ca.Function("collocation_jacobian_sx", [u, l0, c0, c1, c2], [ca.jacobian(R, u)])
     hess_sx = ca.Function("collocation_hessian_sx", [u, l0, c0, c1, c2, mu], [ca.hessian(ca.dot(mu, R), u)[0]])
     lm = ca.MX.sym("l")
     cm = spline(lm)
     d1 = ca.jacobian(cm, lm)
     taylor = ca.Function("spline_taylor", [lm], [cm, d1, ca.jacobian(d1, lm)])
-    um, mum = ca.MX.sym("u", n_in), ca.MX.sym("mu", 2 * Ni)
+    um, mum = ca.MX.sym("u", n_in), ca.MX.sym("mu", Ni)
     coeffs = taylor(um[4 * Ni])
     jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, um[4 * Ni], *coeffs)], ["u"], ["jac"])
     hessian = ca.Function("collocation_point_hessian", [um, mum], [hess_sx(um, um[4 * Ni], *coeffs, mum)],
@@ -513,10 +513,8 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
             cols_drive.append(ca.vertcat(p.l_end * ca.DM.ones(1, Nh), ca.DM.zeros(2, Nh),
                                          e_amp * w * ca.cos(w * th_hold), -e_amp * w**2 * ca.sin(w * th_hold)))
     Xall, XDall, Dall = ca.horzcat(*cols_x), ca.horzcat(*cols_xd), ca.horzcat(*cols_drive)
-    # (kinematic, force), unscaled; the kinematic residual is zero by construction (the velocities at
-    # the points are the polynomial's derivative), so only the force residual is constrained
-    point_outputs = mapped(Xall, XDall, Dall)
-    force = ca.diag(ca.DM(row_dyn)) @ point_outputs[1]
+    force_raw = mapped(Xall, XDall, Dall)  # unscaled
+    force = ca.diag(ca.DM(row_dyn)) @ force_raw
     # continuity: the interval's polynomial at tau = 1, in scaled variables
     X_next = (float(Dc[0]) * Xp[:, :N] + sum(float(Dc[r]) * XCp[r - 1] for r in range(1, d + 1))) / ca.repmat(xs, 1, N)
     if Nh:  # continuity through the hold
@@ -609,7 +607,7 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         # exact derivatives through the mapped point function (see _chain_rule): ~40x cheaper per
         # IPOPT iteration than CasADi's AD of the whole NLP graph here (measured, default problem)
         plugin_opts = dict(plugin_opts, **chain_rule_derivatives(
-            opti.x, opti.p, opti.f, opti.g, U_all, list(point_outputs), point.jacobian, point.hessian,
+            opti.x, opti.p, opti.f, opti.g, U_all, [force_raw], point.jacobian, point.hessian,
             objective_points=(objective_rest, objective_point_hessian, objective_coeffs)))
     if stagewise and opt.verbose:
         solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log

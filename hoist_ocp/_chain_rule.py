@@ -109,6 +109,8 @@ def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX
                                       _block_diagonal(phi_hessian.sparsity_out(0), M))
         hess_f = (ca.Function("objective_rest_hessian", symbols, [ca.hessian(f_rest, x)[0]])(xs, ps)
                   + ca.mtimes([P.T, phi_blocks, P]))
+    # Two products with P, not one of the summed blocks: the same numbers to round-off, but that
+    # round-off took IPOPT's path on the default problem from 30 to 64 iterations (measured, README).
     hess = lam_f * hess_f + ca.mtimes([P.T, hess_blocks, P])
     hess_lag = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [ca.triu(hess)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])

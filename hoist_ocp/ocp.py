@@ -209,13 +209,36 @@ def output_rows(model, lam: float) -> np.ndarray:
     return np.vstack([u_end, lam * theta_end, theta_end])
 
 
+def table_span(lo: float, hi: float) -> tuple[float, float]:
+    """The span of a spline table in l for the range [lo, hi]: widened by 1 % of the range (below by
+    at most a quarter of lo, keeping l > 0), so that the NLP's iterates, which meet the bounds and the
+    end conditions only up to round-off, stay inside the table."""
+    margin = 0.01 * (hi - lo)
+    return lo - min(margin, 0.25 * lo), hi + margin
+
+
+def clamped(spline: ca.Function, lower, upper, name: str) -> ca.Function:
+    """``spline`` with its argument clamped to [lower, upper] (elementwise).
+
+    CasADi's B-spline interpolant is zero outside its knots: an l of l_end + 1e-13 made every matrix of
+    the collocation residual vanish, and IPOPT saw a jump of 2 in the constraints after a full step
+    (T = 50 s did not converge; measured).  Clamped, the table is continuous everywhere and exact
+    inside; the span (:func:`table_span`) is wide enough that a converged iterate never reaches the clamp.
+    """
+    x = ca.MX.sym("x", spline.size1_in(0))
+    return ca.Function(name, [x], [spline(ca.fmin(ca.fmax(x, ca.DM(lower)), ca.DM(upper)))])
+
+
 def _quasi_static_table(p: HoistParams, lo: float, hi: float, a_max: float):
-    """u1_qs(l, a) of the internal model as a cubic B-spline over [lo, hi] x [-a_max, a_max]."""
-    ls = np.linspace(lo, hi, 49)
-    acc = np.linspace(-a_max, a_max, 5)
+    """u1_qs(l, a) of the internal model as a cubic B-spline over the :func:`table_span` of [lo, hi]
+    times [-1.01 a_max, 1.01 a_max], its argument clamped to that box (:func:`clamped`)."""
+    span = table_span(lo, hi)
+    ls = np.linspace(*span, 49)
+    acc = np.linspace(-1.01 * a_max, 1.01 * a_max, 5)
     L, A = np.meshgrid(ls, acc, indexing="ij")
     values = quasi_static_u1(p, L, A)
-    return ca.interpolant("u1_qs", "bspline", [ls, acc], values.ravel(order="F"))
+    table = ca.interpolant("u1_qs_table", "bspline", [ls, acc], values.ravel(order="F"))
+    return clamped(table, [span[0], acc[0]], [span[1], acc[-1]], "u1_qs")
 
 
 def _warm_start(p_int, profile, t_end):
@@ -267,7 +290,8 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
 
     The reduced matrices are exact polynomials in (v, a, ed, edd) (:func:`drive_polynomial`); their
     coefficients depend on l alone and are smooth, so they are sampled once on Chebyshev-Lobatto
-    points of [lo, hi] (dense near the ends, where the stiffness ~ 1/l varies fastest).  Each
+    points of [lo, hi] widened by :func:`table_span` (dense near the ends, where the stiffness ~ 1/l
+    varies fastest), the lookup's argument clamped to that span (:func:`clamped`).  Each
     collocation point then costs a spline lookup instead of the full symbolic model: the NLP's
     derivatives are cheap to build and to evaluate.  Returns a :class:`CollocationPoint`: the
     residual Function (x, xd, drive) -> MG xd_p + CG qd + KG q - FG, its exact Jacobian and
@@ -276,6 +300,7 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     """
     alphas, coeff_fn = drive_polynomial(model, phys)
     Ni = model.n_reduced
+    lo, hi = table_span(lo, hi)
     grid = lo + (hi - lo) * 0.5 * (1 - np.cos(np.pi * np.arange(n_grid) / (n_grid - 1)))
     table = np.stack([np.asarray(coeff_fn(x)) for x in grid])  # (n_grid, entries, monomials)
     # Size of each term at typical drive values, per matrix (MG, CG, KG, FG): entries below 1e-12
@@ -288,9 +313,10 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     keep = size > 1e-12 * block_scale[block][:, None]
     rows, monos = np.nonzero(keep)
     values = table[:, rows, monos]  # (n_grid, n_kept)
-    spline = ca.interpolant("drive_coefficient_spline", "bspline", [grid], values.ravel(order="C"))
+    table = ca.interpolant("drive_coefficient_table", "bspline", [grid], values.ravel(order="C"))
+    spline = clamped(table, lo, hi, "drive_coefficient_spline")
     mids = 0.5 * (grid[1:] + grid[:-1])
-    approx = np.asarray(spline(mids[None, :])).reshape(len(rows), -1)
+    approx = np.asarray(table(mids[None, :])).reshape(len(rows), -1)
     exact = np.stack([np.asarray(coeff_fn(x))[rows, monos] for x in mids], axis=1)
     rel = np.abs(approx - exact) * weight[monos][:, None] / block_scale[block[rows]][:, None]
     error = float(rel.max())

@@ -220,3 +220,45 @@ def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch):
         ocp.OcpOptions(derivatives="exact")
     assert ocp.OcpOptions(free_time=True).derivatives == "ad"
     assert ocp.OcpOptions(solver="fatrop").derivatives == "ad"
+
+
+def test_spline_tables_are_clamped_past_their_span():
+    """CasADi's B-spline is zero outside its knots (an iterate at l_end + 1e-13 once made every matrix
+    of the collocation residual vanish): the tables are widened by ocp.table_span and clamped there,
+    so the residual is continuous across l_end, exact inside the widened span, constant beyond it;
+    u1_qs likewise in l and a."""
+    from hoist_ocp.model import physical_vector
+
+    p = ho.load_model("paper", l_end=40.0, n=4)
+    p_int = ocp.internal_model_params(p, ocp.OcpOptions(ocp_modes=2))
+    model, phys = ho.model_for(p_int), physical_vector(p_int)
+    drive_scale = (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2)
+    point = ocp.interpolated_dynamics(model, phys, p.l0, p.l_end, drive_scale)
+    Ni = model.n_reduced
+    rng = np.random.default_rng(3)
+    x, xd = rng.standard_normal(2 * Ni) * 1e-3, rng.standard_normal(2 * Ni) * 1e-2
+    z = np.array([1.5, 0.4, 0.05, -0.3])
+
+    def residual(l):
+        return np.asarray(point.residual(x, xd, np.append(l, z))).ravel()
+
+    def exact(l):
+        MG, CG, KG = (np.asarray(m) for m in model.reduced(l, *z, phys))
+        FG = np.asarray(model.forcing(l, *z, phys)).ravel()
+        return MG @ xd[Ni:] + CG @ x[Ni:] + KG @ x[:Ni] - FG
+
+    lo, hi = ocp.table_span(p.l0, p.l_end)
+    assert p.l0 - 1.0 <= lo < p.l0 and hi == pytest.approx(p.l_end + 0.36)
+    at_end = residual(p.l_end)
+    scale = np.abs(at_end).max()
+    assert scale > 0
+    assert np.abs(residual(p.l_end + 1e-12) - at_end).max() <= 1e-9 * scale
+    for l in (0.5 * (lo + p.l0), 0.5 * (hi + p.l_end)):  # inside the margins: the model itself
+        assert np.abs(residual(l) - exact(l)).max() <= 1e-6 * np.abs(exact(l)).max()
+    assert np.array_equal(residual(hi + 5.0), residual(hi))
+    assert np.array_equal(residual(0.5 * lo), residual(lo))
+    u1_qs = ocp._quasi_static_table(p_int, p.l0, p.l_end, p.a_max)
+    at = np.asarray(u1_qs(np.array([[p.l_end, p.l_end + 1e-12, p.l_end], [p.a_max, p.a_max, p.a_max * (1 + 1e-12)]])))
+    assert at[0, 0] != 0 and np.abs(at - at[0, 0]).max() <= 1e-9 * abs(at[0, 0])
+    ref = ho.quasi_static_u1(p_int, np.array([0.5 * (hi + p.l_end)]), np.array([-p.a_max]))
+    assert float(u1_qs(np.array([0.5 * (hi + p.l_end), -p.a_max]))) == pytest.approx(float(ref[0]), rel=1e-6)

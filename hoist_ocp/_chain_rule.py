@@ -102,16 +102,17 @@ def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX
     mu = ca.reshape(ca.mtimes(B.T, lam_g), r.shape[0], M)
     hess_blocks = ca.sparsity_cast(point_hessian.map(M)(U, mu), _block_diagonal(point_hessian.sparsity_out(0), M))
     if objective_points is None:
-        hess_f = ca.Function("objective_hessian", symbols, [ca.hessian(f, x)[0]])(xs, ps)
+        f_rest = f
     else:
+        # the point part of the objective joins the constraints' blocks: one product with P. (Two
+        # products once looked round-off-robust: the default problem took 30 iterations with them and 64
+        # with one; the cause was the spline tables vanishing past l_end, ocp.clamped; with the tables
+        # clamped, 32 with one product; measured.)
         f_rest, phi_hessian, coeffs = objective_points
-        phi_blocks = ca.sparsity_cast(phi_hessian.map(M)(U, ca.DM(coeffs)),
-                                      _block_diagonal(phi_hessian.sparsity_out(0), M))
-        hess_f = (ca.Function("objective_rest_hessian", symbols, [ca.hessian(f_rest, x)[0]])(xs, ps)
-                  + ca.mtimes([P.T, phi_blocks, P]))
-    # Two products with P, not one of the summed blocks: the same numbers to round-off, but that
-    # round-off took IPOPT's path on the default problem from 30 to 64 iterations (measured, README).
-    hess = lam_f * hess_f + ca.mtimes([P.T, hess_blocks, P])
+        hess_blocks = hess_blocks + lam_f * ca.sparsity_cast(phi_hessian.map(M)(U, ca.DM(coeffs)),
+                                                             _block_diagonal(phi_hessian.sparsity_out(0), M))
+    hess_rest = ca.Function("objective_hessian", symbols, [ca.hessian(f_rest, x)[0]])(xs, ps)
+    hess = lam_f * hess_rest + ca.mtimes([P.T, hess_blocks, P])
     hess_lag = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [ca.triu(hess)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     return {"jac_g": jac_g, "hess_lag": hess_lag}

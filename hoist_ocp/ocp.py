@@ -89,9 +89,8 @@ class OcpOptions:
     ocp_guide_modes: int = 4        # sine modes per guiding cable of the internal model
     intervals: int = 225
     # 3 s of hold weighted 10x: the residual vibration in the objective, not only the energy at
-    # arrival (T = 45 / 47 s: residual_u1 9.0 / 6.6 % of the trapezoid's with it, 14.6 / 14.7 %
-    # without, at about the same cost per iteration; but T = 50 s does not converge with it, and
-    # does with hold = 0; measured, README)
+    # arrival (T = 45 s: residual_u1 7.9 % of the trapezoid's with it, 14.6 % without, at about
+    # the same cost per iteration; measured, README)
     hold: float = 3.0               # s, time after arrival kept in the NLP (l held at l_end, the
                                     # excitation continuing), so the objective sees the residual vibration;
                                     # rounded to whole intervals of T / intervals; 0: none

@@ -104,7 +104,8 @@ def cmd_simulate(args):
     plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
     progress = Progress(args.quiet)
     res = simulate(p, prof, t_end=args.t_end, dt_out=args.dt, method=args.method, rtol=args.rtol,
-                   max_steps=args.max_steps, freeze_steps=args.freeze_steps, progress=progress)
+                   max_steps=args.max_steps, freeze_steps=args.freeze_steps, progress=progress,
+                   compiled=args.compiled)
     progress.done()
     res.save(out)
     if args.check_convergence:
@@ -343,6 +344,9 @@ def build_parser():
     sim.add_argument("--freeze-steps", type=int, default=None,
                      help="fixed: steps sharing the frozen reduced matrices and one factorisation (-); "
                           "default 4, 1 = per step (as the exported C step run alone)")
+    sim.add_argument("--compiled", action="store_true",
+                     help="fixed: evaluate the model compiled to C with cc (or $CC), cached in ~/.cache/hoist_ocp "
+                          "(or $HOIST_OCP_CACHE); the first run per discretisation compiles")
     sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance of idas and nullspace (-)")
     sim.add_argument("--max-steps", type=int, default=1_000_000, help="step limit of idas and nullspace (-)")
     sim.add_argument("--damping-ratio", type=float, default=None,

@@ -142,7 +142,7 @@ def excitation_at(p: HoistParams, t):
 def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_out: float | None = None,
              method: str = "idas", *, dt: float | None = None, freeze_steps: int | None = None,
              rtol: float = 1e-6, atol: float | None = None, max_steps: int = 1_000_000, initial=None,
-             progress=None) -> SimResult:
+             progress=None, compiled: bool = False) -> SimResult:
     """Simulate the hoist along a hoisting profile, from rest in static equilibrium.
 
     Parameters
@@ -172,6 +172,12 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         satisfy the constraints of Eq. (10). Default: rest in static equilibrium, q = qd = 0.
     progress : callable, optional
         Called as ``progress(t_reached, t_end)`` during long runs.
+    compiled : bool
+        ``fixed`` method: evaluate the model's matrices with its Functions compiled to C
+        (:mod:`hoist_ocp._compiled`; the same numbers, bit for bit, 2-3x faster on the 50 s case).
+        The first use per discretisation compiles (seconds to a minute, with ``cc``) and caches the
+        result on disk; without a compiler a :class:`~hoist_ocp._compiled.CompileWarning` is issued
+        and CasADi's virtual machine used.
 
     Returns
     -------
@@ -182,10 +188,17 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     if freeze_steps is not None and method != "fixed":
         raise ValueError(f"freeze_steps = {freeze_steps!r}: only the 'fixed' method freezes matrices "
                          f"(method = {method!r})")
+    if compiled and method != "fixed":
+        raise ValueError(f"compiled = True: only the 'fixed' method evaluates compiled Functions "
+                         f"(method = {method!r}; IDAS and CVODES differentiate the symbolic model)")
     t_end = p.t_end if t_end is None else float(t_end)
     dt_out = p.dt_out if dt_out is None else float(dt_out)
     profile.check_within(p, t_end)
-    model = model_for(p)
+    model = symbolic = model_for(p)
+    if compiled:
+        from ._compiled import compiled_model
+
+        model = compiled_model(symbolic)
     grid = TimeGrid.build(profile, t_end, dt_out)
     phys = physical_vector(p)
     q0, qd0 = _initial_state(model, p, phys, grid, initial)
@@ -213,6 +226,8 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
                                              freeze_steps=FREEZE_STEPS if freeze_steps is None else freeze_steps)
         q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid)
     stats = dict(stats, wall_time=time.perf_counter() - started)
+    if compiled:
+        stats["compiled"] = model is not symbolic  # False: no compiler, the VM was used
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
 
 

@@ -9,17 +9,22 @@ once (build time reported apart), warms up, then times ``--repeat`` integrations
 median. Accuracy: peaks of u1 and theta1 and the whole u1(t) trace against a converged reference
 (fixed-step Radau IIA at 1 ms), computed once and cached in scripts/.cache/.
 Rows slower than about 30 s per run are timed once (``slow``), and left out with ``--skip-slow``.
+``compiled`` rows (``simulate(..., compiled=True)``) compile into a fresh temporary cache: their build
+time includes the compilation, and the time to load the cached objects again is shown beside it.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -63,8 +68,22 @@ def run_row(spec):
     t0 = time.perf_counter()
     steps = None
     if kind == "hoist_ocp":
-        ho.model_for(p)  # symbolic model and its Functions
-        build = time.perf_counter() - t0
+        model = ho.model_for(p)  # symbolic model and its Functions
+        cached_load = None
+        if spec.get("options", {}).get("compiled"):
+            # the row's build includes compiling into a fresh cache (the first run of a discretisation);
+            # loading the cached objects again (generate, hash, load) is timed apart
+            from hoist_ocp import _compiled
+
+            os.environ["HOIST_OCP_CACHE"] = tempfile.mkdtemp(prefix="hoist_ocp_bench_")
+            _compiled.compiled_model(model)
+            build = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            for name in _compiled.COMPILED_FUNCTIONS:
+                _compiled.compiled_function(getattr(model, name))
+            cached_load = time.perf_counter() - t1
+        else:
+            build = time.perf_counter() - t0
 
         def once():
             r = ho.simulate(p, prof, t_end=t_end, dt_out=0.01, method=spec["method"], **spec.get("options", {}))
@@ -107,6 +126,8 @@ def run_row(spec):
         s = time.perf_counter()
         u1, th1, steps = once()
         times.append(time.perf_counter() - s)
+    if kind == "hoist_ocp" and cached_load is not None:
+        shutil.rmtree(os.environ["HOIST_OCP_CACHE"], ignore_errors=True)
     ref_u1, ref_th1 = reference(modes, t_end, spec.get("damping", 0.0))
     m = min(len(u1), len(ref_u1))
     peak = np.abs(ref_u1).max()
@@ -117,6 +138,7 @@ def run_row(spec):
         "u1_peak_err": abs(np.abs(u1).max() / peak - 1),
         "theta1_peak_err": abs(np.abs(th1).max() / np.abs(ref_th1).max() - 1),
         "u1_trace_err": float(np.abs(u1[:m] - ref_u1[:m]).max() / peak),
+        "cached_load_s": cached_load if kind == "hoist_ocp" else None,
     }
 
 
@@ -126,6 +148,7 @@ def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=2.0):
         ("fixed dt=0.01, matrices per step (freeze 1)", dict(kind="hoist_ocp", method="fixed",
                                                              options={"dt": 0.01, "freeze_steps": 1})),
         ("fixed dt=0.01, freeze 8", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.01, "freeze_steps": 8})),
+        ("fixed dt=0.01, compiled", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.01, "compiled": True})),
         ("fixed dt=0.005", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.005})),
         ("idas 1% Rayleigh", dict(kind="hoist_ocp", method="idas", damping=0.01, options={"rtol": 1e-6, "atol": 1e-8})),
         ("numpy trapezoid dt=2ms", dict(kind="trapezoid", dt=0.002)),
@@ -143,6 +166,8 @@ def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=2.0):
         if n == modes:
             continue
         out.append((f"fixed dt=0.01, n={n}", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.01}, modes=n)))
+        out.append((f"fixed dt=0.01, compiled, n={n}", dict(kind="hoist_ocp", method="fixed",
+                                                            options={"dt": 0.01, "compiled": True}, modes=n)))
     if not skip_slow:
         out += [(name, dict(spec, repeat=1, slow=True)) for name, spec in slow]
         out += [(f"idas 1% Rayleigh, n={n}", dict(kind="hoist_ocp", method="idas", damping=0.01, repeat=1, slow=True,
@@ -195,7 +220,8 @@ def main(argv=None):
         if "error" in r:
             print(f"| {r['name']} | {r['n']} | failed: {r['error']} |||||||")
             continue
-        print(f"| {r['name']} | {r['n']} | {r['t_end']:g} | {r['build_s']:.2f} | {r['median_s']:.3f} | {r['runs']} | {r['steps']} | "
+        build = f"{r['build_s']:.2f}" + (f" (cached: {r['cached_load_s']:.2f})" if r.get("cached_load_s") else "")
+        print(f"| {r['name']} | {r['n']} | {r['t_end']:g} | {build} | {r['median_s']:.3f} | {r['runs']} | {r['steps']} | "
               f"{r['peak_rss_MB']:.0f} | {r['u1_peak_err']:.2e} | {r['theta1_peak_err']:.2e} | {r['u1_trace_err']:.2e} |")
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": machine, "rows": table}, indent=1))

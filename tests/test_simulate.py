@@ -1,5 +1,7 @@
 """Simulation: the paper's findings, agreement of the three paths, results I/O."""
 
+import os
+import shutil
 import warnings
 
 import numpy as np
@@ -258,3 +260,35 @@ def test_output_multipliers_from_the_full_model_equal_eq19():
             np.testing.assert_allclose(q[i], q_r, rtol=0, atol=1e-12 * np.abs(q_r).max())
             np.testing.assert_allclose(qd[i], qd_r, rtol=0, atol=1e-12 * np.abs(qd_r).max())
             np.testing.assert_allclose(mu[i], mu_r, rtol=0, atol=1e-9 * np.abs(mu_r).max())
+
+
+@pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None, reason="no C compiler (cc or $CC)")
+def test_compiled_functions_give_the_same_simulation(tmp_path, monkeypatch):
+    """simulate(..., compiled=True) evaluates the model's Functions compiled to C: the same numbers
+    (to round-off: the generated code repeats the VM's operations), one compilation per discretisation
+    (cached on disk, reused by the next call), and refused for the paths that differentiate the model."""
+    from hoist_ocp import _compiled
+
+    monkeypatch.setenv("HOIST_OCP_CACHE", str(tmp_path / "cache"))
+    p = ho.load_model("paper", n=2, n_guide=2, l_end=30.0, t_end=3.0)
+    prof = ho.trapezoid_profile(p)
+    vm = ho.simulate(p, prof, method="fixed")
+    fast = ho.simulate(p, prof, method="fixed", compiled=True)
+    assert fast.stats["compiled"] is True
+    objects = sorted((tmp_path / "cache").glob("*.so"))
+    assert [o.name.split("_")[0] for o in objects] == sorted(n.split("_")[0] for n in _compiled.COMPILED_FUNCTIONS)
+    for name in ("u1", "theta1", "multipliers", "q", "qd"):
+        a, b = getattr(fast, name), getattr(vm, name)
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), name
+    mtimes = [o.stat().st_mtime_ns for o in objects]
+    again = ho.simulate(p.replace(m=p.m * 1.5), prof, method="fixed", compiled=True)  # other parameters, same build
+    assert [o.stat().st_mtime_ns for o in objects] == mtimes
+    assert again.stats["compiled"] and np.abs(again.u1).max() > np.abs(vm.u1).max()
+    with pytest.raises(ValueError, match="compiled = True: only the 'fixed' method"):
+        ho.simulate(p, prof, method="idas", compiled=True)
+    monkeypatch.setenv("HOIST_OCP_CACHE", str(tmp_path / "other"))
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with pytest.warns(_compiled.CompileWarning, match="not found"):
+        fallback = ho.simulate(p, prof, method="fixed", compiled=True)
+    assert fallback.stats["compiled"] is False and np.array_equal(fallback.u1, vm.u1)
+    assert not list((tmp_path / "other").glob("**/*.so"))

@@ -18,7 +18,8 @@ Problem (:func:`optimize_profile`), on N intervals of length h = T / N:
 * the head-sheave excitation e(t) as the known function of time it is.
 
 Constraints: l(0) = l0, l(T) = l_end, v = a = 0 at both ends, start at rest in static
-equilibrium (xi = 0), 0 <= v <= v_max lowering (-v_max <= v <= 0 raising), |a| <= a_max,
+equilibrium (xi = 0), 0 <= v <= v_max lowering (-v_max <= v <= 0 raising; at the nodes and at the
+interior collocation points, since v is quadratic between nodes), |a| <= a_max,
 |j| <= jerk_max (optional), l between l0 and l_end (the bucket stays within the guides).
 
 With IPOPT and a fixed duration the NLP's Jacobian and Hessian are assembled by the chain rule
@@ -497,6 +498,9 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
                opti.bounded(-1, S[2, cols], 1)]
         return out
 
+    def speed_bounds(cols):  # v between the nodes of the intervals cols (see v_points)
+        return [opti.bounded(v_lo, ca.horzcat(*[vp[:, cols] for vp in v_points]), v_hi)] if v_points else []
+
     start = [Sp[:, 0] == ca.DM([p.l0, 0.0, 0.0]), X[:, 0] == 0]  # at rest in static equilibrium (q = 0)
     final = [Sp[:, N] == ca.DM([p.l_end, 0.0, 0.0])]
     if opt.free_time:
@@ -512,6 +516,11 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     mapped = point.residual.map((N + Nh) * d)
     e_amp, w = p.e_amp, p.e_omega
     cols_x, cols_xd, cols_drive = [], [], []
+    # v (scaled by v_max) at the collocation points inside each interval: v is quadratic there, and
+    # with its bounds at the nodes alone the optimum overshot v_max between them (raising 244 -> 4 m
+    # in 45 s: -6.03 m/s; measured). Radau's last point is the next node (bounded already; at arrival
+    # fixed by an equality, which a bound on the same value would make degenerate).
+    v_points = []
     XCp = _collocation_states(Xp[:, :N], [qs_scale @ xc for xc in XC], Cc, h)
     Z = [Xp[:, :N]] + XCp
     # hold after arrival: l = l_end, v = a = 0, the excitation continuing
@@ -531,6 +540,8 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         cols_x.append(XCp[j])
         cols_xd.append(xdot)
         cols_drive.append(ca.vertcat(lj, vj, aj, ed, edd))
+        if tau[1 + j] < 1 - 1e-12:
+            v_points.append(vj / p.v_max)
         if Nh:
             th_hold = T + (ca.DM(np.arange(Nh)).T + tau[1 + j]) * h
             cols_x.append(XCHp[j])
@@ -552,6 +563,8 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         if Nh:
             opti.subject_to(XH == XH_next)
         opti.subject_to(force == 0)
+        for c in speed_bounds(slice(0, N)):
+            opti.subject_to(c)
         if opt.jerk_max:
             opti.subject_to(opti.bounded(-1, Jk, 1))
     else:
@@ -571,6 +584,9 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
                     opti.subject_to(c)
             cols = [j * (N + Nh) + k for j in range(d)]
             opti.subject_to(ca.vec(force[:, cols]) == 0)
+            if k < N:
+                for c in speed_bounds(slice(k, k + 1)):
+                    opti.subject_to(c)
             if k < N and opt.jerk_max:
                 opti.subject_to(opti.bounded(-1, Jk[k], 1))
         if not Nh:

@@ -105,7 +105,7 @@ def cmd_simulate(args):
     progress = Progress(args.quiet)
     res = simulate(p, prof, t_end=args.t_end, dt_out=args.dt, method=args.method, rtol=args.rtol,
                    max_steps=args.max_steps, freeze_steps=args.freeze_steps, progress=progress,
-                   compiled=args.compiled)
+                   compiled=args.compiled, max_order=args.max_order)
     progress.done()
     res.save(out)
     if args.check_convergence:
@@ -347,6 +347,8 @@ def build_parser():
     sim.add_argument("--compiled", action="store_true",
                      help="fixed: evaluate the model compiled to C with cc (or $CC), cached in ~/.cache/hoist_ocp "
                           "(or $HOIST_OCP_CACHE); the first run per discretisation compiles")
+    sim.add_argument("--max-order", type=int, default=None,
+                     help="idas: largest BDF order 1-5; default 3 with Rayleigh damping (beta >= 1.5e-5 s), else 5")
     sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance of idas and nullspace (-)")
     sim.add_argument("--max-steps", type=int, default=1_000_000, help="step limit of idas and nullspace (-)")
     sim.add_argument("--damping-ratio", type=float, default=None,

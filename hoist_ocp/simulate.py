@@ -62,6 +62,16 @@ def run_capturing_solver_messages(fn, *args, **kwargs):
                           status=status[0] if status else "") from None
 
 
+#: rayleigh_beta (s) from which the ``idas`` path defaults to BDF order 3 instead of 5. Undamped, the
+#: rope modes sit on the imaginary axis, where BDF of order >= 3 is unstable, so IDAS resolves them and
+#: order 5 takes the fewest steps (order 3 did not finish 10 s of the paper case in 5 minutes, order 5
+#: took 84 s); stiffness-proportional damping moves them off the axis. Paper case, 50 s, rtol 1e-6
+#: (measured): 1 % damping (beta = 1.45e-4 s) order 3 7.0 s against 11.4 s (2.0k against 5.0k Jacobian
+#: setups, u1 trace error 4.2e-5 against 7.3e-5); 0.1 % (beta = 1.45e-5 s) 38.3 s against 37.7 s: the
+#: crossover.
+IDAS_ORDER3_BETA = 1.5e-5
+
+
 class SimulationError(RuntimeError):
     """The integrator failed; ``t_reached`` is the simulated time reached (s)."""
 
@@ -142,7 +152,7 @@ def excitation_at(p: HoistParams, t):
 def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_out: float | None = None,
              method: str = "idas", *, dt: float | None = None, freeze_steps: int | None = None,
              rtol: float = 1e-6, atol: float | None = None, max_steps: int = 1_000_000, initial=None,
-             progress=None, compiled: bool = False) -> SimResult:
+             progress=None, compiled: bool = False, max_order: int | None = None) -> SimResult:
     """Simulate the hoist along a hoisting profile, from rest in static equilibrium.
 
     Parameters
@@ -179,6 +189,10 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         result on disk; without a compiler a :class:`~hoist_ocp._compiled.CompileWarning` is issued
         and CasADi's virtual machine used.
 
+    max_order : int, optional
+        ``idas`` method: the largest BDF order, 1-5. Default: 3 when the stiffness-proportional
+        Rayleigh coefficient is at least :data:`IDAS_ORDER3_BETA`, else 5 (see there).
+
     Returns
     -------
     SimResult
@@ -188,6 +202,9 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     if freeze_steps is not None and method != "fixed":
         raise ValueError(f"freeze_steps = {freeze_steps!r}: only the 'fixed' method freezes matrices "
                          f"(method = {method!r})")
+    if max_order is not None and (method != "idas" or not (isinstance(max_order, (int, np.integer))
+                                                          and 1 <= max_order <= 5)):
+        raise ValueError(f"max_order = {max_order!r}: an integer 1-5, for the 'idas' method only (method = {method!r})")
     if compiled and method != "fixed":
         raise ValueError(f"compiled = True: only the 'fixed' method evaluates compiled Functions "
                          f"(method = {method!r}; IDAS and CVODES differentiate the symbolic model)")
@@ -206,8 +223,11 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     if method == "idas":
         from ._idas import integrate_idas
 
+        if max_order is None:
+            max_order = 3 if p.rayleigh_beta >= IDAS_ORDER3_BETA else 5
         q, qd, mu, stats = integrate_idas(model, p, phys, grid, q0, qd0, rtol=rtol, atol=atol or rtol * 1e-3,
-                                          max_steps=max_steps, progress=progress)
+                                          max_steps=max_steps, progress=progress, max_order=max_order)
+        stats["max_order"] = int(max_order)
     else:
         def ind(x):
             return x[list(model.layout.independent)]

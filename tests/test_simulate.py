@@ -292,3 +292,24 @@ def test_compiled_functions_give_the_same_simulation(tmp_path, monkeypatch):
         fallback = ho.simulate(p, prof, method="fixed", compiled=True)
     assert fallback.stats["compiled"] is False and np.array_equal(fallback.u1, vm.u1)
     assert not list((tmp_path / "other").glob("**/*.so"))
+
+
+def test_idas_order_default_follows_damping_and_is_validated():
+    """BDF order 5 for an undamped model (its rope modes sit on the imaginary axis), 3 with
+    stiffness-proportional damping of at least IDAS_ORDER3_BETA; both paths agree with each other."""
+    from hoist_ocp.analysis import rayleigh_damping
+    from hoist_ocp.simulate import IDAS_ORDER3_BETA
+
+    p = ho.load_model("paper", n=2, n_guide=2, l_end=30.0, t_end=1.0)
+    prof = ho.trapezoid_profile(p)
+    damped = rayleigh_damping(p, 0.01)
+    assert damped.rayleigh_beta >= IDAS_ORDER3_BETA > rayleigh_damping(p, 0.0001).rayleigh_beta
+    r5 = ho.simulate(p, prof, method="idas")
+    r3 = ho.simulate(damped, prof, method="idas")
+    assert r5.stats["max_order"] == 5 and r3.stats["max_order"] == 3
+    r3_at5 = ho.simulate(damped, prof, method="idas", max_order=5)
+    assert r3_at5.stats["max_order"] == 5
+    assert np.abs(r3.u1 - r3_at5.u1).max() <= 1e-3 * np.abs(r3_at5.u1).max()
+    for bad, method in ((6, "idas"), (0, "idas"), (2.5, "idas"), (3, "fixed")):
+        with pytest.raises(ValueError, match="max_order"):
+            ho.simulate(p, prof, method=method, max_order=bad)

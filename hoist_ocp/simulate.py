@@ -184,10 +184,10 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         Called as ``progress(t_reached, t_end)`` during long runs.
     compiled : bool
         ``fixed`` method: evaluate the model's matrices with its Functions compiled to C
-        (:mod:`hoist_ocp._compiled`; the same numbers, bit for bit, 2-3x faster on the 50 s case).
-        The first use per discretisation compiles (seconds to a minute, with ``cc``) and caches the
-        result on disk; without a compiler a :class:`~hoist_ocp._compiled.CompileWarning` is issued
-        and CasADi's virtual machine used.
+        (:mod:`hoist_ocp._compiled`; the same numbers, bit for bit, 1.8-2.6x faster on the 50 s case
+        at n = 10). The first use per discretisation compiles (with ``cc``: 6.5 s at n = 10 for the
+        paper basis, 5 minutes at n = 30) and caches the result on disk; without a compiler a
+        :class:`~hoist_ocp._compiled.CompileWarning` is issued and CasADi's virtual machine used.
 
     max_order : int, optional
         ``idas`` method: the largest BDF order, 1-5. Default: 3 when the stiffness-proportional

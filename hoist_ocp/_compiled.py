@@ -14,7 +14,9 @@ Cache directory: ``$HOIST_OCP_CACHE``, else ``$XDG_CACHE_HOME/hoist_ocp``, else
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
+import functools
 import hashlib
 import os
 import shlex
@@ -22,16 +24,28 @@ import subprocess
 import tempfile
 import threading
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
-#: Functions of :class:`hoist_ocp.model.HoistModel` evaluated numerically by the ``fixed`` path.
-COMPILED_FUNCTIONS = ("reduced", "forcing", "kkt", "lift", "outputs")
-CFLAGS = ("-O1", "-fPIC", "-shared")
+#: Functions of :class:`hoist_ocp.model.HoistModel` evaluated numerically by the ``fixed`` path
+#: around its step loop (which :class:`FixedStepLoop` runs in C).
+COMPILED_FUNCTIONS = ("multipliers", "lift", "outputs")
+#: Link flags, and the optimisation of CasADi's generated code (straight-line code: -O2 ran it no
+#: faster and compiled 3x slower, measured) and of the hand-written loops (LU, products: -O2 ran the
+#: step loop 1.25x faster than -O1).
+CFLAGS = ("-fPIC", "-shared")
+GENERATED_OPT = ("-O1",)
+HAND_WRITTEN_OPT = ("-O2",)
+#: Added for GCC on the generated code: its dominator optimisations take half of the -O1 compile
+#: time of these long functions for no run-time gain (``multipliers`` at n = 10: 22 -> 11 s to
+#: compile, 115 -> 114 ms for 5,000 points; measured with gcc 12).
+GCC_GENERATED_OPT = ("-fno-tree-dominator-opts",)
 
 _LOCK = threading.Lock()
-_LOADED: dict = {}  # (model id, cache dir) -> compiled model; the models themselves are cached per process
+_LOADED: dict = {}  # (model id, cache dir) -> (model, (compiled model, step loop)); models are cached per process
 
 
 class CompileWarning(UserWarning):
@@ -46,6 +60,64 @@ def cache_dir() -> Path:
     return Path(base) / "hoist_ocp"
 
 
+def compile_source(name: str, parts, directory: Path | None = None) -> Path:
+    """The shared object of the C sources ``parts`` — (source, generated) pairs, one translation
+    unit each, ``generated`` telling CasADi's generated code (compiled with :data:`GENERATED_OPT`)
+    from hand-written code (:data:`HAND_WRITTEN_OPT`) — compiled into ``directory`` (the cache)
+    unless already there.
+
+    Raises
+    ------
+    RuntimeError
+        The compiler is missing or failed (its message included).
+    """
+    directory = cache_dir() if directory is None else Path(directory)
+    compiler = _compiler()
+    generated_opt = (*GENERATED_OPT, *GCC_GENERATED_OPT) if _is_gcc(tuple(compiler)) else GENERATED_OPT
+    parts = [(src, generated_opt if generated else HAND_WRITTEN_OPT) for src, generated in parts]
+    text = [" ".join(compiler), " ".join(CFLAGS), ca.__version__] + [f"{' '.join(o)}\n{src}" for src, o in parts]
+    key = hashlib.sha256("\n".join(text).encode())
+    target = directory / f"{name}_{key.hexdigest()[:20]}.so"
+    if not target.exists():
+        directory.mkdir(parents=True, exist_ok=True)
+        # compile into a private temporary name, then rename: concurrent processes never load a
+        # half-written object, and a failed compilation leaves nothing behind
+        with tempfile.TemporaryDirectory(dir=directory) as tmp:
+            objects = []
+            for i, (source, opt) in enumerate(parts):
+                src, obj = Path(tmp) / f"{name}_{i}.c", Path(tmp) / f"{name}_{i}.o"
+                src.write_text(source)
+                _run_compiler(compiler, [*opt, "-fPIC", "-c", str(src), "-o", str(obj)], name)
+                objects.append(str(obj))
+            out = Path(tmp) / target.name
+            _run_compiler(compiler, [*CFLAGS, *objects, "-o", str(out), "-lm"], name)
+            os.replace(out, target)
+    return target
+
+
+def _compiler() -> list:
+    return shlex.split(os.environ.get("CC", "cc"))
+
+
+@functools.lru_cache(maxsize=8)
+def _is_gcc(compiler: tuple) -> bool:
+    """Whether ``compiler`` is GCC (clang defines __GNUC__ too, and __clang__)."""
+    try:
+        run = subprocess.run([*compiler, "-dM", "-E", "-x", "c", os.devnull], capture_output=True, text=True)
+    except OSError:
+        return False
+    return "__GNUC__" in run.stdout and "__clang__" not in run.stdout
+
+
+def _run_compiler(compiler, args, name):
+    try:
+        run = subprocess.run([*compiler, *args], capture_output=True, text=True)
+    except OSError as exc:
+        raise RuntimeError(f"C compiler {compiler[0]!r} not found ({exc}); set CC") from exc
+    if run.returncode != 0:
+        raise RuntimeError(f"{' '.join(compiler)} failed on {name}: {run.stderr.strip()[:2000]}")
+
+
 def compiled_function(fn: ca.Function, directory: Path | None = None) -> ca.Function:
     """``fn`` generated as C, compiled (or found in the cache) and loaded with ``casadi.external``.
 
@@ -54,29 +126,41 @@ def compiled_function(fn: ca.Function, directory: Path | None = None) -> ca.Func
     RuntimeError
         The compiler is missing or failed (its message included).
     """
-    directory = cache_dir() if directory is None else Path(directory)
+    return ca.external(fn.name(), str(compile_source(fn.name(), [(_generated(fn), True)], directory)))
+
+
+def _generated(fn: ca.Function) -> str:
     gen = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
     gen.add(fn)
-    source = gen.dump()
-    compiler = shlex.split(os.environ.get("CC", "cc"))
-    key = hashlib.sha256("\n".join([source, " ".join(compiler), " ".join(CFLAGS), ca.__version__]).encode())
-    target = directory / f"{fn.name()}_{key.hexdigest()[:20]}.so"
-    if not target.exists():
-        directory.mkdir(parents=True, exist_ok=True)
-        # compile into a private temporary name, then rename: concurrent processes never load a
-        # half-written object, and a failed compilation leaves nothing behind
-        with tempfile.TemporaryDirectory(dir=directory) as tmp:
-            src, out = Path(tmp) / f"{fn.name()}.c", Path(tmp) / target.name
-            src.write_text(source)
-            try:
-                run = subprocess.run([*compiler, *CFLAGS, str(src), "-o", str(out), "-lm"], capture_output=True,
-                                     text=True)
-            except OSError as exc:
-                raise RuntimeError(f"C compiler {compiler[0]!r} not found ({exc}); set CC") from exc
-            if run.returncode != 0:
-                raise RuntimeError(f"{' '.join(compiler)} failed on {fn.name()}: {run.stderr.strip()[:2000]}")
-            os.replace(out, target)
-    return ca.external(fn.name(), str(target))
+    return gen.dump()
+
+
+def _compiled_parts(model, directory):
+    """(model with :data:`COMPILED_FUNCTIONS` compiled, its :class:`FixedStepLoop`), built once per
+    process and cache directory; the C compilations run in parallel, one per core. (model, None)
+    with a :class:`CompileWarning` when compilation fails."""
+    directory = cache_dir() if directory is None else Path(directory)
+    key = (id(model), str(directory))
+    with _LOCK:
+        if key in _LOADED:
+            return _LOADED[key][1]
+        # sources are generated here (CasADi is not thread-safe); only the compiler runs in threads
+        jobs = {name: (name, [(_generated(getattr(model, name)), True)]) for name in COMPILED_FUNCTIONS}
+        from .codegen import fixed_run_sources
+
+        generated, hand_written = fixed_run_sources(model)
+        jobs["loop"] = ("hoist_fixed_run", [(generated, True), (hand_written, False)])
+        try:
+            with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
+                futures = {k: pool.submit(compile_source, name, parts, directory) for k, (name, parts) in jobs.items()}
+                paths = {k: f.result() for k, f in futures.items()}
+        except RuntimeError as exc:
+            warnings.warn(f"compiled=True: {exc}; using CasADi's virtual machine", CompileWarning, stacklevel=4)
+            return model, None
+        functions = {name: ca.external(name, str(paths[name])) for name in COMPILED_FUNCTIONS}
+        parts = (dataclasses.replace(model, **functions, _maps={}), FixedStepLoop(paths["loop"], model.n_reduced))
+        _LOADED[key] = (model, parts)  # holding the model keeps its id from being reused
+        return parts
 
 
 def compiled_model(model, directory: Path | None = None):
@@ -86,16 +170,60 @@ def compiled_model(model, directory: Path | None = None):
     serves the ``fixed`` path only. Falls back to ``model`` itself with a :class:`CompileWarning`
     when compilation fails.
     """
-    directory = cache_dir() if directory is None else Path(directory)
-    key = (id(model), str(directory))
-    with _LOCK:
-        if key in _LOADED:
-            return _LOADED[key][1]
-        try:
-            functions = {name: compiled_function(getattr(model, name), directory) for name in COMPILED_FUNCTIONS}
-        except RuntimeError as exc:
-            warnings.warn(f"compiled=True: {exc}; using CasADi's virtual machine", CompileWarning, stacklevel=3)
-            return model
-        fast = dataclasses.replace(model, **functions, _maps={})
-        _LOADED[key] = (model, fast)  # holding the model keeps its id from being reused
-        return fast
+    return _compiled_parts(model, directory)[0]
+
+
+def compiled_step_loop(model, directory: Path | None = None):
+    """The :class:`FixedStepLoop` of ``model``'s discretisation (compiled once, cached on disk), or
+    None with a :class:`CompileWarning` when it cannot be compiled."""
+    return _compiled_parts(model, directory)[1]
+
+
+class FixedStepLoop:
+    """The ``fixed`` path's whole step loop in C (:func:`hoist_ocp.codegen.fixed_run_sources`),
+    called through ctypes: the C export's ``hoist_step_factor`` / ``hoist_step_apply`` per block and
+    step, so that Python only tabulates the drive (and no Python statement runs per step)."""
+
+    def __init__(self, path: Path, n_reduced: int):
+        lib = ctypes.CDLL(str(path))
+        lib.hoist_fixed_work_size.restype = ctypes.c_size_t
+        lib.hoist_fixed_work_size.argtypes = []
+        ptr = ctypes.c_void_p
+        lib.hoist_fixed_run.restype = ctypes.c_int
+        lib.hoist_fixed_run.argtypes = [ctypes.c_int64] + [ptr] * 9
+        self._lib, self._run = lib, lib.hoist_fixed_run
+        self.work_size = int(lib.hoist_fixed_work_size())
+        self.n_reduced = int(n_reduced)
+
+    def new_work(self) -> np.ndarray:
+        """A zeroed work area (one per simulation; it holds the current block's factorisation)."""
+        return np.zeros(self.work_size, dtype=np.uint8)
+
+    def run(self, first, h_block, drive_mid, drive_stage, phys, xi, out_row, xi_out, work) -> int:
+        """Advance ``xi`` (2 N_I, in place) over the blocks of steps ``first`` (block b is steps
+        first[b] .. first[b + 1] - 1, step ``h_block[b]``); ``drive_mid`` (blocks, 5) the drive where
+        each block's matrices are frozen, ``drive_stage`` (steps, 3, 5) the drive at the stage times;
+        the state after step k goes to ``xi_out[out_row[k]]`` when out_row[k] >= 0.
+        Returns 0, or 1 + the block whose stage matrix is singular."""
+        Ni = 2 * self.n_reduced
+        first = np.ascontiguousarray(first, dtype=np.int64)
+        nb = first.size - 1
+        nsteps = int(first[-1])
+        h_block = np.ascontiguousarray(h_block, dtype=float)
+        drive_mid = np.ascontiguousarray(drive_mid, dtype=float)
+        drive_stage = np.ascontiguousarray(drive_stage, dtype=float)
+        out_row = np.ascontiguousarray(out_row, dtype=np.int64)
+        phys = np.ascontiguousarray(phys, dtype=float).ravel()
+        # the C side trusts the sizes: check them here
+        if (h_block.shape != (nb,) or drive_mid.shape != (nb, 5) or drive_stage.shape != (nsteps, 3, 5)
+                or out_row.shape != (nsteps,) or xi.shape != (Ni,) or xi.dtype != float or not xi.flags.c_contiguous
+                or xi_out.ndim != 2 or xi_out.shape[1] != Ni or xi_out.dtype != float
+                or not xi_out.flags.c_contiguous or (nsteps and out_row.max() >= xi_out.shape[0])
+                or work.nbytes < self.work_size):
+            raise ValueError("FixedStepLoop.run: inconsistent array shapes")
+
+        def p(a):
+            return a.ctypes.data_as(ctypes.c_void_p)
+
+        return int(self._run(nb, p(first), p(h_block), p(drive_mid), p(drive_stage), p(phys), p(xi), p(out_row),
+                             p(xi_out), p(work)))

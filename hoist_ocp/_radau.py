@@ -71,7 +71,7 @@ FREEZE_STEPS = 4
 
 
 def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_steps=FREEZE_STEPS,
-                    chunk_steps=1280, exact_stages=False):
+                    chunk_steps=1280, exact_stages=False, loop=None):
     """Integrate the reduced ODE on ``grid`` with steps no longer than ``dt``.
 
     Default (``exact_stages=False``): MG, CG, KG are frozen over blocks of up to ``freeze_steps``
@@ -90,11 +90,16 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
     ``exact_stages=True`` solves the full coupled stage system with the matrices at each stage
     time (slower; the reference for the tests).
 
+    ``loop`` (a :class:`hoist_ocp._compiled.FixedStepLoop`) runs the same blocks and steps in C: the
+    stage systems factorised by LU instead of inverted (equal to rounding), no Python per step.
+
     Returns the independent coordinates and velocities at the output times, and statistics.
     """
     if not (isinstance(freeze_steps, (int, np.integer)) and freeze_steps >= 1):
         raise ValueError(f"freeze_steps = {freeze_steps!r}: must be an integer >= 1")
     if exact_stages:
+        if loop is not None:
+            raise ValueError("exact_stages = True: the compiled step loop freezes the matrices per block")
         # the coupled system's stacked 3 (4n - 2) matrices: smaller chunks
         return _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, min(chunk_steps, 500))
     from .simulate import drive_at, excitation_at
@@ -103,9 +108,10 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
     nsteps, Ni = t_start.size, Q.shape[1]
     first = _blocks(interval, h, grid, int(freeze_steps))
     block_of_step = np.repeat(np.arange(first.size - 1), np.diff(first))
-    ts0, tc0, ts1, tc1 = float(_TS[0].real), float(_TC[0].real), complex(_TS[1]), complex(_TC[1])
-    comb = np.array([[_ROW_A2[0].real, 2 * _ROW_A2[1]], [_ROW_A[0].real, 2 * _ROW_A[1]]])
     y = np.stack([Q[0], Pv[0]])  # rows q, p
+    if loop is not None:
+        XI = np.concatenate([Q, Pv], axis=1)  # the C loop's states (q_i, qd_i) at the grid points
+        xi, work = XI[0].copy(), loop.new_work()
     b0 = 0
     while b0 < first.size - 1:
         # whole blocks, about chunk_steps steps (bounds the memory of the stacked matrices)
@@ -116,37 +122,23 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
         nb, ns = b1 - b0, s1 - s0
         hb = h[starts]
         tm = 0.5 * (t_start[starts] + t_start[lasts] + h[lasts])
-        lv, vv, av = drive_at(grid.seg_coeffs[interval[starts]], grid.seg_start[interval[starts]], tm)
-        _, ed, edd = excitation_at(p, tm)
-        MG, CG, KG = model.evaluate("reduced", lv, vv, av, ed, edd, phys[:, None], chunk=_map_size(nb))
+        mid = (*drive_at(grid.seg_coeffs[interval[starts]], grid.seg_start[interval[starts]], tm),
+               *excitation_at(p, tm)[1:])
         ts = (t_start[s0:s1, None] + RADAU_C[None, :] * h[s0:s1, None]).ravel()
         iv = np.repeat(interval[s0:s1], 3)
-        lv, vv, av = drive_at(grid.seg_coeffs[iv], grid.seg_start[iv], ts)
-        _, ed, edd = excitation_at(p, ts)
-        FG = model.evaluate("forcing", lv, vv, av, ed, edd, phys[:, None])[0].reshape(ns, 3, Ni)
-        FGt = np.einsum("ij,kjn->kin", _TINV, FG)  # stage forces in the eigenbasis
-        hh = hb[:, None, None]
-        inv_r = _scaled_inverse(MG + hh * _LAM_R * CG + hh**2 * _LAM_R**2 * KG)
-        inv_c = _scaled_inverse(MG + hh * _LAM_C * CG + hh**2 * _LAM_C**2 * KG)
-        local = block_of_step[s0:s1] - b0
-        # stage forces through the inverses, all steps of the chunk at once
-        f0 = np.einsum("kij,kj->ki", inv_r[local], FGt[:, 0].real)
-        f1 = np.einsum("kij,kj->ki", inv_c[local], FGt[:, 1])
-        KGt = KG.transpose(0, 2, 1)
+        stage = (*drive_at(grid.seg_coeffs[iv], grid.seg_start[iv], ts), *excitation_at(p, ts)[1:])
         ends = grid_of_step_end[s0:s1]
-        hs = h[s0:s1]
-        for k in range(ns):
-            b, hk = local[k], hs[k]
-            # R_m = (T^-1 FG)_m - TS_m (CG p + KG q) - h TC_m KG p;  w_m = inv_m R_m
-            kq, kp = y @ KGt[b]
-            base = CG[b] @ y[1] + kq
-            w0 = f0[k] - inv_r[b] @ (ts0 * base + hk * tc0 * kp)
-            w1 = f1[k] - inv_c[b] @ (ts1 * base + hk * tc1 * kp)
-            # last stage: q + h p + h^2 Re(RA2_0 w0 + 2 RA2_1 w1), p + h Re(RA_0 w0 + 2 RA_1 w1)
-            d = (comb[:, :1] * w0 + comb[:, 1:] * w1).real
-            y = np.stack([y[0] + hk * y[1] + hk * hk * d[0], y[1] + hk * d[1]])
-            if ends[k] >= 0:
-                Q[ends[k]], Pv[ends[k]] = y
+        if loop is not None:
+            status = loop.run(first[b0:b1 + 1] - s0, hb, np.stack(mid, axis=1), np.stack(stage, axis=1).reshape(ns, 3, 5),
+                              phys, xi, ends, XI, work)
+            if status:
+                from .simulate import SimulationError
+
+                raise SimulationError("fixed-step stage matrix is singular", t_reached=float(t_start[starts[status - 1]]),
+                                      status="SINGULAR")
+            y = xi.reshape(2, Ni)
+        else:
+            y = _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, h[s0:s1], block_of_step[s0:s1] - b0, ends, y, Q, Pv)
         if not np.all(np.isfinite(y)):
             from .simulate import SimulationError
 
@@ -154,9 +146,38 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
         if progress is not None:
             progress(float(t_start[s1 - 1] + h[s1 - 1]), float(grid.t[-1]))
         b0 = b1
+    if loop is not None:
+        Q, Pv = XI[:, :Ni], XI[:, Ni:]
     stats = {"steps": int(nsteps), "factorizations": int(2 * (first.size - 1)), "dt_max": float(h.max()),
-             "freeze_steps": int(freeze_steps)}
+             "freeze_steps": int(freeze_steps), "step_loop": "C" if loop is not None else "numpy"}
     return Q[grid.output], Pv[grid.output], stats
+
+
+def _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, hs, local, ends, y, Q, Pv):
+    """The steps of one chunk of blocks in numpy; returns the last state (rows q, p)."""
+    MG, CG, KG = model.evaluate("reduced", *mid, phys[:, None], chunk=_map_size(nb))
+    FG = model.evaluate("forcing", *stage, phys[:, None])[0].reshape(ns, 3, Ni)
+    FGt = np.einsum("ij,kjn->kin", _TINV, FG)  # stage forces in the eigenbasis
+    hh = hb[:, None, None]
+    inv_r = _scaled_inverse(MG + hh * _LAM_R * CG + hh**2 * _LAM_R**2 * KG)
+    inv_c = _scaled_inverse(MG + hh * _LAM_C * CG + hh**2 * _LAM_C**2 * KG)
+    # stage forces through the inverses, all steps of the chunk at once
+    f0 = np.einsum("kij,kj->ki", inv_r[local], FGt[:, 0].real)
+    f1 = np.einsum("kij,kj->ki", inv_c[local], FGt[:, 1])
+    KGt = KG.transpose(0, 2, 1)
+    for k in range(ns):
+        b, hk = local[k], hs[k]
+        # R_m = (T^-1 FG)_m - TS_m (CG p + KG q) - h TC_m KG p;  w_m = inv_m R_m
+        kq, kp = y @ KGt[b]
+        base = CG[b] @ y[1] + kq
+        w0 = f0[k] - inv_r[b] @ (_TS0 * base + hk * _TC0 * kp)
+        w1 = f1[k] - inv_c[b] @ (_TS1 * base + hk * _TC1 * kp)
+        # last stage: q + h p + h^2 Re(RA2_0 w0 + 2 RA2_1 w1), p + h Re(RA_0 w0 + 2 RA_1 w1)
+        d = (_COMB[:, :1] * w0 + _COMB[:, 1:] * w1).real
+        y = np.stack([y[0] + hk * y[1] + hk * hk * d[0], y[1] + hk * d[1]])
+        if ends[k] >= 0:
+            Q[ends[k]], Pv[ends[k]] = y
+    return y
 
 
 def _map_size(n):
@@ -196,6 +217,9 @@ def _blocks(interval, h, grid, freeze_steps):
 # T^-1 applied to the stage-constant vector (1, 1, 1) and to the stage nodes c
 _TS = _TINV @ np.ones(3)
 _TC = _TINV @ RADAU_C
+_TS0, _TC0, _TS1, _TC1 = float(_TS[0].real), float(_TC[0].real), complex(_TS[1]), complex(_TC[1])
+# rows of the last stage's update: (q, p) increments from (w0, w1)
+_COMB = np.array([[_ROW_A2[0].real, 2 * _ROW_A2[1]], [_ROW_A[0].real, 2 * _ROW_A[1]]])
 
 
 def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps):

@@ -378,6 +378,25 @@ def _dims(f, io, i):
     return f"{sp.size1()} x {sp.size2()} {dense}"
 
 
+def _work_struct(sizes):
+    """Lines of the ``hoist_work`` typedef (needs HOIST_N_I and CasADi's casadi_real / casadi_int)."""
+    return [
+        "typedef struct {",
+        f"    const casadi_real *arg[{sizes['arg']}];",
+        f"    casadi_real *res[{sizes['res']}];",
+        f"    casadi_int iw[{sizes['iw']}];",
+        f"    casadi_real w[{sizes['w']}];",
+        "    /* hoist_step: the factorised stage systems (column-major), the frozen CG and KG, the step,",
+        "       right-hand sides, scaling, pivots */",
+        "    double step_ar[HOIST_N_I * HOIST_N_I], step_cr[HOIST_N_I * HOIST_N_I], step_ci[HOIST_N_I * HOIST_N_I];",
+        "    double step_cg[HOIST_N_I * HOIST_N_I], step_kg[HOIST_N_I * HOIST_N_I], step_h;",
+        "    double step_r0[HOIST_N_I], step_r1r[HOIST_N_I], step_r1i[HOIST_N_I], step_d[HOIST_N_I];",
+        "    double step_kq[HOIST_N_I], step_kp[HOIST_N_I], step_cp[HOIST_N_I];",
+        "    int step_piv[HOIST_N_I], step_pivc[HOIST_N_I], step_ready;",
+        "} hoist_work;",
+    ]
+
+
 def _header(p, model, functions, sizes):
     lay = model.layout
     blocks = ", ".join(f"{k} [{s.start}, {s.stop})" for k, s in lay.blocks.items() if s.stop > s.start)
@@ -422,19 +441,7 @@ def _header(p, model, functions, sizes):
         "/* Radau IIA stage nodes c_i: hoist_step wants the drive at t + h/2 and at t + c_i h. */",
         "static const double HOIST_RADAU_C[3] = {" + ", ".join(f"{c:.17g}" for c in RADAU_C) + "};",
         "",
-        "typedef struct {",
-        f"    const casadi_real *arg[{sizes['arg']}];",
-        f"    casadi_real *res[{sizes['res']}];",
-        f"    casadi_int iw[{sizes['iw']}];",
-        f"    casadi_real w[{sizes['w']}];",
-        "    /* hoist_step: the factorised stage systems (column-major), the frozen CG and KG, the step,",
-        "       right-hand sides, scaling, pivots */",
-        "    double step_ar[HOIST_N_I * HOIST_N_I], step_cr[HOIST_N_I * HOIST_N_I], step_ci[HOIST_N_I * HOIST_N_I];",
-        "    double step_cg[HOIST_N_I * HOIST_N_I], step_kg[HOIST_N_I * HOIST_N_I], step_h;",
-        "    double step_r0[HOIST_N_I], step_r1r[HOIST_N_I], step_r1i[HOIST_N_I], step_d[HOIST_N_I];",
-        "    double step_kq[HOIST_N_I], step_kp[HOIST_N_I], step_cp[HOIST_N_I];",
-        "    int step_piv[HOIST_N_I], step_pivc[HOIST_N_I], step_ready;",
-        "} hoist_work;",
+        *_work_struct(sizes),
         "",
         "/* The fixed-step 3-stage Radau IIA (order 5, L-stable) of the null-space ODE, the Python 'fixed'",
         " * path's step (hand-written, hoist.c), in two parts, as that path runs it: MG, CG, KG are frozen",
@@ -660,9 +667,15 @@ int hoist_step_eval(const double *xi, const double *h, const double *drive4, con
 
 
 def _wrappers(functions):
-    lines = ["/* hoist.c - plain wrappers around the CasADi-generated functions, and the hand-written",
-             " * fixed-step integrator step hoist_step_eval (generated; do not edit). */",
-             '#include "hoist.h"', ""]
+    return "\n".join(["/* hoist.c - plain wrappers around the CasADi-generated functions, and the hand-written",
+                      " * fixed-step integrator step hoist_step_eval (generated; do not edit). */",
+                      '#include "hoist.h"', ""]) + "\n" + wrapper_source(functions)
+
+
+def wrapper_source(functions):
+    """C of the ``<name>_eval`` wrappers of ``functions`` and of the hand-written step (needs the
+    declarations of ``hoist.h``: the generated functions, HOIST_N_I, ``hoist_work``)."""
+    lines = []
     for f in functions:
         ins = ", ".join(f"const double *{f.name_in(i)}" for i in range(f.n_in()))
         outs = ", ".join(f"double *{f.name_out(i)}" for i in range(f.n_out()))
@@ -675,6 +688,54 @@ def _wrappers(functions):
         lines.append("}")
         lines.append("")
     return "\n".join(lines) + _step_source()
+
+
+def fixed_run_sources(model: HoistModel) -> tuple:
+    """C sources of a library running the ``fixed`` path's whole step loop (``hoist_fixed_run``).
+
+    Two translation units: the generated ``hoist_step_matrices`` / ``hoist_step_forces`` of the
+    export, and the hand-written part — its ``hoist_step_factor`` / ``hoist_step_apply`` (LU, as in
+    ``hoist.c``) and a loop over blocks of steps — so that each can be compiled at its own
+    optimisation level. The Python side only tabulates the drive. :mod:`hoist_ocp._compiled`
+    compiles and caches it for ``simulate(..., compiled=True)``.
+    """
+    functions = list(step_system_functions(model))
+    gen = ca.CodeGenerator("hoist_fixed_run.c", {"with_header": False, "verbose": False})
+    for f in functions:
+        gen.add(f)
+    declarations = ["#include <stddef.h>", "#include <stdint.h>", "#include <string.h>",
+                    "#define casadi_real double", "#define casadi_int long long int"]
+    declarations += [f"int {f.name()}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, "
+                     "int mem);" for f in functions]
+    hand = [*declarations, "", f"#define HOIST_N_I {model.n_reduced}", f"#define HOIST_N_XI {2 * model.n_reduced}",
+            *_work_struct(_work_sizes(functions)), "", wrapper_source(functions), _RUN_LOOP]
+    return gen.dump(), "\n".join(hand)
+
+
+_RUN_LOOP = """
+size_t hoist_fixed_work_size(void) { return sizeof(hoist_work); }
+
+/* The fixed path's step loop. Block b (0 <= b < nb) is the steps first[b] .. first[b + 1] - 1, of
+ * step h_block[b] (s), sharing one factorisation at the drive drive_mid + 5 b; step k takes the drive
+ * at its three stage times, drive_stage + 15 k (5 x 3, column-major), and advances xi (2 N_I, in
+ * place); when out_row[k] >= 0 the new state is copied to row out_row[k] of xi_out (rows of 2 N_I).
+ * Returns 0, or 1 + the index of the block whose stage matrix is singular. */
+int hoist_fixed_run(int64_t nb, const int64_t *first, const double *h_block, const double *drive_mid,
+                    const double *drive_stage, const double *phys, double *xi, const int64_t *out_row,
+                    double *xi_out, hoist_work *work) {
+    double next[HOIST_N_XI];
+    int64_t b, k;
+    for (b = 0; b < nb; ++b) {
+        if (hoist_step_factor(h_block + b, drive_mid + 5 * b, phys, work)) return (int)(1 + b);
+        for (k = first[b]; k < first[b + 1]; ++k) {
+            if (hoist_step_apply(xi, drive_stage + 15 * k, phys, next, work)) return (int)(1 + b);
+            memcpy(xi, next, sizeof next);
+            if (out_row[k] >= 0) memcpy(xi_out + HOIST_N_XI * out_row[k], xi, sizeof next);
+        }
+    }
+    return 0;
+}
+"""
 
 
 _MAKEFILE = """# Build the exported hoist model and the example program (C99, no other dependency).

@@ -188,6 +188,8 @@ class HoistModel:
     * ``matrices(l, v, a, ed, edd, phys) -> (M, C, K, F, G)``: ``M qdd + C qd + K q = F + G^T mu``,
       ``G q = 0`` (ed, edd: sheave excitation velocity and acceleration);
     * ``kkt(l, v, a, ed, edd, q, qd, phys) -> (M, f, G, gamma, g, gdot)``;
+    * ``multipliers(l, v, a, ed, edd, q, qd, phys) -> mu``: the multipliers of Eq. (11) at a state,
+      from ``M qdd = f + G^T mu``, ``G qdd = gamma``;
     * ``nullspace(l, v, a, ed, edd, phys) -> (Phi, Phid, Phidd, MG, CG, KG, FG)``: Eqs. (17)-(20);
       ``reduced`` -> (MG, CG, KG) and ``forcing`` -> FG are its parts, for the fixed-step path;
     * ``lift(qi, qid, l, v, a, ed, edd, phys) -> (q, qd)``: q = Phi qi, qd = Phi qid + Phid qi;
@@ -201,6 +203,7 @@ class HoistModel:
     eom: EquationsOfMotion = field(repr=False)
     matrices: ca.Function = field(repr=False)
     kkt: ca.Function = field(repr=False)
+    multipliers: ca.Function = field(repr=False)
     nullspace: ca.Function = field(repr=False)
     reduced: ca.Function = field(repr=False)
     forcing: ca.Function = field(repr=False)
@@ -484,6 +487,14 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
                            drive_names + ["phys"], ["M", "C", "K", "F", "G"])
     kkt = ca.Function("kkt", drive_in + [q, qd, phys], [Mx, fx, Gx, gamma, gx, gdotx],
                       drive_names + ["q", "qd", "phys"], ["M", "f", "G", "gamma", "g", "gdot"])
+    # The multipliers of a state, from the saddle-point system's Schur complement: with
+    # X = M^-1 [f, G^T], (G X_G) mu = gamma - G X_f. M is nearly diagonal (86 nonzeros of 46^2 at
+    # the default n = 10: orthogonal trial functions), so CasADi's sparse symbolic solve costs 10 %
+    # of the Function (the generalised force f is the rest) and replaces a dense solve per point.
+    X = ca.solve(Mx, ca.horzcat(fx, Gx.T))
+    mu_state = ca.solve(ca.mtimes(Gx, X[:, 1:]), gamma - ca.mtimes(Gx, X[:, 0]))
+    multipliers = ca.Function("multipliers", drive_in + [q, qd, phys], [mu_state],
+                              drive_names + ["q", "qd", "phys"], ["mu"])
 
     # --- null-space reduction, Eqs. (16)-(20), with the partition of CoordinateLayout --------
     dep, ind = list(layout.dependent), list(layout.independent)
@@ -526,5 +537,5 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
                          ["q", "qd", "l", "v", "ed", "phys"], ["T", "V"])
 
     return HoistModel(layout=layout, cable_basis=cable, guide_basis=guide, eom=eom,
-                      matrices=matrices, kkt=kkt, nullspace=nullspace, reduced=reduced, forcing=forcing,
+                      matrices=matrices, kkt=kkt, multipliers=multipliers, nullspace=nullspace, reduced=reduced, forcing=forcing,
                       recover=recover, lift=lift, outputs=outputs, energy=energy)

@@ -183,11 +183,14 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     progress : callable, optional
         Called as ``progress(t_reached, t_end)`` during long runs.
     compiled : bool
-        ``fixed`` method: evaluate the model's matrices with its Functions compiled to C
-        (:mod:`hoist_ocp._compiled`; the same numbers, bit for bit, 1.8-2.6x faster on the 50 s case
-        at n = 10). The first use per discretisation compiles (with ``cc``: 6.5 s at n = 10 for the
-        paper basis, 5 minutes at n = 30) and caches the result on disk; without a compiler a
-        :class:`~hoist_ocp._compiled.CompileWarning` is issued and CasADi's virtual machine used.
+        ``fixed`` method: run the step loop in C (the C export's step, :mod:`hoist_ocp.codegen`) and
+        evaluate the model's other Functions compiled to C (:mod:`hoist_ocp._compiled`): the same
+        numbers to rounding (LU solves where numpy multiplies by inverses: 1e-11 of the peaks at
+        n = 10, measured), 0.23 s against 1.8 s for the 50 s case at n = 10. The first use per
+        discretisation compiles (with ``cc``, two jobs in parallel: ~20 s at n = 10, minutes at
+        n = 30) and caches the result on disk; without a compiler a
+        :class:`~hoist_ocp._compiled.CompileWarning` is issued and the numpy loop and CasADi's
+        virtual machine are used. ``stats["step_loop"]`` says which loop ran.
 
     max_order : int, optional
         ``idas`` method: the largest BDF order, 1-5. Default: 3 when the stiffness-proportional
@@ -212,10 +215,11 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     dt_out = p.dt_out if dt_out is None else float(dt_out)
     profile.check_within(p, t_end)
     model = symbolic = model_for(p)
+    loop = None
     if compiled:
-        from ._compiled import compiled_model
+        from ._compiled import compiled_model, compiled_step_loop
 
-        model = compiled_model(symbolic)
+        model, loop = compiled_model(symbolic), compiled_step_loop(symbolic)
     grid = TimeGrid.build(profile, t_end, dt_out)
     phys = physical_vector(p)
     q0, qd0 = _initial_state(model, p, phys, grid, initial)
@@ -242,7 +246,7 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
             from ._radau import FREEZE_STEPS, integrate_radau
 
             qi, qid, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
-                                             progress=progress,
+                                             progress=progress, loop=loop,
                                              freeze_steps=FREEZE_STEPS if freeze_steps is None else freeze_steps)
         q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid)
     stats = dict(stats, wall_time=time.perf_counter() - started)
@@ -277,44 +281,19 @@ def _grid_drive(p, grid, idx):
     return lv, vv, av, ed, edd
 
 
-def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid, chunk=500):
+def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid):
     """Full coordinates, velocities and multipliers from the reduced (independent) ones.
 
     ``q = Phi qi`` and ``qd = Phi qid + Phid qi`` (``lift``); the multipliers from the saddle-point
     system of the full model at the output times, ``M qdd = f + G^T mu``, ``G qdd = gamma``, by its
-    Schur complement: with ``y = M^-1 f`` and ``Z = M^-1 G^T``, ``(G Z) mu = gamma - G y``. For the
-    consistent states of the reduced paths this is Eq. (19)'s answer (equal to 1e-12, measured),
-    and the full model's matrices cost half the reduced ones (no null-space products).
+    Schur complement (the model's ``multipliers``). For the consistent states of the reduced paths
+    this is Eq. (19)'s answer (equal to 1e-12, measured), and the full model's matrices cost half
+    the reduced ones (no null-space products).
     """
-    idx = grid.output
-    drive = _grid_drive(p, grid, idx)
+    drive = _grid_drive(p, grid, grid.output)
     q, qd = (x[..., 0] for x in model.evaluate("lift", qi.T, qid.T, *drive, phys[:, None]))
-    mu = np.empty((idx.size, model.kkt.size1_out("G")))
-    for start in range(0, idx.size, chunk):  # chunks bound the memory of the stacked matrices
-        part = slice(start, min(start + chunk, idx.size))
-        sub = [d[part] for d in drive]
-        M, f, G, gamma, _, _ = model.evaluate("kkt", *sub, q[part].T, qd[part].T, phys[:, None])
-        mu[part] = _multipliers(M, f[..., 0], G, gamma[..., 0])
+    mu = model.evaluate("multipliers", *drive, q.T, qd.T, phys[:, None])[0][..., 0]
     return q, qd, mu
-
-
-def _multipliers(M, f, G, gamma):
-    """mu of ``M qdd = f + G^T mu``, ``G qdd = gamma`` for stacked (k, N, N), (k, N), (k, m, N), (k, m).
-
-    M is diagonally scaled first (D M D, :func:`hoist_ocp._radau.diagonal_scaling`): its diagonal
-    spans ~10 decades (cable torsion against the bucket)."""
-    from ._radau import diagonal_scaling
-
-    d = diagonal_scaling(M)
-    rhs = np.concatenate([f[..., None], G.transpose(0, 2, 1)], axis=2) * d[..., None]
-    X = np.linalg.solve(M * d[:, :, None] * d[:, None, :], rhs) * d[..., None]  # M^-1 [f, G^T]
-    S = G @ X[..., 1:]
-    return np.linalg.solve(S, (gamma - _mv(G, X[..., 0]))[..., None])[..., 0]
-
-
-def _mv(mats, vecs):
-    """Batched matrix-vector product: (k, i, j) x (k, j) -> (k, i)."""
-    return np.einsum("kij,kj->ki", mats, vecs)
 
 
 def _assemble(model, p, phys, grid, q, qd, mu, method, stats) -> SimResult:

@@ -2,15 +2,16 @@
 
 Usage:
     python scripts/bench_simulate.py [--modes 10] [--t-end 50] [--repeat 5] [--json FILE]
-                                     [--scaling 5 10 20 30] [--skip-slow]
+                                     [--scaling 5 10 20 30] [--skip-slow] [--only TEXT ...]
 
 Every row runs in its own subprocess (so its peak resident memory is its own), builds the model
 once (build time reported apart), warms up, then times ``--repeat`` integrations and reports the
 median. Accuracy: peaks of u1 and theta1 and the whole u1(t) trace against a converged reference
 (fixed-step Radau IIA at 1 ms), computed once and cached in scripts/.cache/.
 Rows slower than about 30 s per run are timed once (``slow``), and left out with ``--skip-slow``.
-``compiled`` rows (``simulate(..., compiled=True)``) compile into a fresh temporary cache: their build
-time includes the compilation, and the time to load the cached objects again is shown beside it.
+``compiled`` rows (``simulate(..., compiled=True)``: the step loop in C, the other Functions compiled)
+compile into a fresh temporary cache: their build time includes the compilation, and the time to load
+the cached objects again is shown beside it.
 """
 
 from __future__ import annotations
@@ -76,11 +77,11 @@ def run_row(spec):
             from hoist_ocp import _compiled
 
             os.environ["HOIST_OCP_CACHE"] = tempfile.mkdtemp(prefix="hoist_ocp_bench_")
-            _compiled.compiled_model(model)
+            _compiled.compiled_model(model)  # the Functions and the C step loop, compiled in parallel
             build = time.perf_counter() - t0
             t1 = time.perf_counter()
-            for name in _compiled.COMPILED_FUNCTIONS:
-                _compiled.compiled_function(getattr(model, name))
+            _compiled._LOADED.clear()  # as a new process would: generate, hash, find in the cache, load
+            _compiled.compiled_model(model)
             cached_load = time.perf_counter() - t1
         else:
             build = time.perf_counter() - t0
@@ -188,6 +189,8 @@ def main(argv=None):
     ap.add_argument("--scaling", type=int, nargs="*", default=[5, 10, 20, 30])
     ap.add_argument("--skip-slow", action="store_true")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--only", nargs="*", default=None, metavar="TEXT",
+                    help="run only the rows whose name contains one of these texts (e.g. compiled)")
     ap.add_argument("--row", default=None, help=argparse.SUPPRESS)  # child modes
     ap.add_argument("--reference", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -200,6 +203,8 @@ def main(argv=None):
         return 0
     table = []
     for name, spec in rows(args.modes, args.t_end, args.repeat, args.scaling, args.skip_slow):
+        if args.only is not None and not any(text in name for text in args.only):
+            continue
         print(f"running {name} ...", file=sys.stderr, flush=True)
         # The reference is computed (and cached) in a child too: a child forked from a large parent
         # would report the parent's resident memory as its own peak.

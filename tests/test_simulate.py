@@ -264,33 +264,45 @@ def test_output_multipliers_from_the_full_model_equal_eq19():
 
 @pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None, reason="no C compiler (cc or $CC)")
 def test_compiled_functions_give_the_same_simulation(tmp_path, monkeypatch):
-    """simulate(..., compiled=True) evaluates the model's Functions compiled to C: the same numbers
-    (to round-off: the generated code repeats the VM's operations), one compilation per discretisation
-    (cached on disk, reused by the next call), and refused for the paths that differentiate the model."""
+    """simulate(..., compiled=True) runs the fixed path's step loop in C (the C export's step) and
+    evaluates the model's other Functions compiled: the same numbers to rounding (the C loop solves
+    the stage systems by LU where numpy multiplies by their inverses), one compilation per
+    discretisation (cached on disk, reused by the next call), and refused for the paths that
+    differentiate the model."""
     from hoist_ocp import _compiled
+    from hoist_ocp._radau import integrate_radau
 
     monkeypatch.setenv("HOIST_OCP_CACHE", str(tmp_path / "cache"))
     p = ho.load_model("paper", n=2, n_guide=2, l_end=30.0, t_end=3.0)
     prof = ho.trapezoid_profile(p)
     vm = ho.simulate(p, prof, method="fixed")
     fast = ho.simulate(p, prof, method="fixed", compiled=True)
-    assert fast.stats["compiled"] is True
+    assert fast.stats["compiled"] is True and fast.stats["step_loop"] == "C" and vm.stats["step_loop"] == "numpy"
     objects = sorted((tmp_path / "cache").glob("*.so"))
-    assert [o.name.split("_")[0] for o in objects] == sorted(n.split("_")[0] for n in _compiled.COMPILED_FUNCTIONS)
+    assert sorted(o.name.rsplit("_", 1)[0] for o in objects) == sorted([*_compiled.COMPILED_FUNCTIONS, "hoist_fixed_run"])
     for name in ("u1", "theta1", "multipliers", "q", "qd"):
         a, b = getattr(fast, name), getattr(vm, name)
-        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), name
+        assert np.abs(a - b).max() <= 1e-9 * np.abs(b).max(), name
+    assert np.abs(fast.u1 - vm.u1).max() > 0  # the C loop did run (LU rounds differently)
     mtimes = [o.stat().st_mtime_ns for o in objects]
     again = ho.simulate(p.replace(m=p.m * 1.5), prof, method="fixed", compiled=True)  # other parameters, same build
     assert [o.stat().st_mtime_ns for o in objects] == mtimes
     assert again.stats["compiled"] and np.abs(again.u1).max() > np.abs(vm.u1).max()
     with pytest.raises(ValueError, match="compiled = True: only the 'fixed' method"):
         ho.simulate(p, prof, method="idas", compiled=True)
+    loop = _compiled.compiled_step_loop(ho.model_for(p))
+    with pytest.raises(ValueError, match="exact_stages"):
+        integrate_radau(ho.model_for(p), p, None, None, None, None, 0.01, exact_stages=True, loop=loop)
+    xi = np.zeros(2 * ho.model_for(p).n_reduced)
+    with pytest.raises(ValueError, match="inconsistent array shapes"):  # the C side trusts the sizes
+        loop.run([0, 2], [0.01], np.zeros((1, 5)), np.zeros((3, 3, 5)), np.zeros(17), xi, [-1, -1],
+                 np.zeros((1, xi.size)), loop.new_work())
     monkeypatch.setenv("HOIST_OCP_CACHE", str(tmp_path / "other"))
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     with pytest.warns(_compiled.CompileWarning, match="not found"):
         fallback = ho.simulate(p, prof, method="fixed", compiled=True)
-    assert fallback.stats["compiled"] is False and np.array_equal(fallback.u1, vm.u1)
+    assert fallback.stats["compiled"] is False and fallback.stats["step_loop"] == "numpy"
+    assert np.array_equal(fallback.u1, vm.u1)
     assert not list((tmp_path / "other").glob("**/*.so"))
 
 

@@ -163,6 +163,33 @@ def _compiled_parts(model, directory):
         return parts
 
 
+def compiled_dae(model, directory: Path | None = None) -> ca.Function | None:
+    """The ``idas`` path's DAE (:func:`hoist_ocp._idas.dae_function`) compiled to C together with
+    its Jacobian in the states (:func:`hoist_ocp._idas.state_jacobian`, named ``jac_hoist_dae``,
+    which ``casadi.external`` finds in the same library and IDAS uses for its Newton matrix), or
+    None with a :class:`CompileWarning` when it cannot be compiled. For forward simulation only:
+    the Jacobian's blocks in t, p and u are structurally zero."""
+    from ._idas import dae_function, state_jacobian
+
+    directory = cache_dir() if directory is None else Path(directory)
+    key = ("dae", id(model), str(directory))
+    with _LOCK:
+        if key in _LOADED:
+            return _LOADED[key][1]
+        fn = dae_function(model)
+        gen = ca.CodeGenerator("hoist_dae.c", {"with_header": False})
+        gen.add(fn)
+        gen.add(state_jacobian(fn))
+        try:
+            path = compile_source(fn.name(), [(gen.dump(), True)], directory)
+        except RuntimeError as exc:
+            warnings.warn(f"compiled=True: {exc}; using CasADi's virtual machine", CompileWarning, stacklevel=3)
+            return None
+        compiled = ca.external(fn.name(), str(path))
+        _LOADED[key] = (model, compiled)
+        return compiled
+
+
 def compiled_model(model, directory: Path | None = None):
     """``model`` with the Functions of :data:`COMPILED_FUNCTIONS` compiled (:func:`compiled_function`).
 

@@ -345,8 +345,9 @@ def build_parser():
                      help="fixed: steps sharing the frozen reduced matrices and one factorisation (-); "
                           "default 4, 1 = per step (as the exported C step run alone)")
     sim.add_argument("--compiled", action="store_true",
-                     help="fixed: run the step loop and the model in C compiled with cc (or $CC), cached in "
-                          "~/.cache/hoist_ocp (or $HOIST_OCP_CACHE); the first run per discretisation compiles")
+                     help="fixed: run the step loop and the model in C; idas: the DAE residual and Jacobian in C; "
+                          "compiled with cc (or $CC), cached in ~/.cache/hoist_ocp (or $HOIST_OCP_CACHE); "
+                          "the first run per discretisation compiles")
     sim.add_argument("--max-order", type=int, default=None,
                      help="idas: largest BDF order 1-5; default 3 with Rayleigh damping (beta >= 1.5e-5 s), else 5")
     sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance of idas and nullspace (-)")

@@ -191,6 +191,10 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         n = 30) and caches the result on disk; without a compiler a
         :class:`~hoist_ocp._compiled.CompileWarning` is issued and the numpy loop and CasADi's
         virtual machine are used. ``stats["step_loop"]`` says which loop ran.
+        ``idas`` method: hand IDAS the DAE residual and its Jacobian in the states compiled to C
+        (:func:`hoist_ocp._compiled.compiled_dae`): the same steps and numbers (bit for bit,
+        measured), 1.5 s against 7.1 s for the damped 50 s case at n = 10 (paper basis); the
+        first use compiles for ~3 s. ``stats["compiled"]`` says whether compiled code ran.
 
     max_order : int, optional
         ``idas`` method: the largest BDF order, 1-5. Default: 3 when the stiffness-proportional
@@ -208,18 +212,22 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     if max_order is not None and (method != "idas" or not (isinstance(max_order, (int, np.integer))
                                                           and 1 <= max_order <= 5)):
         raise ValueError(f"max_order = {max_order!r}: an integer 1-5, for the 'idas' method only (method = {method!r})")
-    if compiled and method != "fixed":
-        raise ValueError(f"compiled = True: only the 'fixed' method evaluates compiled Functions "
-                         f"(method = {method!r}; IDAS and CVODES differentiate the symbolic model)")
+    if compiled and method == "nullspace":
+        raise ValueError(f"compiled = True: for the 'fixed' and 'idas' methods only "
+                         f"(method = {method!r}: CVODES differentiates the symbolic null-space ODE)")
     t_end = p.t_end if t_end is None else float(t_end)
     dt_out = p.dt_out if dt_out is None else float(dt_out)
     profile.check_within(p, t_end)
     model = symbolic = model_for(p)
-    loop = None
-    if compiled:
+    loop = dae = None
+    if compiled and method == "fixed":
         from ._compiled import compiled_model, compiled_step_loop
 
         model, loop = compiled_model(symbolic), compiled_step_loop(symbolic)
+    elif compiled:
+        from ._compiled import compiled_dae
+
+        dae = compiled_dae(symbolic)
     grid = TimeGrid.build(profile, t_end, dt_out)
     phys = physical_vector(p)
     q0, qd0 = _initial_state(model, p, phys, grid, initial)
@@ -230,7 +238,8 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         if max_order is None:
             max_order = 3 if p.rayleigh_beta >= IDAS_ORDER3_BETA else 5
         q, qd, mu, stats = integrate_idas(model, p, phys, grid, q0, qd0, rtol=rtol, atol=atol or rtol * 1e-3,
-                                          max_steps=max_steps, progress=progress, max_order=max_order)
+                                          max_steps=max_steps, progress=progress, max_order=max_order,
+                                          compiled_dae=dae)
         stats["max_order"] = int(max_order)
     else:
         def ind(x):
@@ -250,8 +259,8 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
                                              freeze_steps=FREEZE_STEPS if freeze_steps is None else freeze_steps)
         q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid)
     stats = dict(stats, wall_time=time.perf_counter() - started)
-    if compiled:
-        stats["compiled"] = model is not symbolic  # False: no compiler, the VM was used
+    if compiled:  # False: no compiler, the VM was used
+        stats["compiled"] = (model is not symbolic) if method == "fixed" else dae is not None
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
 
 

@@ -9,7 +9,8 @@ once (build time reported apart), warms up, then times ``--repeat`` integrations
 median. Accuracy: peaks of u1 and theta1 and the whole u1(t) trace against a converged reference
 (fixed-step Radau IIA at 1 ms), computed once and cached in scripts/.cache/.
 Rows slower than about 30 s per run are timed once (``slow``), and left out with ``--skip-slow``.
-``compiled`` rows (``simulate(..., compiled=True)``: the step loop in C, the other Functions compiled)
+``compiled`` rows (``simulate(..., compiled=True)``: for ``fixed`` the step loop in C and the other
+Functions compiled, for ``idas`` the DAE and its Jacobian compiled)
 compile into a fresh temporary cache: their build time includes the compilation, and the time to load
 the cached objects again is shown beside it.
 """
@@ -77,11 +78,13 @@ def run_row(spec):
             from hoist_ocp import _compiled
 
             os.environ["HOIST_OCP_CACHE"] = tempfile.mkdtemp(prefix="hoist_ocp_bench_")
-            _compiled.compiled_model(model)  # the Functions and the C step loop, compiled in parallel
+            # fixed: the Functions and the C step loop, compiled in parallel; idas: the DAE and its Jacobian
+            prepare = _compiled.compiled_model if spec["method"] == "fixed" else _compiled.compiled_dae
+            prepare(model)
             build = time.perf_counter() - t0
             t1 = time.perf_counter()
             _compiled._LOADED.clear()  # as a new process would: generate, hash, find in the cache, load
-            _compiled.compiled_model(model)
+            prepare(model)
             cached_load = time.perf_counter() - t1
         else:
             build = time.perf_counter() - t0
@@ -152,10 +155,14 @@ def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=2.0):
         ("fixed dt=0.01, compiled", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.01, "compiled": True})),
         ("fixed dt=0.005", dict(kind="hoist_ocp", method="fixed", options={"dt": 0.005})),
         ("idas 1% Rayleigh", dict(kind="hoist_ocp", method="idas", damping=0.01, options={"rtol": 1e-6, "atol": 1e-8})),
+        ("idas 1% Rayleigh, compiled", dict(kind="hoist_ocp", method="idas", damping=0.01,
+                                            options={"rtol": 1e-6, "atol": 1e-8, "compiled": True})),
         ("numpy trapezoid dt=2ms", dict(kind="trapezoid", dt=0.002)),
     ]
     slow = [
         ("idas undamped rtol=1e-6", dict(kind="hoist_ocp", method="idas", options={"rtol": 1e-6, "atol": 1e-9})),
+        ("idas undamped rtol=1e-6, compiled", dict(kind="hoist_ocp", method="idas",
+                                                   options={"rtol": 1e-6, "atol": 1e-9, "compiled": True})),
         ("nullspace rtol=1e-6", dict(kind="hoist_ocp", method="nullspace", options={"rtol": 1e-6, "atol": 1e-9})),
         # scipy's solve_ivp takes minutes per simulated second here: timed over a shorter horizon
         (f"solve_ivp LSODA, first {min(t_end, ivp_t_end):g} s", dict(kind="LSODA", rtol=1e-6, atol=1e-9,

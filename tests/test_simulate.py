@@ -288,8 +288,17 @@ def test_compiled_functions_give_the_same_simulation(tmp_path, monkeypatch):
     again = ho.simulate(p.replace(m=p.m * 1.5), prof, method="fixed", compiled=True)  # other parameters, same build
     assert [o.stat().st_mtime_ns for o in objects] == mtimes
     assert again.stats["compiled"] and np.abs(again.u1).max() > np.abs(vm.u1).max()
-    with pytest.raises(ValueError, match="compiled = True: only the 'fixed' method"):
-        ho.simulate(p, prof, method="idas", compiled=True)
+    # idas: the DAE and its Jacobian compiled, handed to IDAS: the same steps and numbers
+    short = p.replace(t_end=1.0)
+    idas_vm = ho.simulate(short, prof, method="idas")
+    idas_c = ho.simulate(short, prof, method="idas", compiled=True)
+    assert idas_c.stats["compiled"] is True and idas_c.stats["nsteps"] == idas_vm.stats["nsteps"]
+    for name in ("u1", "theta1", "multipliers"):
+        a, b = getattr(idas_c, name), getattr(idas_vm, name)
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), name
+    assert any(o.name.startswith("hoist_dae_") for o in (tmp_path / "cache").glob("*.so"))
+    with pytest.raises(ValueError, match="compiled = True: for the 'fixed' and 'idas' methods only"):
+        ho.simulate(p, prof, method="nullspace", compiled=True)
     loop = _compiled.compiled_step_loop(ho.model_for(p))
     with pytest.raises(ValueError, match="exact_stages"):
         integrate_radau(ho.model_for(p), p, None, None, None, None, 0.01, exact_stages=True, loop=loop)
@@ -303,6 +312,8 @@ def test_compiled_functions_give_the_same_simulation(tmp_path, monkeypatch):
         fallback = ho.simulate(p, prof, method="fixed", compiled=True)
     assert fallback.stats["compiled"] is False and fallback.stats["step_loop"] == "numpy"
     assert np.array_equal(fallback.u1, vm.u1)
+    with pytest.warns(_compiled.CompileWarning, match="not found"):
+        assert ho.simulate(short, prof, method="idas", compiled=True).stats["compiled"] is False
     assert not list((tmp_path / "other").glob("**/*.so"))
 
 

@@ -261,7 +261,8 @@ def _sweep_spec(args):
     overrides = _overrides_from_args(args)
     axes = tuple(parse_vary(v) for v in args.vary)
     return SweepSpec(model=args.model, axes=axes, overrides=tuple(sorted(overrides.items())), profile=args.profile,
-                     method=args.method, jerk_max=args.jerk_max, duration=args.duration, after=args.after)
+                     method=args.method, jerk_max=args.jerk_max, duration=args.duration, after=args.after,
+                     compiled=args.compiled)
 
 
 def cmd_sweep(args):
@@ -406,6 +407,9 @@ def build_parser():
     sw.add_argument("--duration", type=float, default=None,
                     help="trip time (s) of scurve/optimize; default: shortest S-curve, trapezoid time + 2 s")
     sw.add_argument("--after", type=float, default=7.0, help="time simulated after arrival (s)")
+    sw.add_argument("--compiled", action="store_true",
+                    help="simulate compiled to C (fixed, idas; see simulate --compiled): one compilation per "
+                         "discretisation, shared by all points")
     sw.add_argument("--out", required=True, help="output .csv, one row per point, appended as points complete")
     sw.add_argument("--resume", action="store_true", help="continue --out: compute only the points not in it")
     sw.add_argument("--plot", default=None, help=".png: heat map over the first two varied fields, lines for one")

@@ -117,6 +117,9 @@ class SweepSpec:
         for its limits, and the trapezoid's trip time + 2 s for the optimizer.
     after : float
         Time simulated after arrival (s), the excitation continuing (the metrics' window).
+    compiled : bool
+        Simulate with ``compiled=True`` (``fixed`` and ``idas``; :func:`hoist_ocp.simulate`): one
+        compilation per discretisation, cached on disk and shared by the points and the workers.
     """
 
     model: str = "paper"
@@ -127,6 +130,7 @@ class SweepSpec:
     jerk_max: float = 1.0
     duration: float | None = None
     after: float = 7.0
+    compiled: bool = False
 
     def __post_init__(self):
         if self.profile not in SWEEP_PROFILES:
@@ -147,6 +151,8 @@ class SweepSpec:
             raise SweepError(f"duration = {self.duration!r} s: must be > 0")
         if not self.after >= 0:
             raise SweepError(f"after = {self.after!r} s: must be >= 0")
+        if self.compiled and self.method == "nullspace":
+            raise SweepError("compiled = True: for the 'fixed' and 'idas' methods only (method = 'nullspace')")
 
     @classmethod
     def build(cls, model="paper", vary=(), overrides=None, **options) -> "SweepSpec":
@@ -208,7 +214,7 @@ def evaluate_point(spec: SweepSpec, index: int, values: dict) -> dict:
         p = load_model(spec.model, **dict(spec.overrides), **values)
         prof = _profile_for(spec, p)
         T = float(prof.arrival)
-        res = simulate(p, prof, t_end=T + spec.after, method=spec.method)
+        res = simulate(p, prof, t_end=T + spec.after, method=spec.method, compiled=spec.compiled)
         row.update(profile_metrics(p, res, T))
         row.update(status="ok", message="")
     except Exception as exc:  # a failed point must never stop the sweep

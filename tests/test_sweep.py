@@ -3,6 +3,7 @@ failed points, plots, and the CLI."""
 
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -98,6 +99,24 @@ def test_point_matches_a_direct_simulation(serial_run):
     row = next(r for r in res.rows if (r["lam"], r["m"]) == (0.5, 2500.0))
     for m in METRIC_NAMES:
         assert row[m] == direct[m], m
+
+
+@pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None, reason="no C compiler (cc or $CC)")
+def test_compiled_sweep_matches(serial_run, tmp_path, monkeypatch):
+    """compiled=True: the same metrics to rounding (the C step loop's LU), the compiled path taken;
+    refused for nullspace with the option named."""
+    monkeypatch.setenv("HOIST_OCP_CACHE", str(tmp_path / "cache"))
+    res, _ = serial_run
+    spec = SweepSpec(axes=(parse_vary("lam=0,0.5"),), overrides=SMALL + (("m", 2500.0),), compiled=True)
+    fast = sweep(spec)
+    assert list((tmp_path / "cache").glob("hoist_fixed_run_*.so"))
+    for row in fast.rows:
+        ref = next(r for r in res.rows if (r["lam"], r["m"]) == (row["lam"], 2500.0))
+        assert row["status"] == "ok"
+        for m in METRIC_NAMES:
+            assert row[m] == pytest.approx(ref[m], rel=1e-9, abs=1e-12), m
+    with pytest.raises(SweepError, match="compiled = True"):
+        SweepSpec(axes=(parse_vary("lam=0,0.5"),), method="nullspace", compiled=True)
 
 
 def test_two_local_processes_identical(serial_run, tmp_path):

@@ -21,6 +21,14 @@ from .profiles import DEGREE
 #: Baumgarte rate (1/s): constraint drift decays like exp(-alpha t), critically damped.
 BAUMGARTE_ALPHA = 20.0
 
+#: IDAS's linear solver for its Newton matrix: CSparse's sparse LU. CasADi's default here, its
+#: sparse QR, was 24 % of the compiled run's samples (perf) and made the damped paper case
+#: (n = 10, 50 s, compiled) take 1.50 s against 1.08 s with CSparse, the undamped one at n = 4
+#: (10 s) 11.1 against 7.6 s; the step counts agree within 1.5 % and u1 within 2e-5 of its peak
+#: (the two are different rounding of the same Newton systems; measured on the paper and default
+#: models, lam = 0, 0.5, 1, lowering and raising).
+IDAS_LINEAR_SOLVER = "csparse"
+
 
 def build_dae(model, alpha=BAUMGARTE_ALPHA):
     """The DAE dictionary for ``casadi.integrator`` (built once per model and cached on it)."""
@@ -116,7 +124,8 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
     xdot0 = np.concatenate([qd0, z0[:N]])
     opts = {"abstolv": abstolv, "reltol": rtol, "max_num_steps": max_steps, "calc_ic": False,
             "init_xdot": xdot0.tolist(),
-            "suppress_algebraic": True, "max_order": max_order, "print_stats": False}
+            "suppress_algebraic": True, "max_order": max_order, "print_stats": False,
+            "linear_solver": IDAS_LINEAR_SOLVER}
     intg = ca.integrator("idas_hoist", "idas", dae if compiled_dae is None else compiled_dae, float(grid.t[0]),
                          grid.t[1:].tolist(), opts)
     from .simulate import run_capturing_solver_messages

@@ -193,8 +193,9 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         virtual machine are used. ``stats["step_loop"]`` says which loop ran.
         ``idas`` method: hand IDAS the DAE residual and its Jacobian in the states compiled to C
         (:func:`hoist_ocp._compiled.compiled_dae`): the same steps and numbers (bit for bit,
-        measured), 1.5 s against 7.1 s for the damped 50 s case at n = 10 (paper basis); the
-        first use compiles for ~3 s. ``stats["compiled"]`` says whether compiled code ran.
+        measured), 1.05 s against 6.4 s for the damped 50 s case at n = 10 (paper basis), 15 s
+        against 100 s undamped; the first use compiles for ~3 s. ``stats["compiled"]`` says
+        whether compiled code ran.
 
     max_order : int, optional
         ``idas`` method: the largest BDF order, 1-5. Default: 3 when the stiffness-proportional

@@ -1,12 +1,17 @@
-"""The model's numeric Functions compiled to C, cached on disk (``simulate(..., compiled=True)``).
+"""The simulation paths' numeric work compiled to C, cached on disk (``simulate(..., compiled=True)``).
+
+* ``fixed``: the whole step loop (:class:`FixedStepLoop`: the C export's LU step of
+  :mod:`hoist_ocp.codegen`, called once per chunk of steps through ctypes) and the Functions
+  around it (:data:`COMPILED_FUNCTIONS`: multipliers, lift, outputs at the output times);
+* ``idas``: the DAE residual and its Jacobian in the states (:func:`compiled_dae`), which IDAS
+  calls in place of the symbolic DAE.
 
 CasADi evaluates an SX Function in its virtual machine at ~4.5 ns per instruction; the same
-Function generated as C and compiled runs ~5-9x faster (measured: ``reduced`` of the paper
-basis at n = 10, 25k instructions, 170 -> 19 us per point) and gives bit-identical results (the
-generated code performs the same operations in the same order). Compiling costs seconds (3 s for
-that Function with ``cc -O1``; -O2 was no faster and took 5.7 s), so the shared objects are cached
-by the SHA-256 of their source, compiler and flags: one compilation per discretisation (n,
-basis, guide modes) serves every parameter set, since the physical parameters are a runtime input.
+Function generated as C and compiled runs ~5-9x faster and gives bit-identical results (the
+generated code performs the same operations in the same order). Compiling costs seconds to
+minutes (gcc -O1 on long straight-line functions), so the shared objects are cached by the
+SHA-256 of their sources, compiler and flags: one compilation per discretisation (n, basis, guide
+modes) serves every parameter set, since the physical parameters are a runtime input.
 
 Cache directory: ``$HOIST_OCP_CACHE``, else ``$XDG_CACHE_HOME/hoist_ocp``, else
 ``~/.cache/hoist_ocp``. Compiler: ``$CC``, else ``cc``.
@@ -135,7 +140,7 @@ def _generated(fn: ca.Function) -> str:
     return gen.dump()
 
 
-def _compiled_parts(model, directory):
+def compiled_fixed_path(model, directory: Path | None = None):
     """(model with :data:`COMPILED_FUNCTIONS` compiled, its :class:`FixedStepLoop`), built once per
     process and cache directory; the C compilations run in parallel, one per core. (model, None)
     with a :class:`CompileWarning` when compilation fails."""
@@ -155,7 +160,7 @@ def _compiled_parts(model, directory):
                 futures = {k: pool.submit(compile_source, name, parts, directory) for k, (name, parts) in jobs.items()}
                 paths = {k: f.result() for k, f in futures.items()}
         except RuntimeError as exc:
-            warnings.warn(f"compiled=True: {exc}; using CasADi's virtual machine", CompileWarning, stacklevel=4)
+            warnings.warn(f"compiled=True: {exc}; using CasADi's virtual machine", CompileWarning, stacklevel=3)
             return model, None
         functions = {name: ca.external(name, str(paths[name])) for name in COMPILED_FUNCTIONS}
         parts = (dataclasses.replace(model, **functions, _maps={}), FixedStepLoop(paths["loop"], model.n_reduced))
@@ -197,13 +202,13 @@ def compiled_model(model, directory: Path | None = None):
     serves the ``fixed`` path only. Falls back to ``model`` itself with a :class:`CompileWarning`
     when compilation fails.
     """
-    return _compiled_parts(model, directory)[0]
+    return compiled_fixed_path(model, directory)[0]
 
 
 def compiled_step_loop(model, directory: Path | None = None):
     """The :class:`FixedStepLoop` of ``model``'s discretisation (compiled once, cached on disk), or
     None with a :class:`CompileWarning` when it cannot be compiled."""
-    return _compiled_parts(model, directory)[1]
+    return compiled_fixed_path(model, directory)[1]
 
 
 class FixedStepLoop:
@@ -242,7 +247,8 @@ class FixedStepLoop:
         out_row = np.ascontiguousarray(out_row, dtype=np.int64)
         phys = np.ascontiguousarray(phys, dtype=float).ravel()
         # the C side trusts the sizes: check them here
-        if (h_block.shape != (nb,) or drive_mid.shape != (nb, 5) or drive_stage.shape != (nsteps, 3, 5)
+        if (first[0] != 0 or np.any(np.diff(first) < 1)
+                or h_block.shape != (nb,) or drive_mid.shape != (nb, 5) or drive_stage.shape != (nsteps, 3, 5)
                 or out_row.shape != (nsteps,) or xi.shape != (Ni,) or xi.dtype != float or not xi.flags.c_contiguous
                 or xi_out.ndim != 2 or xi_out.shape[1] != Ni or xi_out.dtype != float
                 or not xi_out.flags.c_contiguous or (nsteps and out_row.max() >= xi_out.shape[0])

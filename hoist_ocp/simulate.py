@@ -186,8 +186,9 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         ``fixed`` method: run the step loop in C (the C export's step, :mod:`hoist_ocp.codegen`) and
         evaluate the model's other Functions compiled to C (:mod:`hoist_ocp._compiled`): the same
         numbers to rounding (LU solves where numpy multiplies by inverses: 1e-11 of the peaks at
-        n = 10, measured), 0.23 s against 1.8 s for the 50 s case at n = 10. The first use per
-        discretisation compiles (with ``cc``, two jobs in parallel: ~20 s at n = 10, minutes at
+        n = 10, measured); the 50 s case at n = 10 in 0.10 s against 0.96 s (paper basis), 0.23
+        against 1.8 s (default model). The first use per discretisation compiles (with ``cc``, two
+        jobs in parallel: 2.4 s / 30 s at n = 10, paper basis / default model; 103 s / 139 s at
         n = 30) and caches the result on disk; without a compiler a
         :class:`~hoist_ocp._compiled.CompileWarning` is issued and the numpy loop and CasADi's
         virtual machine are used. ``stats["step_loop"]`` says which loop ran.
@@ -222,9 +223,9 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     model = symbolic = model_for(p)
     loop = dae = None
     if compiled and method == "fixed":
-        from ._compiled import compiled_model, compiled_step_loop
+        from ._compiled import compiled_fixed_path
 
-        model, loop = compiled_model(symbolic), compiled_step_loop(symbolic)
+        model, loop = compiled_fixed_path(symbolic)
     elif compiled:
         from ._compiled import compiled_dae
 

@@ -224,7 +224,8 @@ def cmd_optimize(args):
     sol = ocp.optimize_profile(p, args.duration, free_time=args.free_time, time_weight=args.time_weight,
                                jerk_max=args.jerk_max if args.jerk_max > 0 else None, ocp_modes=args.ocp_modes,
                                degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
-                               intervals=args.intervals, solver=args.solver, verbose=not args.quiet)
+                               intervals=args.intervals, solver=args.solver, verbose=not args.quiet,
+                               theta_max=args.theta_max)
     T = float(sol.profile.arrival)
     # the comparison S-curve (1 m/s^3) of the same trip time, or its shortest if that is longer
     s_time = max(T, ocp.minimum_duration(p, 1.0))
@@ -377,6 +378,8 @@ def build_parser():
     op.add_argument("--ocp-modes", type=int, default=3, help="cable trial functions per field of the internal model")
     op.add_argument("--degree", type=int, default=5, help="collocation points per interval (Radau)")
     op.add_argument("--w-u", type=float, default=2.5, help="weight of the dynamic-bounce term (-)")
+    op.add_argument("--theta-max", type=float, default=None,
+                    help="bound on |theta1| (|theta(l)| for swivel 0) at the collocation points (rad); default: none")
     op.add_argument("--hold", type=float, default=OcpOptions.hold,
                     help="seconds after arrival kept in the NLP (l held, excitation on), so the residual "
                          "vibration is optimised too (s; whole intervals; default %(default)s, 0: none)")

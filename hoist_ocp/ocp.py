@@ -113,6 +113,11 @@ class OcpOptions:
     w_u: float = 2.5                # 2.5 with 3 modes met the lam = 0.5 bounce targets where 1.0 did not
     w_energy: float = 1.0
     w_jerk: float = 1e-3
+    # rad, bound on the torsion the objective penalises (|theta1|, or |theta(l)| for the
+    # free-spinning swivel) at every collocation point of the trip and the hold; None: unbounded.
+    # The objective is an integral; a bound caps the peak (lam = 0, T = 45 s: theta_max = 7.5 rad
+    # brought the verified peak from 24.3 % to 18.5 % of the trapezoid's; measured, README)
+    theta_max: float | None = None
     verbose: bool = True
 
     def __post_init__(self):
@@ -145,6 +150,8 @@ class OcpOptions:
             raise ValueError(f"hold = {self.hold!r} s: must be >= 0")
         if self.jerk_max is not None and not self.jerk_max > 0:
             raise ValueError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0 (or None for no limit)")
+        if self.theta_max is not None and not self.theta_max > 0:
+            raise ValueError(f"theta_max = {self.theta_max!r} rad: must be > 0 (or None for no bound)")
         for name in ("w_theta", "w_u", "w_energy", "w_jerk", "time_weight", "w_hold"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must be >= 0")
@@ -501,6 +508,13 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     def speed_bounds(cols):  # v between the nodes of the intervals cols (see v_points)
         return [opti.bounded(v_lo, ca.horzcat(*[vp[:, cols] for vp in v_points]), v_hi)] if v_points else []
 
+    def torsion_bounds(trip, held):  # |torsion| <= theta_max at the collocation points of the intervals
+        if opt.theta_max is None:
+            return []
+        row = ca.DM(rows[torsion_row]).T / opt.theta_max  # scaled: the bound is +-1
+        points = [row @ xc[:, trip] for xc in XCp] + ([row @ xc[:, held] for xc in XCHp] if Nh else [])
+        return [opti.bounded(-1, ca.horzcat(*points), 1)]
+
     start = [Sp[:, 0] == ca.DM([p.l0, 0.0, 0.0]), X[:, 0] == 0]  # at rest in static equilibrium (q = 0)
     final = [Sp[:, N] == ca.DM([p.l_end, 0.0, 0.0])]
     if opt.free_time:
@@ -563,7 +577,7 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         if Nh:
             opti.subject_to(XH == XH_next)
         opti.subject_to(force == 0)
-        for c in speed_bounds(slice(0, N)):
+        for c in speed_bounds(slice(0, N)) + torsion_bounds(slice(0, N), slice(0, Nh)):
             opti.subject_to(c)
         if opt.jerk_max:
             opti.subject_to(opti.bounded(-1, Jk, 1))
@@ -585,7 +599,10 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
             cols = [j * (N + Nh) + k for j in range(d)]
             opti.subject_to(ca.vec(force[:, cols]) == 0)
             if k < N:
-                for c in speed_bounds(slice(k, k + 1)):
+                for c in speed_bounds(slice(k, k + 1)) + torsion_bounds(slice(k, k + 1), slice(0, 0)):
+                    opti.subject_to(c)
+            elif opt.theta_max is not None:
+                for c in torsion_bounds(slice(0, 0), slice(k - N, k - N + 1)):
                     opti.subject_to(c)
             if k < N and opt.jerk_max:
                 opti.subject_to(opti.bounded(-1, Jk[k], 1))

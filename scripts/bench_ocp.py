@@ -2,7 +2,7 @@
 verified by re-simulating the trapezoid, the S-curve and the optimum with the converged model.
 
 Usage: python scripts/bench_ocp.py [--swivel 0.5] [--duration 45] [--intervals 225]
-                                   [--jerk-max 20] [--ocp-modes 3] [--degree 5] [--w-u 2.5] [--w-theta 1] [--hold 3]
+                                   [--jerk-max 20] [--ocp-modes 3] [--degree 5] [--w-u 2.5] [--w-theta 1] [--theta-max RAD] [--hold 3]
                                    [--w-hold 10] [--solver ipopt|fatrop] [--derivatives chain_rule|ad] [--json FILE]
 Prints the solver's time and iterations and the metrics table (markdown).
 """
@@ -26,6 +26,7 @@ def main():
     ap.add_argument("--degree", type=int, default=5, help="Radau collocation degree")
     ap.add_argument("--w-u", type=float, default=2.5, help="weight of the dynamic-bounce term")
     ap.add_argument("--w-theta", type=float, default=1.0, help="weight of the torsion term")
+    ap.add_argument("--theta-max", type=float, default=None, help="bound on the penalised torsion (rad)")
     ap.add_argument("--hold", type=float, default=ocp.OcpOptions.hold, help="seconds after arrival kept in the NLP")
     ap.add_argument("--w-hold", type=float, default=ocp.OcpOptions.w_hold, help="factor on the integrands over the hold")
     ap.add_argument("--solver", choices=ocp.SOLVERS, default="ipopt")
@@ -38,7 +39,7 @@ def main():
     sol = ocp.optimize_profile(p, args.duration, intervals=args.intervals, ocp_modes=args.ocp_modes,
                                degree=args.degree, w_u=args.w_u, w_theta=args.w_theta, hold=args.hold, w_hold=args.w_hold,
                                jerk_max=args.jerk_max or None, solver=args.solver, derivatives=args.derivatives,
-                               verbose=False)
+                               theta_max=args.theta_max, verbose=False)
     wall = time.perf_counter() - t0
     s_time = max(args.duration, ocp.minimum_duration(p, 1.0))
     verified = ocp.verify(p, {"trapezoid": ho.trapezoid_profile(p), "scurve": ho.scurve_profile(p, 1.0, duration=s_time),
@@ -48,7 +49,7 @@ def main():
     st = sol.stats
     print(f"{platform.machine()}, Python {platform.python_version()}; lam = {args.swivel:g}, T = {args.duration:g} s, "
           f"{args.intervals} intervals, {args.ocp_modes} internal modes, degree {args.degree}, w_u {args.w_u:g}, "
-          f"w_theta {args.w_theta:g}, hold {args.hold:g} s (x{args.w_hold:g}), "
+          f"w_theta {args.w_theta:g}, theta_max {args.theta_max}, hold {args.hold:g} s (x{args.w_hold:g}), "
           f"{st['solver']}: {st['status']}, {st['iterations']} iterations, "
           f"{st['solve_time']:.1f} s solve + {st['build_time']:.1f} s build ({wall:.1f} s wall incl. warm start)\n")
     print(ocp.report_markdown(verified, predicted, st, internal))

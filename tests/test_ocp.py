@@ -81,6 +81,44 @@ def test_small_ocp_beats_the_scurve_on_the_converged_model(short_trip):
     assert o["transit_time"] == pytest.approx(12.0)
 
 
+def test_torsion_bound_holds_at_the_solution(short_trip):
+    """theta_max bounds |theta1| at the collocation points: at the solution the predicted torsion
+    at the nodes stays within it (the bound active: the unbounded optimum's peak is above it), the
+    objective rises, and the optimizer's own model re-simulated along the optimum keeps near it."""
+    p, sol = short_trip
+    peak = np.abs(sol.predicted["theta1"]).max()
+    bound = 0.6 * peak
+    kw = dict(intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone", ocp_modes=2, degree=3, w_u=1.0)
+    capped = ocp.optimize_profile(p, 12.0, theta_max=bound, **kw)
+    assert capped.stats["success"]
+    assert np.abs(capped.predicted["theta1"]).max() <= bound * (1 + 1e-6)
+    assert capped.stats["objective"] > sol.stats["objective"]
+    p_int = ocp.internal_model_params(p, capped.options)
+    res = ho.simulate(p_int, capped.profile, t_end=12.0, method="fixed", dt=0.005)
+    assert np.abs(res.theta1).max() <= 1.1 * bound < peak
+    with pytest.raises(ValueError, match="theta_max = 0"):
+        ocp.OcpOptions(theta_max=0.0)
+
+
+def test_torsion_bound_declared_stage_by_stage_too(monkeypatch):
+    """FATROP's stage-by-stage declaration carries the same torsion-bound rows as the block one
+    (counted on a two-iteration solve of a small problem with a hold, both declarations)."""
+    p = ho.load_model("paper", l_end=40.0, n=3, e_amp=0.0)
+    kw = dict(intervals=12, jerk_max=5.0, verbose=False, ocp_modes=2, degree=3, hold=2.0, max_iter=2)
+
+    def constraints(**extra):
+        try:
+            return ocp.optimize_profile(p, 12.0, **kw, **extra).stats["constraints"]
+        except ocp.OcpError as exc:  # two iterations do not converge: the counts are in its stats
+            return exc.stats["constraints"]
+
+    free, bounded = constraints(), constraints(theta_max=0.01)
+    monkeypatch.setattr(ocp, "_STAGEWISE", ("fatrop", "ipopt"))
+    staged = constraints(theta_max=0.01, derivatives="ad")
+    points = (12 + 2) * 3  # collocation points of the trip (12 intervals of 1 s) and the hold (2)
+    assert bounded - free == points and staged == bounded
+
+
 def test_raising_and_bad_durations():
     p = ho.load_model("paper", l0=40.0, l_end=4.0, e_amp=0.0, n=3)
     sol = ocp.optimize_profile(p, 12.0, intervals=30, jerk_max=5.0, verbose=False)  # adaptive: 62 iterations

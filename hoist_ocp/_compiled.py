@@ -50,7 +50,7 @@ HAND_WRITTEN_OPT = ("-O2",)
 GCC_GENERATED_OPT = ("-fno-tree-dominator-opts",)
 
 _LOCK = threading.Lock()
-_LOADED: dict = {}  # (model id, cache dir) -> (model, (compiled model, step loop)); models are cached per process
+_LOADED: dict = {}  # (kind, model id, cache dir) -> (model, what _load_once built); models are cached per process
 
 
 class CompileWarning(UserWarning):
@@ -134,38 +134,48 @@ def compiled_function(fn: ca.Function, directory: Path | None = None) -> ca.Func
     return ca.external(fn.name(), str(compile_source(fn.name(), [(_generated(fn), True)], directory)))
 
 
-def _generated(fn: ca.Function) -> str:
-    gen = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
-    gen.add(fn)
+def _generated(*fns: ca.Function) -> str:
+    """One C source with the generated code of ``fns`` (named after the first)."""
+    gen = ca.CodeGenerator(f"{fns[0].name()}.c", {"with_header": False})
+    for fn in fns:
+        gen.add(fn)
     return gen.dump()
+
+
+def _load_once(kind: str, model, directory, build, fallback):
+    """``build(directory)`` once per process, ``kind``, model and cache directory (under the lock;
+    the result is kept with the model, which keeps its id from being reused). A compiler failure
+    (RuntimeError) gives ``fallback`` and a :class:`CompileWarning` at the simulate caller's line."""
+    directory = cache_dir() if directory is None else Path(directory)
+    key = (kind, id(model), str(directory))
+    with _LOCK:
+        if key not in _LOADED:
+            try:
+                _LOADED[key] = (model, build(directory))
+            except RuntimeError as exc:
+                warnings.warn(f"compiled=True: {exc}; using CasADi's virtual machine", CompileWarning, stacklevel=4)
+                return fallback
+        return _LOADED[key][1]
 
 
 def compiled_fixed_path(model, directory: Path | None = None):
     """(model with :data:`COMPILED_FUNCTIONS` compiled, its :class:`FixedStepLoop`), built once per
     process and cache directory; the C compilations run in parallel, one per core. (model, None)
     with a :class:`CompileWarning` when compilation fails."""
-    directory = cache_dir() if directory is None else Path(directory)
-    key = (id(model), str(directory))
-    with _LOCK:
-        if key in _LOADED:
-            return _LOADED[key][1]
+    def build(directory):
         # sources are generated here (CasADi is not thread-safe); only the compiler runs in threads
         jobs = {name: (name, [(_generated(getattr(model, name)), True)]) for name in COMPILED_FUNCTIONS}
         from .codegen import fixed_run_sources
 
         generated, hand_written = fixed_run_sources(model)
         jobs["loop"] = ("hoist_fixed_run", [(generated, True), (hand_written, False)])
-        try:
-            with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
-                futures = {k: pool.submit(compile_source, name, parts, directory) for k, (name, parts) in jobs.items()}
-                paths = {k: f.result() for k, f in futures.items()}
-        except RuntimeError as exc:
-            warnings.warn(f"compiled=True: {exc}; using CasADi's virtual machine", CompileWarning, stacklevel=3)
-            return model, None
+        with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
+            futures = {k: pool.submit(compile_source, name, parts, directory) for k, (name, parts) in jobs.items()}
+            paths = {k: f.result() for k, f in futures.items()}
         functions = {name: ca.external(name, str(paths[name])) for name in COMPILED_FUNCTIONS}
-        parts = (dataclasses.replace(model, **functions, _maps={}), FixedStepLoop(paths["loop"], model.n_reduced))
-        _LOADED[key] = (model, parts)  # holding the model keeps its id from being reused
-        return parts
+        return dataclasses.replace(model, **functions, _maps={}), FixedStepLoop(paths["loop"], model.n_reduced)
+
+    return _load_once("fixed", model, directory, build, (model, None))
 
 
 def compiled_dae(model, directory: Path | None = None) -> ca.Function | None:
@@ -176,23 +186,12 @@ def compiled_dae(model, directory: Path | None = None) -> ca.Function | None:
     the Jacobian's blocks in t, p and u are structurally zero."""
     from ._idas import dae_function, state_jacobian
 
-    directory = cache_dir() if directory is None else Path(directory)
-    key = ("dae", id(model), str(directory))
-    with _LOCK:
-        if key in _LOADED:
-            return _LOADED[key][1]
+    def build(directory):
         fn = dae_function(model)
-        gen = ca.CodeGenerator("hoist_dae.c", {"with_header": False})
-        gen.add(fn)
-        gen.add(state_jacobian(fn))
-        try:
-            path = compile_source(fn.name(), [(gen.dump(), True)], directory)
-        except RuntimeError as exc:
-            warnings.warn(f"compiled=True: {exc}; using CasADi's virtual machine", CompileWarning, stacklevel=3)
-            return None
-        compiled = ca.external(fn.name(), str(path))
-        _LOADED[key] = (model, compiled)
-        return compiled
+        path = compile_source(fn.name(), [(_generated(fn, state_jacobian(fn)), True)], directory)
+        return ca.external(fn.name(), str(path))
+
+    return _load_once("dae", model, directory, build, None)
 
 
 def compiled_model(model, directory: Path | None = None):

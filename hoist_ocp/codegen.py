@@ -381,6 +381,10 @@ def _dims(f, io, i):
 def _work_struct(sizes):
     """Lines of the ``hoist_work`` typedef (needs HOIST_N_I and CasADi's casadi_real / casadi_int)."""
     return [
+        "/* nonzero runs of a matrix's columns: those of column j are run[2 r] <= i < run[2 r + 1],",
+        "   ptr[j] <= r < ptr[j + 1] (hoist_step's sparse loops) */",
+        "typedef struct { int ptr[HOIST_N_I + 1], run[HOIST_N_I * (HOIST_N_I + 1) + 2]; } hoist_pattern;",
+        "",
         "typedef struct {",
         f"    const casadi_real *arg[{sizes['arg']}];",
         f"    casadi_real *res[{sizes['res']}];",
@@ -393,6 +397,7 @@ def _work_struct(sizes):
         "    double step_r0[HOIST_N_I], step_r1r[HOIST_N_I], step_r1i[HOIST_N_I], step_d[HOIST_N_I];",
         "    double step_kq[HOIST_N_I], step_kp[HOIST_N_I], step_cp[HOIST_N_I];",
         "    int step_piv[HOIST_N_I], step_pivc[HOIST_N_I], step_ready;",
+        "    hoist_pattern step_pat_lr, step_pat_ur, step_pat_lc, step_pat_uc, step_pat_cg, step_pat_kg;",
         "} hoist_work;",
     ]
 
@@ -481,7 +486,10 @@ def _step_source():
     Mirrors :func:`step_function` (and the numpy loop of :mod:`hoist_ocp._radau`): the real system
     and the complex one (real and imaginary parts kept apart), both scaled symmetrically by
     d = 1 / sqrt(|diag A_r|), factorised with partial pivoting (O(N_I^3 / 3) each, where CasADi's
-    generated QR of the 2 N_I real form cost ~10x more), then combined into the new state.
+    generated QR of the 2 N_I real form cost ~10x more), then combined into the new state. The
+    loops skip the exact zeros (runs of nonzero rows per column): about half of the stage matrices'
+    entries and a third of the factors' at n = 10, which made the 50 s case 8 % faster in C with the
+    same results bit for bit (the C step equals :func:`step_reference` exactly, measured).
     """
     def lit(x):
         return repr(float(x))
@@ -490,102 +498,168 @@ def _step_source():
     return f"""
 #include <math.h>
 
-/* In-place LU with partial pivoting of the n x n column-major a; 1 if singular. */
-static int hoist_lu_real(int n, double *a, int *piv) {{
-    int i, j, k;
+/* The structure of the stage systems: the reduced matrices couple each cable field's modes with
+ * those of the fields it meets (about half of the N_I^2 entries are zero, and LU keeps most of
+ * them zero), so every loop below runs over the nonzero runs of a column only. Runs are found from
+ * the values (exact zeros), so row interchanges are handled like any other fill; a zero inside a
+ * run costs one multiply-add, which is why gaps shorter than HOIST_RUN_GAP do not end a run.
+ * Skipping a zero changes no sum: the results are those of the dense loops. */
+#define HOIST_RUN_GAP 4
+
+/* Runs [run[2r], run[2r + 1]) of rows lo <= i < hi where (re[i], im[i]) != 0 (im may be NULL). */
+static int hoist_runs(const double *re, const double *im, int lo, int hi, int *run) {{
+    int nr = 0, i = lo;
+    while (i < hi) {{
+        int end;
+        while (i < hi && re[i] == 0.0 && (!im || im[i] == 0.0)) ++i;
+        if (i == hi) break;
+        run[2 * nr] = i;
+        end = i + 1;
+        for (++i; i < hi && i < end + HOIST_RUN_GAP; ++i)
+            if (re[i] != 0.0 || (im && im[i] != 0.0)) end = i + 1;
+        run[2 * nr + 1] = end;
+        ++nr;
+        i = end;
+    }}
+    return nr;
+}}
+
+/* The runs of every column j of the n x n column-major (re, im): the whole column (part 0) or
+ * above the diagonal (part +1: an upper factor's off-diagonal). */
+static void hoist_pattern_of(int n, const double *re, const double *im, int part, hoist_pattern *p) {{
+    int j, nr = 0;
+    for (j = 0; j < n; ++j) {{
+        p->ptr[j] = nr;
+        nr += hoist_runs(re + j * n, im ? im + j * n : NULL, 0, part > 0 ? j : n, p->run + 2 * nr);
+    }}
+    p->ptr[n] = nr;
+}}
+
+/* In-place LU with partial pivoting of the n x n column-major a; 1 if singular. The interchanges
+ * are LINPACK's: rows are swapped in the columns not yet factorised only, so each column of
+ * multipliers stays where it was computed and its runs (lo) are final when found; the solve
+ * interleaves the interchanges with the columns (the same operations as swapping all first). */
+static int hoist_lu_real(int n, double *a, int *piv, hoist_pattern *lo) {{
+    int i, j, k, r, nr, *run;
+    lo->ptr[0] = 0;
     for (k = 0; k < n; ++k) {{
         int p = k;
-        double big = fabs(a[k + k * n]), inv;
+        double big = fabs(a[k + k * n]), inv, *ck = a + k * n;
         for (i = k + 1; i < n; ++i)
-            if (fabs(a[i + k * n]) > big) {{ big = fabs(a[i + k * n]); p = i; }}
+            if (fabs(ck[i]) > big) {{ big = fabs(ck[i]); p = i; }}
         piv[k] = p;
         if (big == 0.0) return 1;
         if (p != k)
-            for (j = 0; j < n; ++j) {{ double t = a[k + j * n]; a[k + j * n] = a[p + j * n]; a[p + j * n] = t; }}
-        inv = 1.0 / a[k + k * n];
-        for (i = k + 1; i < n; ++i) a[i + k * n] *= inv;
+            for (j = k; j < n; ++j) {{ double t = a[k + j * n]; a[k + j * n] = a[p + j * n]; a[p + j * n] = t; }}
+        inv = 1.0 / ck[k];
+        run = lo->run + 2 * lo->ptr[k];
+        nr = hoist_runs(ck, NULL, k + 1, n, run);
+        lo->ptr[k + 1] = lo->ptr[k] + nr;
+        for (r = 0; r < nr; ++r)
+            for (i = run[2 * r]; i < run[2 * r + 1]; ++i) ck[i] *= inv;
         for (j = k + 1; j < n; ++j) {{
-            double ukj = a[k + j * n];
-            double *cj = a + j * n, *ck = a + k * n;
+            double ukj = a[k + j * n], *cj = a + j * n;
             if (ukj != 0.0)
-                for (i = k + 1; i < n; ++i) cj[i] -= ck[i] * ukj;
+                for (r = 0; r < nr; ++r)
+                    for (i = run[2 * r]; i < run[2 * r + 1]; ++i) cj[i] -= ck[i] * ukj;
         }}
     }}
     return 0;
 }}
 
-static void hoist_lu_solve_real(int n, const double *a, const int *piv, double *b) {{
-    int i, k;
-    /* all row interchanges first: the factorisation swapped whole rows, L's included */
-    for (k = 0; k < n; ++k)
+/* Solve with the factors of hoist_lu_real (lo its runs, up: hoist_pattern_of(a, +1)). */
+static void hoist_lu_solve_real(int n, const double *a, const int *piv, const hoist_pattern *lo,
+                                const hoist_pattern *up, double *b) {{
+    int i, k, r;
+    for (k = 0; k < n; ++k) {{
+        const double *ck = a + k * n;
+        double bk;
         if (piv[k] != k) {{ double t = b[k]; b[k] = b[piv[k]]; b[piv[k]] = t; }}
-    for (k = 0; k < n; ++k)
-        for (i = k + 1; i < n; ++i) b[i] -= a[i + k * n] * b[k];
+        bk = b[k];
+        for (r = lo->ptr[k]; r < lo->ptr[k + 1]; ++r)
+            for (i = lo->run[2 * r]; i < lo->run[2 * r + 1]; ++i) b[i] -= ck[i] * bk;
+    }}
     for (k = n - 1; k >= 0; --k) {{
-        b[k] /= a[k + k * n];
-        for (i = 0; i < k; ++i) b[i] -= a[i + k * n] * b[k];
+        const double *ck = a + k * n;
+        double bk;
+        b[k] /= ck[k];
+        bk = b[k];
+        for (r = up->ptr[k]; r < up->ptr[k + 1]; ++r)
+            for (i = up->run[2 * r]; i < up->run[2 * r + 1]; ++i) b[i] -= ck[i] * bk;
     }}
 }}
 
 /* The same for the complex matrix ar + i ai (pivot on |a_ik|^2). */
-static int hoist_lu_complex(int n, double *ar, double *ai, int *piv) {{
-    int i, j, k;
+static int hoist_lu_complex(int n, double *ar, double *ai, int *piv, hoist_pattern *lo) {{
+    int i, j, k, r, nr, *run;
+    lo->ptr[0] = 0;
     for (k = 0; k < n; ++k) {{
         int p = k;
-        double big = ar[k + k * n] * ar[k + k * n] + ai[k + k * n] * ai[k + k * n], den, ir, ii;
+        double *lr = ar + k * n, *li = ai + k * n;
+        double big = lr[k] * lr[k] + li[k] * li[k], den, ir, ii;
         for (i = k + 1; i < n; ++i) {{
-            double m = ar[i + k * n] * ar[i + k * n] + ai[i + k * n] * ai[i + k * n];
+            double m = lr[i] * lr[i] + li[i] * li[i];
             if (m > big) {{ big = m; p = i; }}
         }}
         piv[k] = p;
         if (big == 0.0) return 1;
         if (p != k)
-            for (j = 0; j < n; ++j) {{
+            for (j = k; j < n; ++j) {{
                 double t = ar[k + j * n]; ar[k + j * n] = ar[p + j * n]; ar[p + j * n] = t;
                 t = ai[k + j * n]; ai[k + j * n] = ai[p + j * n]; ai[p + j * n] = t;
             }}
         den = big;
-        ir = ar[k + k * n] / den;   /* 1 / a_kk = conj(a_kk) / |a_kk|^2 */
-        ii = -ai[k + k * n] / den;
-        for (i = k + 1; i < n; ++i) {{
-            double xr = ar[i + k * n], xi_ = ai[i + k * n];
-            ar[i + k * n] = xr * ir - xi_ * ii;
-            ai[i + k * n] = xr * ii + xi_ * ir;
-        }}
+        ir = lr[k] / den;   /* 1 / a_kk = conj(a_kk) / |a_kk|^2 */
+        ii = -li[k] / den;
+        run = lo->run + 2 * lo->ptr[k];
+        nr = hoist_runs(lr, li, k + 1, n, run);
+        lo->ptr[k + 1] = lo->ptr[k] + nr;
+        for (r = 0; r < nr; ++r)
+            for (i = run[2 * r]; i < run[2 * r + 1]; ++i) {{
+                double xr = lr[i], xi_ = li[i];
+                lr[i] = xr * ir - xi_ * ii;
+                li[i] = xr * ii + xi_ * ir;
+            }}
         for (j = k + 1; j < n; ++j) {{
-            double ur = ar[k + j * n], ui = ai[k + j * n];
-            double *cr = ar + j * n, *ci = ai + j * n, *lr = ar + k * n, *li = ai + k * n;
+            double ur = ar[k + j * n], ui = ai[k + j * n], *cr = ar + j * n, *ci = ai + j * n;
             if (ur != 0.0 || ui != 0.0)
-                for (i = k + 1; i < n; ++i) {{
-                    cr[i] -= lr[i] * ur - li[i] * ui;
-                    ci[i] -= lr[i] * ui + li[i] * ur;
-                }}
+                for (r = 0; r < nr; ++r)
+                    for (i = run[2 * r]; i < run[2 * r + 1]; ++i) {{
+                        cr[i] -= lr[i] * ur - li[i] * ui;
+                        ci[i] -= lr[i] * ui + li[i] * ur;
+                    }}
         }}
     }}
     return 0;
 }}
 
-static void hoist_lu_solve_complex(int n, const double *ar, const double *ai, const int *piv, double *br, double *bi) {{
-    int i, k;
-    for (k = 0; k < n; ++k)
+static void hoist_lu_solve_complex(int n, const double *ar, const double *ai, const int *piv,
+                                   const hoist_pattern *lo, const hoist_pattern *up, double *br, double *bi) {{
+    int i, k, r;
+    for (k = 0; k < n; ++k) {{
+        const double *lr = ar + k * n, *li = ai + k * n;
+        double xr, xi_;
         if (piv[k] != k) {{
             double t = br[k]; br[k] = br[piv[k]]; br[piv[k]] = t;
             t = bi[k]; bi[k] = bi[piv[k]]; bi[piv[k]] = t;
         }}
-    for (k = 0; k < n; ++k) {{
-        for (i = k + 1; i < n; ++i) {{
-            br[i] -= ar[i + k * n] * br[k] - ai[i + k * n] * bi[k];
-            bi[i] -= ar[i + k * n] * bi[k] + ai[i + k * n] * br[k];
-        }}
+        xr = br[k]; xi_ = bi[k];
+        for (r = lo->ptr[k]; r < lo->ptr[k + 1]; ++r)
+            for (i = lo->run[2 * r]; i < lo->run[2 * r + 1]; ++i) {{
+                br[i] -= lr[i] * xr - li[i] * xi_;
+                bi[i] -= lr[i] * xi_ + li[i] * xr;
+            }}
     }}
     for (k = n - 1; k >= 0; --k) {{
-        double dr = ar[k + k * n], di = ai[k + k * n], den = dr * dr + di * di;
+        const double *ur = ar + k * n, *ui = ai + k * n;
+        double dr = ur[k], di = ui[k], den = dr * dr + di * di;
         double xr = (br[k] * dr + bi[k] * di) / den, xi_ = (bi[k] * dr - br[k] * di) / den;
         br[k] = xr; bi[k] = xi_;
-        for (i = 0; i < k; ++i) {{
-            br[i] -= ar[i + k * n] * xr - ai[i + k * n] * xi_;
-            bi[i] -= ar[i + k * n] * xi_ + ai[i + k * n] * xr;
-        }}
+        for (r = up->ptr[k]; r < up->ptr[k + 1]; ++r)
+            for (i = up->run[2 * r]; i < up->run[2 * r + 1]; ++i) {{
+                br[i] -= ur[i] * xr - ui[i] * xi_;
+                bi[i] -= ur[i] * xi_ + ui[i] * xr;
+            }}
     }}
 }}
 
@@ -609,19 +683,25 @@ int hoist_step_factor(const double *h, const double *drive, const double *phys, 
             double s = d[i] * d[j];
             ar[i + j * n] *= s; cr[i + j * n] *= s; ci[i + j * n] *= s;
         }}
-    if (hoist_lu_real(n, ar, work->step_piv)) return 1;
-    if (hoist_lu_complex(n, cr, ci, work->step_pivc)) return 1;
+    if (hoist_lu_real(n, ar, work->step_piv, &work->step_pat_lr)) return 1;
+    if (hoist_lu_complex(n, cr, ci, work->step_pivc, &work->step_pat_lc)) return 1;
+    hoist_pattern_of(n, ar, NULL, 1, &work->step_pat_ur);
+    hoist_pattern_of(n, cr, ci, 1, &work->step_pat_uc);
+    hoist_pattern_of(n, work->step_cg, NULL, 0, &work->step_pat_cg);
+    hoist_pattern_of(n, work->step_kg, NULL, 0, &work->step_pat_kg);
     work->step_h = *h;
     work->step_ready = 1;
     return 0;
 }}
 
-static void hoist_matvec(int n, const double *a, const double *x, double *y) {{
-    int i, j;
+/* y = a x over the runs p of a's columns, column by column (the order of the Python twin's sums) */
+static void hoist_matvec(int n, const double *a, const hoist_pattern *p, const double *x, double *y) {{
+    int i, j, r;
     for (i = 0; i < n; ++i) y[i] = 0.0;
     for (j = 0; j < n; ++j) {{
         const double xj = x[j], *aj = a + j * n;
-        for (i = 0; i < n; ++i) y[i] += aj[i] * xj;
+        for (r = p->ptr[j]; r < p->ptr[j + 1]; ++r)
+            for (i = p->run[2 * r]; i < p->run[2 * r + 1]; ++i) y[i] += aj[i] * xj;
     }}
 }}
 
@@ -636,17 +716,18 @@ int hoist_step_apply(const double *xi, const double *drive3, const double *phys,
     flag = hoist_step_forces_eval(drive3, phys, r0, r1r, r1i, work);
     if (flag) return flag;
     /* r_m = f_m - TS_m (CG p + KG q) - h TC_m KG p, then the scaling */
-    hoist_matvec(n, work->step_kg, xi, kq);
-    hoist_matvec(n, work->step_kg, xi + n, kp);
-    hoist_matvec(n, work->step_cg, xi + n, cp);
+    hoist_matvec(n, work->step_kg, &work->step_pat_kg, xi, kq);
+    hoist_matvec(n, work->step_kg, &work->step_pat_kg, xi + n, kp);
+    hoist_matvec(n, work->step_cg, &work->step_pat_cg, xi + n, cp);
     for (i = 0; i < n; ++i) {{
         double base = cp[i] + kq[i];
         r0[i] = (r0[i] - {lit(_TS0R)} * base - hh * {lit(_TC0R)} * kp[i]) * d[i];
         r1r[i] = (r1r[i] - {lit(_TS1R)} * base - hh * {lit(_TC1R)} * kp[i]) * d[i];
         r1i[i] = (r1i[i] - {lit(_TS1I)} * base - hh * {lit(_TC1I)} * kp[i]) * d[i];
     }}
-    hoist_lu_solve_real(n, work->step_ar, work->step_piv, r0);
-    hoist_lu_solve_complex(n, work->step_cr, work->step_ci, work->step_pivc, r1r, r1i);
+    hoist_lu_solve_real(n, work->step_ar, work->step_piv, &work->step_pat_lr, &work->step_pat_ur, r0);
+    hoist_lu_solve_complex(n, work->step_cr, work->step_ci, work->step_pivc, &work->step_pat_lc,
+                           &work->step_pat_uc, r1r, r1i);
     for (i = 0; i < n; ++i) {{
         double w0 = d[i] * r0[i], wr = d[i] * r1r[i], wi = d[i] * r1i[i];
         /* Re(row[0] w0 + 2 row[1] w1) for the rows of a and a^2 at the last stage */

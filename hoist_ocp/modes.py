@@ -118,9 +118,22 @@ class Basis:
         return d
 
     def symbolic_values(self, x):
-        """Trial functions at a CasADi scalar ``x`` (a row vector), for moving points like l/L."""
+        """Trial functions at a CasADi scalar ``x`` (a row vector), for moving points like l/L.
+
+        The wavenumbers step by pi, so the sines follow from one sine and one cosine by the
+        Chebyshev recurrence ``sin(w_{k+1} x) = 2 cos(pi x) sin(w_k x) - sin(w_{k-1} x)``, with
+        ``sin(w_0 x)`` = 0 (sine) or ``-sin(pi x / 2)`` (quarter sine). The model evaluates the guide
+        modes at every sleeve quadrature node, where one trigonometric call per mode was ~10 % of a
+        step's time in C; the recurrence's rounding grows like k^2 eps (6e-15 at n = 10, 2e-14 at 30).
+        """
         k = self._wavenumbers()
-        terms = [math.sqrt(2.0) * ca.sin(float(ki) * x) for ki in k]
+        first, cos_pi = ca.sin(float(k[0]) * x), ca.cos(math.pi * x)
+        prev = 0.0 if self.kind == "sine" else -first
+        two_cos, sines = 2 * cos_pi, [first]
+        for _ in range(1, self.n):
+            prev, cur = sines[-1], two_cos * sines[-1] - prev
+            sines.append(cur)
+        terms = [math.sqrt(2.0) * s for s in sines]
         if self.kind == "quarter_sine+linear":
             c, norm = self._static_shape
             terms = [(x - sum(float(ci) * t for ci, t in zip(c, terms))) / norm] + terms

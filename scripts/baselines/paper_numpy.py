@@ -24,7 +24,7 @@ class PaperModel:
         k = (2 * np.arange(1, n + 1) - 1) * np.pi / 2
         U, dU = math.sqrt(2) * np.sin(np.outer(x, k)), math.sqrt(2) * k * np.cos(np.outer(x, k))
         kg = np.arange(1, n + 1) * np.pi
-        W, dW = math.sqrt(2) * np.sin(np.outer(x, kg)), math.sqrt(2) * kg * np.cos(np.outer(x, kg))
+        dW = math.sqrt(2) * kg * np.cos(np.outer(x, kg))
 
         def I(a, b, wt=1.0):
             return (a * (w * wt)[:, None]).T @ b
@@ -49,7 +49,7 @@ class PaperModel:
         self.M_const = M
 
     def matrices(self, l, v, a, ed, edd):
-        p, n = self.p, self.n
+        p = self.p
         M = self.M_const.copy()
         M[self.iu, self.iu] = p.rho1 * l * self.A
         M[self.it, self.it] = p.J1 * l * self.A

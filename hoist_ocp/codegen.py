@@ -262,10 +262,37 @@ def _lu_solve_complex(ar, ai, piv, br, bi):
     return br, bi
 
 
-def step_reference(step_functions, xi, h, drive4, phys) -> np.ndarray:
+def elimination_order(model: HoistModel) -> list:
+    """The order in which the C step eliminates the independent coordinates: greedy minimum degree
+    on the joint nonzero pattern of MG, CG, KG (symmetrised; ties to the lower index).
+
+    The reduced matrices couple the hoisting cable's u modes with its theta modes, and the theta
+    modes with each guide's modes, but not the guides with each other or with u, so eliminating
+    u and the guides before theta keeps the LU factors sparse (n = 10: 1,024 of 42^2 nonzeros with
+    partial pivoting against 1,214 in the natural order, 37 % fewer operations). The pattern is
+    read off the values at one generic drive with all physical parameters 1 (deterministic; a
+    parameter that is 0 at run time only adds zeros, which the C loops skip anyway).
+    """
+    MG, CG, KG = (np.asarray(x) for x in model.reduced(0.37, 0.3, 0.2, 0.01, 0.1, np.ones(len(PHYSICAL_PARAMETERS))))
+    pattern = (MG != 0) | (CG != 0) | (KG != 0)
+    pattern = pattern | pattern.T
+    neighbours = [set(np.flatnonzero(row).tolist()) - {i} for i, row in enumerate(pattern)]
+    order, left = [], set(range(len(neighbours)))
+    while left:
+        k = min(left, key=lambda i: (len(neighbours[i]), i))
+        order.append(k)
+        left.remove(k)
+        for i in neighbours[k]:  # eliminating k joins its neighbours into a clique
+            neighbours[i] |= neighbours[k]
+            neighbours[i] -= {i, k}
+    return order
+
+
+def step_reference(step_functions, xi, h, drive4, phys, order=None) -> np.ndarray:
     """numpy twin of the C ``hoist_step_eval`` (``hoist_step_factor`` then ``hoist_step_apply``):
-    the stage systems of ``step_functions`` (:func:`step_system_functions`) scaled and solved by
-    LU with partial pivoting, as in C.
+    the stage systems of ``step_functions`` (:func:`step_system_functions`) scaled, permuted to
+    ``order`` (:func:`elimination_order`; None: the natural order) and solved by LU with partial
+    pivoting, as in C.
 
     Real and imaginary parts are kept apart with the C formulas, so the two agree to rounding.
     """
@@ -284,11 +311,14 @@ def step_reference(step_functions, xi, h, drive4, phys) -> np.ndarray:
     r1i = f1i - _TS1I * base - h * _TC1I * kp
     d = 1.0 / np.sqrt(np.abs(np.diag(A_r)))
     s = np.outer(d, d)
-    a, piv = _lu_real(A_r * s)
-    w0 = d * _lu_solve(a, piv, d * r0)
-    cr, ci, pivc = _lu_complex(Ac_r * s, Ac_i * s)
-    wr, wi = _lu_solve_complex(cr, ci, pivc, d * r1r, d * r1i)
-    wr, wi = d * wr, d * wi
+    o = np.arange(n) if order is None else np.asarray(order)
+    sub = np.ix_(o, o)
+    a, piv = _lu_real((A_r * s)[sub])
+    w0, wr, wi = np.empty(n), np.empty(n), np.empty(n)
+    w0[o] = d[o] * _lu_solve(a, piv, (d * r0)[o])
+    cr, ci, pivc = _lu_complex((Ac_r * s)[sub], (Ac_i * s)[sub])
+    pr, pi = _lu_solve_complex(cr, ci, pivc, (d * r1r)[o], (d * r1i)[o])
+    wr[o], wi[o] = d[o] * pr, d[o] * pi
     a0, a1, b0, b1 = _ROW_A[0], _ROW_A[1], _ROW_A2[0], _ROW_A2[1]
     dp = a0.real * w0 + 2 * (a1.real * wr - a1.imag * wi)
     dq = b0.real * w0 + 2 * (b1.real * wr - b1.imag * wi)
@@ -354,7 +384,7 @@ def export_c(p: HoistParams, outdir, force: bool = False) -> list:
         cg.generate(str(tmp) + "/")
         sizes = _work_sizes(functions)
         (tmp / "hoist.h").write_text(_header(p, model, functions, sizes))
-        (tmp / "hoist.c").write_text(_wrappers(functions))
+        (tmp / "hoist.c").write_text(_wrappers(functions, elimination_order(model)))
         (tmp / "example_main.c").write_text(_example(p, model))
         (tmp / "Makefile").write_text(_MAKEFILE)
         files = sorted(x.name for x in tmp.iterdir())
@@ -390,11 +420,14 @@ def _work_struct(sizes):
         f"    casadi_real *res[{sizes['res']}];",
         f"    casadi_int iw[{sizes['iw']}];",
         f"    casadi_real w[{sizes['w']}];",
-        "    /* hoist_step: the factorised stage systems (column-major), the frozen CG and KG, the step,",
-        "       right-hand sides, scaling, pivots */",
+        "    /* hoist_step: the stage systems as generated and factorised (column-major, in hoist_order),",
+        "       the frozen CG and KG, the step, right-hand sides (natural and eliminated order), scaling,",
+        "       pivots, nonzero runs */",
+        "    double step_mr[HOIST_N_I * HOIST_N_I], step_mcr[HOIST_N_I * HOIST_N_I], step_mci[HOIST_N_I * HOIST_N_I];",
         "    double step_ar[HOIST_N_I * HOIST_N_I], step_cr[HOIST_N_I * HOIST_N_I], step_ci[HOIST_N_I * HOIST_N_I];",
         "    double step_cg[HOIST_N_I * HOIST_N_I], step_kg[HOIST_N_I * HOIST_N_I], step_h;",
         "    double step_r0[HOIST_N_I], step_r1r[HOIST_N_I], step_r1i[HOIST_N_I], step_d[HOIST_N_I];",
+        "    double step_p0[HOIST_N_I], step_p1r[HOIST_N_I], step_p1i[HOIST_N_I];",
         "    double step_kq[HOIST_N_I], step_kp[HOIST_N_I], step_cp[HOIST_N_I];",
         "    int step_piv[HOIST_N_I], step_pivc[HOIST_N_I], step_ready;",
         "    hoist_pattern step_pat_lr, step_pat_ur, step_pat_lc, step_pat_uc, step_pat_cg, step_pat_kg;",
@@ -479,7 +512,7 @@ def _header(p, model, functions, sizes):
     return "\n".join(lines)
 
 
-def _step_source():
+def _step_source(order):
     """C source of ``hoist_step_factor`` / ``hoist_step_apply`` / ``hoist_step_eval``: the stage
     systems from ``hoist_step_matrices`` and ``hoist_step_forces``, solved by LU.
 
@@ -489,14 +522,20 @@ def _step_source():
     generated QR of the 2 N_I real form cost ~10x more), then combined into the new state. The
     loops skip the exact zeros (runs of nonzero rows per column): about half of the stage matrices'
     entries and a third of the factors' at n = 10, which made the 50 s case 8 % faster in C with the
-    same results bit for bit (the C step equals :func:`step_reference` exactly, measured).
+    same results bit for bit (the C step equals :func:`step_reference` exactly, measured). The
+    systems are factorised with their rows and columns in ``order`` (:func:`elimination_order`).
     """
     def lit(x):
         return repr(float(x))
     a0, a1 = _ROW_A[0], _ROW_A[1]
     b0, b1 = _ROW_A2[0], _ROW_A2[1]
+    order_c = ", ".join(str(int(i)) for i in order)
     return f"""
 #include <math.h>
+
+/* the order in which the stage systems eliminate the coordinates (fill-reducing; see
+ * hoist_ocp.codegen.elimination_order): row and column i of the factors is coordinate hoist_order[i] */
+static const int hoist_order[HOIST_N_I] = {{{order_c}}};
 
 /* The structure of the stage systems: the reduced matrices couple each cable field's modes with
  * those of the fields it meets (about half of the N_I^2 entries are zero, and LU keeps most of
@@ -668,21 +707,27 @@ size_t hoist_work_size(void) {{ return sizeof(hoist_work); }}
 int hoist_step_factor(const double *h, const double *drive, const double *phys, hoist_work *work) {{
     const int n = HOIST_N_I;
     double *ar = work->step_ar, *cr = work->step_cr, *ci = work->step_ci, *d = work->step_d;
+    const double *mr = work->step_mr, *mcr = work->step_mcr, *mci = work->step_mci;
     int i, j, flag;
     work->step_ready = 0;
-    flag = hoist_step_matrices_eval(h, drive, phys, ar, cr, ci, work->step_cg, work->step_kg, work);
+    flag = hoist_step_matrices_eval(h, drive, phys, work->step_mr, work->step_mcr, work->step_mci, work->step_cg,
+                                    work->step_kg, work);
     if (flag) return flag;
     /* symmetric diagonal scaling: masses and stiffnesses span ~10 decades */
     for (i = 0; i < n; ++i) {{
-        double a = fabs(ar[i + i * n]);
+        double a = fabs(mr[i + i * n]);
         if (a == 0.0) return 1;
         d[i] = 1.0 / sqrt(a);
     }}
-    for (j = 0; j < n; ++j)
+    /* scaled, and permuted to the elimination order, in one copy */
+    for (j = 0; j < n; ++j) {{
+        const int oj = hoist_order[j];
         for (i = 0; i < n; ++i) {{
-            double s = d[i] * d[j];
-            ar[i + j * n] *= s; cr[i + j * n] *= s; ci[i + j * n] *= s;
+            const int oi = hoist_order[i];
+            double s = d[oi] * d[oj];
+            ar[i + j * n] = mr[oi + oj * n] * s; cr[i + j * n] = mcr[oi + oj * n] * s; ci[i + j * n] = mci[oi + oj * n] * s;
         }}
+    }}
     if (hoist_lu_real(n, ar, work->step_piv, &work->step_pat_lr)) return 1;
     if (hoist_lu_complex(n, cr, ci, work->step_pivc, &work->step_pat_lc)) return 1;
     hoist_pattern_of(n, ar, NULL, 1, &work->step_pat_ur);
@@ -710,26 +755,32 @@ int hoist_step_apply(const double *xi, const double *drive3, const double *phys,
     const int n = HOIST_N_I;
     const double *d = work->step_d, hh = work->step_h;
     double *r0 = work->step_r0, *r1r = work->step_r1r, *r1i = work->step_r1i;
+    double *p0 = work->step_p0, *p1r = work->step_p1r, *p1i = work->step_p1i;
     double *kq = work->step_kq, *kp = work->step_kp, *cp = work->step_cp;
-    int i, flag;
+    int i, j, flag;
     if (!work->step_ready) return 2;
     flag = hoist_step_forces_eval(drive3, phys, r0, r1r, r1i, work);
     if (flag) return flag;
-    /* r_m = f_m - TS_m (CG p + KG q) - h TC_m KG p, then the scaling */
+    /* r_m = f_m - TS_m (CG p + KG q) - h TC_m KG p, then scaled and in the elimination order */
     hoist_matvec(n, work->step_kg, &work->step_pat_kg, xi, kq);
     hoist_matvec(n, work->step_kg, &work->step_pat_kg, xi + n, kp);
     hoist_matvec(n, work->step_cg, &work->step_pat_cg, xi + n, cp);
     for (i = 0; i < n; ++i) {{
         double base = cp[i] + kq[i];
-        r0[i] = (r0[i] - {lit(_TS0R)} * base - hh * {lit(_TC0R)} * kp[i]) * d[i];
-        r1r[i] = (r1r[i] - {lit(_TS1R)} * base - hh * {lit(_TC1R)} * kp[i]) * d[i];
-        r1i[i] = (r1i[i] - {lit(_TS1I)} * base - hh * {lit(_TC1I)} * kp[i]) * d[i];
+        r0[i] = r0[i] - {lit(_TS0R)} * base - hh * {lit(_TC0R)} * kp[i];
+        r1r[i] = r1r[i] - {lit(_TS1R)} * base - hh * {lit(_TC1R)} * kp[i];
+        r1i[i] = r1i[i] - {lit(_TS1I)} * base - hh * {lit(_TC1I)} * kp[i];
     }}
-    hoist_lu_solve_real(n, work->step_ar, work->step_piv, &work->step_pat_lr, &work->step_pat_ur, r0);
-    hoist_lu_solve_complex(n, work->step_cr, work->step_ci, work->step_pivc, &work->step_pat_lc,
-                           &work->step_pat_uc, r1r, r1i);
     for (i = 0; i < n; ++i) {{
-        double w0 = d[i] * r0[i], wr = d[i] * r1r[i], wi = d[i] * r1i[i];
+        const int k = hoist_order[i];
+        p0[i] = d[k] * r0[k]; p1r[i] = d[k] * r1r[k]; p1i[i] = d[k] * r1i[k];
+    }}
+    hoist_lu_solve_real(n, work->step_ar, work->step_piv, &work->step_pat_lr, &work->step_pat_ur, p0);
+    hoist_lu_solve_complex(n, work->step_cr, work->step_ci, work->step_pivc, &work->step_pat_lc,
+                           &work->step_pat_uc, p1r, p1i);
+    for (j = 0; j < n; ++j) {{
+        const int i = hoist_order[j];
+        double w0 = d[i] * p0[j], wr = d[i] * p1r[j], wi = d[i] * p1i[j];
         /* Re(row[0] w0 + 2 row[1] w1) for the rows of a and a^2 at the last stage */
         double dp = {lit(a0.real)} * w0 + 2 * ({lit(a1.real)} * wr - {lit(a1.imag)} * wi);
         double dq = {lit(b0.real)} * w0 + 2 * ({lit(b1.real)} * wr - {lit(b1.imag)} * wi);
@@ -747,15 +798,16 @@ int hoist_step_eval(const double *xi, const double *h, const double *drive4, con
 """
 
 
-def _wrappers(functions):
+def _wrappers(functions, order):
     return "\n".join(["/* hoist.c - plain wrappers around the CasADi-generated functions, and the hand-written",
                       " * fixed-step integrator step hoist_step_eval (generated; do not edit). */",
-                      '#include "hoist.h"', ""]) + "\n" + wrapper_source(functions)
+                      '#include "hoist.h"', ""]) + "\n" + wrapper_source(functions, order)
 
 
-def wrapper_source(functions):
+def wrapper_source(functions, order):
     """C of the ``<name>_eval`` wrappers of ``functions`` and of the hand-written step (needs the
-    declarations of ``hoist.h``: the generated functions, HOIST_N_I, ``hoist_work``)."""
+    declarations of ``hoist.h``: the generated functions, HOIST_N_I, ``hoist_work``), which
+    eliminates the coordinates in ``order`` (:func:`elimination_order`)."""
     lines = []
     for f in functions:
         ins = ", ".join(f"const double *{f.name_in(i)}" for i in range(f.n_in()))
@@ -768,7 +820,7 @@ def wrapper_source(functions):
         lines.append(f"    return {f.name()}(work->arg, work->res, work->iw, work->w, 0);")
         lines.append("}")
         lines.append("")
-    return "\n".join(lines) + _step_source()
+    return "\n".join(lines) + _step_source(order)
 
 
 def fixed_run_sources(model: HoistModel) -> tuple:
@@ -789,7 +841,7 @@ def fixed_run_sources(model: HoistModel) -> tuple:
     declarations += [f"int {f.name()}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, "
                      "int mem);" for f in functions]
     hand = [*declarations, "", f"#define HOIST_N_I {model.n_reduced}", f"#define HOIST_N_XI {2 * model.n_reduced}",
-            *_work_struct(_work_sizes(functions)), "", wrapper_source(functions), _RUN_LOOP]
+            *_work_struct(_work_sizes(functions)), "", wrapper_source(functions, elimination_order(model)), _RUN_LOOP]
     return gen.dump(), "\n".join(hand)
 
 

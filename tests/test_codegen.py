@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import hoist_ocp as ho
-from hoist_ocp.codegen import (FUNCTIONS, ExportError, export_c, export_functions, step_function, step_reference,
-                               step_system_functions)
+from hoist_ocp.codegen import (FUNCTIONS, ExportError, elimination_order, export_c, export_functions, step_function,
+                               step_reference, step_system_functions)
 from hoist_ocp.model import physical_vector
 
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -90,6 +90,8 @@ def test_hand_written_step_matches_its_python_twin(exported):
     work = ctypes.create_string_buffer(lib.hoist_work_size())
     model = ho.model_for(p)
     system, qr_step = step_system_functions(model), step_function(model)
+    order = elimination_order(model)
+    assert sorted(order) == list(range(model.n_reduced)) and order != sorted(order)
     ptr = ctypes.POINTER(ctypes.c_double)
     rng = np.random.default_rng(11)
     for _ in range(10):
@@ -98,7 +100,7 @@ def test_hand_written_step_matches_its_python_twin(exported):
         flat = np.asfortranarray(drive4).ravel(order="F")
         args = [np.ascontiguousarray(x).ravel() for x in (xi, h, flat, phys)]
         assert lib.hoist_step_eval(*(a.ctypes.data_as(ptr) for a in args), got.ctypes.data_as(ptr), work) == 0
-        twin = step_reference(system, xi, float(h.ravel()[0]), drive4, phys)
+        twin = step_reference(system, xi, float(h.ravel()[0]), drive4, phys, order)
         assert np.abs(got - twin).max() <= 1e-12 * np.abs(twin).max()
         ref = np.asarray(qr_step(xi, h, drive4, phys)).ravel()
         assert np.abs(got - ref).max() <= 1e-8 * np.abs(ref).max()

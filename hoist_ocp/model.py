@@ -293,7 +293,59 @@ def sleeve_quadrature(guide, eta_s):
     return out
 
 
-def sleeve_correction_energy(guide, quadrature, y, yd, c, cd, l, v, Tb, P):
+def sleeve_moments(guide, quadrature, l, v, Tb, P):
+    """The moments of a guiding cable's tent (see :class:`SleeveShape`) and their rates of change.
+
+    With ``s(eta; eta_s)`` the tent, ``s'`` and ``s''`` its first and second derivatives in the
+    sleeve position eta_s = l/L at fixed eta, and W the guide's sine modes, the moments ::
+
+        m_W = int s W,   n_W = int s' W,   m_ss = int s^2,   m_sd = int s s',   m_dd = int s'^2
+
+    (over eta in [0, 1], by the quadrature of :func:`sleeve_quadrature` on each side of the kink)
+    change at the rate (v / L) d/deta_s, by Leibniz' rule over the two sides, with the jumps of the
+    integrands at the kink (s is continuous there, s' jumps by -F'(eta_s) kappa) ::
+
+        d m_W  = n_W,                      d n_W  = int s'' W - F'(eta_s) kappa W(eta_s),
+        d m_ss = 2 m_sd,                   d m_sd = m_dd + int s s'' - F'(eta_s) kappa,
+        d m_dd = 2 int s' s'' + F'(eta_s)^2 [1 / F(eta_s)^2 - 1 / (F(1) - F(eta_s))^2].
+
+    Differentiating the quadrature instead (nodes moving with l, through every sine) cost twice
+    the moments themselves: the default model's ``matrices`` 36k -> 22k operations with this.
+    Returns (values, rates), two column vectors in the order (m_W, n_W, m_ss, m_sd, m_dd).
+    """
+    L = P["L"]
+    eta_s = l / L
+    r = P["rho2"] * P["g"] * L
+    Fs, F1 = (SleeveShape.flexibility(x, Tb, r, L, ca) for x in (eta_s, 1.0))
+    D = F1 - Fs
+    tension_s = Tb + r * (1 - eta_s)
+    dFs, ddFs = L / tension_s, L * r / tension_s**2          # F'(eta_s), F''(eta_s)
+    kappa = 1 / Fs + 1 / D
+    m_w = n_w = p_w = 0
+    m_ss = m_sd = m_dd = s_s2 = d_s2 = 0
+    for weight, eta, W, on_left in quadrature:
+        F = SleeveShape.flexibility(eta, Tb, r, L, ca)
+        if on_left:   # s = F / Fs
+            s0, s1, s2 = F / Fs, -F * dFs / Fs**2, F * (2 * dFs**2 / Fs**3 - ddFs / Fs**2)
+        else:         # s = (F1 - F) / (F1 - Fs)
+            G = F1 - F
+            s0, s1, s2 = G / D, G * dFs / D**2, G * (ddFs / D**2 + 2 * dFs**2 / D**3)
+        m_w += weight * s0 * W
+        n_w += weight * s1 * W
+        p_w += weight * s2 * W
+        m_ss += weight * s0**2
+        m_sd += weight * s0 * s1
+        m_dd += weight * s1**2
+        s_s2 += weight * s0 * s2
+        d_s2 += weight * s1 * s2
+    W_s = guide.symbolic_values(eta_s)
+    values = ca.vertcat(m_w.T, n_w.T, m_ss, m_sd, m_dd)
+    d_eta = ca.vertcat(n_w.T, (p_w - dFs * kappa * W_s).T, 2 * m_sd, m_dd + s_s2 - dFs * kappa,
+                       2 * d_s2 + dFs**2 * (1 / Fs**2 - 1 / D**2))
+    return values, d_eta * (v / L)
+
+
+def sleeve_correction_energy(guide, moments, y, yd, c, cd, l, v, Tb, P):
     """Energy terms of a guiding cable's static-correction shape (see :class:`SleeveShape`).
 
     With ``y(eta, t) = sum_k W_k(eta) y_k + c s(eta; l/L)``, the lateral velocity at fixed eta is
@@ -301,24 +353,16 @@ def sleeve_correction_energy(guide, quadrature, y, yd, c, cd, l, v, Tb, P):
 
         T = 1/2 rho2 L int_0^1 ydot^2 deta,     V = 1/2 int_0^1 (T_i / L) y_eta^2 deta
 
-    that involve c (the sine-sine terms are the plain guide energies).  Kinetic: the moments
-    ``int s W``, ``int s' W``, ``int s^2``, ``int s s'``, ``int s'^2`` (s' = ds/deta_s) by the
-    quadrature of :func:`sleeve_quadrature` on each side of the kink; potential in closed form,
-    ``kappa (c^2 / 2 + c W(l/L) . y)``.
+    that involve c (the sine-sine terms are the plain guide energies).  Kinetic: in the moments
+    ``(m_W, n_W, m_ss, m_sd, m_dd)`` of :func:`sleeve_moments`, passed as ``moments`` (symbols,
+    so that the equations of motion take their time derivatives from there); potential in closed
+    form, ``kappa (c^2 / 2 + c W(l/L) . y)``.
     """
+    n_g = guide.size
+    m_w, n_w = moments[:n_g].T, moments[n_g:2 * n_g].T
+    m_ss, m_sd, m_dd = moments[2 * n_g], moments[2 * n_g + 1], moments[2 * n_g + 2]
     eta_s = l / P["L"]
     r = P["rho2"] * P["g"] * P["L"]
-    et = ca.SX.sym("eta")
-    left, right = SleeveShape.sides(et, eta_s, Tb, r, P["L"])
-    m_w = n_w = 0
-    m_ss = m_sd = m_dd = 0
-    for weight, eta, W, on_left in quadrature:
-        s_k, ds_k = ca.substitute(list(left if on_left else right), [et], [eta])
-        m_w += weight * s_k * W
-        n_w += weight * ds_k * W
-        m_ss += weight * s_k**2
-        m_sd += weight * s_k * ds_k
-        m_dd += weight * ds_k**2
     rate = c * v / P["L"]
     kinetic = 0.5 * P["rho2"] * P["L"] * (
         2 * cd * ca.mtimes(m_w, yd) + 2 * rate * ca.mtimes(n_w, yd)
@@ -421,6 +465,9 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
     en, ew = gauss_legendre(quadrature_points_for(guide.max_wavenumber))
     T_guides, V_guides = 0, 0
     sleeve_nodes = sleeve_quadrature(guide, l / P["L"]) if guide_static else None
+    # the tents' moments enter the energies as symbols, driven like l: their values and rates
+    # (sleeve_moments) are substituted after the equations of motion are derived
+    moment_syms, moment_rate_syms, moment_acc_syms, moment_values, moment_rates = [], [], [], [], []
     for name, static, Tb in (("y1", "s1", P["Tb1"]), ("y2", "s2", P["Tb2"])):
         tension = Tb + P["rho2"] * P["g"] * P["L"] * (1 - eta)
         T_guides += integrate_quadratic_density(0.5 * P["rho2"] * P["L"] * y_t**2, eta,
@@ -429,7 +476,12 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
                                                 [(y_eta, rows(name, guide.slopes))], z, en, ew)
         if guide_static:
             i_c = blk[static].start
-            T_c, V_c = sleeve_correction_energy(guide, sleeve_nodes, q[blk[name]], qd[blk[name]], q[i_c],
+            values, rates = sleeve_moments(guide, sleeve_nodes, l, v, Tb, P)
+            for group, tag in ((moment_syms, ""), (moment_rate_syms, "d"), (moment_acc_syms, "dd")):
+                group.append(ca.SX.sym(f"moments{tag}_{name}", values.shape[0]))
+            moment_values.append(values)
+            moment_rates.append(rates)
+            T_c, V_c = sleeve_correction_energy(guide, moment_syms[-1], q[blk[name]], qd[blk[name]], q[i_c],
                                                 qd[i_c], l, v, Tb, P)
             T_guides += T_c
             V_guides += V_c
@@ -462,15 +514,18 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
     stiff = ca.hessian(potential, q)[0]
     damping_force = -ca.mtimes(P["rayleigh_alpha"] * mass + P["rayleigh_beta"] * stiff, qd)
 
-    system = LagrangianSystem(q=q, qd=qd, s=s, sd=sd, sdd=sdd, kinetic=kinetic,
+    moments, moments_d, moments_dd = (ca.vertcat(*group) for group in (moment_syms, moment_rate_syms, moment_acc_syms))
+    system = LagrangianSystem(q=q, qd=qd, s=ca.vertcat(s, moments), sd=ca.vertcat(sd, moments_d),
+                              sdd=ca.vertcat(sdd, moments_dd), kinetic=kinetic,
                               potential=potential, constraints=constraints, forces=damping_force)
     eom = derive_equations(system)
 
     # Tie the drive derivatives to the profile: sd = (v, a, a + edd), sdd = (a, ., .); the
     # constraints depend on l only, so the jerk and the third derivative of e never appear.
-    subs_from = [w, sd, sdd]
-    subs_to = [v + ed, ca.vertcat(v, acc, acc + edd), ca.vertcat(acc, 0, 0)]
-    if ca.depends_on(eom.gamma, sdd[1:]):  # structural guard for the substitution below
+    subs_from = [w, sd, sdd, moments, moments_d, moments_dd]
+    subs_to = [v + ed, ca.vertcat(v, acc, acc + edd), ca.vertcat(acc, 0, 0), ca.vertcat(*moment_values),
+               ca.vertcat(*moment_rates), ca.DM.zeros(moments_dd.shape)]
+    if ca.depends_on(eom.gamma, ca.vertcat(sdd[1:], moments_dd)):  # structural guard for the substitution below
         raise ValueError("constraint acceleration depends on the jerk: the constraints must depend on l only")
 
     def drive(expr):

@@ -1,5 +1,6 @@
 """The symbolic hoist model against the paper's closed-form matrices and exact mechanics."""
 
+import casadi as ca
 import numpy as np
 import pytest
 from scipy.optimize import brentq
@@ -280,6 +281,25 @@ def test_moving_tent_kinetic_energy_against_finite_differences():
     T_all = float(model.energy(q, qd, l, v, 0.0, phys)[0])
     T_rest = float(model.energy(np.zeros(model.n_q), np.zeros(model.n_q), l, v, 0.0, phys)[0])
     assert T_all - T_rest == pytest.approx(total, rel=1e-7)
+
+
+def test_sleeve_moment_rates_are_the_derivatives_of_the_moments():
+    """sleeve_moments' rates (Leibniz' rule with the jumps at the kink) equal the exact
+    derivative of its quadrature in l (AD through the moving nodes), for both preloads, several
+    sleeve positions and raising (v < 0)."""
+    from hoist_ocp.model import sleeve_moments, sleeve_quadrature
+
+    p = ho.load_model("paper", n=3, n_guide=6)
+    guide = model_for(p).guide_basis
+    l, v = ca.SX.sym("l"), ca.SX.sym("v")
+    phys = ca.SX.sym("phys", len(ho.PHYSICAL_PARAMETERS))
+    P = {name: phys[i] for i, name in enumerate(ho.PHYSICAL_PARAMETERS)}
+    for Tb in (P["Tb1"], 0.2 * P["Tb2"]):
+        values, rates = sleeve_moments(guide, sleeve_quadrature(guide, l / P["L"]), l, v, Tb, P)
+        fn = ca.Function("moments", [l, v, phys], [rates, ca.jacobian(values, l) * v])
+        for lv, vv in ((4.0, 6.0), (120.0, 5.0), (243.0, -6.0)):
+            leibniz, ad = (np.asarray(x).ravel() for x in fn(lv, vv, physical_vector(p)))
+            assert np.abs(leibniz - ad).max() <= 1e-10 * np.abs(ad).max(), (lv, vv)
 
 
 def test_enriched_fields_include_the_tent():

@@ -108,6 +108,24 @@ def test_quadrature_rule_is_converged(kind, n, rel):
         close(R1[key], R2[key], rel=rel)
 
 
+def test_proportional_coefficients_are_combined_exactly():
+    """combine_proportional sums the matrices of coefficients that are constant multiples of each
+    other (v^2 / l and -2 v^2 / l), keeps the others apart (v, v^2 / l + 1), and the combined sum
+    equals the term-by-term one."""
+    from hoist_ocp.modes import combine_proportional
+
+    v, l = ca.SX.sym("v"), ca.SX.sym("l")
+    rng = np.random.default_rng(2)
+    mats = [rng.standard_normal((3, 3)) for _ in range(4)]
+    coeffs = [v**2 / l, -2 * v**2 / l, v, v**2 / l + 1]
+    combined = combine_proportional(list(zip(coeffs, mats)))
+    assert len(combined) == 3
+    fn = ca.Function("f", [v, l], [sum(c * ca.DM(m) for c, m in zip(coeffs, mats)),
+                                   sum(c * ca.DM(m) for c, m in combined)])
+    direct, grouped = (np.asarray(x) for x in fn(0.7, 3.1))
+    np.testing.assert_allclose(grouped, direct, rtol=1e-14, atol=1e-14 * np.abs(direct).max())
+
+
 def test_enriched_basis_is_orthonormal_and_spans_xi():
     basis = Basis("quarter_sine+linear", 10)
     R = _integrals(basis)

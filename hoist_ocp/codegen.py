@@ -21,11 +21,11 @@ Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s
   :mod:`._radau` (MG, CG, KG frozen at drive4's first column, FG at the stage times); ``drive4`` is
   5 x 4 column-major: the drive where the matrices are frozen, then at the three stage times
   t + c_i h. Hand-written C (in ``hoist.c``) in two parts, as the fixed path runs it:
-  ``hoist_step_factor`` factorises the stage systems of a block of steps (generated
-  ``hoist_step_matrices``) once, ``hoist_step_apply`` advances one step of the block (generated
-  ``hoist_step_forces``, hand-written products and two triangular solves); LU with partial
-  pivoting (7x faster than CasADi's generated QR at n = 10, measured); :func:`step_reference` is
-  its numpy twin, equal to rounding;
+  ``hoist_step_factor`` forms and factorises the stage systems of a block of steps (from the
+  generated ``hoist_step_matrices``: the null-space MG, CG, KG) once, ``hoist_step_apply``
+  advances one step of the block (generated ``hoist_step_forces``, hand-written products and two
+  triangular solves); LU with partial pivoting (7x faster than CasADi's generated QR at n = 10,
+  measured); :func:`step_reference` is its numpy twin, equal to rounding;
 * ``hoist_outputs(xi, drive, phys) -> u1, theta1, theta_end`` — bucket displacement (m),
   bucket rotation (rad), torsion of the cable at the bucket (rad).
 
@@ -94,30 +94,42 @@ def ode_functions(model: HoistModel):
     return ode, jac
 
 
+#: The stage systems' coefficients (the eigenvalues lam of the Radau matrix): real, complex real
+#: and imaginary parts of lam and of lam^2; hoist.c spells them as these literals.
+_STAGE_LAM = (float(_LAM_R), float(_LAM_R**2), float(_LAM_C.real), float((_LAM_C**2).real),
+              float(_LAM_C.imag), float((_LAM_C**2).imag))
+
+
+def stage_matrices(MG, CG, KG, h):
+    """The two stage systems of a Radau IIA step, ``A = MG + h lam CG + h^2 lam^2 KG``: (A_r, the
+    real and the imaginary part of the complex one), in the operation order of hoist.c's
+    ``hoist_step_factor`` (numpy arrays or CasADi expressions alike)."""
+    l1, l2, c1, c2, i1, i2 = _STAGE_LAM
+    hh = h * h
+    return (MG + (h * l1) * CG + (hh * l2) * KG, MG + (h * c1) * CG + (hh * c2) * KG,
+            (h * i1) * CG + (hh * i2) * KG)
+
+
 def _step_parts(model: HoistModel):
     """Symbolic pieces of one Radau IIA step of :func:`hoist_ocp._radau.integrate_radau`.
 
-    The step is split as the fixed path splits it: the stage matrices of a block of steps, with
-    MG, CG, KG frozen at one drive (``h``, ``drive``), and the stage forces of one step (the
-    drive at t + c_i h, ``drive3``). In real form the two stage systems are ``A_r w0 = r0`` and
+    The step is split as the fixed path splits it: the matrices of a block of steps, MG, CG, KG
+    frozen at one drive (``drive``), and the stage forces of one step (the drive at t + c_i h,
+    ``drive3``). In real form the two stage systems are ``A_r w0 = r0`` and
     ``(Ac_r + i Ac_i) w1 = r1r + i r1i``, with ``A = MG + h lam CG + h^2 lam^2 KG`` (lam the
-    eigenvalues of the Radau matrix) and ``r_m = f_m - TS_m (CG p + KG q) - h TC_m KG p``,
-    ``f_m = (T^-1 FG)_m`` (real part of row 0, real and imaginary parts of row 1).
-    Returns (``hoist_step_matrices``, ``hoist_step_forces``); MX, so that the generated code calls
-    the model's ``reduced`` and ``forcing`` instead of inlining a copy of them.
+    eigenvalues of the Radau matrix; :func:`stage_matrices`) and
+    ``r_m = f_m - TS_m (CG p + KG q) - h TC_m KG p``, ``f_m = (T^-1 FG)_m`` (real part of row 0,
+    real and imaginary parts of row 1). Returns (``hoist_step_matrices``, ``hoist_step_forces``);
+    MX, so that the generated code calls the model's ``reduced`` and ``forcing`` instead of
+    inlining a copy of them.
     """
-    h = ca.MX.sym("h")
     drive = ca.MX.sym("drive", 5)
     phys = ca.MX.sym("phys", len(PHYSICAL_PARAMETERS))
     MG, CG, KG = model.reduced(*_split_drive(drive), phys)
-    A_r = MG + h * _LAM_R * CG + h**2 * _LAM_R**2 * KG
-    lam2 = _LAM_C**2
-    Ac_r = MG + h * _LAM_C.real * CG + h**2 * lam2.real * KG
-    Ac_i = h * _LAM_C.imag * CG + h**2 * lam2.imag * KG
-    # dense outputs: the hand-written C solver reads them as plain column-major arrays
-    matrices = ca.Function("hoist_step_matrices", [h, drive, phys],
-                           [ca.densify(x) for x in (A_r, Ac_r, Ac_i, CG, KG)],
-                           ["h", "drive", "phys"], ["A_r", "Ac_r", "Ac_i", "CG", "KG"])
+    # dense outputs: the hand-written C step reads them as plain column-major arrays and forms the
+    # stage systems itself, in the same pass as their scaling
+    matrices = ca.Function("hoist_step_matrices", [drive, phys], [ca.densify(x) for x in (MG, CG, KG)],
+                           ["drive", "phys"], ["MG", "CG", "KG"])
     drive3 = ca.MX.sym("drive3", 5, 3)
     FG = [model.forcing(*_split_drive(drive3[:, i]), phys) for i in range(3)]
 
@@ -162,7 +174,8 @@ def step_function(model: HoistModel):
     Ni = model.n_reduced
     xi, h = ca.MX.sym("xi", 2 * Ni), ca.MX.sym("h")
     drive4, phys = ca.MX.sym("drive4", 5, 4), ca.MX.sym("phys", len(PHYSICAL_PARAMETERS))
-    A_r, Ac_r, Ac_i, CG, KG = matrices(h, drive4[:, 0], phys)
+    MG, CG, KG = matrices(drive4[:, 0], phys)
+    A_r, Ac_r, Ac_i = stage_matrices(MG, CG, KG, h)
     y_q, y_p = xi[:Ni], xi[Ni:]
     Kq, Kp, Cp = ca.mtimes(KG, y_q), ca.mtimes(KG, y_p), ca.mtimes(CG, y_p)
     f0r, f1r, f1i = forces(drive4[:, 1:], phys)
@@ -288,6 +301,34 @@ def elimination_order(model: HoistModel) -> list:
     return order
 
 
+#: zeros inside a run of nonzero rows that do not end it (hoist.c's HOIST_RUN_GAP)
+RUN_GAP = 4
+
+
+def column_runs(pattern: ca.Sparsity, gap: int = RUN_GAP) -> tuple:
+    """The runs of rows [start, end) of each column of ``pattern`` that hold its nonzeros, with
+    gaps shorter than ``gap`` inside a run (the rule of hoist.c's ``hoist_runs``): (ptr, run),
+    column j's runs being run[2 r], run[2 r + 1] for ptr[j] <= r < ptr[j + 1]."""
+    ptr, run = [0], []
+    for j in range(pattern.size2()):
+        rows = pattern.row()[pattern.colind()[j]:pattern.colind()[j + 1]]
+        for i in rows:
+            if run and len(run) // 2 > ptr[-1] and i < run[-1] + gap:
+                run[-1] = i + 1
+            else:
+                run += [i, i + 1]
+        ptr.append(len(run) // 2)
+    return ptr, run
+
+
+def damping_runs(model: HoistModel) -> tuple:
+    """``column_runs`` of the structural patterns of CG and KG (the zero entries of the reduced
+    matrices as built, whatever the parameters), which the C step's products skip."""
+    sym = [ca.SX.sym(name) for name in ("l", "v", "a", "ed", "edd")] + [ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))]
+    _, CG, KG = model.reduced(*sym)
+    return tuple(column_runs(ca.sparsify(x).sparsity()) for x in (CG, KG))
+
+
 def step_reference(step_functions, xi, h, drive4, phys, order=None) -> np.ndarray:
     """numpy twin of the C ``hoist_step_eval`` (``hoist_step_factor`` then ``hoist_step_apply``):
     the stage systems of ``step_functions`` (:func:`step_system_functions`) scaled, permuted to
@@ -300,7 +341,8 @@ def step_reference(step_functions, xi, h, drive4, phys, order=None) -> np.ndarra
     drive4 = np.asarray(drive4, dtype=float)
     xi = np.asarray(xi, dtype=float).ravel()
     h = float(np.asarray(h).ravel()[0])
-    A_r, Ac_r, Ac_i, CG, KG = (np.asarray(x, dtype=float) for x in matrices(h, drive4[:, 0], phys))
+    MG, CG, KG = (np.asarray(x, dtype=float) for x in matrices(drive4[:, 0], phys))
+    A_r, Ac_r, Ac_i = stage_matrices(MG, CG, KG, h)
     f0r, f1r, f1i = (np.asarray(x, dtype=float).ravel() for x in forces(drive4[:, 1:], phys))
     n = A_r.shape[0]
     q, p = xi[:n], xi[n:]
@@ -384,7 +426,7 @@ def export_c(p: HoistParams, outdir, force: bool = False) -> list:
         cg.generate(str(tmp) + "/")
         sizes = _work_sizes(functions)
         (tmp / "hoist.h").write_text(_header(p, model, functions, sizes))
-        (tmp / "hoist.c").write_text(_wrappers(functions, elimination_order(model)))
+        (tmp / "hoist.c").write_text(_wrappers(functions, model))
         (tmp / "example_main.c").write_text(_example(p, model))
         (tmp / "Makefile").write_text(_MAKEFILE)
         files = sorted(x.name for x in tmp.iterdir())
@@ -420,17 +462,17 @@ def _work_struct(sizes):
         f"    casadi_real *res[{sizes['res']}];",
         f"    casadi_int iw[{sizes['iw']}];",
         f"    casadi_real w[{sizes['w']}];",
-        "    /* hoist_step: the stage systems as generated and factorised (column-major, in hoist_order),",
-        "       the frozen CG and KG, the step, right-hand sides (natural and eliminated order), scaling,",
+        "    /* hoist_step: the frozen MG, CG, KG, the stage systems factorised (column-major, in",
+        "       hoist_order), the step, right-hand sides (natural and eliminated order), scaling,",
         "       pivots, nonzero runs */",
-        "    double step_mr[HOIST_N_I * HOIST_N_I], step_mcr[HOIST_N_I * HOIST_N_I], step_mci[HOIST_N_I * HOIST_N_I];",
+        "    double step_mg[HOIST_N_I * HOIST_N_I];",
         "    double step_ar[HOIST_N_I * HOIST_N_I], step_cr[HOIST_N_I * HOIST_N_I], step_ci[HOIST_N_I * HOIST_N_I];",
         "    double step_cg[HOIST_N_I * HOIST_N_I], step_kg[HOIST_N_I * HOIST_N_I], step_h;",
         "    double step_r0[HOIST_N_I], step_r1r[HOIST_N_I], step_r1i[HOIST_N_I], step_d[HOIST_N_I];",
         "    double step_p0[HOIST_N_I], step_p1r[HOIST_N_I], step_p1i[HOIST_N_I];",
         "    double step_kq[HOIST_N_I], step_kp[HOIST_N_I], step_cp[HOIST_N_I];",
         "    int step_piv[HOIST_N_I], step_pivc[HOIST_N_I], step_ready;",
-        "    hoist_pattern step_pat_lr, step_pat_ur, step_pat_lc, step_pat_uc, step_pat_cg, step_pat_kg;",
+        "    hoist_pattern step_pat_lr, step_pat_ur, step_pat_lc, step_pat_uc;",
         "} hoist_work;",
     ]
 
@@ -512,9 +554,10 @@ def _header(p, model, functions, sizes):
     return "\n".join(lines)
 
 
-def _step_source(order):
+def _step_source(order, runs):
     """C source of ``hoist_step_factor`` / ``hoist_step_apply`` / ``hoist_step_eval``: the stage
-    systems from ``hoist_step_matrices`` and ``hoist_step_forces``, solved by LU.
+    systems formed from ``hoist_step_matrices`` (:func:`stage_matrices`) with the forces of
+    ``hoist_step_forces``, solved by LU.
 
     Mirrors :func:`step_function` (and the numpy loop of :mod:`hoist_ocp._radau`): the real system
     and the complex one (real and imaginary parts kept apart), both scaled symmetrically by
@@ -523,19 +566,25 @@ def _step_source(order):
     loops skip the exact zeros (runs of nonzero rows per column): about half of the stage matrices'
     entries and a third of the factors' at n = 10, which made the 50 s case 8 % faster in C with the
     same results bit for bit (the C step equals :func:`step_reference` exactly, measured). The
-    systems are factorised with their rows and columns in ``order`` (:func:`elimination_order`).
+    systems are factorised with their rows and columns in ``order`` (:func:`elimination_order`);
+    ``runs``: the structural runs of CG and KG (:func:`damping_runs`), which the products use.
     """
     def lit(x):
         return repr(float(x))
     a0, a1 = _ROW_A[0], _ROW_A[1]
     b0, b1 = _ROW_A2[0], _ROW_A2[1]
     order_c = ", ".join(str(int(i)) for i in order)
+    (cg_ptr, cg_run), (kg_ptr, kg_run) = ([", ".join(str(int(i)) for i in x) for x in pair] for pair in runs)
     return f"""
 #include <math.h>
 
 /* the order in which the stage systems eliminate the coordinates (fill-reducing; see
  * hoist_ocp.codegen.elimination_order): row and column i of the factors is coordinate hoist_order[i] */
 static const int hoist_order[HOIST_N_I] = {{{order_c}}};
+
+/* the nonzero runs (as hoist_pattern) of the columns of CG and KG, from their structure */
+static const int hoist_cg_ptr[HOIST_N_I + 1] = {{{cg_ptr}}}, hoist_cg_run[] = {{{cg_run}}};
+static const int hoist_kg_ptr[HOIST_N_I + 1] = {{{kg_ptr}}}, hoist_kg_run[] = {{{kg_run}}};
 
 /* The structure of the stage systems: the reduced matrices couple each cable field's modes with
  * those of the fields it meets (about half of the N_I^2 entries are zero, and LU keeps most of
@@ -707,46 +756,51 @@ size_t hoist_work_size(void) {{ return sizeof(hoist_work); }}
 int hoist_step_factor(const double *h, const double *drive, const double *phys, hoist_work *work) {{
     const int n = HOIST_N_I;
     double *ar = work->step_ar, *cr = work->step_cr, *ci = work->step_ci, *d = work->step_d;
-    const double *mr = work->step_mr, *mcr = work->step_mcr, *mci = work->step_mci;
+    const double *mg = work->step_mg, *cg = work->step_cg, *kg = work->step_kg, hh = *h, h2 = hh * hh;
+    /* A = MG + h lam CG + h^2 lam^2 KG for the real and the complex eigenvalue lam (stage_matrices) */
+    const double r1 = hh * {lit(_STAGE_LAM[0])}, r2 = h2 * {lit(_STAGE_LAM[1])};
+    const double c1 = hh * {lit(_STAGE_LAM[2])}, c2 = h2 * {lit(_STAGE_LAM[3])};
+    const double i1 = hh * {lit(_STAGE_LAM[4])}, i2 = h2 * {lit(_STAGE_LAM[5])};
     int i, j, flag;
     work->step_ready = 0;
-    flag = hoist_step_matrices_eval(h, drive, phys, work->step_mr, work->step_mcr, work->step_mci, work->step_cg,
-                                    work->step_kg, work);
+    flag = hoist_step_matrices_eval(drive, phys, work->step_mg, work->step_cg, work->step_kg, work);
     if (flag) return flag;
     /* symmetric diagonal scaling: masses and stiffnesses span ~10 decades */
     for (i = 0; i < n; ++i) {{
-        double a = fabs(mr[i + i * n]);
+        const int ii = i + i * n;
+        double a = fabs(mg[ii] + r1 * cg[ii] + r2 * kg[ii]);
         if (a == 0.0) return 1;
         d[i] = 1.0 / sqrt(a);
     }}
-    /* scaled, and permuted to the elimination order, in one copy */
+    /* the stage systems, scaled and permuted to the elimination order, in one pass */
     for (j = 0; j < n; ++j) {{
         const int oj = hoist_order[j];
         for (i = 0; i < n; ++i) {{
-            const int oi = hoist_order[i];
-            double s = d[oi] * d[oj];
-            ar[i + j * n] = mr[oi + oj * n] * s; cr[i + j * n] = mcr[oi + oj * n] * s; ci[i + j * n] = mci[oi + oj * n] * s;
+            const int oi = hoist_order[i], k = oi + oj * n;
+            const double s = d[oi] * d[oj], m = mg[k], c = cg[k], q = kg[k];
+            ar[i + j * n] = (m + r1 * c + r2 * q) * s;
+            cr[i + j * n] = (m + c1 * c + c2 * q) * s;
+            ci[i + j * n] = (i1 * c + i2 * q) * s;
         }}
     }}
     if (hoist_lu_real(n, ar, work->step_piv, &work->step_pat_lr)) return 1;
     if (hoist_lu_complex(n, cr, ci, work->step_pivc, &work->step_pat_lc)) return 1;
     hoist_pattern_of(n, ar, NULL, 1, &work->step_pat_ur);
     hoist_pattern_of(n, cr, ci, 1, &work->step_pat_uc);
-    hoist_pattern_of(n, work->step_cg, NULL, 0, &work->step_pat_cg);
-    hoist_pattern_of(n, work->step_kg, NULL, 0, &work->step_pat_kg);
     work->step_h = *h;
     work->step_ready = 1;
     return 0;
 }}
 
-/* y = a x over the runs p of a's columns, column by column (the order of the Python twin's sums) */
-static void hoist_matvec(int n, const double *a, const hoist_pattern *p, const double *x, double *y) {{
+/* y = a x over the runs (ptr, run) of a's columns, column by column (the order of the Python
+ * twin's sums) */
+static void hoist_matvec(int n, const double *a, const int *ptr, const int *run, const double *x, double *y) {{
     int i, j, r;
     for (i = 0; i < n; ++i) y[i] = 0.0;
     for (j = 0; j < n; ++j) {{
         const double xj = x[j], *aj = a + j * n;
-        for (r = p->ptr[j]; r < p->ptr[j + 1]; ++r)
-            for (i = p->run[2 * r]; i < p->run[2 * r + 1]; ++i) y[i] += aj[i] * xj;
+        for (r = ptr[j]; r < ptr[j + 1]; ++r)
+            for (i = run[2 * r]; i < run[2 * r + 1]; ++i) y[i] += aj[i] * xj;
     }}
 }}
 
@@ -762,9 +816,9 @@ int hoist_step_apply(const double *xi, const double *drive3, const double *phys,
     flag = hoist_step_forces_eval(drive3, phys, r0, r1r, r1i, work);
     if (flag) return flag;
     /* r_m = f_m - TS_m (CG p + KG q) - h TC_m KG p, then scaled and in the elimination order */
-    hoist_matvec(n, work->step_kg, &work->step_pat_kg, xi, kq);
-    hoist_matvec(n, work->step_kg, &work->step_pat_kg, xi + n, kp);
-    hoist_matvec(n, work->step_cg, &work->step_pat_cg, xi + n, cp);
+    hoist_matvec(n, work->step_kg, hoist_kg_ptr, hoist_kg_run, xi, kq);
+    hoist_matvec(n, work->step_kg, hoist_kg_ptr, hoist_kg_run, xi + n, kp);
+    hoist_matvec(n, work->step_cg, hoist_cg_ptr, hoist_cg_run, xi + n, cp);
     for (i = 0; i < n; ++i) {{
         double base = cp[i] + kq[i];
         r0[i] = r0[i] - {lit(_TS0R)} * base - hh * {lit(_TC0R)} * kp[i];
@@ -798,16 +852,15 @@ int hoist_step_eval(const double *xi, const double *h, const double *drive4, con
 """
 
 
-def _wrappers(functions, order):
+def _wrappers(functions, model):
     return "\n".join(["/* hoist.c - plain wrappers around the CasADi-generated functions, and the hand-written",
                       " * fixed-step integrator step hoist_step_eval (generated; do not edit). */",
-                      '#include "hoist.h"', ""]) + "\n" + wrapper_source(functions, order)
+                      '#include "hoist.h"', ""]) + "\n" + wrapper_source(functions, model)
 
 
-def wrapper_source(functions, order):
-    """C of the ``<name>_eval`` wrappers of ``functions`` and of the hand-written step (needs the
-    declarations of ``hoist.h``: the generated functions, HOIST_N_I, ``hoist_work``), which
-    eliminates the coordinates in ``order`` (:func:`elimination_order`)."""
+def wrapper_source(functions, model):
+    """C of the ``<name>_eval`` wrappers of ``functions`` and of the hand-written step of ``model``
+    (needs the declarations of ``hoist.h``: the generated functions, HOIST_N_I, ``hoist_work``)."""
     lines = []
     for f in functions:
         ins = ", ".join(f"const double *{f.name_in(i)}" for i in range(f.n_in()))
@@ -820,7 +873,7 @@ def wrapper_source(functions, order):
         lines.append(f"    return {f.name()}(work->arg, work->res, work->iw, work->w, 0);")
         lines.append("}")
         lines.append("")
-    return "\n".join(lines) + _step_source(order)
+    return "\n".join(lines) + _step_source(elimination_order(model), damping_runs(model))
 
 
 def fixed_run_sources(model: HoistModel) -> tuple:
@@ -841,7 +894,7 @@ def fixed_run_sources(model: HoistModel) -> tuple:
     declarations += [f"int {f.name()}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, "
                      "int mem);" for f in functions]
     hand = [*declarations, "", f"#define HOIST_N_I {model.n_reduced}", f"#define HOIST_N_XI {2 * model.n_reduced}",
-            *_work_struct(_work_sizes(functions)), "", wrapper_source(functions, elimination_order(model)), _RUN_LOOP]
+            *_work_struct(_work_sizes(functions)), "", wrapper_source(functions, model), _RUN_LOOP]
     return gen.dump(), "\n".join(hand)
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import hoist_ocp as ho
-from hoist_ocp.codegen import (FUNCTIONS, ExportError, elimination_order, export_c, export_functions, step_function,
-                               step_reference, step_system_functions)
+from hoist_ocp.codegen import (FUNCTIONS, ExportError, column_runs, elimination_order, export_c, export_functions,
+                               step_function, step_reference, step_system_functions)
 from hoist_ocp.model import physical_vector
 
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -120,6 +120,17 @@ def test_example_program_matches_python_fixed_path(exported):
         np.testing.assert_allclose(data[:, 0], r.t, atol=1e-9)
         for col, series in ((1, r.u1), (2, r.theta1), (3, r.theta_end)):
             assert np.abs(data[:, col] - series).max() <= 1e-9 * np.abs(series).max(), (freeze, col)
+
+
+def test_column_runs_cover_the_nonzeros_with_short_gaps():
+    """The static runs of the C products: every nonzero inside a run, gaps of < 4 zeros merged,
+    an empty column without runs."""
+    dense = np.zeros((9, 3))
+    dense[[0, 3, 8], 0] = 1.0
+    dense[[0, 2, 8], 2] = 1.0
+    ptr, run = column_runs(ca.sparsify(ca.DM(dense)).sparsity())
+    assert ptr == [0, 2, 2, 4]
+    assert run == [0, 4, 8, 9, 0, 3, 8, 9]
 
 
 def test_refuses_non_empty_directory_and_leaves_nothing_on_failure(tmp_path, monkeypatch):

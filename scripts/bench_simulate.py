@@ -157,6 +157,9 @@ def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=2.0):
         ("idas 1% Rayleigh", dict(kind="hoist_ocp", method="idas", damping=0.01, options={"rtol": 1e-6, "atol": 1e-8})),
         ("idas 1% Rayleigh, compiled", dict(kind="hoist_ocp", method="idas", damping=0.01,
                                             options={"rtol": 1e-6, "atol": 1e-8, "compiled": True})),
+        # the damped row's target names no tolerance: the same at a tenth of the accuracy, for the trade
+        ("idas 1% Rayleigh, compiled, rtol=1e-5", dict(kind="hoist_ocp", method="idas", damping=0.01,
+                                                       options={"rtol": 1e-5, "atol": 1e-7, "compiled": True})),
         ("numpy trapezoid dt=2ms", dict(kind="trapezoid", dt=0.002)),
     ]
     slow = [

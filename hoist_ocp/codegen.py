@@ -275,19 +275,28 @@ def _lu_solve_complex(ar, ai, piv, br, bi):
     return br, bi
 
 
+def reduced_patterns(model: HoistModel) -> list:
+    """The structural nonzero patterns of MG, CG, KG (``casadi.Sparsity``): the entries of the
+    reduced matrices that are not identically zero as built, whatever the drive and parameters
+    (the Function's outputs are dense, with those zeros as constants)."""
+    sym = [ca.SX.sym(name) for name in DRIVE] + [ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))]
+    return [ca.sparsify(x).sparsity() for x in model.reduced(*sym)]
+
+
 def elimination_order(model: HoistModel) -> list:
     """The order in which the C step eliminates the independent coordinates: greedy minimum degree
-    on the joint nonzero pattern of MG, CG, KG (symmetrised; ties to the lower index).
+    on the joint pattern of MG, CG, KG (:func:`reduced_patterns`, symmetrised; ties to the lower
+    index).
 
     The reduced matrices couple the hoisting cable's u modes with its theta modes, and the theta
     modes with each guide's modes, but not the guides with each other or with u, so eliminating
     u and the guides before theta keeps the LU factors sparse (n = 10: 1,024 of 42^2 nonzeros with
-    partial pivoting against 1,214 in the natural order, 37 % fewer operations). The pattern is
-    read off the values at one generic drive with all physical parameters 1 (deterministic; a
-    parameter that is 0 at run time only adds zeros, which the C loops skip anyway).
+    partial pivoting against 1,214 in the natural order, 37 % fewer operations).
     """
-    MG, CG, KG = (np.asarray(x) for x in model.reduced(0.37, 0.3, 0.2, 0.01, 0.1, np.ones(len(PHYSICAL_PARAMETERS))))
-    pattern = (MG != 0) | (CG != 0) | (KG != 0)
+    pattern = np.zeros((model.n_reduced, model.n_reduced), dtype=bool)
+    for sp in reduced_patterns(model):
+        rows, cols = sp.get_triplet()
+        pattern[rows, cols] = True
     pattern = pattern | pattern.T
     neighbours = [set(np.flatnonzero(row).tolist()) - {i} for i, row in enumerate(pattern)]
     order, left = [], set(range(len(neighbours)))
@@ -322,11 +331,9 @@ def column_runs(pattern: ca.Sparsity, gap: int = RUN_GAP) -> tuple:
 
 
 def damping_runs(model: HoistModel) -> tuple:
-    """``column_runs`` of the structural patterns of CG and KG (the zero entries of the reduced
-    matrices as built, whatever the parameters), which the C step's products skip."""
-    sym = [ca.SX.sym(name) for name in ("l", "v", "a", "ed", "edd")] + [ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))]
-    _, CG, KG = model.reduced(*sym)
-    return tuple(column_runs(ca.sparsify(x).sparsity()) for x in (CG, KG))
+    """``column_runs`` of the structural patterns of CG and KG (:func:`reduced_patterns`), which
+    the C step's products skip."""
+    return tuple(column_runs(sp) for sp in reduced_patterns(model)[1:])
 
 
 def step_reference(step_functions, xi, h, drive4, phys, order=None) -> np.ndarray:
@@ -612,13 +619,13 @@ static int hoist_runs(const double *re, const double *im, int lo, int hi, int *r
     return nr;
 }}
 
-/* The runs of every column j of the n x n column-major (re, im): the whole column (part 0) or
- * above the diagonal (part +1: an upper factor's off-diagonal). */
-static void hoist_pattern_of(int n, const double *re, const double *im, int part, hoist_pattern *p) {{
+/* The runs above the diagonal of every column of the n x n column-major (re, im): an upper
+ * factor's off-diagonal part. */
+static void hoist_upper_runs(int n, const double *re, const double *im, hoist_pattern *p) {{
     int j, nr = 0;
     for (j = 0; j < n; ++j) {{
         p->ptr[j] = nr;
-        nr += hoist_runs(re + j * n, im ? im + j * n : NULL, 0, part > 0 ? j : n, p->run + 2 * nr);
+        nr += hoist_runs(re + j * n, im ? im + j * n : NULL, 0, j, p->run + 2 * nr);
     }}
     p->ptr[n] = nr;
 }}
@@ -655,7 +662,7 @@ static int hoist_lu_real(int n, double *a, int *piv, hoist_pattern *lo) {{
     return 0;
 }}
 
-/* Solve with the factors of hoist_lu_real (lo its runs, up: hoist_pattern_of(a, +1)). */
+/* Solve with the factors of hoist_lu_real (lo its runs, up: hoist_upper_runs(a)). */
 static void hoist_lu_solve_real(int n, const double *a, const int *piv, const hoist_pattern *lo,
                                 const hoist_pattern *up, double *b) {{
     int i, k, r;
@@ -785,8 +792,8 @@ int hoist_step_factor(const double *h, const double *drive, const double *phys, 
     }}
     if (hoist_lu_real(n, ar, work->step_piv, &work->step_pat_lr)) return 1;
     if (hoist_lu_complex(n, cr, ci, work->step_pivc, &work->step_pat_lc)) return 1;
-    hoist_pattern_of(n, ar, NULL, 1, &work->step_pat_ur);
-    hoist_pattern_of(n, cr, ci, 1, &work->step_pat_uc);
+    hoist_upper_runs(n, ar, NULL, &work->step_pat_ur);
+    hoist_upper_runs(n, cr, ci, &work->step_pat_uc);
     work->step_h = *h;
     work->step_ready = 1;
     return 0;

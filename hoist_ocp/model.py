@@ -310,26 +310,20 @@ def sleeve_moments(guide, quadrature, l, v, Tb, P):
         d m_dd = 2 int s' s'' + F'(eta_s)^2 [1 / F(eta_s)^2 - 1 / (F(1) - F(eta_s))^2].
 
     Differentiating the quadrature instead (nodes moving with l, through every sine) cost twice
-    the moments themselves: the default model's ``matrices`` 36k -> 22k operations with this.
+    the moments themselves: the default model's ``matrices`` 36k -> 26k operations with this.
     Returns (values, rates), two column vectors in the order (m_W, n_W, m_ss, m_sd, m_dd).
     """
     L = P["L"]
     eta_s = l / L
     r = P["rho2"] * P["g"] * L
-    Fs, F1 = (SleeveShape.flexibility(x, Tb, r, L, ca) for x in (eta_s, 1.0))
+    sleeve = SleeveShape.at_sleeve(eta_s, Tb, r, L)
+    Fs, F1, dFs, _ = sleeve
     D = F1 - Fs
-    tension_s = Tb + r * (1 - eta_s)
-    dFs, ddFs = L / tension_s, L * r / tension_s**2          # F'(eta_s), F''(eta_s)
     kappa = 1 / Fs + 1 / D
     m_w = n_w = p_w = 0
     m_ss = m_sd = m_dd = s_s2 = d_s2 = 0
     for weight, eta, W, on_left in quadrature:
-        F = SleeveShape.flexibility(eta, Tb, r, L, ca)
-        if on_left:   # s = F / Fs
-            s0, s1, s2 = F / Fs, -F * dFs / Fs**2, F * (2 * dFs**2 / Fs**3 - ddFs / Fs**2)
-        else:         # s = (F1 - F) / (F1 - Fs)
-            G = F1 - F
-            s0, s1, s2 = G / D, G * dFs / D**2, G * (ddFs / D**2 + 2 * dFs**2 / D**3)
+        s0, s1, s2 = SleeveShape.side(eta, sleeve, Tb, r, L, on_left)
         m_w += weight * s0 * W
         n_w += weight * s1 * W
         p_w += weight * s2 * W

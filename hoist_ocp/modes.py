@@ -180,17 +180,31 @@ class SleeveShape:
         return ca.if_else(eta <= eta_s, left, right)
 
     @classmethod
-    def sides(cls, eta, eta_s, Tb, r, L):
-        """Symbolic (s, ds/deta_s) on the left (eta < eta_s) and right side, at fixed eta.
+    def at_sleeve(cls, eta_s, Tb, r, L):
+        """(F(eta_s), F(1), F'(eta_s), F''(eta_s)) with F' = dF/deta = L / T(eta): the sleeve's part
+        of :meth:`side`, computed once for all quadrature nodes (symbolic)."""
+        tension = Tb + r * (1 - eta_s)
+        return (cls.flexibility(eta_s, Tb, r, L, ca), cls.flexibility(1.0, Tb, r, L, ca),
+                L / tension, L * r / tension**2)
+
+    @classmethod
+    def side(cls, eta, sleeve, Tb, r, L, left):
+        """(s, ds/deta_s, d2s/deta_s2) at eta on the left (eta < eta_s) or right side (symbolic),
+        ``sleeve`` from :meth:`at_sleeve`.
 
         ``ds/deta_s`` is the rate at which the tent changes as the sleeve moves: the lateral
         velocity of the string is ``s dc/dt + c (ds/deta_s) v / L`` for a tent of amplitude c.
+        With Fs = F(eta_s), F' and F'' there, and D = F(1) - Fs ::
+
+            left:  s = F / Fs,   s' = -F F' / Fs^2,   s'' = F (2 F'^2 / Fs^3 - F'' / Fs^2)
+            right: s = G / D,    s' = G F' / D^2,     s'' = G (F'' / D^2 + 2 F'^2 / D^3),  G = F(1) - F
         """
-        F, Fs, F1 = (cls.flexibility(x, Tb, r, L, ca) for x in (eta, eta_s, 1.0))
-        dFs = L / (Tb + r * (1 - eta_s))
-        left = (F / Fs, -F * dFs / Fs**2)
-        right = ((F1 - F) / (F1 - Fs), (F1 - F) * dFs / (F1 - Fs) ** 2)
-        return left, right
+        Fs, F1, dFs, ddFs = sleeve
+        F = cls.flexibility(eta, Tb, r, L, ca)
+        if left:
+            return F / Fs, -F * dFs / Fs**2, F * (2 * dFs**2 / Fs**3 - ddFs / Fs**2)
+        G, D = F1 - F, F1 - Fs
+        return G / D, G * dFs / D**2, G * (ddFs / D**2 + 2 * dFs**2 / D**3)
 
     @classmethod
     def stiffness(cls, eta_s, Tb, r, L, lib=np):

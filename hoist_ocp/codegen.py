@@ -599,7 +599,7 @@ static const int hoist_kg_ptr[HOIST_N_I + 1] = {{{kg_ptr}}}, hoist_kg_run[] = {{
  * the values (exact zeros), so row interchanges are handled like any other fill; a zero inside a
  * run costs one multiply-add, which is why gaps shorter than HOIST_RUN_GAP do not end a run.
  * Skipping a zero changes no sum: the results are those of the dense loops. */
-#define HOIST_RUN_GAP 4
+#define HOIST_RUN_GAP {RUN_GAP}
 
 /* Runs [run[2r], run[2r + 1]) of rows lo <= i < hi where (re[i], im[i]) != 0 (im may be NULL). */
 static int hoist_runs(const double *re, const double *im, int lo, int hi, int *run) {{

@@ -139,4 +139,5 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
         progress(float(grid.t[-1]), float(grid.t[-1]))
     keep = {k: stats[k] for k in ("nsteps", "nfevals", "nlinsetups", "netfails", "nniters", "nncfails")
             if k in stats}
+    keep["atol_velocity"] = float(atol_v)
     return xf[out, :N], xf[out, N:], zf[out, N:], keep

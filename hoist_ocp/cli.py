@@ -105,7 +105,7 @@ def cmd_simulate(args):
     progress = Progress(args.quiet)
     res = simulate(p, prof, t_end=args.t_end, dt_out=args.dt, method=args.method, rtol=args.rtol,
                    max_steps=args.max_steps, freeze_steps=args.freeze_steps, progress=progress,
-                   compiled=args.compiled, max_order=args.max_order)
+                   compiled=args.compiled, max_order=args.max_order, atol_velocity=args.atol_velocity)
     progress.done()
     res.save(out)
     if args.check_convergence:
@@ -353,6 +353,9 @@ def build_parser():
     sim.add_argument("--max-order", type=int, default=None,
                      help="idas: largest BDF order 1-5; default 3 with Rayleigh damping (beta >= 1.5e-5 s), else 5")
     sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance of idas and nullspace (-)")
+    sim.add_argument("--atol-velocity", type=float, default=None,
+                     help="idas: absolute tolerance of the velocities (m/s, rad/s); default: the absolute tolerance, "
+                          "rtol * 1e-3; with --max-order 2 a loose one lets BDF damp the undamped model's high rope modes")
     sim.add_argument("--max-steps", type=int, default=1_000_000, help="step limit of idas and nullspace (-)")
     sim.add_argument("--damping-ratio", type=float, default=None,
                      help="Rayleigh damping ratio (-) at the excitation frequency and 10x it; default: undamped")

@@ -152,7 +152,8 @@ def excitation_at(p: HoistParams, t):
 def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_out: float | None = None,
              method: str = "idas", *, dt: float | None = None, freeze_steps: int | None = None,
              rtol: float = 1e-6, atol: float | None = None, max_steps: int = 1_000_000, initial=None,
-             progress=None, compiled: bool = False, max_order: int | None = None) -> SimResult:
+             progress=None, compiled: bool = False, max_order: int | None = None,
+             atol_velocity: float | None = None) -> SimResult:
     """Simulate the hoist along a hoisting profile, from rest in static equilibrium.
 
     Parameters
@@ -201,6 +202,17 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     max_order : int, optional
         ``idas`` method: the largest BDF order, 1-5. Default: 3 when the stiffness-proportional
         Rayleigh coefficient is at least :data:`IDAS_ORDER3_BETA`, else 5 (see there).
+    atol_velocity : float, optional
+        ``idas`` method: absolute tolerance of the velocities q̇ (m/s for the displacement
+        coordinates, rad/s for the rotations); default ``atol``. The error test weights component
+        i by ``rtol |y_i| + atol_i``: the excited high rope modes of the undamped model have tiny
+        velocities of their own (~1e-5 m/s at l = 4 m), and with ``atol_velocity`` above that they
+        leave the error test, so that BDF of order 2 (``max_order=2``, A-stable) damps them
+        instead of resolving them, as the ``fixed`` path's L-stable step does. Paper case
+        (lowering, n = 10, undamped, compiled): ``rtol=2e-7, atol=2e-10, atol_velocity=1e-3,
+        max_order=2`` takes 3.9 s against 13.8 s at the defaults, u1 within 0.11 % of its peak;
+        it is no general setting — raising (the rope's high modes excited at 244 m, where they
+        are slow and large) took 165 s against 62 s at the defaults (measured; see the README).
 
     Returns
     -------
@@ -214,6 +226,11 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     if max_order is not None and (method != "idas" or not (isinstance(max_order, (int, np.integer))
                                                           and 1 <= max_order <= 5)):
         raise ValueError(f"max_order = {max_order!r}: an integer 1-5, for the 'idas' method only (method = {method!r})")
+    if atol_velocity is not None and (method != "idas" or isinstance(atol_velocity, bool)
+                                      or not (isinstance(atol_velocity, (int, float, np.floating))
+                                                               and np.isfinite(atol_velocity) and atol_velocity > 0)):
+        raise ValueError(f"atol_velocity = {atol_velocity!r}: a positive number (m/s, rad/s), for the 'idas' method "
+                         f"only (method = {method!r}; CVODES takes one scalar absolute tolerance)")
     if compiled and method == "nullspace":
         raise ValueError(f"compiled = True: for the 'fixed' and 'idas' methods only "
                          f"(method = {method!r}: CVODES differentiates the symbolic null-space ODE)")
@@ -241,7 +258,7 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
             max_order = 3 if p.rayleigh_beta >= IDAS_ORDER3_BETA else 5
         q, qd, mu, stats = integrate_idas(model, p, phys, grid, q0, qd0, rtol=rtol, atol=atol or rtol * 1e-3,
                                           max_steps=max_steps, progress=progress, max_order=max_order,
-                                          compiled_dae=dae)
+                                          atol_velocity=atol_velocity, compiled_dae=dae)
         stats["max_order"] = int(max_order)
     else:
         def ind(x):

@@ -160,6 +160,11 @@ def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=2.0):
         # the damped row's target names no tolerance: the same at a tenth of the accuracy, for the trade
         ("idas 1% Rayleigh, compiled, rtol=1e-5", dict(kind="hoist_ocp", method="idas", damping=0.01,
                                                        options={"rtol": 1e-5, "atol": 1e-7, "compiled": True})),
+        # undamped, with the high rope modes left to BDF2's damping (a loose velocity tolerance, see
+        # simulate's atol_velocity) instead of resolved: the tolerance tightened for the slow modes
+        ("idas undamped, order 2, rtol=2e-7, atol_velocity=1e-3, compiled",
+         dict(kind="hoist_ocp", method="idas", options={"rtol": 2e-7, "atol": 2e-10, "atol_velocity": 1e-3,
+                                                        "max_order": 2, "compiled": True})),
         ("numpy trapezoid dt=2ms", dict(kind="trapezoid", dt=0.002)),
     ]
     slow = [

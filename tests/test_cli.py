@@ -72,6 +72,7 @@ def test_help_lists_options_with_units():
     (["simulate", "--set", "l0=-4"], ["l0", "> 0"]),
     (["simulate", "--set", "l_end=260"], ["l_end", "(0, L)"]),
     (["simulate", "--modes", "0"], ["n = 0", ">= 1"]),
+    (["simulate", "--method", "idas", "--atol-velocity", "-1"], ["atol_velocity = -1.0", "positive"]),
     (["frequencies", "--lengths", "4:244"], ["--lengths", "START:STOP:COUNT"]),
     (["frequencies", "--lengths", "4:300:5"], ["outside (0, L)"]),
 ])

@@ -336,3 +336,23 @@ def test_idas_order_default_follows_damping_and_is_validated():
     for bad, method in ((6, "idas"), (0, "idas"), (2.5, "idas"), (3, "fixed")):
         with pytest.raises(ValueError, match="max_order"):
             ho.simulate(p, prof, method=method, max_order=bad)
+
+
+def test_velocity_tolerance_lets_bdf2_damp_the_undamped_high_modes():
+    """Undamped, the acceleration step at t = 0 excites rope modes up to ~1e4 rad/s with velocities
+    of ~1e-5 m/s: at the default tolerances IDAS resolves them. With a velocity tolerance above
+    them and BDF order 2, they are damped instead (as by the fixed path's L-stable step), in a
+    fraction of the steps, and the slow response stays that of a converged fixed-step run."""
+    p = ho.load_model("paper", n=4, n_guide=2, basis="paper", t_end=0.5)
+    prof = ho.trapezoid_profile(p)
+    ref = ho.simulate(p, prof, method="fixed", dt=0.0005)
+    resolved = ho.simulate(p, prof, method="idas")
+    damped = ho.simulate(p, prof, method="idas", rtol=2e-7, atol_velocity=1e-3, max_order=2)
+    assert damped.stats["nsteps"] < resolved.stats["nsteps"] / 2  # measured 24,015 against 70,092
+    for r in (resolved, damped):
+        assert np.abs(r.u1 - ref.u1).max() <= 1e-3 * np.abs(ref.u1).max()          # damped: 1.5e-5
+        assert np.abs(r.theta1 - ref.theta1).max() <= 1e-3 * np.abs(ref.theta1).max()  # damped: 3.4e-7
+    for bad, method in ((-1e-3, "idas"), (0.0, "idas"), (float("nan"), "idas"), (True, "idas"),
+                        (1e-3, "fixed"), (1e-3, "nullspace")):
+        with pytest.raises(ValueError, match="atol_velocity"):
+            ho.simulate(p, prof, method=method, atol_velocity=bad)

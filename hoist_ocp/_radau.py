@@ -68,6 +68,32 @@ _ROW_A, _ROW_A2 = RADAU_A[2] @ _T, RADAU_A2[2] @ _T
 # Frozen-matrix blocks of the fixed path: 4 steps (0.04 s at the default 0.01 s step); see the
 # README's speed table for the error against freeze_steps = 1.
 FREEZE_STEPS = 4
+#: Blocks are also kept shorter than 1 / (2 BLOCK_RATE_MARGIN f_b), f_b the bucket's bounce
+#: frequency at the shortest cable length of the run (:func:`bounce_frequency`). Why: the frozen
+#: matrices jump at every block boundary, a modulation at the block rate, and a block rate near
+#: 2 f_b excites the bounce mode parametrically (principal parametric resonance). Measured on the
+#: paper case (lowering from 4 m, f_b = 10.6 Hz there), u1 trace error against block length, the
+#: same at dt = 0.01, 0.005 and 0.0025 s (so it is the block's duration that counts): 40 ms
+#: (25 Hz) 5e-5, 45 ms 7e-5, 50 ms (20 Hz) 5e-4; from l0 = 2 m (f_b = 15 Hz) 4 steps of 0.01 s
+#: gave 2.5e-4 against 3.2e-5 for 3 steps. The margin keeps the paper case at 4 steps.
+BLOCK_RATE_MARGIN = 1.15
+
+
+def bounce_frequency(p, length):
+    """The bucket's bounce on the hoisting cable (Hz), as one degree of freedom,
+
+        f_b = sqrt(Q1 / (l (m + rho1 l / 3))) / (2 pi),
+
+    the cable a spring of stiffness Q1 / l carrying the bucket and a third of its own mass
+    (10.47 Hz at l = 4 m for the paper's values; the full model's mode: 10.48 Hz with the default
+    basis, 10.58 Hz with the paper's)."""
+    length = np.asarray(length, dtype=float)
+    return np.sqrt(p.Q1 / (length * (p.m + p.rho1 * length / 3.0))) / (2.0 * math.pi)
+
+
+def max_block_duration(p, length):
+    """The longest frozen-matrix block (s) at cable length ``length`` (m): 1 / (2 margin f_b)."""
+    return 1.0 / (2.0 * BLOCK_RATE_MARGIN * bounce_frequency(p, length))
 
 
 def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_steps=FREEZE_STEPS,
@@ -76,7 +102,8 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
 
     Default (``exact_stages=False``): MG, CG, KG are frozen over blocks of up to ``freeze_steps``
     consecutive steps of one profile piece and one step length, at the block's midpoint, while FG
-    is taken at every stage time. The stage system then decouples through the eigenvectors of
+    is taken at every stage time; a block is also no longer than :func:`max_block_duration` at the
+    run's shortest cable length (see :data:`BLOCK_RATE_MARGIN`). The stage system then decouples through the eigenvectors of
     the Radau matrix, a = T diag(lam) T^-1, into one real and one complex system of size 4n - 2,
 
         (MG + h lam_k CG + h^2 lam_k^2 KG) W_k = [(T^-1 (x) I) R]_k,   stage accelerations = (T (x) I) W,
@@ -84,9 +111,11 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
     whose inverses (after a symmetric diagonal scaling) are formed once per block, all blocks of a
     chunk at once; the stage forces' part of W as well, W_k = f_k - inv_k (TS_k (CG p + KG q)
     + h TC_k KG p), leaving five matrix-vector products per step in the time loop. Freezing the slowly
-    varying matrices (time scale l/v >= 0.6 s against blocks of 0.04 s) costs little accuracy
-    (see the README's speed table; the sheave excitation makes them vary at its 2 Hz too, which is
-    what limits the block length); ``freeze_steps=1`` freezes them per step, at its midpoint;
+    varying matrices (they depend on l and v only: the sheave excitation enters FG alone; time
+    scale l/v >= 0.6 s against blocks of 0.04 s) costs little accuracy (see the README's speed
+    table); what limits the block length is the parametric excitation of the bucket's bounce by
+    the jumps at the block rate (:data:`BLOCK_RATE_MARGIN`); ``freeze_steps=1`` freezes them per
+    step, at its midpoint;
     ``exact_stages=True`` solves the full coupled stage system with the matrices at each stage
     time (slower; the reference for the tests).
 
@@ -106,7 +135,8 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
 
     t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)
     nsteps, Ni = t_start.size, Q.shape[1]
-    first = _blocks(interval, h, grid, int(freeze_steps))
+    first = _blocks(interval, h, grid, int(freeze_steps),
+                    max_block_duration(p, _run_lengths(grid, interval, t_start, h)))
     block_of_step = np.repeat(np.arange(first.size - 1), np.diff(first))
     y = np.stack([Q[0], Pv[0]])  # rows q, p
     if loop is not None:
@@ -198,18 +228,32 @@ def _scaled_inverse(S):
     return d[:, :, None] * np.linalg.inv(S * d[:, :, None] * d[:, None, :]) * d[:, None, :]
 
 
-def _blocks(interval, h, grid, freeze_steps):
-    """First step of each block of at most ``freeze_steps`` consecutive steps sharing the
-    profile piece and the step length (and the step count at the end); a run of such steps
-    is cut into blocks of equal size, up to one step."""
+def _runs(interval, h, grid):
+    """(starts, ends) of the runs of consecutive steps sharing the profile piece and the step length."""
     piece = grid.seg_start[interval]
     new = np.ones(interval.size, dtype=bool)
     new[1:] = (piece[1:] != piece[:-1]) | (np.abs(h[1:] - h[:-1]) > 1e-9 * h[1:])
     run_starts = np.flatnonzero(new)
-    run_ends = np.append(run_starts[1:], interval.size)
+    return run_starts, np.append(run_starts[1:], interval.size)
+
+
+def _run_lengths(grid, interval, t_start, h):
+    """The shortest cable length (m) of each run of :func:`_runs`, over its steps' ends."""
+    from .simulate import drive_at
+
+    c, st = grid.seg_coeffs[interval], grid.seg_start[interval]
+    ends = np.minimum(drive_at(c, st, t_start)[0], drive_at(c, st, t_start + h)[0])
+    return np.array([ends[r0:r1].min() for r0, r1 in zip(*_runs(interval, h, grid))])
+
+
+def _blocks(interval, h, grid, freeze_steps, max_duration):
+    """First step of each block (and the step count at the end): each run of :func:`_runs` is
+    cut into blocks of equal size, up to one step, of at most ``freeze_steps`` steps and at most
+    ``max_duration[run]`` seconds (but at least one step)."""
     first = []
-    for r0, r1 in zip(run_starts, run_ends):
-        nb = -(-(r1 - r0) // freeze_steps)
+    for r0, r1, tmax in zip(*_runs(interval, h, grid), max_duration):
+        k = max(1, min(freeze_steps, math.floor(tmax / h[r0] + 1e-9)))
+        nb = -(-(r1 - r0) // k)
         first.extend(r0 + (np.arange(nb) * (r1 - r0)) // nb)
     return np.array(first + [interval.size], dtype=int)
 

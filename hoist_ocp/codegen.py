@@ -34,6 +34,7 @@ Generation is deterministic: the same model and options give byte-identical file
 
 from __future__ import annotations
 
+import math
 import shutil
 import tempfile
 from pathlib import Path
@@ -42,7 +43,7 @@ import casadi as ca
 import numpy as np
 
 from ._idas import BAUMGARTE_ALPHA
-from ._radau import FREEZE_STEPS, RADAU_C, _LAM_C, _LAM_R, _ROW_A, _ROW_A2, _TC, _TINV, _TS
+from ._radau import BLOCK_RATE_MARGIN, FREEZE_STEPS, RADAU_C, _LAM_C, _LAM_R, _ROW_A, _ROW_A2, _TC, _TINV, _TS
 from .model import PHYSICAL_PARAMETERS, HoistModel, model_for
 from .params import HoistParams
 
@@ -960,6 +961,7 @@ clean:
 def _example(p, model):
     phys = ", ".join(f"{getattr(p, name)!r}" for name in PHYSICAL_PARAMETERS)
     t_end, dt_out, freeze = repr(p.t_end), repr(p.dt_out), FREEZE_STEPS
+    i_m, i_q1, i_rho1 = (PHYSICAL_PARAMETERS.index(k) for k in ("m", "Q1", "rho1"))
     return f"""/* example_main.c - the paper case simulated in C: trapezoidal profile, head-sheave excitation,
  * fixed-step Radau IIA (hoist_step_factor / hoist_step_apply), from rest in static equilibrium.
  * Writes CSV to stdout: t (s), u1 (m), theta1 (rad), theta_end (rad).
@@ -1007,19 +1009,39 @@ static int piece_of(double tmid) {{
     return tmid < T1 ? 0 : tmid < T2 ? 1 : tmid < T3 ? 2 : 3;
 }}
 
-/* Blocks of at most `freeze` consecutive steps of one profile piece and one step length share
-   MG, CG, KG (frozen at the block's midpoint) and one factorisation: a run of such steps is cut
-   into ceil(len / freeze) blocks of equal size, up to one step (as hoist_ocp's fixed path). */
-static long next_block(const double *hs, const int *ps, long s, long nsteps, int freeze,
-                       long *run_start, long *run_end) {{
+/* The longest block (s) at cable length l: below half the period of the bucket's bounce,
+   f_b = sqrt(Q1 / (l (m + rho1 l / 3))) / (2 pi), by the margin {BLOCK_RATE_MARGIN!r}: block-rate jumps of the
+   frozen matrices near 2 f_b excite the bounce parametrically (hoist_ocp._radau.max_block_duration) */
+static double max_block_duration(double l) {{
+    double fb = sqrt(PHYS[{i_q1}] / (l * (PHYS[{i_m}] + PHYS[{i_rho1}] * l / 3.0))) / {2.0 * math.pi!r};
+    return 1.0 / (2.0 * {BLOCK_RATE_MARGIN!r} * fb);
+}}
+
+/* Blocks of at most `freeze` consecutive steps of one profile piece and one step length, and at
+   most max_block_duration at the run's shortest length, share MG, CG, KG (frozen at the block's
+   midpoint) and one factorisation: a run of such steps is cut into ceil(len / k) blocks of equal
+   size, up to one step (as hoist_ocp's fixed path). */
+static long next_block(const double *ts, const double *hs, const int *ps, long s, long nsteps, int freeze,
+                       long *run_start, long *run_end, long *run_k) {{
     long r0 = *run_start, r1 = *run_end, nb, i;
     if (s >= r1) {{  /* a new run starts at s */
+        double lmin, drive[5], kmax;
         r0 = s;
         r1 = s + 1;
         while (r1 < nsteps && ps[r1] == ps[r0] && fabs(hs[r1] - hs[r1 - 1]) <= 1e-9 * hs[r1]) ++r1;
+        profile(ts[r0], ps[r0], drive);
+        lmin = drive[0];
+        for (i = r0; i < r1; ++i) {{
+            profile(ts[i], ps[i], drive);
+            if (drive[0] < lmin) lmin = drive[0];
+            profile(ts[i] + hs[i], ps[i], drive);
+            if (drive[0] < lmin) lmin = drive[0];
+        }}
+        kmax = floor(max_block_duration(lmin) / hs[r0] + 1e-9);
+        *run_k = kmax < 1.0 ? 1 : kmax < freeze ? (long)kmax : freeze;
         *run_start = r0; *run_end = r1;
     }}
-    nb = (r1 - r0 + freeze - 1) / freeze;
+    nb = (r1 - r0 + *run_k - 1) / *run_k;
     for (i = 0; i < nb; ++i)
         if (r0 + (i * (r1 - r0)) / nb == s) return r0 + ((i + 1) * (r1 - r0)) / nb;
     return s + 1;  /* not reached */
@@ -1031,7 +1053,7 @@ int main(int argc, char **argv) {{
     int freeze = argc > 3 ? atoi(argv[3]) : {freeze};
     double xi[HOIST_N_XI] = {{0}}, next[HOIST_N_XI], drive3[5 * 3], drive[5];
     double u1, theta1, theta_end, cuts[3], *ts, *hs;
-    long k, n_out, nsteps = 0, s, s1, run_start = 0, run_end = 0, *out_of;
+    long k, n_out, nsteps = 0, s, s1, run_start = 0, run_end = 0, run_k = 1, *out_of;
     int j, c, *ps, status = 0;
     hoist_work *work = calloc(1, sizeof(hoist_work));
     if (!work || freeze < 1) return 1;
@@ -1065,7 +1087,7 @@ int main(int argc, char **argv) {{
     printf("%.17g,%.17g,%.17g,%.17g\\n", 0.0, u1, theta1, theta_end);
     for (s = 0; s < nsteps && !status; s = s1) {{
         double tm;
-        s1 = next_block(hs, ps, s, nsteps, freeze, &run_start, &run_end);
+        s1 = next_block(ts, hs, ps, s, nsteps, freeze, &run_start, &run_end, &run_k);
         tm = 0.5 * (ts[s] + ts[s1 - 1] + hs[s1 - 1]);
         profile(tm, ps[s], drive);
         status = hoist_step_factor(&hs[s], drive, PHYS, work);

@@ -170,9 +170,11 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         Step of the ``fixed`` method (s); default ``dt_out``. Each output interval is split
         into equal steps no longer than ``dt``.
     freeze_steps : int, optional
-        ``fixed`` method: consecutive steps (of one profile piece) that share the reduced
+        ``fixed`` method: the most consecutive steps (of one profile piece) that share the reduced
         matrices MG, CG, KG, frozen at their common midpoint, and one factorisation; default 4.
-        1 freezes them per step.
+        1 freezes them per step. Blocks are also kept shorter than
+        :func:`hoist_ocp._radau.max_block_duration` at the run's shortest cable length (a block
+        rate near twice the bucket's bounce frequency would excite it parametrically).
     rtol, atol : float
         Tolerances of the ``idas`` and ``nullspace`` methods; ``atol`` defaults to ``rtol * 1e-3``
         (displacements are of order 0.1 m, rotations up to tens of rad).

@@ -108,9 +108,11 @@ def test_hand_written_step_matches_its_python_twin(exported):
 
 def test_example_program_matches_python_fixed_path(exported):
     """The C program's CSV (paper case, trapezoid, 50 s) against ho.simulate(method='fixed'), with
-    the matrices frozen over the default blocks and per step (the program's third argument)."""
+    the matrices frozen over the default blocks, per step, and over up to 8 steps (the program's
+    third argument; 8 steps exceed the bounce limit of the blocks while the cable is short, so the
+    two block rules are compared where they cut runs differently)."""
     p, out, _ = exported
-    for freeze in (None, 1):
+    for freeze in (None, 1, 8):
         args = [str(out / "example")] + ([] if freeze is None else [str(p.t_end), str(p.dt_out), str(freeze)])
         run = subprocess.run(args, capture_output=True, text=True, check=True)
         lines = run.stdout.splitlines()

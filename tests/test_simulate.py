@@ -356,3 +356,34 @@ def test_velocity_tolerance_lets_bdf2_damp_the_undamped_high_modes():
                         (1e-3, "fixed"), (1e-3, "nullspace")):
         with pytest.raises(ValueError, match="atol_velocity"):
             ho.simulate(p, prof, method=method, atol_velocity=bad)
+
+
+def test_frozen_blocks_stay_below_twice_the_bounce_frequency(monkeypatch):
+    """The frozen matrices jump at every block boundary; a block rate near twice the bucket's
+    bounce frequency excites the bounce parametrically. From l0 = 2 m (f_b = 15 Hz) 4 steps of
+    0.01 s (25 Hz) would do so: the blocks are cut to 2 steps while the cable is short, and the
+    error stays that of freezing per step."""
+    from hoist_ocp import _radau
+    from hoist_ocp.analysis import natural_frequencies
+
+    p = ho.load_model("paper", n=4, n_guide=2, l0=2.0, t_end=3.0)
+    for length in (4.0, 8.0, 13.0):  # the one-degree-of-freedom estimate against the model's mode
+        f = natural_frequencies(ho.load_model("paper"), length=length)
+        fb = float(_radau.bounce_frequency(p, length))
+        assert np.abs(f - fb).min() <= 0.03 * fb
+    assert 0.02 < _radau.max_block_duration(p, 2.0) < 0.03 < 0.04 < _radau.max_block_duration(p, 4.0)
+    prof = ho.trapezoid_profile(p)
+    ref = ho.simulate(p, prof, method="fixed", dt=0.001, freeze_steps=1)
+    peak = np.abs(ref.u1).max()
+
+    def error(r):
+        return np.abs(r.u1 - ref.u1).max() / peak
+
+    per_step = ho.simulate(p, prof, method="fixed", freeze_steps=1)
+    capped = ho.simulate(p, prof, method="fixed")
+    assert capped.stats["factorizations"] == 2 * 150  # 300 steps of the acceleration, 2 per block
+    assert error(capped) <= 1.1 * error(per_step)  # measured 1.34e-3 against 1.35e-3
+    monkeypatch.setattr(_radau, "BLOCK_RATE_MARGIN", 1e-9)  # no bounce limit: 4-step blocks
+    uncapped = ho.simulate(p, prof, method="fixed")
+    assert uncapped.stats["factorizations"] == 2 * 75
+    assert error(uncapped) >= 3 * error(per_step)  # measured 9.9e-3

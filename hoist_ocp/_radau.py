@@ -103,8 +103,9 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
     Default (``exact_stages=False``): MG, CG, KG are frozen over blocks of up to ``freeze_steps``
     consecutive steps of one profile piece and one step length, at the block's midpoint, while FG
     is taken at every stage time; a block is also no longer than :func:`max_block_duration` at the
-    run's shortest cable length (see :data:`BLOCK_RATE_MARGIN`). The stage system then decouples through the eigenvectors of
-    the Radau matrix, a = T diag(lam) T^-1, into one real and one complex system of size 4n - 2,
+    run's shortest cable length (see :data:`BLOCK_RATE_MARGIN`). The stage system then decouples
+    through the eigenvectors of the Radau matrix, a = T diag(lam) T^-1, into one real and one
+    complex system of size 4n - 2,
 
         (MG + h lam_k CG + h^2 lam_k^2 KG) W_k = [(T^-1 (x) I) R]_k,   stage accelerations = (T (x) I) W,
 
@@ -135,8 +136,8 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
 
     t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)
     nsteps, Ni = t_start.size, Q.shape[1]
-    first = _blocks(interval, h, grid, int(freeze_steps),
-                    max_block_duration(p, _run_lengths(grid, interval, t_start, h)))
+    runs = _runs(interval, h, grid)
+    first = _blocks(runs, h, int(freeze_steps), max_block_duration(p, _run_lengths(runs, grid, interval, t_start, h)))
     block_of_step = np.repeat(np.arange(first.size - 1), np.diff(first))
     y = np.stack([Q[0], Pv[0]])  # rows q, p
     if loop is not None:
@@ -237,25 +238,25 @@ def _runs(interval, h, grid):
     return run_starts, np.append(run_starts[1:], interval.size)
 
 
-def _run_lengths(grid, interval, t_start, h):
-    """The shortest cable length (m) of each run of :func:`_runs`, over its steps' ends."""
+def _run_lengths(runs, grid, interval, t_start, h):
+    """The shortest cable length (m) of each of the ``runs`` (:func:`_runs`), over its steps' ends."""
     from .simulate import drive_at
 
     c, st = grid.seg_coeffs[interval], grid.seg_start[interval]
     ends = np.minimum(drive_at(c, st, t_start)[0], drive_at(c, st, t_start + h)[0])
-    return np.array([ends[r0:r1].min() for r0, r1 in zip(*_runs(interval, h, grid))])
+    return np.array([ends[r0:r1].min() for r0, r1 in zip(*runs)])
 
 
-def _blocks(interval, h, grid, freeze_steps, max_duration):
-    """First step of each block (and the step count at the end): each run of :func:`_runs` is
-    cut into blocks of equal size, up to one step, of at most ``freeze_steps`` steps and at most
-    ``max_duration[run]`` seconds (but at least one step)."""
+def _blocks(runs, h, freeze_steps, max_duration):
+    """First step of each block (and the step count at the end): each of the ``runs``
+    (:func:`_runs`) is cut into blocks of equal size, up to one step, of at most ``freeze_steps``
+    steps and at most ``max_duration[run]`` seconds (but at least one step)."""
     first = []
-    for r0, r1, tmax in zip(*_runs(interval, h, grid), max_duration):
+    for r0, r1, tmax in zip(*runs, max_duration):
         k = max(1, min(freeze_steps, math.floor(tmax / h[r0] + 1e-9)))
         nb = -(-(r1 - r0) // k)
         first.extend(r0 + (np.arange(nb) * (r1 - r0)) // nb)
-    return np.array(first + [interval.size], dtype=int)
+    return np.array(first + [runs[1][-1]], dtype=int)
 
 
 # T^-1 applied to the stage-constant vector (1, 1, 1) and to the stage nodes c

@@ -1025,12 +1025,10 @@ static long next_block(const double *ts, const double *hs, const int *ps, long s
                        long *run_start, long *run_end, long *run_k) {{
     long r0 = *run_start, r1 = *run_end, nb, i;
     if (s >= r1) {{  /* a new run starts at s */
-        double lmin, drive[5], kmax;
+        double lmin = HUGE_VAL, drive[5], kmax;
         r0 = s;
         r1 = s + 1;
         while (r1 < nsteps && ps[r1] == ps[r0] && fabs(hs[r1] - hs[r1 - 1]) <= 1e-9 * hs[r1]) ++r1;
-        profile(ts[r0], ps[r0], drive);
-        lmin = drive[0];
         for (i = r0; i < r1; ++i) {{
             profile(ts[i], ps[i], drive);
             if (drive[0] < lmin) lmin = drive[0];

@@ -229,8 +229,8 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
                                                           and 1 <= max_order <= 5)):
         raise ValueError(f"max_order = {max_order!r}: an integer 1-5, for the 'idas' method only (method = {method!r})")
     if atol_velocity is not None and (method != "idas" or isinstance(atol_velocity, bool)
-                                      or not (isinstance(atol_velocity, (int, float, np.floating))
-                                                               and np.isfinite(atol_velocity) and atol_velocity > 0)):
+                                      or not isinstance(atol_velocity, (int, float, np.floating))
+                                      or not (np.isfinite(atol_velocity) and atol_velocity > 0)):
         raise ValueError(f"atol_velocity = {atol_velocity!r}: a positive number (m/s, rad/s), for the 'idas' method "
                          f"only (method = {method!r}; CVODES takes one scalar absolute tolerance)")
     if compiled and method == "nullspace":

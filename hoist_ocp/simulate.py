@@ -189,16 +189,16 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         ``fixed`` method: run the step loop in C (the C export's step, :mod:`hoist_ocp.codegen`) and
         evaluate the model's other Functions compiled to C (:mod:`hoist_ocp._compiled`): the same
         numbers to rounding (LU solves where numpy multiplies by inverses: 1e-11 of the peaks at
-        n = 10, measured); the 50 s case at n = 10 in 0.10 s against 0.96 s (paper basis), 0.23
-        against 1.8 s (default model). The first use per discretisation compiles (with ``cc``, two
-        jobs in parallel: 2.4 s / 30 s at n = 10, paper basis / default model; 103 s / 139 s at
-        n = 30) and caches the result on disk; without a compiler a
+        n = 10, measured); the 50 s case at n = 10 in 0.071 s against 0.79 s (paper basis), 0.14
+        against 1.4 s (default model). The first use per discretisation compiles (with ``cc``, two
+        jobs in parallel: 2.0 s / 4–8 s at n = 10, paper basis / default model; 91 s for the paper
+        basis at n = 30) and caches the result on disk; without a compiler a
         :class:`~hoist_ocp._compiled.CompileWarning` is issued and the numpy loop and CasADi's
         virtual machine are used. ``stats["step_loop"]`` says which loop ran.
         ``idas`` method: hand IDAS the DAE residual and its Jacobian in the states compiled to C
         (:func:`hoist_ocp._compiled.compiled_dae`): the same steps and numbers (bit for bit,
-        measured), 1.05 s against 6.4 s for the damped 50 s case at n = 10 (paper basis), 15 s
-        against 100 s undamped; the first use compiles for ~3 s. ``stats["compiled"]`` says
+        measured), 0.98 s against 4.7 s for the damped 50 s case at n = 10 (paper basis), 13.8 s
+        against 71 s undamped; the first use compiles for ~2 s. ``stats["compiled"]`` says
         whether compiled code ran.
 
     max_order : int, optional

@@ -459,28 +459,35 @@ def _dims(f, io, i):
 
 
 def _work_struct(sizes):
-    """Lines of the ``hoist_work`` typedef (needs HOIST_N_I and CasADi's casadi_real / casadi_int)."""
+    """Lines of the ``hoist_pattern``, ``hoist_factor`` and ``hoist_work`` typedefs (need HOIST_N_I and
+    CasADi's casadi_real / casadi_int)."""
     return [
         "/* nonzero runs of a matrix's columns: those of column j are run[2 r] <= i < run[2 r + 1],",
         "   ptr[j] <= r < ptr[j + 1] (hoist_step's sparse loops) */",
         "typedef struct { int ptr[HOIST_N_I + 1], run[HOIST_N_I * (HOIST_N_I + 1) + 2]; } hoist_pattern;",
         "",
+        "/* One block's factorisation (hoist_step_factor writes it, hoist_step_apply reads it): the frozen",
+        "   CG and KG, the two stage systems factorised (column-major, in hoist_order), their scaling,",
+        "   pivots and nonzero runs, the step h (s). It depends on the profile only, not on the state, so",
+        "   blocks can be factorised ahead (example_main.c does, on a second thread). */",
+        "typedef struct {",
+        "    double ar[HOIST_N_I * HOIST_N_I], cr[HOIST_N_I * HOIST_N_I], ci[HOIST_N_I * HOIST_N_I];",
+        "    double cg[HOIST_N_I * HOIST_N_I], kg[HOIST_N_I * HOIST_N_I], d[HOIST_N_I], h;",
+        "    int piv[HOIST_N_I], pivc[HOIST_N_I], ready;",
+        "    hoist_pattern lr, ur, lc, uc;",
+        "} hoist_factor;",
+        "",
+        "/* Scratch of every call (CasADi's work vectors; hoist_step's MG and right-hand sides in the",
+        "   natural and the eliminated order); nothing in it outlives a call. */",
         "typedef struct {",
         f"    const casadi_real *arg[{sizes['arg']}];",
         f"    casadi_real *res[{sizes['res']}];",
         f"    casadi_int iw[{sizes['iw']}];",
         f"    casadi_real w[{sizes['w']}];",
-        "    /* hoist_step: the frozen MG, CG, KG, the stage systems factorised (column-major, in",
-        "       hoist_order), the step, right-hand sides (natural and eliminated order), scaling,",
-        "       pivots, nonzero runs */",
         "    double step_mg[HOIST_N_I * HOIST_N_I];",
-        "    double step_ar[HOIST_N_I * HOIST_N_I], step_cr[HOIST_N_I * HOIST_N_I], step_ci[HOIST_N_I * HOIST_N_I];",
-        "    double step_cg[HOIST_N_I * HOIST_N_I], step_kg[HOIST_N_I * HOIST_N_I], step_h;",
-        "    double step_r0[HOIST_N_I], step_r1r[HOIST_N_I], step_r1i[HOIST_N_I], step_d[HOIST_N_I];",
+        "    double step_r0[HOIST_N_I], step_r1r[HOIST_N_I], step_r1i[HOIST_N_I];",
         "    double step_p0[HOIST_N_I], step_p1r[HOIST_N_I], step_p1i[HOIST_N_I];",
         "    double step_kq[HOIST_N_I], step_kp[HOIST_N_I], step_cp[HOIST_N_I];",
-        "    int step_piv[HOIST_N_I], step_pivc[HOIST_N_I], step_ready;",
-        "    hoist_pattern step_pat_lr, step_pat_ur, step_pat_lc, step_pat_uc;",
         "} hoist_work;",
     ]
 
@@ -509,8 +516,9 @@ def _header(p, model, functions, sizes):
         " *   Rayleigh alpha (1/s), Rayleigh beta (s).",
         " *",
         " * Every wrapper returns 0 on success. They keep no state of their own: pass a hoist_work you own",
-        " * (it is large; allocate it zeroed, statically or with calloc, one per thread). The only state",
-        " * in it that outlives a call is hoist_step_factor's factorisation, which hoist_step_apply uses.",
+        " * (scratch, large: allocate it statically or with calloc, one per thread; nothing in it outlives",
+        " * a call). A block's factorisation is a hoist_factor of its own, written by hoist_step_factor",
+        " * and read by hoist_step_apply, so several can be kept (factorised ahead, on other threads).",
         " */",
         "#ifndef HOIST_H",
         "#define HOIST_H",
@@ -539,16 +547,18 @@ def _header(p, model, functions, sizes):
         " * block then takes the state xi (2 N_I) at t and drive3 (5 x 3, column-major) the drive at the",
         " * stage times t + c_i h to xi_next at t + h (hoist_step_apply: the stage forces, two",
         " * triangular solves). hoist_step_eval is one step alone: drive4 (5 x 4) = the drive at",
-        " * t + h/2, then the three stage drives. Each returns 0, or 1 if a stage matrix is singular",
-        " * (hoist_step_apply: 2 if no block is factorised in work). */",
-        "int hoist_step_factor(const double *h, const double *drive, const double *phys, hoist_work *work);",
-        "int hoist_step_apply(const double *xi, const double *drive3, const double *phys, double *xi_next,",
-        "                     hoist_work *work);",
+        " * t + h/2, then the three stage drives (factor: its scratch). Each returns 0, or 1 if a stage",
+        " * matrix is singular (hoist_step_apply: 2 if factor holds no factorisation, e.g. zeroed). */",
+        "int hoist_step_factor(const double *h, const double *drive, const double *phys, hoist_factor *factor,",
+        "                      hoist_work *work);",
+        "int hoist_step_apply(const hoist_factor *factor, const double *xi, const double *drive3, const double *phys,",
+        "                     double *xi_next, hoist_work *work);",
         "int hoist_step_eval(const double *xi, const double *h, const double *drive4, const double *phys,",
-        "                    double *xi_next, hoist_work *work);",
+        "                    double *xi_next, hoist_factor *factor, hoist_work *work);",
         "",
-        "/* sizeof(hoist_work), for callers through a foreign-function interface. */",
+        "/* sizeof(hoist_work) and sizeof(hoist_factor), for callers through a foreign-function interface. */",
         "size_t hoist_work_size(void);",
+        "size_t hoist_factor_size(void);",
         "",
     ]
     for f in functions:
@@ -760,18 +770,20 @@ static void hoist_lu_solve_complex(int n, const double *ar, const double *ai, co
 }}
 
 size_t hoist_work_size(void) {{ return sizeof(hoist_work); }}
+size_t hoist_factor_size(void) {{ return sizeof(hoist_factor); }}
 
-int hoist_step_factor(const double *h, const double *drive, const double *phys, hoist_work *work) {{
+int hoist_step_factor(const double *h, const double *drive, const double *phys, hoist_factor *factor,
+                      hoist_work *work) {{
     const int n = HOIST_N_I;
-    double *ar = work->step_ar, *cr = work->step_cr, *ci = work->step_ci, *d = work->step_d;
-    const double *mg = work->step_mg, *cg = work->step_cg, *kg = work->step_kg, hh = *h, h2 = hh * hh;
+    double *ar = factor->ar, *cr = factor->cr, *ci = factor->ci, *d = factor->d;
+    const double *mg = work->step_mg, *cg = factor->cg, *kg = factor->kg, hh = *h, h2 = hh * hh;
     /* A = MG + h lam CG + h^2 lam^2 KG for the real and the complex eigenvalue lam (stage_matrices) */
     const double r1 = hh * {lit(_STAGE_LAM[0])}, r2 = h2 * {lit(_STAGE_LAM[1])};
     const double c1 = hh * {lit(_STAGE_LAM[2])}, c2 = h2 * {lit(_STAGE_LAM[3])};
     const double i1 = hh * {lit(_STAGE_LAM[4])}, i2 = h2 * {lit(_STAGE_LAM[5])};
     int i, j, flag;
-    work->step_ready = 0;
-    flag = hoist_step_matrices_eval(drive, phys, work->step_mg, work->step_cg, work->step_kg, work);
+    factor->ready = 0;
+    flag = hoist_step_matrices_eval(drive, phys, work->step_mg, factor->cg, factor->kg, work);
     if (flag) return flag;
     /* symmetric diagonal scaling: masses and stiffnesses span ~10 decades */
     for (i = 0; i < n; ++i) {{
@@ -791,12 +803,12 @@ int hoist_step_factor(const double *h, const double *drive, const double *phys, 
             ci[i + j * n] = (i1 * c + i2 * q) * s;
         }}
     }}
-    if (hoist_lu_real(n, ar, work->step_piv, &work->step_pat_lr)) return 1;
-    if (hoist_lu_complex(n, cr, ci, work->step_pivc, &work->step_pat_lc)) return 1;
-    hoist_upper_runs(n, ar, NULL, &work->step_pat_ur);
-    hoist_upper_runs(n, cr, ci, &work->step_pat_uc);
-    work->step_h = *h;
-    work->step_ready = 1;
+    if (hoist_lu_real(n, ar, factor->piv, &factor->lr)) return 1;
+    if (hoist_lu_complex(n, cr, ci, factor->pivc, &factor->lc)) return 1;
+    hoist_upper_runs(n, ar, NULL, &factor->ur);
+    hoist_upper_runs(n, cr, ci, &factor->uc);
+    factor->h = *h;
+    factor->ready = 1;
     return 0;
 }}
 
@@ -812,21 +824,21 @@ static void hoist_matvec(int n, const double *a, const int *ptr, const int *run,
     }}
 }}
 
-int hoist_step_apply(const double *xi, const double *drive3, const double *phys, double *xi_next,
-                     hoist_work *work) {{
+int hoist_step_apply(const hoist_factor *factor, const double *xi, const double *drive3, const double *phys,
+                     double *xi_next, hoist_work *work) {{
     const int n = HOIST_N_I;
-    const double *d = work->step_d, hh = work->step_h;
+    const double *d = factor->d, hh = factor->h;
     double *r0 = work->step_r0, *r1r = work->step_r1r, *r1i = work->step_r1i;
     double *p0 = work->step_p0, *p1r = work->step_p1r, *p1i = work->step_p1i;
     double *kq = work->step_kq, *kp = work->step_kp, *cp = work->step_cp;
     int i, j, flag;
-    if (!work->step_ready) return 2;
+    if (factor->ready != 1) return 2;
     flag = hoist_step_forces_eval(drive3, phys, r0, r1r, r1i, work);
     if (flag) return flag;
     /* r_m = f_m - TS_m (CG p + KG q) - h TC_m KG p, then scaled and in the elimination order */
-    hoist_matvec(n, work->step_kg, hoist_kg_ptr, hoist_kg_run, xi, kq);
-    hoist_matvec(n, work->step_kg, hoist_kg_ptr, hoist_kg_run, xi + n, kp);
-    hoist_matvec(n, work->step_cg, hoist_cg_ptr, hoist_cg_run, xi + n, cp);
+    hoist_matvec(n, factor->kg, hoist_kg_ptr, hoist_kg_run, xi, kq);
+    hoist_matvec(n, factor->kg, hoist_kg_ptr, hoist_kg_run, xi + n, kp);
+    hoist_matvec(n, factor->cg, hoist_cg_ptr, hoist_cg_run, xi + n, cp);
     for (i = 0; i < n; ++i) {{
         double base = cp[i] + kq[i];
         r0[i] = r0[i] - {lit(_TS0R)} * base - hh * {lit(_TC0R)} * kp[i];
@@ -837,9 +849,8 @@ int hoist_step_apply(const double *xi, const double *drive3, const double *phys,
         const int k = hoist_order[i];
         p0[i] = d[k] * r0[k]; p1r[i] = d[k] * r1r[k]; p1i[i] = d[k] * r1i[k];
     }}
-    hoist_lu_solve_real(n, work->step_ar, work->step_piv, &work->step_pat_lr, &work->step_pat_ur, p0);
-    hoist_lu_solve_complex(n, work->step_cr, work->step_ci, work->step_pivc, &work->step_pat_lc,
-                           &work->step_pat_uc, p1r, p1i);
+    hoist_lu_solve_real(n, factor->ar, factor->piv, &factor->lr, &factor->ur, p0);
+    hoist_lu_solve_complex(n, factor->cr, factor->ci, factor->pivc, &factor->lc, &factor->uc, p1r, p1i);
     for (j = 0; j < n; ++j) {{
         const int i = hoist_order[j];
         double w0 = d[i] * p0[j], wr = d[i] * p1r[j], wi = d[i] * p1i[j];
@@ -853,9 +864,9 @@ int hoist_step_apply(const double *xi, const double *drive3, const double *phys,
 }}
 
 int hoist_step_eval(const double *xi, const double *h, const double *drive4, const double *phys,
-                    double *xi_next, hoist_work *work) {{
-    int flag = hoist_step_factor(h, drive4, phys, work);
-    return flag ? flag : hoist_step_apply(xi, drive4 + 5, phys, xi_next, work);
+                    double *xi_next, hoist_factor *factor, hoist_work *work) {{
+    int flag = hoist_step_factor(h, drive4, phys, factor, work);
+    return flag ? flag : hoist_step_apply(factor, xi, drive4 + 5, phys, xi_next, work);
 }}
 """
 
@@ -907,7 +918,10 @@ def fixed_run_sources(model: HoistModel) -> tuple:
 
 
 _RUN_LOOP = """
-size_t hoist_fixed_work_size(void) { return sizeof(hoist_work); }
+/* the loop's work: the scratch and the current block's factorisation */
+typedef struct { hoist_work work; hoist_factor factor; } hoist_fixed_work;
+
+size_t hoist_fixed_work_size(void) { return sizeof(hoist_fixed_work); }
 
 /* The fixed path's step loop. Block b (0 <= b < nb) is the steps first[b] .. first[b + 1] - 1, of
  * step h_block[b] (s), sharing one factorisation at the drive drive_mid + 5 b; step k takes the drive
@@ -916,13 +930,13 @@ size_t hoist_fixed_work_size(void) { return sizeof(hoist_work); }
  * Returns 0, or 1 + the index of the block whose stage matrix is singular. */
 int hoist_fixed_run(int64_t nb, const int64_t *first, const double *h_block, const double *drive_mid,
                     const double *drive_stage, const double *phys, double *xi, const int64_t *out_row,
-                    double *xi_out, hoist_work *work) {
+                    double *xi_out, hoist_fixed_work *work) {
     double next[HOIST_N_XI];
     int64_t b, k;
     for (b = 0; b < nb; ++b) {
-        if (hoist_step_factor(h_block + b, drive_mid + 5 * b, phys, work)) return (int)(1 + b);
+        if (hoist_step_factor(h_block + b, drive_mid + 5 * b, phys, &work->factor, &work->work)) return (int)(1 + b);
         for (k = first[b]; k < first[b + 1]; ++k) {
-            if (hoist_step_apply(xi, drive_stage + 15 * k, phys, next, work)) return (int)(1 + b);
+            if (hoist_step_apply(&work->factor, xi, drive_stage + 15 * k, phys, next, &work->work)) return (int)(1 + b);
             memcpy(xi, next, sizeof next);
             if (out_row[k] >= 0) memcpy(xi_out + HOIST_N_XI * out_row[k], xi, sizeof next);
         }
@@ -935,12 +949,17 @@ int hoist_fixed_run(int64_t nb, const int64_t *first, const double *h_block, con
 _MAKEFILE = """# Build the exported hoist model and the example program (C99, no other dependency).
 CC ?= cc
 CFLAGS ?= -O2 -Wall -Werror -std=c99
+# OPENMP=-fopenmp (gcc; clang with libomp) lets the example factorise ahead on a second thread
+OPENMP ?=
 LDLIBS = -lm
 
 all: example libhoist.so
 
 example: example_main.o hoist.o hoist_model.o
-\t$(CC) $(CFLAGS) -o $@ $^ $(LDLIBS)
+\t$(CC) $(CFLAGS) $(OPENMP) -o $@ $^ $(LDLIBS)
+
+example_main.o: example_main.c hoist.h hoist_model.h
+\t$(CC) $(CFLAGS) $(OPENMP) -c -o $@ $<
 
 libhoist.so: hoist.c hoist_model.c
 \t$(CC) $(CFLAGS) -fPIC -shared -o $@ $^ $(LDLIBS)
@@ -949,7 +968,7 @@ libhoist.so: hoist.c hoist_model.c
 \t$(CC) $(CFLAGS) -c -o $@ $<
 
 run: example
-\t./example > paper_case.csv
+\tOMP_PROC_BIND=true ./example > paper_case.csv
 
 clean:
 \trm -f example libhoist.so *.o paper_case.csv
@@ -965,12 +984,30 @@ def _example(p, model):
     return f"""/* example_main.c - the paper case simulated in C: trapezoidal profile, head-sheave excitation,
  * fixed-step Radau IIA (hoist_step_factor / hoist_step_apply), from rest in static equilibrium.
  * Writes CSV to stdout: t (s), u1 (m), theta1 (rad), theta_end (rad).
- * Usage: ./example [t_end (s)] [dt (s)] [freeze (steps sharing one factorisation)]   (generated)
+ * Usage: ./example [t_end (s)] [dt (s)] [freeze (steps sharing one factorisation)] [threads]
+ * Built with OpenMP (make OPENMP=-fopenmp), `threads` (default 2, or 1 on a single processor)
+ * share the work: the other threads factorise the next blocks while the first steps the state; the
+ * CSV is the same bit for bit with any number of threads, and without OpenMP (serial). Bind the
+ * threads to processors (OMP_PROC_BIND=true, as `make run` does, or OMP_WAIT_POLICY=passive):
+ * unbound and spinning at the barriers, two threads can share one processor for milliseconds.
+ *   (generated)
  */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include "hoist.h"
+#ifdef _OPENMP
+#include <omp.h>
+#define HOIST_OMP(directive) _Pragma(#directive)
+#define HOIST_THREAD omp_get_thread_num()
+#define HOIST_DEFAULT_THREADS (omp_get_num_procs() > 1 ? 2 : 1)
+#else
+#define HOIST_OMP(directive)
+#define HOIST_THREAD 0
+#define HOIST_DEFAULT_THREADS 1
+#endif
+
+#define CHUNK 8  /* blocks per stage of the factorise-ahead pipeline */
 
 /* model values of the export (same order as HOIST_N_PHYS in hoist.h) */
 static const double PHYS[HOIST_N_PHYS] = {{{phys}}};
@@ -1045,16 +1082,77 @@ static long next_block(const double *ts, const double *hs, const int *ps, long s
     return s + 1;  /* not reached */
 }}
 
+/* Factorise the blocks of chunk c that no other thread has taken (taken[c] counts them), each
+   into its slot of the ring of 2 CHUNK factorisations; fstatus[b] is hoist_step_factor's result. */
+static void factor_chunk(long c, const long *first, long nb, const double *ts, const double *hs, const int *ps,
+                         long *taken, hoist_factor *slots, int *fstatus, hoist_work *work) {{
+    for (;;) {{
+        long b, s, s1;
+        double drive[5];
+        HOIST_OMP(omp atomic capture)
+        b = taken[c]++;
+        b += c * CHUNK;
+        if (b >= nb || b >= (c + 1) * CHUNK) return;
+        s = first[b];
+        s1 = first[b + 1];
+        profile(0.5 * (ts[s] + ts[s1 - 1] + hs[s1 - 1]), ps[s], drive);  /* the block's midpoint */
+        fstatus[b] = hoist_step_factor(&hs[s], drive, PHYS, &slots[b % (2 * CHUNK)], work);
+    }}
+}}
+
+/* Step xi through the blocks of chunk c (factorised); the output rows (t, u1, theta1, theta_end)
+   go to rows + 4 i, *row the last one written. Returns 0, or hoist_step_factor's / _apply's failure. */
+static int step_chunk(long c, const long *first, long nb, const double *ts, const double *hs, const int *ps,
+                      const long *out_of, long n_out, double dt, double t_end, const hoist_factor *slots,
+                      const int *fstatus, double *xi, double *rows, long *row, hoist_work *work) {{
+    double next[HOIST_N_XI], drive3[5 * 3], drive[5];
+    long b, k;
+    int c3, status;
+    for (b = c * CHUNK; b < nb && b < (c + 1) * CHUNK; ++b) {{
+        if (fstatus[b]) return fstatus[b];
+        for (k = first[b]; k < first[b + 1]; ++k) {{
+            for (c3 = 0; c3 < 3; ++c3) profile(ts[k] + HOIST_RADAU_C[c3] * hs[k], ps[k], drive3 + 5 * c3);
+            status = hoist_step_apply(&slots[b % (2 * CHUNK)], xi, drive3, PHYS, next, work);
+            if (status) return status;
+            for (c3 = 0; c3 < HOIST_N_XI; ++c3) xi[c3] = next[c3];
+            if (out_of[k] >= 0) {{
+                double tb = (out_of[k] == n_out) ? t_end : out_of[k] * dt, *r = rows + 4 * out_of[k];
+                profile(tb, piece_of(tb - 1e-12), drive);
+                r[0] = tb;
+                hoist_outputs_eval(xi, drive, PHYS, r + 1, r + 2, r + 3, work);
+                *row = out_of[k];
+            }}
+        }}
+    }}
+    return 0;
+}}
+
+/* Print the output rows after *printed up to last (CSV, round-trip precision). */
+static void print_rows(const double *rows, long *printed, long last) {{
+    for (; *printed < last; ++*printed) {{
+        const double *r = rows + 4 * (*printed + 1);
+        printf("%.17g,%.17g,%.17g,%.17g\\n", r[0], r[1], r[2], r[3]);
+    }}
+}}
+
 int main(int argc, char **argv) {{
     double t_end = argc > 1 ? atof(argv[1]) : {t_end};
     double dt = argc > 2 ? atof(argv[2]) : {dt_out};
     int freeze = argc > 3 ? atoi(argv[3]) : {freeze};
-    double xi[HOIST_N_XI] = {{0}}, next[HOIST_N_XI], drive3[5 * 3], drive[5];
-    double u1, theta1, theta_end, cuts[3], *ts, *hs;
-    long k, n_out, nsteps = 0, s, s1, run_start = 0, run_end = 0, run_k = 1, *out_of;
-    int j, c, *ps, status = 0;
-    hoist_work *work = calloc(1, sizeof(hoist_work));
-    if (!work || freeze < 1) return 1;
+    int threads = argc > 4 ? atoi(argv[4]) : HOIST_DEFAULT_THREADS;
+    double xi[HOIST_N_XI] = {{0}}, drive[5], cuts[3], *ts, *hs, *rows;
+    long k, n_out, nsteps = 0, s, nb, nchunks, run_start = 0, run_end = 0, run_k = 1, *out_of, *first, *taken;
+    long *chunk_row, printed = 0;
+    int j, c, *ps, *fstatus, *cstatus, status;
+    hoist_work *works;
+    hoist_factor *slots;
+    if (freeze < 1 || threads < 1 || !(dt > 0.0) || !(t_end >= dt)) {{
+        fprintf(stderr, "usage: %s [t_end >= dt (s)] [dt > 0 (s)] [freeze >= 1] [threads >= 1]\\n", argv[0]);
+        return 1;
+    }}
+#ifndef _OPENMP
+    threads = 1;  /* a serial build: the argument is accepted, one thread runs */
+#endif
     trapezoid_setup();
     cuts[0] = T1; cuts[1] = T2; cuts[2] = T3;
     n_out = (long)floor(t_end / dt + 0.5);
@@ -1063,7 +1161,8 @@ int main(int argc, char **argv) {{
     hs = malloc(sizeof(double) * 4 * (n_out + 1));
     ps = malloc(sizeof(int) * 4 * (n_out + 1));
     out_of = malloc(sizeof(long) * 4 * (n_out + 1));  /* output index a step ends on, or -1 */
-    if (!ts || !hs || !ps || !out_of) return 1;
+    first = malloc(sizeof(long) * (4 * (n_out + 1) + 1));  /* the first step of each block */
+    if (!ts || !hs || !ps || !out_of || !first) return 1;
     for (k = 0; k < n_out; ++k) {{
         double ta = k * dt, tb = (k + 1 == n_out) ? t_end : (k + 1) * dt, pts[5];
         int npts = 0;
@@ -1079,29 +1178,53 @@ int main(int argc, char **argv) {{
             ++nsteps;
         }}
     }}
+    for (nb = 0, s = 0; s < nsteps; ++nb) {{
+        first[nb] = s;
+        s = next_block(ts, hs, ps, s, nsteps, freeze, &run_start, &run_end, &run_k);
+    }}
+    first[nb] = nsteps;
+    /* The blocks' factorisations depend on the profile only, so they are made ahead, a chunk of
+       CHUNK blocks at a time, while the state steps through the chunk before: thread 0 steps, the
+       last thread prints the chunk stepped before, then both factorise (the next chunk's blocks,
+       whoever is free first); with one thread or without OpenMP the same order runs serially. */
+    nchunks = (nb + CHUNK - 1) / CHUNK;
+    taken = calloc(nchunks + 1, sizeof(long));
+    chunk_row = calloc(nchunks + 1, sizeof(long));
+    fstatus = calloc(nb + 1, sizeof(int));
+    cstatus = calloc(nchunks + 1, sizeof(int));
+    rows = malloc(sizeof(double) * 4 * (n_out + 1));
+    slots = calloc(2 * CHUNK, sizeof(hoist_factor));
+    works = calloc(threads, sizeof(hoist_work));
+    if (!taken || !chunk_row || !fstatus || !cstatus || !rows || !slots || !works) return 1;
     printf("t,u1,theta1,theta_end\\n");
     profile(0.0, 0, drive);
-    hoist_outputs_eval(xi, drive, PHYS, &u1, &theta1, &theta_end, work);
-    printf("%.17g,%.17g,%.17g,%.17g\\n", 0.0, u1, theta1, theta_end);
-    for (s = 0; s < nsteps && !status; s = s1) {{
-        double tm;
-        s1 = next_block(ts, hs, ps, s, nsteps, freeze, &run_start, &run_end, &run_k);
-        tm = 0.5 * (ts[s] + ts[s1 - 1] + hs[s1 - 1]);
-        profile(tm, ps[s], drive);
-        status = hoist_step_factor(&hs[s], drive, PHYS, work);
-        for (k = s; k < s1 && !status; ++k) {{
-            for (c = 0; c < 3; ++c) profile(ts[k] + HOIST_RADAU_C[c] * hs[k], ps[k], drive3 + 5 * c);
-            status = hoist_step_apply(xi, drive3, PHYS, next, work);
-            for (c = 0; c < HOIST_N_XI; ++c) xi[c] = next[c];
-            if (out_of[k] >= 0) {{
-                double tb = (out_of[k] == n_out) ? t_end : out_of[k] * dt;
-                profile(tb, piece_of(tb - 1e-12), drive);
-                hoist_outputs_eval(xi, drive, PHYS, &u1, &theta1, &theta_end, work);
-                printf("%.17g,%.17g,%.17g,%.17g\\n", tb, u1, theta1, theta_end);
+    rows[0] = 0.0;
+    hoist_outputs_eval(xi, drive, PHYS, rows + 1, rows + 2, rows + 3, works);
+    printf("%.17g,%.17g,%.17g,%.17g\\n", rows[0], rows[1], rows[2], rows[3]);
+    HOIST_OMP(omp parallel num_threads(threads))
+    {{
+        hoist_work *work = works + HOIST_THREAD;
+        long ch, row = 0;
+        factor_chunk(0, first, nb, ts, hs, ps, taken, slots, fstatus, work);
+        HOIST_OMP(omp barrier)
+        /* what a phase reads (cstatus, chunk_row of the chunk before) was written before the barrier
+           every thread has passed: all stop together */
+        for (ch = 0; ch < nchunks && (ch == 0 || !cstatus[ch - 1]); ++ch) {{
+            if (HOIST_THREAD == 0) {{
+                cstatus[ch] = step_chunk(ch, first, nb, ts, hs, ps, out_of, n_out, dt, t_end, slots, fstatus, xi,
+                                         rows, &row, work);
+                chunk_row[ch] = row;
             }}
+            if (HOIST_THREAD == threads - 1 && ch > 0) print_rows(rows, &printed, chunk_row[ch - 1]);
+            if (ch + 1 < nchunks) factor_chunk(ch + 1, first, nb, ts, hs, ps, taken, slots, fstatus, work);
+            HOIST_OMP(omp barrier)
         }}
+        HOIST_OMP(omp single)
+        print_rows(rows, &printed, chunk_row[ch - 1]);
     }}
-    free(work); free(ts); free(hs); free(ps); free(out_of);
+    for (status = 0, k = 0; k < nchunks && !status; ++k) status = cstatus[k];
+    free(works); free(slots); free(taken); free(chunk_row); free(fstatus); free(cstatus); free(rows);
+    free(ts); free(hs); free(ps); free(out_of); free(first);
     return status;
 }}
 """

@@ -2,11 +2,14 @@
 the same CasADi Functions called from Python, and the whole 50 s paper simulation in C.
 
 Usage: python scripts/bench_codegen.py [--modes 10] [--repeat 5] [--json FILE]
-Needs a C compiler (cc). Prints a markdown table; the export and build go to scripts/.cache/.
+Needs a C compiler (cc); the two-thread rows need OpenMP (cc -fopenmp) and are left out without it.
+Prints a markdown table; the export and build go to scripts/.cache/. The C program is timed as a
+whole process (start, CSV to /dev/null), median of at least 15 runs.
 """
 
 import argparse
 import json
+import os
 import platform
 import shutil
 import statistics
@@ -28,16 +31,17 @@ BENCH_C = r"""
 static double now(void) { struct timespec t; clock_gettime(CLOCK_MONOTONIC, &t); return t.tv_sec + 1e-9 * t.tv_nsec; }
 int main(void) {
     static hoist_work work;
+    static hoist_factor factor;
     double xi[HOIST_N_XI] = {0}, out[HOIST_N_XI], drive4[20], h = 0.01, phys[HOIST_N_PHYS] = {%PHYS%};
     int k, reps = 2000;
     double t0, t_step, t_ode, t_factor, t_apply;
     for (k = 0; k < 4; ++k) { drive4[5*k] = 120.0; drive4[5*k+1] = 6.0; drive4[5*k+2] = 0.0;
                               drive4[5*k+3] = 0.01; drive4[5*k+4] = -0.1; }
     for (k = 0; k < HOIST_N_XI; ++k) xi[k] = 1e-4 * (k %% 7);
-    t0 = now(); for (k = 0; k < reps; ++k) hoist_step_eval(xi, &h, drive4, phys, out, &work); t_step = (now() - t0) / reps;
+    t0 = now(); for (k = 0; k < reps; ++k) hoist_step_eval(xi, &h, drive4, phys, out, &factor, &work); t_step = (now() - t0) / reps;
     t0 = now(); for (k = 0; k < reps; ++k) hoist_ode_eval(xi, drive4, phys, out, &work); t_ode = (now() - t0) / reps;
-    t0 = now(); for (k = 0; k < reps; ++k) hoist_step_factor(&h, drive4, phys, &work); t_factor = (now() - t0) / reps;
-    t0 = now(); for (k = 0; k < reps; ++k) hoist_step_apply(xi, drive4 + 5, phys, out, &work); t_apply = (now() - t0) / reps;
+    t0 = now(); for (k = 0; k < reps; ++k) hoist_step_factor(&h, drive4, phys, &factor, &work); t_factor = (now() - t0) / reps;
+    t0 = now(); for (k = 0; k < reps; ++k) hoist_step_apply(&factor, xi, drive4 + 5, phys, out, &work); t_apply = (now() - t0) / reps;
     printf("%.9g %.9g %.9g %.9g\n", t_step, t_ode, t_factor, t_apply);
     return 0;
 }
@@ -79,10 +83,30 @@ def main():
                    check=True, capture_output=True)
     c_step, c_ode, c_factor, c_apply = (
         float(x) for x in subprocess.run([str(out / "bench")], capture_output=True, text=True, check=True).stdout.split())
-    c_sim = median_time(lambda: subprocess.run([str(out / "example")], stdout=subprocess.DEVNULL, check=True),
-                       args.repeat)
-    c_sim1 = median_time(lambda: subprocess.run([str(out / "example"), str(p.t_end), str(p.dt_out), "1"],
-                                                stdout=subprocess.DEVNULL, check=True), args.repeat)
+    # the example with OpenMP: the blocks factorised ahead on the second core (its CSV must be the
+    # serial one, byte for byte)
+    omp = subprocess.run([cc, "-O2", "-Wall", "-Werror", "-std=c99", "-fopenmp", "-o", str(out / "example_omp"),
+                          str(out / "example_main.c"), str(out / "hoist.o"), str(out / "hoist_model.o"), "-lm"],
+                         capture_output=True, text=True).returncode == 0
+    if omp:
+        serial_csv = subprocess.run([str(out / "example")], capture_output=True, check=True).stdout
+        for threads in ("1", "2"):
+            csv = subprocess.run([str(out / "example_omp"), str(p.t_end), str(p.dt_out), str(FREEZE_STEPS), threads],
+                                 capture_output=True, check=True).stdout
+            if csv != serial_csv:
+                raise SystemExit(f"bench_codegen: the OpenMP example with {threads} thread(s) differs from the serial one")
+    reps = max(args.repeat, 15)
+
+    def program(argv, env=None):
+        env = None if env is None else {**os.environ, **env}
+        return median_time(lambda: subprocess.run(argv, stdout=subprocess.DEVNULL, check=True, env=env), reps)
+
+    c_sim = program([str(out / "example")])
+    c_sim1 = program([str(out / "example"), str(p.t_end), str(p.dt_out), "1"])
+    if omp:
+        c_omp = program([str(out / "example_omp")])
+        c_omp_bound = program([str(out / "example_omp")], {"OMP_PROC_BIND": "true"})
+        c_omp_passive = program([str(out / "example_omp")], {"OMP_WAIT_POLICY": "passive"})
     fns = {f.name(): f for f in export_functions(ho.model_for(p))}
     fns["hoist_step"] = step_function(ho.model_for(p))  # the CasADi Function a Python user calls
     xi = 1e-4 * (np.arange(2 * ho.model_for(p).n_reduced) % 7)
@@ -105,6 +129,11 @@ def main():
         (f"paper case, 50 s at dt = 0.01 s (5,000 steps, CSV out), blocks of {k} steps", c_sim, py_sim),
         ("the same, matrices per step (freeze 1)", c_sim1, py_sim1),
     ]
+    if omp:
+        case = f"paper case, blocks of {k} steps, 2 threads (OpenMP: factorised ahead)"
+        rows += [(f"{case}, default environment", c_omp, py_sim),
+                 (f"{case}, OMP_PROC_BIND=true", c_omp_bound, py_sim),
+                 (f"{case}, OMP_WAIT_POLICY=passive", c_omp_passive, py_sim)]
     print(f"C export, n = {args.modes} (basis {p.basis}), {platform.processor() or platform.machine()}, "
           f"{platform.python_version()}; export {t_export:.2f} s, build (cc -O2) {t_build:.1f} s; "
           f"sources {sum(size.values()) / 1e6:.2f} MB ({', '.join(f'{k} {v / 1e3:.0f} kB' for k, v in size.items())})\n")
@@ -116,8 +145,14 @@ def main():
         else:
             print(f"| {name} | {c * 1e3:.3f} ms | {py * 1e3:.3f} ms | {py / c:.1f}x |")
     target = 0.050
-    print(f"\nTarget: the C simulation of the paper case in <= {target * 1e3:.0f} ms: "
-          f"{'met' if c_sim <= target else 'NOT met'} ({c_sim * 1e3:.0f} ms, process start and CSV included).")
+
+    def verdict(t):
+        return f"{'met' if t <= target else 'NOT met'} ({t * 1e3:.0f} ms)"
+
+    print(f"\nTarget: the C simulation of the paper case in <= {target * 1e3:.0f} ms (process start and CSV "
+          f"included): one thread {verdict(c_sim)}; " + (
+              f"two threads {verdict(c_omp)} by default, {verdict(c_omp_bound)} with OMP_PROC_BIND=true, "
+              f"{verdict(c_omp_passive)} with OMP_WAIT_POLICY=passive." if omp else "no OpenMP (cc -fopenmp) here."))
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "export_s": t_export, "build_s": t_build,
                                                "sizes": size}, indent=1))

@@ -86,20 +86,24 @@ def test_hand_written_step_matches_its_python_twin(exported):
 
     p, out, _ = exported
     lib = ctypes.CDLL(str(out / "libhoist.so"))
-    lib.hoist_work_size.restype = ctypes.c_size_t
+    lib.hoist_work_size.restype = lib.hoist_factor_size.restype = ctypes.c_size_t
     work = ctypes.create_string_buffer(lib.hoist_work_size())
+    factor = ctypes.create_string_buffer(lib.hoist_factor_size())  # zeroed: no factorisation yet
     model = ho.model_for(p)
     system, qr_step = step_system_functions(model), step_function(model)
     order = elimination_order(model)
     assert sorted(order) == list(range(model.n_reduced)) and order != sorted(order)
     ptr = ctypes.POINTER(ctypes.c_double)
     rng = np.random.default_rng(11)
-    for _ in range(10):
+    for trial in range(10):
         xi, h, drive4, phys = (np.asarray(a, dtype=float) for a in _random_inputs(qr_step, rng, p))
         got = np.zeros(xi.size)
         flat = np.asfortranarray(drive4).ravel(order="F")
         args = [np.ascontiguousarray(x).ravel() for x in (xi, h, flat, phys)]
-        assert lib.hoist_step_eval(*(a.ctypes.data_as(ptr) for a in args), got.ctypes.data_as(ptr), work) == 0
+        if trial == 0:  # applying a factor that holds no factorisation is refused
+            assert lib.hoist_step_apply(factor, args[0].ctypes.data_as(ptr), flat[5:].ctypes.data_as(ptr),
+                                        args[3].ctypes.data_as(ptr), got.ctypes.data_as(ptr), work) == 2
+        assert lib.hoist_step_eval(*(a.ctypes.data_as(ptr) for a in args), got.ctypes.data_as(ptr), factor, work) == 0
         twin = step_reference(system, xi, float(h.ravel()[0]), drive4, phys, order)
         assert np.abs(got - twin).max() <= 1e-12 * np.abs(twin).max()
         ref = np.asarray(qr_step(xi, h, drive4, phys)).ravel()
@@ -122,6 +126,31 @@ def test_example_program_matches_python_fixed_path(exported):
         np.testing.assert_allclose(data[:, 0], r.t, atol=1e-9)
         for col, series in ((1, r.u1), (2, r.theta1), (3, r.theta_end)):
             assert np.abs(data[:, col] - series).max() <= 1e-9 * np.abs(series).max(), (freeze, col)
+
+
+def test_example_with_openmp_factorises_ahead_and_prints_the_same_csv(exported, tmp_path):
+    """The example built with OpenMP (the blocks factorised ahead, in chunks, by whichever thread
+    is free, while thread 0 steps and the last thread prints): its CSV is the serial build's byte
+    for byte with 1, 2 and 3 threads, with the default blocks and per-step matrices; bad arguments
+    are refused with the usage line."""
+    p, out, _ = exported
+    program = tmp_path / "example_omp"
+    build = subprocess.run([CC, "-O2", "-Wall", "-Werror", "-std=c99", "-fopenmp", "-o", str(program),
+                            str(out / "example_main.c"), str(out / "hoist.o"), str(out / "hoist_model.o"), "-lm"],
+                           capture_output=True, text=True)
+    if build.returncode != 0:
+        pytest.skip(f"no OpenMP with {CC} -fopenmp: {build.stderr.strip()[-200:]}")
+    case = [str(p.t_end), str(p.dt_out)]
+    for freeze in ("4", "1"):
+        serial = subprocess.run([str(out / "example"), *case, freeze], capture_output=True, check=True).stdout
+        assert serial.count(b"\n") == round(p.t_end / p.dt_out) + 2
+        assert subprocess.run([str(out / "example"), *case, freeze, "2"], capture_output=True, check=True).stdout == serial
+        for threads in ("1", "2", "3"):
+            got = subprocess.run([str(program), *case, freeze, threads], capture_output=True, check=True).stdout
+            assert got == serial, (freeze, threads)
+    for bad in (["50", "0"], ["50", "0.01", "0"], ["50", "0.01", "4", "0"], ["0.001", "0.01"]):
+        run = subprocess.run([str(program), *bad], capture_output=True, text=True)
+        assert run.returncode == 1 and "usage:" in run.stderr and run.stdout == "", bad
 
 
 def test_column_runs_cover_the_nonzeros_with_short_gaps():

@@ -5,8 +5,11 @@ physical parameters a runtime vector, :data:`~hoist_ocp.model.PHYSICAL_PARAMETER
 
 * ``hoist_model.c`` / ``hoist_model.h`` — the CasADi-generated functions (standard CasADi C API:
   ``f(arg, res, iw, w, mem)`` with ``f_work`` for the work sizes);
-* ``hoist.h`` / ``hoist.c`` — plain wrappers with documented signatures and one work struct;
-* ``example_main.c`` and ``Makefile`` — the paper case (trapezoid, 50 s) simulated in C, CSV out.
+* ``hoist.h`` / ``hoist.c`` — plain wrappers with documented signatures, a scratch struct
+  (``hoist_work``, one per thread) and a block's factorisation (``hoist_factor``);
+* ``example_main.c`` and ``Makefile`` — the paper case (trapezoid, 50 s) simulated in C, CSV out;
+  built with OpenMP (``make OPENMP=-fopenmp``) it factorises the blocks ahead on a second thread
+  (they depend on the profile, not on the state), with the serial build's CSV byte for byte.
 
 Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s), acceleration
 (m/s^2), sheave-excitation velocity (m/s) and acceleration (m/s^2)):
@@ -22,8 +25,8 @@ Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s
   5 x 4 column-major: the drive where the matrices are frozen, then at the three stage times
   t + c_i h. Hand-written C (in ``hoist.c``) in two parts, as the fixed path runs it:
   ``hoist_step_factor`` forms and factorises the stage systems of a block of steps (from the
-  generated ``hoist_step_matrices``: the null-space MG, CG, KG) once, ``hoist_step_apply``
-  advances one step of the block (generated ``hoist_step_forces``, hand-written products and two
+  generated ``hoist_step_matrices``: the null-space MG, CG, KG) once, into a ``hoist_factor``;
+  ``hoist_step_apply`` advances one step of the block with it (generated ``hoist_step_forces``, hand-written products and two
   triangular solves); LU with partial pivoting (7x faster than CasADi's generated QR at n = 10,
   measured); :func:`step_reference` is its numpy twin, equal to rounding;
 * ``hoist_outputs(xi, drive, phys) -> u1, theta1, theta_end`` — bucket displacement (m),

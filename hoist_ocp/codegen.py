@@ -1226,6 +1226,9 @@ int main(int argc, char **argv) {{
         print_rows(rows, &printed, chunk_row[ch - 1]);
     }}
     for (status = 0, k = 0; k < nchunks && !status; ++k) status = cstatus[k];
+    if (status)
+        fprintf(stderr, "%s: a step failed after t = %g s (status %d: 1 a singular stage matrix)\\n", argv[0],
+                rows[4 * printed], status);
     free(works); free(slots); free(taken); free(chunk_row); free(fstatus); free(cstatus); free(rows);
     free(ts); free(hs); free(ps); free(out_of); free(first);
     return status;

@@ -1,6 +1,7 @@
 """C export: compiled with the system compiler, against the Python functions and the fixed path."""
 
 import filecmp
+import re
 import shutil
 import subprocess
 
@@ -132,7 +133,8 @@ def test_example_with_openmp_factorises_ahead_and_prints_the_same_csv(exported, 
     """The example built with OpenMP (the blocks factorised ahead, in chunks, by whichever thread
     is free, while thread 0 steps and the last thread prints): its CSV is the serial build's byte
     for byte with 1, 2 and 3 threads, with the default blocks and per-step matrices; bad arguments
-    are refused with the usage line."""
+    are refused with the usage line; a singular stage matrix ends the run on every thread (no
+    thread left at a barrier) with a message and status 1."""
     p, out, _ = exported
     program = tmp_path / "example_omp"
     build = subprocess.run([CC, "-O2", "-Wall", "-Werror", "-std=c99", "-fopenmp", "-o", str(program),
@@ -151,6 +153,18 @@ def test_example_with_openmp_factorises_ahead_and_prints_the_same_csv(exported, 
     for bad in (["50", "0"], ["50", "0.01", "0"], ["50", "0.01", "4", "0"], ["0.001", "0.01"]):
         run = subprocess.run([str(program), *bad], capture_output=True, text=True)
         assert run.returncode == 1 and "usage:" in run.stderr and run.stdout == "", bad
+    # a failing factorisation (all parameters zero: MG = 0) stops every thread, with a message
+    src = (out / "example_main.c").read_text()
+    zero = re.sub(r"static const double PHYS\[HOIST_N_PHYS\] = \{[^}]*\};", "static const double PHYS[HOIST_N_PHYS] = {0};", src)
+    assert zero != src
+    (tmp_path / "singular.c").write_text(zero)
+    subprocess.run([CC, "-O2", "-std=c99", "-fopenmp", f"-I{out}", "-o", str(tmp_path / "singular"),
+                    str(tmp_path / "singular.c"), str(out / "hoist.o"), str(out / "hoist_model.o"), "-lm"], check=True)
+    for threads in ("1", "2"):
+        run = subprocess.run([str(tmp_path / "singular"), "1", "0.01", "4", threads], capture_output=True, text=True,
+                             timeout=60)
+        assert run.returncode == 1 and "a step failed after t = 0 s (status 1" in run.stderr, run.stderr
+        assert len(run.stdout.splitlines()) == 2  # the header and t = 0
 
 
 def test_column_runs_cover_the_nonzeros_with_short_gaps():

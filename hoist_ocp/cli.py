@@ -310,7 +310,7 @@ def cmd_codegen(args):
     if not args.quiet:
         size = sum((Path(args.out) / f).stat().st_size for f in files)
         print(f"{args.out}: {', '.join(files)} ({size / 1e6:.2f} MB; n = {p.n}, basis {p.basis}); "
-              f"build with: make -C {args.out} (OPENMP=-fopenmp: the example on two threads)", file=sys.stderr)
+              f"build with: make -C {args.out} (THREADS=0: the example plain C99, serial)", file=sys.stderr)
     return 0
 
 

@@ -8,8 +8,9 @@ physical parameters a runtime vector, :data:`~hoist_ocp.model.PHYSICAL_PARAMETER
 * ``hoist.h`` / ``hoist.c`` — plain wrappers with documented signatures, a scratch struct
   (``hoist_work``, one per thread) and a block's factorisation (``hoist_factor``);
 * ``example_main.c`` and ``Makefile`` — the paper case (trapezoid, 50 s) simulated in C, CSV out;
-  built with OpenMP (``make OPENMP=-fopenmp``) it factorises the blocks ahead on a second thread
-  (they depend on the profile, not on the state), with the serial build's CSV byte for byte.
+  with POSIX threads (the Makefile's default; ``make THREADS=0`` for plain C99, serial) it
+  factorises the blocks ahead on a second thread (they depend on the profile, not on the state),
+  with the serial build's CSV byte for byte.
 
 Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s), acceleration
 (m/s^2), sheave-excitation velocity (m/s) and acceleration (m/s^2)):
@@ -949,20 +950,24 @@ int hoist_fixed_run(int64_t nb, const int64_t *first, const double *h_block, con
 """
 
 
-_MAKEFILE = """# Build the exported hoist model and the example program (C99, no other dependency).
+_MAKEFILE = """# Build the exported hoist model (C99, no other dependency) and the example program (C99, and
+# POSIX threads unless THREADS=0).
 CC ?= cc
 CFLAGS ?= -O2 -Wall -Werror -std=c99
-# OPENMP=-fopenmp (gcc; clang with libomp) lets the example factorise ahead on a second thread
-OPENMP ?=
+# THREADS=1: the example factorises ahead on a second POSIX thread; THREADS=0: plain C99, serial
+THREADS ?= 1
+ifeq ($(THREADS),1)
+EXAMPLE_FLAGS = -DHOIST_THREADS -pthread
+endif
 LDLIBS = -lm
 
 all: example libhoist.so
 
 example: example_main.o hoist.o hoist_model.o
-\t$(CC) $(CFLAGS) $(OPENMP) -o $@ $^ $(LDLIBS)
+\t$(CC) $(CFLAGS) $(EXAMPLE_FLAGS) -o $@ $^ $(LDLIBS)
 
 example_main.o: example_main.c hoist.h hoist_model.h
-\t$(CC) $(CFLAGS) $(OPENMP) -c -o $@ $<
+\t$(CC) $(CFLAGS) $(EXAMPLE_FLAGS) -c -o $@ $<
 
 libhoist.so: hoist.c hoist_model.c
 \t$(CC) $(CFLAGS) -fPIC -shared -o $@ $^ $(LDLIBS)
@@ -971,7 +976,7 @@ libhoist.so: hoist.c hoist_model.c
 \t$(CC) $(CFLAGS) -c -o $@ $<
 
 run: example
-\tOMP_PROC_BIND=true ./example > paper_case.csv
+\t./example > paper_case.csv
 
 clean:
 \trm -f example libhoist.so *.o paper_case.csv
@@ -988,25 +993,22 @@ def _example(p, model):
  * fixed-step Radau IIA (hoist_step_factor / hoist_step_apply), from rest in static equilibrium.
  * Writes CSV to stdout: t (s), u1 (m), theta1 (rad), theta_end (rad).
  * Usage: ./example [t_end (s)] [dt (s)] [freeze (steps sharing one factorisation)] [threads]
- * Built with OpenMP (make OPENMP=-fopenmp), `threads` (default 2, or 1 on a single processor)
- * share the work: the other threads factorise the next blocks while the first steps the state; the
- * CSV is the same bit for bit with any number of threads, and without OpenMP (serial). Bind the
- * threads to processors (OMP_PROC_BIND=true, as `make run` does, or OMP_WAIT_POLICY=passive):
- * unbound and spinning at the barriers, two threads can share one processor for milliseconds.
- *   (generated)
+ * Built with -DHOIST_THREADS -pthread (the Makefile's default, THREADS=1), `threads` (default 2)
+ * POSIX threads share the work: the others factorise the next blocks while the first steps the
+ * state. Without HOIST_THREADS it is plain C99 and runs serially. The CSV is the same bit for bit
+ * with any number of threads and in the serial build.   (generated)
  */
+#ifdef HOIST_THREADS
+#define _POSIX_C_SOURCE 200112L  /* before any header: pthreads under -std=c99 */
+#endif
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include "hoist.h"
-#ifdef _OPENMP
-#include <omp.h>
-#define HOIST_OMP(directive) _Pragma(#directive)
-#define HOIST_THREAD omp_get_thread_num()
-#define HOIST_DEFAULT_THREADS (omp_get_num_procs() > 1 ? 2 : 1)
+#ifdef HOIST_THREADS
+#include <pthread.h>
+#define HOIST_DEFAULT_THREADS 2
 #else
-#define HOIST_OMP(directive)
-#define HOIST_THREAD 0
 #define HOIST_DEFAULT_THREADS 1
 #endif
 
@@ -1085,57 +1087,170 @@ static long next_block(const double *ts, const double *hs, const int *ps, long s
     return s + 1;  /* not reached */
 }}
 
-/* Factorise the blocks of chunk c that no other thread has taken (taken[c] counts them), each
-   into its slot of the ring of 2 CHUNK factorisations; fstatus[b] is hoist_step_factor's result. */
-static void factor_chunk(long c, const long *first, long nb, const double *ts, const double *hs, const int *ps,
-                         long *taken, hoist_factor *slots, int *fstatus, hoist_work *work) {{
+/* What the threads of the pipeline share: the plan (steps, blocks), the ring of 2 CHUNK
+   factorisations (block b in slot b % (2 CHUNK)) and what one thread hands to another. */
+typedef struct {{
+    const double *ts, *hs;          /* step start (s) and length (s) */
+    const int *ps;                  /* profile piece of each step */
+    const long *out_of, *first;     /* output row a step ends on (or -1); first step of each block */
+    long nb, nchunks, n_out;
+    double dt, t_end;
+    hoist_factor *slots;
+    int *fstatus, *cstatus;         /* hoist_step_factor's result per block; step_chunk's per chunk */
+    long *taken, *chunk_row;        /* blocks taken per chunk; last output row per chunk */
+    long printed;                   /* output rows printed */
+    double *rows, *xi;              /* output rows (t, u1, theta1, theta_end); the state */
+    hoist_work *works;              /* one per thread */
+    int threads;
+#ifdef HOIST_THREADS
+    pthread_mutex_t lock;           /* guards taken and the barrier; its lock/unlock order the memory */
+    pthread_cond_t wake;
+    int arrived, generation;
+#endif
+}} pipeline;
+
+/* The next block of chunk c that no thread has taken (or one past the chunk's end). */
+static long take_block(pipeline *pl, long c) {{
+    long b;
+#ifdef HOIST_THREADS
+    pthread_mutex_lock(&pl->lock);
+#endif
+    b = c * CHUNK + pl->taken[c]++;
+#ifdef HOIST_THREADS
+    pthread_mutex_unlock(&pl->lock);
+#endif
+    return b;
+}}
+
+/* Wait until every thread has arrived. Waiting sleeps on a condition variable rather than spins:
+   spinning threads that Linux started on one processor share it until its load balancer moves one
+   (measured with OpenMP's spinning barriers: 52-60 ms for the paper case, against 41 ms). */
+static void barrier(pipeline *pl) {{
+#ifdef HOIST_THREADS
+    int generation;
+    pthread_mutex_lock(&pl->lock);
+    generation = pl->generation;
+    if (++pl->arrived == pl->threads) {{
+        pl->arrived = 0;
+        ++pl->generation;
+        pthread_cond_broadcast(&pl->wake);
+    }} else
+        while (generation == pl->generation) pthread_cond_wait(&pl->wake, &pl->lock);
+    pthread_mutex_unlock(&pl->lock);
+#else
+    (void)pl;
+#endif
+}}
+
+/* Factorise the blocks of chunk c that no other thread has taken, each into its slot. */
+static void factor_chunk(pipeline *pl, long c, hoist_work *work) {{
     for (;;) {{
-        long b, s, s1;
+        long b = take_block(pl, c), s, s1;
         double drive[5];
-        HOIST_OMP(omp atomic capture)
-        b = taken[c]++;
-        b += c * CHUNK;
-        if (b >= nb || b >= (c + 1) * CHUNK) return;
-        s = first[b];
-        s1 = first[b + 1];
-        profile(0.5 * (ts[s] + ts[s1 - 1] + hs[s1 - 1]), ps[s], drive);  /* the block's midpoint */
-        fstatus[b] = hoist_step_factor(&hs[s], drive, PHYS, &slots[b % (2 * CHUNK)], work);
+        if (b >= pl->nb || b >= (c + 1) * CHUNK) return;
+        s = pl->first[b];
+        s1 = pl->first[b + 1];
+        profile(0.5 * (pl->ts[s] + pl->ts[s1 - 1] + pl->hs[s1 - 1]), pl->ps[s], drive);  /* the block's midpoint */
+        pl->fstatus[b] = hoist_step_factor(&pl->hs[s], drive, PHYS, &pl->slots[b % (2 * CHUNK)], work);
     }}
 }}
 
-/* Step xi through the blocks of chunk c (factorised); the output rows (t, u1, theta1, theta_end)
-   go to rows + 4 i, *row the last one written. Returns 0, or hoist_step_factor's / _apply's failure. */
-static int step_chunk(long c, const long *first, long nb, const double *ts, const double *hs, const int *ps,
-                      const long *out_of, long n_out, double dt, double t_end, const hoist_factor *slots,
-                      const int *fstatus, double *xi, double *rows, long *row, hoist_work *work) {{
-    double next[HOIST_N_XI], drive3[5 * 3], drive[5];
+/* Step the state through the blocks of chunk c (factorised), writing the output rows; *row: the
+   last one written. Returns 0, or hoist_step_factor's / hoist_step_apply's failure. */
+static int step_chunk(pipeline *pl, long c, long *row, hoist_work *work) {{
+    double next[HOIST_N_XI], drive3[5 * 3], drive[5], *xi = pl->xi;
     long b, k;
-    int c3, status;
-    for (b = c * CHUNK; b < nb && b < (c + 1) * CHUNK; ++b) {{
-        if (fstatus[b]) return fstatus[b];
-        for (k = first[b]; k < first[b + 1]; ++k) {{
-            for (c3 = 0; c3 < 3; ++c3) profile(ts[k] + HOIST_RADAU_C[c3] * hs[k], ps[k], drive3 + 5 * c3);
-            status = hoist_step_apply(&slots[b % (2 * CHUNK)], xi, drive3, PHYS, next, work);
+    int i, status;
+    for (b = c * CHUNK; b < pl->nb && b < (c + 1) * CHUNK; ++b) {{
+        if (pl->fstatus[b]) return pl->fstatus[b];
+        for (k = pl->first[b]; k < pl->first[b + 1]; ++k) {{
+            for (i = 0; i < 3; ++i) profile(pl->ts[k] + HOIST_RADAU_C[i] * pl->hs[k], pl->ps[k], drive3 + 5 * i);
+            status = hoist_step_apply(&pl->slots[b % (2 * CHUNK)], xi, drive3, PHYS, next, work);
             if (status) return status;
-            for (c3 = 0; c3 < HOIST_N_XI; ++c3) xi[c3] = next[c3];
-            if (out_of[k] >= 0) {{
-                double tb = (out_of[k] == n_out) ? t_end : out_of[k] * dt, *r = rows + 4 * out_of[k];
+            for (i = 0; i < HOIST_N_XI; ++i) xi[i] = next[i];
+            if (pl->out_of[k] >= 0) {{
+                long o = pl->out_of[k];
+                double tb = (o == pl->n_out) ? pl->t_end : o * pl->dt, *r = pl->rows + 4 * o;
                 profile(tb, piece_of(tb - 1e-12), drive);
                 r[0] = tb;
                 hoist_outputs_eval(xi, drive, PHYS, r + 1, r + 2, r + 3, work);
-                *row = out_of[k];
+                *row = o;
             }}
         }}
     }}
     return 0;
 }}
 
-/* Print the output rows after *printed up to last (CSV, round-trip precision). */
-static void print_rows(const double *rows, long *printed, long last) {{
-    for (; *printed < last; ++*printed) {{
-        const double *r = rows + 4 * (*printed + 1);
+/* Print the output rows after pl->printed up to last (CSV, round-trip precision). */
+static void print_rows(pipeline *pl, long last) {{
+    for (; pl->printed < last; ++pl->printed) {{
+        const double *r = pl->rows + 4 * (pl->printed + 1);
         printf("%.17g,%.17g,%.17g,%.17g\\n", r[0], r[1], r[2], r[3]);
     }}
+}}
+
+/* One thread of the pipeline. Per chunk c: thread 0 steps through chunk c, the last thread prints
+   chunk c - 1's rows, then every thread takes blocks of chunk c + 1 to factorise until none is
+   left; a barrier ends the phase. What a phase reads (the factorisations, fstatus, cstatus,
+   chunk_row of the chunk before) was written before a barrier every thread has passed, and the
+   slots it overwrites were read before one: so all threads also stop at the same chunk. */
+typedef struct {{ pipeline *pl; int me; }} worker_arg;
+
+static void *worker(void *arg) {{
+    pipeline *pl = ((worker_arg *)arg)->pl;
+    const int me = ((worker_arg *)arg)->me;
+    hoist_work *work = pl->works + me;
+    long ch, row = 0;
+    factor_chunk(pl, 0, work);
+    barrier(pl);
+    for (ch = 0; ch < pl->nchunks && (ch == 0 || !pl->cstatus[ch - 1]); ++ch) {{
+        if (me == 0) {{
+            pl->cstatus[ch] = step_chunk(pl, ch, &row, work);
+            pl->chunk_row[ch] = row;
+        }}
+        if (me == pl->threads - 1 && ch > 0) print_rows(pl, pl->chunk_row[ch - 1]);
+        if (ch + 1 < pl->nchunks) factor_chunk(pl, ch + 1, work);
+        barrier(pl);
+    }}
+    if (me == 0) print_rows(pl, pl->chunk_row[ch - 1]);
+    return NULL;
+}}
+
+/* Run the pipeline on pl->threads threads (this one and pl->threads - 1 started here; fewer if
+   the system refuses to start them). Returns 0, or the first failure. */
+static int run_pipeline(pipeline *pl) {{
+    worker_arg args[64];
+    long c;
+    int status = 0;
+#ifdef HOIST_THREADS
+    pthread_t ids[64];
+    int t;
+    if (pl->threads > 64) pl->threads = 64;
+    pthread_mutex_init(&pl->lock, NULL);
+    pthread_cond_init(&pl->wake, NULL);
+    pl->arrived = pl->generation = 0;
+    /* the workers start with take_block, under the lock: they see the final thread count */
+    pthread_mutex_lock(&pl->lock);
+    for (t = 1; t < pl->threads; ++t) {{
+        args[t].pl = pl;
+        args[t].me = t;
+        if (pthread_create(&ids[t], NULL, worker, &args[t])) break;
+    }}
+    pl->threads = t;
+    pthread_mutex_unlock(&pl->lock);
+#else
+    pl->threads = 1;
+#endif
+    args[0].pl = pl;
+    args[0].me = 0;
+    worker(&args[0]);
+#ifdef HOIST_THREADS
+    for (t = 1; t < pl->threads; ++t) pthread_join(ids[t], NULL);
+    pthread_cond_destroy(&pl->wake);
+    pthread_mutex_destroy(&pl->lock);
+#endif
+    for (c = 0; c < pl->nchunks && !status; ++c) status = pl->cstatus[c];
+    return status;
 }}
 
 int main(int argc, char **argv) {{
@@ -1143,19 +1258,14 @@ int main(int argc, char **argv) {{
     double dt = argc > 2 ? atof(argv[2]) : {dt_out};
     int freeze = argc > 3 ? atoi(argv[3]) : {freeze};
     int threads = argc > 4 ? atoi(argv[4]) : HOIST_DEFAULT_THREADS;
-    double xi[HOIST_N_XI] = {{0}}, drive[5], cuts[3], *ts, *hs, *rows;
-    long k, n_out, nsteps = 0, s, nb, nchunks, run_start = 0, run_end = 0, run_k = 1, *out_of, *first, *taken;
-    long *chunk_row, printed = 0;
-    int j, c, *ps, *fstatus, *cstatus, status;
-    hoist_work *works;
-    hoist_factor *slots;
+    double xi[HOIST_N_XI] = {{0}}, drive[5], cuts[3], *ts, *hs;
+    long k, n_out, nsteps = 0, s, nb, run_start = 0, run_end = 0, run_k = 1, *out_of, *first;
+    int j, c, *ps, status;
+    pipeline pl;
     if (freeze < 1 || threads < 1 || !(dt > 0.0) || !(t_end >= dt)) {{
         fprintf(stderr, "usage: %s [t_end >= dt (s)] [dt > 0 (s)] [freeze >= 1] [threads >= 1]\\n", argv[0]);
         return 1;
     }}
-#ifndef _OPENMP
-    threads = 1;  /* a serial build: the argument is accepted, one thread runs */
-#endif
     trapezoid_setup();
     cuts[0] = T1; cuts[1] = T2; cuts[2] = T3;
     n_out = (long)floor(t_end / dt + 0.5);
@@ -1187,50 +1297,31 @@ int main(int argc, char **argv) {{
     }}
     first[nb] = nsteps;
     /* The blocks' factorisations depend on the profile only, so they are made ahead, a chunk of
-       CHUNK blocks at a time, while the state steps through the chunk before: thread 0 steps, the
-       last thread prints the chunk stepped before, then both factorise (the next chunk's blocks,
-       whoever is free first); with one thread or without OpenMP the same order runs serially. */
-    nchunks = (nb + CHUNK - 1) / CHUNK;
-    taken = calloc(nchunks + 1, sizeof(long));
-    chunk_row = calloc(nchunks + 1, sizeof(long));
-    fstatus = calloc(nb + 1, sizeof(int));
-    cstatus = calloc(nchunks + 1, sizeof(int));
-    rows = malloc(sizeof(double) * 4 * (n_out + 1));
-    slots = calloc(2 * CHUNK, sizeof(hoist_factor));
-    works = calloc(threads, sizeof(hoist_work));
-    if (!taken || !chunk_row || !fstatus || !cstatus || !rows || !slots || !works) return 1;
+       CHUNK blocks at a time, while the state steps through the chunk before (worker). */
+    pl.ts = ts; pl.hs = hs; pl.ps = ps; pl.out_of = out_of; pl.first = first;
+    pl.nb = nb; pl.nchunks = (nb + CHUNK - 1) / CHUNK; pl.n_out = n_out; pl.dt = dt; pl.t_end = t_end;
+    pl.slots = calloc(2 * CHUNK, sizeof(hoist_factor));
+    pl.fstatus = calloc(nb + 1, sizeof(int));
+    pl.cstatus = calloc(pl.nchunks + 1, sizeof(int));
+    pl.taken = calloc(pl.nchunks + 1, sizeof(long));
+    pl.chunk_row = calloc(pl.nchunks + 1, sizeof(long));
+    pl.printed = 0;
+    pl.rows = malloc(sizeof(double) * 4 * (n_out + 1));
+    pl.xi = xi;
+    pl.threads = threads;
+    pl.works = calloc(threads > 64 ? 64 : threads, sizeof(hoist_work));
+    if (!pl.slots || !pl.fstatus || !pl.cstatus || !pl.taken || !pl.chunk_row || !pl.rows || !pl.works) return 1;
     printf("t,u1,theta1,theta_end\\n");
     profile(0.0, 0, drive);
-    rows[0] = 0.0;
-    hoist_outputs_eval(xi, drive, PHYS, rows + 1, rows + 2, rows + 3, works);
-    printf("%.17g,%.17g,%.17g,%.17g\\n", rows[0], rows[1], rows[2], rows[3]);
-    HOIST_OMP(omp parallel num_threads(threads))
-    {{
-        hoist_work *work = works + HOIST_THREAD;
-        long ch, row = 0;
-        factor_chunk(0, first, nb, ts, hs, ps, taken, slots, fstatus, work);
-        HOIST_OMP(omp barrier)
-        /* what a phase reads (cstatus, chunk_row of the chunk before) was written before the barrier
-           every thread has passed: all stop together */
-        for (ch = 0; ch < nchunks && (ch == 0 || !cstatus[ch - 1]); ++ch) {{
-            if (HOIST_THREAD == 0) {{
-                cstatus[ch] = step_chunk(ch, first, nb, ts, hs, ps, out_of, n_out, dt, t_end, slots, fstatus, xi,
-                                         rows, &row, work);
-                chunk_row[ch] = row;
-            }}
-            if (HOIST_THREAD == threads - 1 && ch > 0) print_rows(rows, &printed, chunk_row[ch - 1]);
-            if (ch + 1 < nchunks) factor_chunk(ch + 1, first, nb, ts, hs, ps, taken, slots, fstatus, work);
-            HOIST_OMP(omp barrier)
-        }}
-        HOIST_OMP(omp single)
-        print_rows(rows, &printed, chunk_row[ch - 1]);
-    }}
-    for (status = 0, k = 0; k < nchunks && !status; ++k) status = cstatus[k];
+    pl.rows[0] = 0.0;
+    hoist_outputs_eval(xi, drive, PHYS, pl.rows + 1, pl.rows + 2, pl.rows + 3, pl.works);
+    printf("%.17g,%.17g,%.17g,%.17g\\n", pl.rows[0], pl.rows[1], pl.rows[2], pl.rows[3]);
+    status = run_pipeline(&pl);
     if (status)
         fprintf(stderr, "%s: a step failed after t = %g s (status %d: 1 a singular stage matrix)\\n", argv[0],
-                rows[4 * printed], status);
-    free(works); free(slots); free(taken); free(chunk_row); free(fstatus); free(cstatus); free(rows);
-    free(ts); free(hs); free(ps); free(out_of); free(first);
+                pl.rows[4 * pl.printed], status);
+    free(pl.works); free(pl.slots); free(pl.fstatus); free(pl.cstatus); free(pl.taken); free(pl.chunk_row);
+    free(pl.rows); free(ts); free(hs); free(ps); free(out_of); free(first);
     return status;
 }}
 """

@@ -2,14 +2,14 @@
 the same CasADi Functions called from Python, and the whole 50 s paper simulation in C.
 
 Usage: python scripts/bench_codegen.py [--modes 10] [--repeat 5] [--json FILE]
-Needs a C compiler (cc); the two-thread rows need OpenMP (cc -fopenmp) and are left out without it.
+Needs a C compiler (cc) and POSIX threads (the example's default build). The one-thread rows are the
+example built without HOIST_THREADS (plain C99, serial), the two-thread rows the Makefile's build.
 Prints a markdown table; the export and build go to scripts/.cache/. The C program is timed as a
 whole process (start, CSV to /dev/null), median of at least 15 runs.
 """
 
 import argparse
 import json
-import os
 import platform
 import shutil
 import statistics
@@ -83,30 +83,26 @@ def main():
                    check=True, capture_output=True)
     c_step, c_ode, c_factor, c_apply = (
         float(x) for x in subprocess.run([str(out / "bench")], capture_output=True, text=True, check=True).stdout.split())
-    # the example with OpenMP: the blocks factorised ahead on the second core (its CSV must be the
-    # serial one, byte for byte)
-    omp = subprocess.run([cc, "-O2", "-Wall", "-Werror", "-std=c99", "-fopenmp", "-o", str(out / "example_omp"),
-                          str(out / "example_main.c"), str(out / "hoist.o"), str(out / "hoist_model.o"), "-lm"],
-                         capture_output=True, text=True).returncode == 0
-    if omp:
-        serial_csv = subprocess.run([str(out / "example")], capture_output=True, check=True).stdout
-        for threads in ("1", "2"):
-            csv = subprocess.run([str(out / "example_omp"), str(p.t_end), str(p.dt_out), str(FREEZE_STEPS), threads],
-                                 capture_output=True, check=True).stdout
-            if csv != serial_csv:
-                raise SystemExit(f"bench_codegen: the OpenMP example with {threads} thread(s) differs from the serial one")
+    # the serial build of the example (no HOIST_THREADS): its CSV must be the threaded one's, byte for byte
+    subprocess.run([cc, "-O2", "-Wall", "-Werror", "-std=c99", "-o", str(out / "example_serial"),
+                    str(out / "example_main.c"), str(out / "hoist.o"), str(out / "hoist_model.o"), "-lm"], check=True)
+    serial_csv = subprocess.run([str(out / "example_serial")], capture_output=True, check=True).stdout
+    for threads in ("1", "2"):
+        csv = subprocess.run([str(out / "example"), str(p.t_end), str(p.dt_out), str(FREEZE_STEPS), threads],
+                             capture_output=True, check=True).stdout
+        if csv != serial_csv:
+            raise SystemExit(f"bench_codegen: the example on {threads} thread(s) differs from the serial build")
     reps = max(args.repeat, 15)
 
-    def program(argv, env=None):
-        env = None if env is None else {**os.environ, **env}
-        return median_time(lambda: subprocess.run(argv, stdout=subprocess.DEVNULL, check=True, env=env), reps)
+    def program(*argv):
+        return median_time(lambda: subprocess.run([str(out / argv[0]), *argv[1:]], stdout=subprocess.DEVNULL,
+                                                  check=True), reps)
 
-    c_sim = program([str(out / "example")])
-    c_sim1 = program([str(out / "example"), str(p.t_end), str(p.dt_out), "1"])
-    if omp:
-        c_omp = program([str(out / "example_omp")])
-        c_omp_bound = program([str(out / "example_omp")], {"OMP_PROC_BIND": "true"})
-        c_omp_passive = program([str(out / "example_omp")], {"OMP_WAIT_POLICY": "passive"})
+    case = (str(p.t_end), str(p.dt_out))
+    c_sim = program("example_serial")
+    c_sim1 = program("example_serial", *case, "1")
+    c_sim2 = program("example", *case, str(FREEZE_STEPS), "2")
+    c_sim21 = program("example", *case, "1", "2")
     fns = {f.name(): f for f in export_functions(ho.model_for(p))}
     fns["hoist_step"] = step_function(ho.model_for(p))  # the CasADi Function a Python user calls
     xi = 1e-4 * (np.arange(2 * ho.model_for(p).n_reduced) % 7)
@@ -126,14 +122,11 @@ def main():
         ("hoist_step_factor, once per block", c_factor, float("nan")),
         ("hoist_step_apply, every step", c_apply, float("nan")),
         ("hoist_ode, one call", c_ode, py_ode),
-        (f"paper case, 50 s at dt = 0.01 s (5,000 steps, CSV out), blocks of {k} steps", c_sim, py_sim),
-        ("the same, matrices per step (freeze 1)", c_sim1, py_sim1),
+        (f"paper case, 50 s at dt = 0.01 s (5,000 steps, CSV out), blocks of {k} steps, one thread", c_sim, py_sim),
+        ("the same, matrices per step (freeze 1), one thread", c_sim1, py_sim1),
+        (f"paper case, blocks of {k} steps, two threads (factorised ahead)", c_sim2, py_sim),
+        ("the same, matrices per step (freeze 1), two threads", c_sim21, py_sim1),
     ]
-    if omp:
-        case = f"paper case, blocks of {k} steps, 2 threads (OpenMP: factorised ahead)"
-        rows += [(f"{case}, default environment", c_omp, py_sim),
-                 (f"{case}, OMP_PROC_BIND=true", c_omp_bound, py_sim),
-                 (f"{case}, OMP_WAIT_POLICY=passive", c_omp_passive, py_sim)]
     print(f"C export, n = {args.modes} (basis {p.basis}), {platform.processor() or platform.machine()}, "
           f"{platform.python_version()}; export {t_export:.2f} s, build (cc -O2) {t_build:.1f} s; "
           f"sources {sum(size.values()) / 1e6:.2f} MB ({', '.join(f'{k} {v / 1e3:.0f} kB' for k, v in size.items())})\n")
@@ -150,9 +143,7 @@ def main():
         return f"{'met' if t <= target else 'NOT met'} ({t * 1e3:.0f} ms)"
 
     print(f"\nTarget: the C simulation of the paper case in <= {target * 1e3:.0f} ms (process start and CSV "
-          f"included): one thread {verdict(c_sim)}; " + (
-              f"two threads {verdict(c_omp)} by default, {verdict(c_omp_bound)} with OMP_PROC_BIND=true, "
-              f"{verdict(c_omp_passive)} with OMP_WAIT_POLICY=passive." if omp else "no OpenMP (cc -fopenmp) here."))
+          f"included): two threads {verdict(c_sim2)}; one thread {verdict(c_sim)}.")
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "export_s": t_export, "build_s": t_build,
                                                "sizes": size}, indent=1))

@@ -129,36 +129,35 @@ def test_example_program_matches_python_fixed_path(exported):
             assert np.abs(data[:, col] - series).max() <= 1e-9 * np.abs(series).max(), (freeze, col)
 
 
-def test_example_with_openmp_factorises_ahead_and_prints_the_same_csv(exported, tmp_path):
-    """The example built with OpenMP (the blocks factorised ahead, in chunks, by whichever thread
-    is free, while thread 0 steps and the last thread prints): its CSV is the serial build's byte
-    for byte with 1, 2 and 3 threads, with the default blocks and per-step matrices; bad arguments
-    are refused with the usage line; a singular stage matrix ends the run on every thread (no
-    thread left at a barrier) with a message and status 1."""
+def test_threaded_example_factorises_ahead_and_prints_the_serial_csv(exported, tmp_path):
+    """The example as the Makefile builds it (POSIX threads: the blocks factorised ahead, in chunks,
+    by whichever thread is free, while thread 0 steps and the last thread prints) prints the CSV of
+    the plain-C99 serial build (no HOIST_THREADS) byte for byte with 1, 2, 3 and 5 threads, with the
+    default blocks and per-step matrices; bad arguments are refused with the usage line; a singular
+    stage matrix ends the run on every thread (none left at a barrier) with a message and status 1."""
     p, out, _ = exported
-    program = tmp_path / "example_omp"
-    build = subprocess.run([CC, "-O2", "-Wall", "-Werror", "-std=c99", "-fopenmp", "-o", str(program),
-                            str(out / "example_main.c"), str(out / "hoist.o"), str(out / "hoist_model.o"), "-lm"],
-                           capture_output=True, text=True)
-    if build.returncode != 0:
-        pytest.skip(f"no OpenMP with {CC} -fopenmp: {build.stderr.strip()[-200:]}")
+    serial_program = tmp_path / "example_serial"
+    subprocess.run([CC, "-O2", "-Wall", "-Werror", "-std=c99", "-o", str(serial_program), str(out / "example_main.c"),
+                    str(out / "hoist.o"), str(out / "hoist_model.o"), "-lm"], check=True)
     case = [str(p.t_end), str(p.dt_out)]
     for freeze in ("4", "1"):
-        serial = subprocess.run([str(out / "example"), *case, freeze], capture_output=True, check=True).stdout
+        serial = subprocess.run([str(serial_program), *case, freeze], capture_output=True, check=True).stdout
         assert serial.count(b"\n") == round(p.t_end / p.dt_out) + 2
-        assert subprocess.run([str(out / "example"), *case, freeze, "2"], capture_output=True, check=True).stdout == serial
-        for threads in ("1", "2", "3"):
-            got = subprocess.run([str(program), *case, freeze, threads], capture_output=True, check=True).stdout
+        # a serial build accepts the thread count and runs one thread
+        assert subprocess.run([str(serial_program), *case, freeze, "2"], capture_output=True, check=True).stdout == serial
+        for threads in ("1", "2", "3", "5"):
+            got = subprocess.run([str(out / "example"), *case, freeze, threads], capture_output=True, check=True,
+                                 timeout=120).stdout
             assert got == serial, (freeze, threads)
     for bad in (["50", "0"], ["50", "0.01", "0"], ["50", "0.01", "4", "0"], ["0.001", "0.01"]):
-        run = subprocess.run([str(program), *bad], capture_output=True, text=True)
+        run = subprocess.run([str(out / "example"), *bad], capture_output=True, text=True)
         assert run.returncode == 1 and "usage:" in run.stderr and run.stdout == "", bad
     # a failing factorisation (all parameters zero: MG = 0) stops every thread, with a message
     src = (out / "example_main.c").read_text()
     zero = re.sub(r"static const double PHYS\[HOIST_N_PHYS\] = \{[^}]*\};", "static const double PHYS[HOIST_N_PHYS] = {0};", src)
     assert zero != src
     (tmp_path / "singular.c").write_text(zero)
-    subprocess.run([CC, "-O2", "-std=c99", "-fopenmp", f"-I{out}", "-o", str(tmp_path / "singular"),
+    subprocess.run([CC, "-O2", "-std=c99", "-DHOIST_THREADS", "-pthread", f"-I{out}", "-o", str(tmp_path / "singular"),
                     str(tmp_path / "singular.c"), str(out / "hoist.o"), str(out / "hoist_model.o"), "-lm"], check=True)
     for threads in ("1", "2"):
         run = subprocess.run([str(tmp_path / "singular"), "1", "0.01", "4", threads], capture_output=True, text=True,

@@ -166,6 +166,27 @@ def test_threaded_example_factorises_ahead_and_prints_the_serial_csv(exported, t
         assert len(run.stdout.splitlines()) == 2  # the header and t = 0
 
 
+def test_threaded_example_has_no_data_race(exported, tmp_path):
+    """ThreadSanitizer on the threaded example (2 and 3 threads, blocks of 4 and per step, 5 s):
+    no report, and the serial CSV; skipped where the compiler or the kernel cannot run TSan."""
+    p, out, _ = exported
+    program = tmp_path / "example_tsan"
+    build = subprocess.run([CC, "-O1", "-g", "-std=c99", "-DHOIST_THREADS", "-pthread", "-fsanitize=thread",
+                            f"-I{out}", "-o", str(program), str(out / "example_main.c"), str(out / "hoist.c"),
+                            str(out / "hoist_model.o"), "-lm"], capture_output=True, text=True)
+    if build.returncode != 0:
+        pytest.skip(f"no ThreadSanitizer with {CC}: {build.stderr.strip()[-200:]}")
+    for freeze in ("4", "1"):
+        serial = subprocess.run([str(out / "example"), "5", str(p.dt_out), freeze, "1"], capture_output=True,
+                                check=True).stdout
+        for threads in ("2", "3"):
+            run = subprocess.run([str(program), "5", str(p.dt_out), freeze, threads], capture_output=True, timeout=300)
+            if b"FATAL: ThreadSanitizer" in run.stderr:
+                pytest.skip(f"ThreadSanitizer cannot run here: {run.stderr.decode()[-200:]}")
+            assert b"ThreadSanitizer" not in run.stderr, run.stderr.decode()[-3000:]
+            assert run.returncode == 0 and run.stdout == serial, (freeze, threads)
+
+
 def test_column_runs_cover_the_nonzeros_with_short_gaps():
     """The static runs of the C products: every nonzero inside a run, gaps of < 4 zeros merged,
     an empty column without runs."""

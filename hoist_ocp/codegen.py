@@ -1193,7 +1193,8 @@ static void print_rows(pipeline *pl, long last) {{
    chunk c - 1's rows, then every thread takes blocks of chunk c + 1 to factorise until none is
    left; a barrier ends the phase. What a phase reads (the factorisations, fstatus, cstatus,
    chunk_row of the chunk before) was written before a barrier every thread has passed, and the
-   slots it overwrites were read before one: so all threads also stop at the same chunk. */
+   slots it overwrites were last read before one. Every thread reads the same cstatus after the
+   barrier, so all stop at the same chunk. */
 typedef struct {{ pipeline *pl; int me; }} worker_arg;
 
 static void *worker(void *arg) {{

@@ -1013,6 +1013,7 @@ def _example(p, model):
 #endif
 
 #define CHUNK 8  /* blocks per stage of the factorise-ahead pipeline */
+#define MAX_THREADS 64
 
 /* model values of the export (same order as HOIST_N_PHYS in hoist.h) */
 static const double PHYS[HOIST_N_PHYS] = {{{phys}}};
@@ -1220,13 +1221,12 @@ static void *worker(void *arg) {{
 /* Run the pipeline on pl->threads threads (this one and pl->threads - 1 started here; fewer if
    the system refuses to start them). Returns 0, or the first failure. */
 static int run_pipeline(pipeline *pl) {{
-    worker_arg args[64];
+    worker_arg args[MAX_THREADS];
     long c;
     int status = 0;
 #ifdef HOIST_THREADS
-    pthread_t ids[64];
+    pthread_t ids[MAX_THREADS];
     int t;
-    if (pl->threads > 64) pl->threads = 64;
     pthread_mutex_init(&pl->lock, NULL);
     pthread_cond_init(&pl->wake, NULL);
     pl->arrived = pl->generation = 0;
@@ -1309,8 +1309,8 @@ int main(int argc, char **argv) {{
     pl.printed = 0;
     pl.rows = malloc(sizeof(double) * 4 * (n_out + 1));
     pl.xi = xi;
-    pl.threads = threads;
-    pl.works = calloc(threads > 64 ? 64 : threads, sizeof(hoist_work));
+    pl.threads = threads < MAX_THREADS ? threads : MAX_THREADS;
+    pl.works = calloc(pl.threads, sizeof(hoist_work));
     if (!pl.slots || !pl.fstatus || !pl.cstatus || !pl.taken || !pl.chunk_row || !pl.rows || !pl.works) return 1;
     printf("t,u1,theta1,theta_end\\n");
     profile(0.0, 0, drive);

@@ -91,6 +91,20 @@ def bounce_frequency(p, length):
     return np.sqrt(p.Q1 / (length * (p.m + p.rho1 * length / 3.0))) / (2.0 * math.pi)
 
 
+#: Steps of the ``fixed`` path per period of the fastest motion it must resolve (the bucket's
+#: bounce at the run's shortest cable length, or the excitation if faster): the default step is
+#: ``min(dt_out, 1 / (STEPS_PER_PERIOD f_max))`` (:func:`default_step`), so that the output
+#: spacing never coarsens the integration.
+STEPS_PER_PERIOD = 8
+
+
+def default_step(p, shortest_length, dt_out):
+    """The ``fixed`` path's default step (s): the output step, at most 1 / (STEPS_PER_PERIOD f_max)
+    with f_max = max(f_b(l_min), e_omega / 2 pi) (:func:`bounce_frequency`)."""
+    f_max = max(float(bounce_frequency(p, shortest_length)), p.e_omega / (2.0 * math.pi))
+    return min(float(dt_out), 1.0 / (STEPS_PER_PERIOD * f_max))
+
+
 def max_block_duration(p, length):
     """The longest frozen-matrix block (s) at cable length ``length`` (m): 1 / (2 margin f_b)."""
     return 1.0 / (2.0 * BLOCK_RATE_MARGIN * bounce_frequency(p, length))

@@ -7,13 +7,16 @@ no output file written).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from .analysis import rayleigh_damping
+from .outputs import check_file, commit
 
 from .params import FIELD_NAMES, load_model
 from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
@@ -37,17 +40,22 @@ def _parse_set(items):
         key, value = (s.strip() for s in item.split("=", 1))
         if key not in FIELD_NAMES:
             raise InputError(f"--set {key}: unknown model field; known fields: {', '.join(FIELD_NAMES)}")
+        if key in out:
+            raise InputError(f"--set {key}: given twice ({out[key]}, {value})")
         out[key] = value
     return out
 
 
 def _overrides_from_args(args):
-    """The model fields changed by --set, --swivel and --modes."""
+    """The model fields changed by --set, --swivel and --modes (each field given once)."""
     overrides = _parse_set(args.set)
-    if args.swivel is not None:
-        overrides["lam"] = args.swivel
-    if args.modes is not None:
-        overrides["n"] = args.modes
+    for option, name in (("swivel", "lam"), ("modes", "n")):
+        value = getattr(args, option)
+        if value is None:
+            continue
+        if name in overrides:
+            raise InputError(f"--{option} {value} and --set {name}={overrides[name]}: give {name} once")
+        overrides[name] = value
     return overrides
 
 
@@ -68,8 +76,6 @@ class Progress:
     (the delay is read from the environment variable HOIST_OCP_PROGRESS_AFTER, in s)."""
 
     def __init__(self, quiet):
-        import os
-
         self.quiet = quiet
         self.after = float(os.environ.get("HOIST_OCP_PROGRESS_AFTER", "2.0"))
         self.start = time.perf_counter()
@@ -86,13 +92,19 @@ class Progress:
             print(file=sys.stderr)
 
 
-def _check_out(path, suffixes, option="--out"):
-    path = Path(path)
-    if path.suffix not in suffixes:
-        raise InputError(f"{option} {path}: the suffix must be {' or '.join(suffixes)}")
-    if not path.resolve().parent.is_dir():
-        raise InputError(f"{option} {path}: directory {str(path.parent)!r} does not exist")
-    return path
+def _check_out(args, suffixes, option="--out"):
+    """The output file of ``option`` checked before any work (:func:`hoist_ocp.outputs.check_file`),
+    or None when the option is not given."""
+    value = getattr(args, option.lstrip("-").replace("-", "_"))
+    if value is None:
+        return None
+    return check_file(value, suffixes, force=args.force, what=option)
+
+
+def _check_distinct(*paths):
+    named = [Path(x).resolve() for x in paths if x is not None]
+    if len(set(named)) != len(named):
+        raise InputError("the output files must differ from each other")
 
 
 def cmd_simulate(args):
@@ -100,14 +112,15 @@ def cmd_simulate(args):
     if args.damping_ratio is not None:
         p = rayleigh_damping(p, args.damping_ratio)
     prof = _profile_from_args(args, p)
-    out = _check_out(args.out, (".npz", ".csv"))
-    plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
+    out, plot = _check_out(args, (".npz", ".csv")), _check_out(args, (".png",), "--plot")
+    _check_distinct(out, plot)
     progress = Progress(args.quiet)
-    res = simulate(p, prof, t_end=args.t_end, dt_out=args.dt, method=args.method, rtol=args.rtol,
-                   max_steps=args.max_steps, freeze_steps=args.freeze_steps, progress=progress,
-                   compiled=args.compiled, max_order=args.max_order, atol_velocity=args.atol_velocity)
-    progress.done()
-    res.save(out)
+    try:
+        res = simulate(p, prof, t_end=args.t_end, dt_out=args.dt, method=args.method, rtol=args.rtol,
+                       max_steps=args.max_steps, freeze_steps=args.freeze_steps, progress=progress,
+                       compiled=args.compiled, max_order=args.max_order, atol_velocity=args.atol_velocity)
+    finally:
+        progress.done()
     if args.check_convergence:
         from .analysis import check_convergence
 
@@ -115,10 +128,12 @@ def cmd_simulate(args):
                                    dt_out=args.dt)
         for msg in report["warnings"]:
             print(f"hoist-ocp: warning: not converged in modes: {msg}", file=sys.stderr)
+    outputs = [(out, *res.writer(out))]
     if plot:
         from .plots import plot_simulation
 
-        plot_simulation(res, plot)
+        outputs.append((plot, lambda fh: plot_simulation(res, fh), "wb"))
+    commit(outputs)
     if not args.quiet:
         print(f"{args.out}: {res.t.size} samples, max|u1| = {abs(res.u1).max():.4g} m, "
               f"max|theta1| = {abs(res.theta1).max():.4g} rad, max|theta(l)| = {abs(res.theta_end).max():.4g} rad, "
@@ -135,13 +150,19 @@ def parse_lengths(text, p):
         a, b, k = float(parts[0]), float(parts[1]), int(parts[2])
     except ValueError:
         raise InputError(f"--lengths {text!r}: expected START:STOP:COUNT, e.g. 4:244:41") from None
-    if k < 2:
-        raise InputError(f"--lengths {text!r}: COUNT must be >= 2")
+    if not 2 <= k <= MAX_LENGTHS:
+        raise InputError(f"--lengths {text!r}: COUNT must be in [2, {MAX_LENGTHS}] (one modal analysis each)")
     for v in (a, b):
         if not 0 < v < p.L:
             raise InputError(f"--lengths {text!r}: {v:g} m is outside (0, L) = (0, {p.L:g}) m")
     return np.linspace(a, b, k)
 
+
+FORCE_HELP = ("replace an existing output (a directory: only the files hoist-ocp writes there; "
+              "one holding anything else is refused)")
+
+#: The most lengths of ``frequencies`` (each is one eigenvalue problem of the model).
+MAX_LENGTHS = 10_000
 
 FAMILIES = {"u": "longitudinal", "u1": "longitudinal", "theta": "torsional", "theta1": "torsional",
             "y1": "guide", "y2": "guide"}
@@ -188,15 +209,13 @@ def excitation_crossings(lengths, freqs, f_exc, profile):
 def cmd_frequencies(args):
     p = _model_from_args(args)
     lengths = parse_lengths(args.lengths, p)
-    out = _check_out(args.out, (".csv",))
-    plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
+    out, plot = _check_out(args, (".csv",)), _check_out(args, (".png",), "--plot")
+    _check_distinct(out, plot)
     prof = _profile_from_args(args, p)
     freqs, families = family_frequencies(p, lengths)
-    from .results import atomic_write
-
     header = ["l"] + [f"f{k + 1}" for k in range(freqs.shape[1])]
-    atomic_write(out, lambda fh: np.savetxt(fh, np.column_stack([lengths, freqs]), delimiter=",",
-                                            header=",".join(header), comments="", fmt="%.10g"), mode="w")
+    outputs = [(out, lambda fh: np.savetxt(fh, np.column_stack([lengths, freqs]), delimiter=",",
+                                           header=",".join(header), comments="", fmt="%.10g"), "w")]
     f_exc = p.e_omega / (2 * np.pi)
     # Marked: the longitudinal family (bucket bounce, the paper's u1 resonance). Torsion-dominated
     # modes veer with the bucket-guide modes, so their family changes identity along l; they are
@@ -205,7 +224,8 @@ def cmd_frequencies(args):
     if plot:
         from .plots import plot_campbell
 
-        plot_campbell(lengths, freqs, families, f_exc, crossings, plot)
+        outputs.append((plot, lambda fh: plot_campbell(lengths, freqs, families, f_exc, crossings, fh), "wb"))
+    commit(outputs)
     if not args.quiet:
         for name, rows in crossings.items():
             for lc, k, tc in rows:
@@ -218,14 +238,17 @@ def cmd_optimize(args):
     from . import ocp
 
     p = _model_from_args(args)
-    out = _check_out(args.out, (".csv",))
-    report = _check_out(args.report, (".md",), "--report") if args.report else None
-    plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
-    sol = ocp.optimize_profile(p, args.duration, free_time=args.free_time, time_weight=args.time_weight,
-                               jerk_max=args.jerk_max if args.jerk_max > 0 else None, ocp_modes=args.ocp_modes,
-                               degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
-                               intervals=args.intervals, solver=args.solver, verbose=not args.quiet,
-                               theta_max=args.theta_max)
+    out, report, plot = (_check_out(args, (".csv",)), _check_out(args, (".md",), "--report"),
+                         _check_out(args, (".png",), "--plot"))
+    _check_distinct(out, report, plot)
+    if args.jerk_max < 0:
+        raise InputError(f"--jerk-max {args.jerk_max:g}: must be > 0 (m/s^3), or 0 for no limit")
+    options = dict(free_time=args.free_time, time_weight=args.time_weight,
+                   jerk_max=args.jerk_max if args.jerk_max > 0 else None, ocp_modes=args.ocp_modes,
+                   degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
+                   intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max)
+    ocp.OcpOptions(duration=args.duration, **options)  # every option checked before the solve
+    sol = ocp.optimize_profile(p, args.duration, **options)
     T = float(sol.profile.arrival)
     # the comparison S-curve (1 m/s^3) of the same trip time, or its shortest if that is longer
     s_time = max(T, ocp.minimum_duration(p, 1.0))
@@ -236,21 +259,21 @@ def cmd_optimize(args):
     verified = ocp.verify(p, profiles)
     predicted = ocp.predicted_metrics(sol)
     internal = ocp.collocation_check(sol)
-    ocp.write_profile_csv(out, sol.profile)
     text = ocp.report_markdown(verified, predicted, sol.stats, internal)
     key = "peak_theta1" if p.lam > 0 else "peak_theta_end"
     if abs(predicted[key] - internal[key]) > 0.25 * internal[key]:
         print(f"hoist-ocp: warning: the collocation grid under-resolves the dynamics: {key} predicted "
               f"{predicted[key]:.4g}, {internal[key]:.4g} when the same internal model is re-simulated; "
               "raise --intervals", file=sys.stderr)
+    outputs = [(out, ocp.profile_csv_writer(sol.profile), "w")]
     if report:
-        from .results import atomic_write
-
-        atomic_write(report, lambda fh: fh.write(text), mode="w")
+        outputs.append((report, lambda fh: fh.write(text), "w"))
     if plot:
         from .plots import plot_profile_comparison
 
-        plot_profile_comparison(plot, {k: v["result"] for k, v in verified.items()})
+        outputs.append((plot, lambda fh: plot_profile_comparison(fh, {k: v["result"] for k, v in verified.items()}),
+                        "wb"))
+    commit(outputs)
     if not args.quiet:
         print(text, file=sys.stderr)
     return 0
@@ -267,16 +290,20 @@ def _sweep_spec(args):
 
 
 def cmd_sweep(args):
-    from .sweeps import SweepProgress, metric_unit, sweep
+    from .sweeps import SweepProgress, check_points, metric_unit, sweep
 
     spec = _sweep_spec(args)
     load_model(args.model, **dict(spec.overrides))  # the fixed part must be valid before any point runs
-    out = _check_out(args.out, (".csv",))
-    plot = _check_out(args.plot, (".png",), "--plot") if args.plot else None
+    if args.resume and args.force:
+        raise InputError("--resume and --force exclude each other: continue the file, or start it anew")
+    out = _check_out(args, (".csv",)) if not args.resume else _check_sweep_out(args)
+    plot = _check_out(args, (".png",), "--plot")
+    _check_distinct(out, plot)
     metric_unit(args.metric)
     if args.workers < 1:
         raise InputError(f"--workers {args.workers}: must be >= 1")
-    total = len(spec.points())
+    check_points(spec)
+    total = spec.size
     if not args.quiet:
         where = f"dask scheduler {args.scheduler}" if args.scheduler else (
             f"{args.workers} local processes" if args.workers > 1 else "in-process")
@@ -284,7 +311,7 @@ def cmd_sweep(args):
               f"{spec.profile} profile, {spec.method} method, {where}", file=sys.stderr)
     try:
         res = sweep(spec, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                    progress=SweepProgress(args.quiet))
+                    progress=SweepProgress(args.quiet), force=args.force)
     except KeyboardInterrupt:
         print(f"hoist-ocp: interrupted; the finished points are in {out}: rerun the same command with --resume",
               file=sys.stderr)
@@ -293,13 +320,18 @@ def cmd_sweep(args):
     if plot:
         from .plots import plot_sweep
 
-        plot_sweep(res.rows, spec.names, args.metric, plot)
+        commit([(plot, lambda fh: plot_sweep(res.rows, spec.names, args.metric, fh), "wb")])
     if not args.quiet:
         print(f"{out}: {len(res.rows)} points ({res.computed} computed now, {res.skipped} already there), "
               f"{len(failed)} failed, {res.wall_time:.1f} s", file=sys.stderr)
     for r in failed:
         print(f"hoist-ocp: point {r['point']} failed: {r['message']}", file=sys.stderr)
     return 1 if res.rows and len(failed) == len(res.rows) else 0
+
+
+def _check_sweep_out(args):
+    """--resume: the file may exist (it is continued), but must be a writable file in a writable directory."""
+    return check_file(args.out, (".csv",), force=True, what="--out")
 
 
 def cmd_codegen(args):
@@ -317,7 +349,7 @@ def cmd_codegen(args):
 def cmd_reproduce(args):
     from .reproduce import reproduce
 
-    reproduce(Path(args.out), quiet=args.quiet)
+    reproduce(Path(args.out), quiet=args.quiet, force=args.force)
     return 0
 
 
@@ -330,10 +362,11 @@ def _common(sp, profile=True):
         sp.add_argument("--profile", default="trapezoid", help="trapezoid | scurve | FILE.csv (columns t, l[, v, a])")
         sp.add_argument("--jerk-max", type=float, default=1.0, help="jerk limit of the S-curve (m/s^3)")
     sp.add_argument("--quiet", action="store_true", help="no progress or summary on stderr")
+    sp.add_argument("--force", action="store_true", help=FORCE_HELP)
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="hoist-ocp",
         description="Coupled longitudinal-torsional vibration of a cable-guided hoist (SI units).")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -346,17 +379,18 @@ def build_parser():
     sim.add_argument("--freeze-steps", type=int, default=None,
                      help="fixed: steps sharing the frozen reduced matrices and one factorisation (-); "
                           "default 4, 1 = per step (as the exported C step run alone)")
-    sim.add_argument("--compiled", action="store_true",
+    sim.add_argument("--compiled", action=argparse.BooleanOptionalAction, default=None,
                      help="fixed: run the step loop and the model in C; idas: the DAE residual and Jacobian in C; "
                           "compiled with cc (or $CC), cached in ~/.cache/hoist_ocp (or $HOIST_OCP_CACHE); "
-                          "the first run per discretisation compiles")
+                          "the first run per discretisation compiles; default: automatic (compiled for n <= 12 "
+                          "when a compiler is found, unless HOIST_OCP_COMPILED=0)")
     sim.add_argument("--max-order", type=int, default=None,
                      help="idas: largest BDF order 1-5; default 3 with Rayleigh damping (beta >= 1.5e-5 s), else 5")
     sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance of idas and nullspace (-)")
     sim.add_argument("--atol-velocity", type=float, default=None,
                      help="idas: absolute tolerance of the velocities (m/s, rad/s); default: the absolute tolerance, "
                           "rtol * 1e-3; with --max-order 2 a loose one lets BDF damp the undamped model's high rope modes")
-    sim.add_argument("--max-steps", type=int, default=1_000_000, help="step limit of idas and nullspace (-)")
+    sim.add_argument("--max-steps", type=int, default=1_000_000, help="step limit of idas and nullspace (-), >= 1")
     sim.add_argument("--damping-ratio", type=float, default=None,
                      help="Rayleigh damping ratio (-) at the excitation frequency and 10x it; default: undamped")
     sim.add_argument("--check-convergence", action="store_true",
@@ -398,8 +432,8 @@ def build_parser():
     cg = sub.add_parser("codegen", help="export the dynamics as self-contained C99 sources",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _common(cg, profile=False)
-    cg.add_argument("--out", required=True, help="output directory (created; refused if not empty)")
-    cg.add_argument("--force", action="store_true", help="overwrite a non-empty output directory")
+    cg.add_argument("--out", required=True, help="output directory (created; refused if not empty; with --force "
+                                                 "its own files replaced, refused if it holds anything else)")
     cg.set_defaults(func=cmd_codegen)
     sw = sub.add_parser("sweep", help="profile metrics over a grid of model parameters (in-process, processes, dask)",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -413,11 +447,12 @@ def build_parser():
     sw.add_argument("--duration", type=float, default=None,
                     help="trip time (s) of scurve/optimize; default: shortest S-curve, trapezoid time + 2 s")
     sw.add_argument("--after", type=float, default=7.0, help="time simulated after arrival (s)")
-    sw.add_argument("--compiled", action="store_true",
+    sw.add_argument("--compiled", action=argparse.BooleanOptionalAction, default=None,
                     help="simulate compiled to C (fixed, idas; see simulate --compiled): one compilation per "
-                         "discretisation, shared by all points")
+                         "discretisation, shared by all points; default: automatic, as simulate's")
     sw.add_argument("--out", required=True, help="output .csv, one row per point, appended as points complete")
-    sw.add_argument("--resume", action="store_true", help="continue --out: compute only the points not in it")
+    sw.add_argument("--resume", action="store_true", help="continue --out: compute only the points not in it "
+                                                          "(the file must hold this same sweep)")
     sw.add_argument("--plot", default=None, help=".png: heat map over the first two varied fields, lines for one")
     sw.add_argument("--metric", default="peak_theta1", help=f"metric of the plot: {', '.join(SWEEP_METRICS)}")
     where = sw.add_mutually_exclusive_group()
@@ -429,25 +464,60 @@ def build_parser():
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     rp.add_argument("--out", required=True, help="output directory (created; files fig2.png ... fig7.png, summary.md)")
     rp.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    rp.add_argument("--force", action="store_true", help=FORCE_HELP)
     rp.set_defaults(func=cmd_reproduce)
     return parser
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors in one line (and where to find the usage)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"hoist-ocp: warning: {message}", file=sys.stderr)
+
+
 def main(argv=None):
+    """Run the command line; returns the exit status (0 success, 1 failure, 2 bad input, 130
+    interrupted). Errors are one line on stderr; ``HOIST_OCP_DEBUG=1`` shows the traceback of an
+    unexpected one."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except (InputError, ValueError, FileNotFoundError) as exc:  # ParameterError, ProfileError are ValueErrors
-        print(f"hoist-ocp: error: {exc}", file=sys.stderr)
-        return 2
-    except OcpError as exc:
-        print(f"hoist-ocp: solver failed: {exc}", file=sys.stderr)
-        return 1
-    except SimulationError as exc:
-        print(f"hoist-ocp: solver failed (status {exc.status or 'unknown'}) at simulated time t = {exc.t_reached:g} s: "
-              f"{str(exc).splitlines()[0]}", file=sys.stderr)
-        return 1
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            return args.func(args)
+        except (InputError, ValueError, FileNotFoundError) as exc:  # ParameterError, ProfileError, OutputError
+            hint = " (--force replaces it)" if getattr(exc, "needs_force", False) else ""
+            print(f"hoist-ocp: error: {_first_line(exc)}{hint}", file=sys.stderr)
+            return 2
+        except OcpError as exc:
+            print(f"hoist-ocp: solver failed: {_first_line(exc)}", file=sys.stderr)
+            return 1
+        except SimulationError as exc:
+            print(f"hoist-ocp: solver failed (status {exc.status or 'unknown'}) at simulated time "
+                  f"t = {exc.t_reached:g} s: {_first_line(exc)}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("hoist-ocp: interrupted; no output written", file=sys.stderr)
+            return 130
+        except (OSError, RuntimeError, MemoryError) as exc:  # the system or a library failed
+            print(f"hoist-ocp: failed: {type(exc).__name__}: {_first_line(exc)}", file=sys.stderr)
+            return 1
+        except Exception as exc:  # a defect: one line, the traceback on request
+            if os.environ.get("HOIST_OCP_DEBUG"):
+                raise
+            print(f"hoist-ocp: internal error: {type(exc).__name__}: {_first_line(exc)} (HOIST_OCP_DEBUG=1 shows "
+                  "the traceback; please report it)", file=sys.stderr)
+            return 1
+
+
+def _first_line(exc) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -50,14 +50,15 @@ from ._idas import BAUMGARTE_ALPHA
 from ._radau import BLOCK_RATE_MARGIN, FREEZE_STEPS, RADAU_C, _LAM_C, _LAM_R, _ROW_A, _ROW_A2, _TC, _TINV, _TS
 from .model import PHYSICAL_PARAMETERS, HoistModel, model_for
 from .params import HoistParams
+from .outputs import OutputError, check_directory, replace_directory_files
 
 DRIVE = ("l", "v", "a", "ed", "edd")
 FUNCTIONS = ("hoist_dae_residual", "hoist_dae_jac", "hoist_ode", "hoist_ode_jac", "hoist_matrices",
              "hoist_step_matrices", "hoist_step_forces", "hoist_step", "hoist_outputs")
 
 
-class ExportError(ValueError):
-    """The C export cannot be written (output directory, options)."""
+class ExportError(OutputError):
+    """The C export's output directory cannot be used (see :func:`export_c`)."""
 
 
 def _split_drive(d):
@@ -405,6 +406,12 @@ def export_functions(model: HoistModel) -> list:
             outputs_function(model)]
 
 
+#: The files :func:`export_c` writes, and the products of its Makefile: the only entries an
+#: existing output directory may hold when it is replaced (``force``).
+EXPORT_FILES = ("Makefile", "example_main.c", "hoist.c", "hoist.h", "hoist_model.c", "hoist_model.h")
+BUILD_PRODUCTS = ("example", "libhoist.so", "example_main.o", "hoist.o", "hoist_model.o", "paper_case.csv")
+
+
 def export_c(p: HoistParams, outdir, force: bool = False) -> list:
     """Write the C export for the discretisation of ``p`` into ``outdir``.
 
@@ -414,23 +421,30 @@ def export_c(p: HoistParams, outdir, force: bool = False) -> list:
         Its n, basis and guide modes fix the model; its physical values go into the example
         program only (the library takes them at run time).
     outdir : path
-        Created; an existing non-empty directory is refused unless ``force``.  Files are written
-        to a temporary sibling and moved into place, so a failure leaves no partial directory.
+        Created if missing (its parent must exist). An existing non-empty directory is refused
+        unless ``force``; with ``force`` only the export's own files (:data:`EXPORT_FILES`, and the
+        Makefile's :data:`BUILD_PRODUCTS`) may be in it, and the sources are replaced. Nothing
+        else is ever deleted or overwritten (:mod:`hoist_ocp.outputs`). The files are generated
+        in a temporary directory inside ``outdir`` and moved into place when all are written.
 
     Returns
     -------
     list of the written file names.
+
+    Raises
+    ------
+    ExportError
+        ``outdir`` cannot be used (see above).
     """
-    outdir = Path(outdir)
-    if outdir.exists() and not outdir.is_dir():
-        raise ExportError(f"--out {outdir}: exists and is not a directory")
-    if outdir.is_dir() and any(outdir.iterdir()) and not force:
-        raise ExportError(f"--out {outdir}: directory exists and is not empty (use --force to overwrite)")
+    try:
+        outdir = check_directory(outdir, EXPORT_FILES + BUILD_PRODUCTS, force=force)
+    except OutputError as exc:
+        raise ExportError(str(exc), exc.needs_force) from None
     model = model_for(p)
     functions = export_functions(model)
-    parent = outdir.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.", dir=parent))
+    created = not outdir.exists()
+    outdir.mkdir(exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".hoist-export-", dir=outdir))
     try:
         cg = ca.CodeGenerator("hoist_model.c", {"with_header": True, "verbose": False})
         for f in functions:
@@ -442,11 +456,11 @@ def export_c(p: HoistParams, outdir, force: bool = False) -> list:
         (tmp / "example_main.c").write_text(_example(p, model))
         (tmp / "Makefile").write_text(_MAKEFILE)
         files = sorted(x.name for x in tmp.iterdir())
-        if outdir.exists():
-            shutil.rmtree(outdir)
-        tmp.rename(outdir)
+        replace_directory_files(outdir, tmp)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        if created:
+            shutil.rmtree(outdir, ignore_errors=True)
         raise
     return files
 

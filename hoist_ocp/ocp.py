@@ -57,7 +57,7 @@ import numpy as np
 from ._chain_rule import chain_rule_derivatives
 from .analysis import quasi_static_u1
 from .model import model_for, physical_vector
-from .params import HoistParams
+from .params import MAX_MODES, HoistParams
 from .profiles import Profile, ProfileError, from_jerk_segments, scurve_profile, trapezoid_profile
 
 SCHEMES = ("radau", "legendre")
@@ -66,6 +66,8 @@ MU_STRATEGIES = ("adaptive", "monotone")
 # variables are created per interval (state, then its collocation points and jerk) and every
 # interval's constraints are added in order, the gap-closing one first.
 SOLVERS = ("ipopt", "fatrop")
+#: The fewest collocation intervals (one interval leaves the speed bounds between nodes empty).
+MIN_INTERVALS = 2
 _STAGEWISE = ("fatrop",)  # solvers that get the stage-by-stage declaration
 DERIVATIVES = ("chain_rule", "ad")
 
@@ -140,10 +142,20 @@ class OcpOptions:
         if self.solver == "fatrop" and self.free_time:
             raise ValueError("free_time = True: not with solver = 'fatrop' (its stage structure has no variable "
                              "shared by all stages); use solver = 'ipopt'")
-        for name in ("ocp_modes", "ocp_guide_modes", "intervals", "degree", "max_iter"):
+        for name, lo in (("ocp_modes", 1), ("ocp_guide_modes", 1), ("intervals", MIN_INTERVALS), ("degree", 1),
+                         ("max_iter", 1)):
             value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} = {value!r}: must be an integer >= 1")
+            if not isinstance(value, int) or isinstance(value, bool) or value < lo:
+                raise ValueError(f"{name} = {value!r}: must be an integer >= {lo}")
+        for name in ("duration", "time_weight", "hold", "w_hold", "w_theta", "w_u", "w_energy", "w_jerk", "tol",
+                     "jerk_max", "theta_max"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                      or not math.isfinite(value)):
+                raise ValueError(f"{name} = {value!r}: must be a finite number")
+        if self.ocp_modes > MAX_MODES or self.ocp_guide_modes > MAX_MODES:
+            raise ValueError(f"ocp_modes = {self.ocp_modes!r}, ocp_guide_modes = {self.ocp_guide_modes!r}: "
+                             f"must be at most {MAX_MODES}")
         if not self.duration > 0:
             raise ValueError(f"duration = {self.duration!r} s: must be > 0")
         if not self.hold >= 0:
@@ -886,13 +898,17 @@ def profile_table(profile: Profile, dt: float = 0.01) -> np.ndarray:
     return np.column_stack([t, l, v, a, jerk])
 
 
+def profile_csv_writer(profile: Profile, dt: float = 0.01):
+    """A writer of :func:`write_profile_csv`'s table to an open text file."""
+    table = profile_table(profile, dt)
+    return lambda fh: np.savetxt(fh, table, delimiter=",", header="t,l,v,a,jerk", comments="", fmt="%.12g")
+
+
 def write_profile_csv(path, profile: Profile, dt: float = 0.01):
     """CSV with columns t, l, v, a, jerk (s, m, m/s, m/s^2, m/s^3); ``hoist-ocp simulate --profile`` reads it."""
-    from .results import atomic_write
+    from .outputs import atomic_write
 
-    table = profile_table(profile, dt)
-    atomic_write(path, lambda fh: np.savetxt(fh, table, delimiter=",", header="t,l,v,a,jerk", comments="",
-                                             fmt="%.12g"), mode="w")
+    atomic_write(path, profile_csv_writer(profile, dt), mode="w")
 
 
 def predicted_metrics(solution: OcpSolution) -> dict:

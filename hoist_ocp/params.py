@@ -20,6 +20,10 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 #: Where the named models (``paper``, ``rigid_rail``, ...) live.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 
+#: The shortest output step and simulated time span (s): the time grid merges points closer
+#: than 1e-9 s, and nothing in a hoist's dynamics is resolved by steps below a microsecond.
+MIN_STEP = 1e-6
+
 BASES = ("paper", "enriched")
 #: Guiding-cable trial functions; "auto" follows ``basis`` (paper -> sine, enriched -> sine+static).
 GUIDE_BASES = ("auto", "sine", "sine+static")
@@ -30,8 +34,17 @@ class ParameterError(ValueError):
     """A model parameter is missing, unknown or outside its allowed range."""
 
 
-def _f(unit, meaning, check="positive"):
-    return field(metadata={"unit": unit, "meaning": meaning, "check": check})
+#: The most trial functions per field (hoisting cable, guiding cables): the symbolic model's size
+#: grows with n^2 and its construction time faster; n = 60 already takes minutes and gigabytes.
+MAX_MODES = 60
+
+
+def _f(unit, meaning, check="positive", upper=None):
+    """A field: unit, meaning, the kind of check, and ``upper = (bound, why)`` for fields whose
+    values beyond ``bound`` leave the range where the linear model means anything."""
+    if upper is not None:
+        meaning = f"{meaning} (at most {upper[0]:g} {unit}: {upper[1]})"
+    return field(metadata={"unit": unit, "meaning": meaning, "check": check, "upper": upper})
 
 
 @dataclass(frozen=True)
@@ -51,7 +64,7 @@ class HoistParams:
     lam: float = _f("-", "swivel coefficient, theta1 = lam*theta(l): 0 free-spinning, 1 self-locking", "unit")
     l0: float = _f("m", "hoisting-cable length at t = 0")
     l_end: float = _f("m", "hoisting-cable length at arrival")
-    v_max: float = _f("m/s", "maximum hoisting speed")
+    v_max: float = _f("m/s", "maximum hoisting speed", upper=(40.0, "beyond any winder or elevator"))
     a_max: float = _f("m/s^2", "maximum hoisting acceleration")
     L: float = _f("m", "length of each guiding cable")
     rho2: float = _f("kg/m", "mass per unit length of a guiding cable")
@@ -59,15 +72,18 @@ class HoistParams:
     Tb2: float = _f("N", "preload of guiding cable 2 at its lower end")
     a: float = _f("m", "distance from the hoisting cable to guiding cable 1 (not given in the paper)")
     b: float = _f("m", "distance from the hoisting cable to guiding cable 2 (not given in the paper)")
-    e_amp: float = _f("m", "head-sheave excitation amplitude, e(t) = e_amp*sin(e_omega*t)", "nonnegative")
+    e_amp: float = _f("m", "head-sheave excitation amplitude, e(t) = e_amp*sin(e_omega*t)", "nonnegative",
+                      upper=(0.1, "an out-of-round sheave's millimetres; the model is linear in small displacements"))
     e_omega: float = _f("rad/s", "head-sheave excitation angular frequency", "nonnegative")
     g: float = _f("m/s^2", "gravitational acceleration")
-    n: int = _f("-", "number of trial functions per hoisting-cable field", "count")
+    n: int = _f("-", "number of trial functions per hoisting-cable field", "count",
+                upper=(MAX_MODES, "the symbolic model's size grows as n^2"))
     t_end: float = _f("s", "simulated time")
-    dt_out: float = _f("s", "output step")
+    dt_out: float = _f("s", "output step (at least 1e-6 s)")
     basis: str = _f("-", "trial functions: 'paper' (Eq. 12 as printed) or 'enriched' (static shape xi added "
                          "to u and theta; guides as guide_basis='auto' selects)", "basis")
-    n_guide: int = _f("-", "number of sine modes per guiding cable (0: same as n)", "count0")
+    n_guide: int = _f("-", "number of sine modes per guiding cable (0: same as n)", "count0",
+                      upper=(MAX_MODES, "the symbolic model's size grows as n^2"))
     guide_basis: str = _f("-", "guiding-cable trial functions: 'sine' (Eq. 12), 'sine+static' (plus the exact "
                                "static deflection under the sleeve load, a tent with its kink at l/L), or 'auto' "
                                "(sine for basis='paper', sine+static for 'enriched')", "guide_basis")
@@ -82,6 +98,11 @@ class HoistParams:
                 f"Q23 = {self.Q23!r}: the coupled stiffness is not positive definite; "
                 f"need Q1*Q4 > Q23**2, i.e. |Q23| < {math.sqrt(self.Q1 * self.Q4):.6g} N*m"
             )
+        if self.a_max >= self.g:
+            raise ParameterError(f"a_max = {self.a_max!r} m/s^2: must be below g = {self.g!r} m/s^2 (lowering at g "
+                                 "or faster is free fall: the rope goes slack, outside the model)")
+        if self.dt_out < MIN_STEP:
+            raise ParameterError(f"dt_out = {self.dt_out!r} s: must be >= {MIN_STEP:g} s")
         for name in ("l0", "l_end"):
             value = getattr(self, name)
             if not value < self.L:
@@ -146,7 +167,7 @@ def _coerce(name, value):
         if isinstance(value, bool):
             raise TypeError
         return float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         kind = "an integer" if check in ("count", "count0") else "a number"
         raise ParameterError(f"{name} = {value!r}: must be {kind}") from None
 
@@ -160,8 +181,10 @@ def _check_field(f, value):
         return
     if check in ("count", "count0"):
         lo = 1 if check == "count" else 0
-        if not isinstance(value, int) or isinstance(value, bool) or value < lo:
-            raise ParameterError(f"{name} = {value!r}: must be an integer >= {lo}")
+        hi = f.metadata["upper"][0]
+        if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
+            raise ParameterError(f"{name} = {value!r}: must be an integer in [{lo}, {hi}] "
+                                 f"({f.metadata['upper'][1]})")
         return
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
         raise ParameterError(f"{name} = {value!r}: must be a finite number ({unit})")
@@ -171,11 +194,16 @@ def _check_field(f, value):
         raise ParameterError(f"{name} = {value!r} {unit}: must be >= 0")
     if check == "unit" and not 0.0 <= value <= 1.0:
         raise ParameterError(f"{name} = {value!r}: must lie in [0, 1]")
+    upper = f.metadata.get("upper")
+    if upper is not None and value > upper[0]:
+        raise ParameterError(f"{name} = {value!r} {unit}: must be <= {upper[0]:g} {unit} ({upper[1]})")
 
 
 def model_path(name_or_path) -> Path:
     """Resolve a model name (``"paper"``) or a path to a TOML file."""
     p = Path(name_or_path)
+    if p.is_dir():
+        raise ParameterError(f"model {str(p)!r} is a directory; give a model name or a .toml file")
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
             raise ParameterError(f"model file {str(p)!r} does not exist")
@@ -207,8 +235,8 @@ def load_model(name_or_path="paper", **overrides) -> HoistParams:
     try:
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"model file {str(path)!r} is not valid TOML: {exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"model file {str(path)!r} is not valid TOML (UTF-8): {exc}") from None
     for key in list(data) + list(overrides):
         if key not in _FIELDS:
             raise ParameterError(_unknown_message(key))

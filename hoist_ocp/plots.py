@@ -1,10 +1,12 @@
-"""Figures: simulation time series, Campbell diagram, and the paper's figures (SI units on every axis)."""
+"""Figures: simulation time series, Campbell diagram, and the paper's figures (SI units on every axis).
+
+Every ``path`` argument is a file name or an open binary file."""
 
 from __future__ import annotations
 
 from matplotlib.figure import Figure  # no pyplot: no global figure state, no display needed
 
-from .results import atomic_write
+from .outputs import atomic_write
 
 
 def _figure(nrows=1, ncols=1, **kw):
@@ -13,8 +15,15 @@ def _figure(nrows=1, ncols=1, **kw):
     return fig, fig.subplots(nrows, ncols, **kw)
 
 
-def _save(fig, path):
-    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=110, bbox_inches="tight"))
+def _save(fig, target):
+    """PNG to ``target``: a path (written atomically) or an open binary file."""
+    def write(fh):
+        fig.savefig(fh, format="png", dpi=110, bbox_inches="tight")
+
+    if hasattr(target, "write"):
+        write(target)
+    else:
+        atomic_write(target, write)
 
 
 def plot_simulation(res, path):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +20,16 @@ import numpy as np
 from .params import HoistParams
 
 DEGREE = 5  # highest polynomial degree of a segment
+#: A profile may exceed the model's v_max and a_max by this fraction (the round-off and the
+#: overshoot of a profile file's interpolant) before it is refused.
+LIMIT_TOLERANCE = 0.02
+#: The most rows of a profile file.
+MAX_PROFILE_ROWS = 1_000_000
+
+
+class ProfileWarning(UserWarning):
+    """A profile was adjusted or differs from the model: it starts at t != 0 (shifted to 0), or
+    at a length other than the model's l0."""
 
 
 class ProfileError(ValueError):
@@ -108,16 +119,36 @@ class Profile:
                 out[i] = np.where(after, 0.0, out[i])
         return tuple(out)
 
+    def samples(self, t_stop: float | None = None, per_piece: int = 8) -> np.ndarray:
+        """Times covering every piece up to ``t_stop`` (default: arrival): its ends and
+        ``per_piece`` interior points, so that extrema of l, v and a inside a piece are seen."""
+        t_stop = self.arrival if t_stop is None else min(max(t_stop, self.breaks[0]), self.arrival)
+        b = self.breaks[self.breaks <= t_stop]
+        b = np.append(b, t_stop) if b[-1] < t_stop else b
+        frac = np.linspace(0.0, 1.0, per_piece + 2)
+        return (b[:-1, None] + np.diff(b)[:, None] * frac[None, :]).ravel() if b.size > 1 else b
+
     def check_within(self, p: HoistParams, t_end: float | None = None):
-        """Raise ProfileError if l leaves (0, L) up to ``t_end``."""
-        t_stop = self.arrival if t_end is None else max(t_end, self.breaks[0])
-        t = np.concatenate([np.linspace(self.breaks[0], min(t_stop, self.arrival), 2001), self.breaks])
-        lv = self.evaluate(t)[0]
+        """Raise ProfileError if l leaves (0, L), or |v| or |a| exceed the model's v_max, a_max
+        by more than :data:`LIMIT_TOLERANCE`, up to ``t_end`` (default: arrival).
+
+        The limits are the winder's: a profile beyond them cannot be driven on this hoist (raise
+        ``v_max`` / ``a_max`` in the model if the winder can)."""
+        t = self.samples(t_end)
+        lv, vv, av = self.evaluate(t)[:3]
         if lv.min() <= 0 or lv.max() >= p.L:
             raise ProfileError(
                 f"profile {self.name!r}: cable length ranges over [{lv.min():.6g}, {lv.max():.6g}] m; "
                 f"it must stay within (0, L) = (0, {p.L:g}) m"
             )
+        for name, values, limit, unit in (("v", vv, p.v_max, "m/s"), ("a", av, p.a_max, "m/s^2")):
+            k = int(np.argmax(np.abs(values)))
+            if abs(values[k]) > limit * (1 + LIMIT_TOLERANCE):
+                raise ProfileError(
+                    f"profile {self.name!r}: |{name}| reaches {abs(values[k]):.4g} {unit} at t = {t[k]:.4g} s, "
+                    f"above the model's {name}_max = {limit:g} {unit} (by more than {LIMIT_TOLERANCE:.0%}); "
+                    f"a profile file's columns must agree with each other, and its samples be dense enough "
+                    f"for its interpolant; raise {name}_max if the winder allows")
 
 
 def from_jerk_segments(l0: float, segments, name: str) -> Profile:
@@ -250,44 +281,29 @@ def _hermite_coeffs(h, left, right):
 
 
 def profile_from_csv(path, p: HoistParams | None = None) -> Profile:
-    """Read a profile from a CSV file with a header: columns ``t, l`` and optionally ``v, a``.
+    """Read a profile from a CSV file with a header: columns ``t, l`` and optionally ``v, a``
+    (s, m, m/s, m/s^2; other columns are ignored; a UTF-8 byte-order mark is allowed).
 
     With v and a the profile is the quintic Hermite interpolant, with v alone the cubic
     one, with l alone a not-a-knot cubic spline; every sample time is a breakpoint.
-    The cable length is held at its last value after the last time. When ``p`` is given,
-    l must stay inside (0, L).
+    The cable length is held at its last value after the last time. A file whose first time is
+    not 0 is shifted to start at 0 (a :class:`ProfileWarning`). When ``p`` is given, the ``v``
+    column must agree with the changes of ``l`` (:func:`check_columns`), the profile must keep
+    within (0, L) and the model's v_max and a_max (:meth:`Profile.check_within`), and a start
+    away from the model's l0 gives a :class:`ProfileWarning`.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ProfileError(f"profile file {str(path)!r} does not exist")
-    with open(path, newline="") as fh:
-        reader = csv.DictReader(fh)
-        header = [h.strip() for h in (reader.fieldnames or [])]
-        rows = list(reader)
-    missing = [c for c in ("t", "l") if c not in header]
-    if missing:
-        raise ProfileError(f"profile file {str(path)!r}: missing column(s) {', '.join(missing)} (found: {', '.join(header) or 'none'})")
-    cols = {}
-    try:
-        for name in ("t", "l", "v", "a"):
-            if name in header:
-                cols[name] = np.array([float(r[[k for k in r if k.strip() == name][0]]) for r in rows])
-    except (TypeError, ValueError) as exc:
-        raise ProfileError(f"profile file {str(path)!r}: non-numeric value ({exc})") from None
+    cols = _read_columns(path)
     t, lv = cols["t"], cols["l"]
-    if t.size < 2:
-        raise ProfileError(f"profile file {str(path)!r}: need at least two rows")
+    where = f"profile file {str(path)!r}"
     if not np.all(np.diff(t) > 0):
         k = int(np.argmax(np.diff(t) <= 0))
-        raise ProfileError(f"profile file {str(path)!r}: time is not increasing at row {k + 2} (t = {t[k + 1]!r} s)")
-    if not np.all(np.isfinite(lv)):
-        raise ProfileError(f"profile file {str(path)!r}: non-finite cable length")
+        raise ProfileError(f"{where}: time is not increasing at row {k + 2} (t = {t[k + 1]!r} s)")
+    if p is not None:
+        check_columns(cols, p, where)
     h = np.diff(t)
-    if "v" in cols and "a" in cols:
-        node = np.stack([lv, cols["v"], cols["a"]], axis=1)
-        coeffs = _hermite_coeffs(h, node[:-1], node[1:])
-    elif "v" in cols:
-        node = np.stack([lv, cols["v"]], axis=1)
+    if "v" in cols:
+        node = np.stack([lv, cols["v"]] + ([cols["a"]] if "a" in cols else []), axis=1)
         coeffs = _hermite_coeffs(h, node[:-1], node[1:])
     else:
         from scipy.interpolate import CubicSpline
@@ -295,10 +311,83 @@ def profile_from_csv(path, p: HoistParams | None = None) -> Profile:
         spline = CubicSpline(t, lv, bc_type="not-a-knot" if t.size > 3 else "natural")
         coeffs = np.zeros((t.size - 1, DEGREE + 1))
         coeffs[:, :4] = spline.c[::-1].T
-    prof = Profile(t - t[0] if t[0] != 0 else t, coeffs, path.stem)
+    if t[0] != 0:
+        warnings.warn(f"{where} starts at t = {float(t[0])!r} s: its times are shifted to start at 0", ProfileWarning,
+                      stacklevel=2)
+    prof = Profile(t - t[0], coeffs, path.stem)
     if p is not None:
         prof.check_within(p)
+        if abs(lv[0] - p.l0) > 1e-6 * max(1.0, p.l0):
+            warnings.warn(f"{where} starts at l = {lv[0]:g} m, the model's l0 = {p.l0:g} m: the simulation starts "
+                          "from the profile's length", ProfileWarning, stacklevel=2)
     return prof
+
+
+def _read_columns(path: Path) -> dict:
+    """The numeric columns t, l[, v, a] of a profile file, each finite; errors name the file."""
+    where = f"profile file {str(path)!r}"
+    if path.is_dir():
+        raise ProfileError(f"{where} is a directory")
+    if not path.is_file():
+        raise ProfileError(f"{where} does not exist")
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            rows = [r for r in csv.reader(fh) if any(c.strip() for c in r)]
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise ProfileError(f"{where} is not a UTF-8 CSV text file ({type(exc).__name__})") from None
+    if not rows:
+        raise ProfileError(f"{where} is empty")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in ("t", "l") if c not in header]
+    if missing:
+        raise ProfileError(f"{where}: missing column(s) {', '.join(missing)} (found: {', '.join(header) or 'none'})")
+    body = rows[1:]
+    if len(body) < 2:
+        raise ProfileError(f"{where}: need at least two rows")
+    if len(body) > MAX_PROFILE_ROWS:
+        raise ProfileError(f"{where}: {len(body)} rows, more than the {MAX_PROFILE_ROWS} allowed")
+    cols = {}
+    for name in ("t", "l", "v", "a"):
+        if name not in header:
+            continue
+        j = header.index(name)
+        try:
+            cols[name] = np.array([float(r[j]) for r in body])
+        except (IndexError, ValueError) as exc:
+            row = next(k for k, r in enumerate(body, start=2) if not _is_number(r, j))
+            raise ProfileError(f"{where}, row {row}: column {name!r} is missing or not a number ({exc})") from None
+        if not np.all(np.isfinite(cols[name])):
+            row = int(np.argmax(~np.isfinite(cols[name]))) + 2
+            raise ProfileError(f"{where}, row {row}: column {name!r} is not finite")
+    return cols
+
+
+def _is_number(row, j):
+    try:
+        float(row[j])
+        return True
+    except (IndexError, ValueError):
+        return False
+
+
+def check_columns(cols: dict, p: HoistParams, where: str = "profile"):
+    """Refuse a ``v`` column that contradicts the changes of ``l``: on each sample interval the mean
+    speed Δl / h must match the trapezoidal mean of v (with the ``a`` column's end correction
+    h (a_k - a_k+1) / 12 where given) within 2 % of v_max plus h a_max / 4, the most the
+    trapezoid rule can be off for an acceleration within ±a_max."""
+    if "v" not in cols:
+        return
+    t, lv, v = cols["t"], cols["l"], cols["v"]
+    h = np.diff(t)
+    mean_v = 0.5 * (v[:-1] + v[1:])
+    if "a" in cols:
+        mean_v = mean_v + h * (cols["a"][:-1] - cols["a"][1:]) / 12.0
+    miss = np.abs(np.diff(lv) / h - mean_v)
+    tol = LIMIT_TOLERANCE * p.v_max + h * p.a_max / 4.0
+    k = int(np.argmax(miss - tol))
+    if miss[k] > tol[k]:
+        raise ProfileError(f"{where}, rows {k + 2}-{k + 3}: the v column (mean {mean_v[k]:.4g} m/s) contradicts the "
+                           f"change of l ({np.diff(lv)[k] / h[k]:.4g} m/s over {h[k]:.4g} s)")
 
 
 def constant_profile(length: float, duration: float) -> Profile:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -11,7 +13,7 @@ import numpy as np
 from .analysis import resonance_time
 from .params import load_model
 from .profiles import trapezoid_profile
-from .results import atomic_write
+from .outputs import atomic_write, check_directory, replace_directory_files
 from .rigid import simulate_rigid_rail
 from .simulate import simulate
 
@@ -34,16 +36,33 @@ def _peaks(res, eta):
     }
 
 
-def reproduce(out: Path, quiet: bool = False):
-    """Write fig2.png ... fig7.png and summary.md into ``out`` (created if missing)."""
+#: The files :func:`reproduce` writes.
+REPRODUCE_FILES = ("fig2.png", "fig3.png", "fig4.png", "fig5.png", "fig6.png", "fig7.png", "summary.md")
+
+
+def reproduce(out: Path, quiet: bool = False, force: bool = False):
+    """Write :data:`REPRODUCE_FILES` into ``out``, created if missing (its parent must exist).
+
+    A non-empty ``out`` is used only with ``force``, and only if it holds nothing but these files
+    (:func:`hoist_ocp.outputs.check_directory`). The files are written to a temporary directory
+    inside ``out`` and moved into place at the end, so a failed run leaves no figure behind."""
+    final = check_directory(out, REPRODUCE_FILES, force=force)
+    created = not final.exists()
+    final.mkdir(exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".hoist-reproduce-", dir=final))
+    try:
+        _reproduce_into(stage, quiet)
+        replace_directory_files(final, stage)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        if created:
+            shutil.rmtree(final, ignore_errors=True)
+        raise
+
+
+def _reproduce_into(out: Path, quiet: bool):
     from .plots import plot_lines, plot_profiles_of_guides
 
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise FileNotFoundError(f"--out {out}: exists and is not a directory")
-    if not out.parent.resolve().is_dir():
-        raise FileNotFoundError(f"--out {out}: directory {str(out.parent)!r} does not exist")
-    out.mkdir(exist_ok=True)
     started = time.perf_counter()
 
     def say(msg):
@@ -140,4 +159,4 @@ def reproduce(out: Path, quiet: bool = False):
               "(Both use the paper's quarter sines for u, which converge slowly.)", "",
               f"Run time: {time.perf_counter() - started:.0f} s."]
     atomic_write(out / "summary.md", lambda fh: fh.write("\n".join(lines) + "\n"), mode="w")
-    say(f"wrote {out}/fig2.png ... fig7.png and summary.md")
+    say("wrote fig2.png ... fig7.png and summary.md")

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,6 +11,7 @@ import numpy as np
 
 from .model import MULTIPLIERS, CoordinateLayout, discretisation_for
 from .modes import Basis, SleeveShape
+from .outputs import atomic_write
 from .params import HoistParams
 
 #: Time series written to .npz and .csv files, with units.
@@ -127,41 +126,90 @@ class SimResult:
 
     # --- files --------------------------------------------------------------------------
     def save(self, path):
-        """Save to ``.npz`` (everything, reloadable by :meth:`load`) or ``.csv`` (the time series).
+        """Save to ``.npz`` or ``.csv``; either is reloaded by :meth:`load`.
 
-        The file is written to a temporary name and renamed, so no half-written file is left.
+        The ``.csv`` has one header row of bare names (:data:`SERIES`, then the coordinates
+        ``q0 ...`` and velocities ``qd0 ...``), one row per output time, and a last line
+        ``# hoist-ocp result {json}`` with the model, method and units (``numpy.loadtxt`` and
+        ``pandas.read_csv(..., comment="#")`` skip it). The file is written to a temporary name
+        and renamed, so no half-written file is left.
         """
-        path = Path(path)
-        if path.suffix == ".csv":
-            atomic_write(path, self._write_csv, mode="w")
-        elif path.suffix == ".npz":
-            atomic_write(path, self._write_npz)
-        else:
-            raise ValueError(f"output {str(path)!r}: the suffix must be .npz or .csv")
+        writer, mode = self.writer(path)
+        atomic_write(path, writer, mode=mode)
+
+    def writer(self, path):
+        """``(writer, mode)`` that write this result in the format of ``path``'s suffix to an open
+        file (for :func:`hoist_ocp.outputs.commit`)."""
+        suffix = Path(path).suffix
+        if suffix == ".csv":
+            return self._write_csv, "w"
+        if suffix == ".npz":
+            return self._write_npz, "wb"
+        raise ValueError(f"output {str(path)!r}: the suffix must be .npz or .csv")
+
+    def _meta(self) -> str:
+        return json.dumps({"params": self.params.as_dict(), "method": self.method, "stats": _jsonable(self.stats),
+                           "units": {n: u for n, u, _ in SERIES}})
 
     def _write_npz(self, fh):
         arrays = {name: self.series(name) for name, _, _ in SERIES}
-        arrays.update(q=self.q, qd=self.qd, multipliers=self.multipliers,
-                      meta=np.array(json.dumps({"params": self.params.as_dict(), "method": self.method,
-                                                "stats": _jsonable(self.stats),
-                                                "units": {n: u for n, u, _ in SERIES}})))
+        arrays.update(q=self.q, qd=self.qd, multipliers=self.multipliers, meta=np.array(self._meta()))
         np.savez_compressed(fh, **arrays)
 
     def _write_csv(self, fh):
         names = [name for name, _, _ in SERIES]
+        nq = self.q.shape[1]
         out = csv.writer(fh)
-        out.writerow(names)  # bare names, so the columns match the Python API; units: SERIES
-        columns = np.column_stack([self.series(name) for name in names])
+        # bare names, so the columns match the Python API; units: SERIES and the last line
+        out.writerow(names + [f"q{i}" for i in range(nq)] + [f"qd{i}" for i in range(nq)])
+        columns = np.column_stack([self.series(name) for name in names] + [self.q, self.qd])
         out.writerows(columns.tolist())
+        fh.write(CSV_META_PREFIX + self._meta() + "\n")
 
     @classmethod
     def load(cls, path) -> "SimResult":
-        """Load a result saved as ``.npz``."""
-        with np.load(path, allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            return cls(t=data["t"], l=data["l"], v=data["v"], a=data["a"], q=data["q"], qd=data["qd"],
-                       multipliers=data["multipliers"], constraint_residual=data["constraint_residual"],
-                       params=HoistParams(**meta["params"]), method=meta["method"], stats=meta["stats"])
+        """Load a result saved by :meth:`save` (``.npz`` or ``.csv``).
+
+        Raises ValueError, naming the file, when it is not such a result."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"result file {str(path)!r} does not exist or is not a file")
+        if path.suffix == ".csv":
+            return cls._load_csv(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                return cls(t=data["t"], l=data["l"], v=data["v"], a=data["a"], q=data["q"], qd=data["qd"],
+                           multipliers=data["multipliers"], constraint_residual=data["constraint_residual"],
+                           params=HoistParams(**meta["params"]), method=meta["method"], stats=meta["stats"])
+        except (ValueError, KeyError, OSError, TypeError, EOFError, AttributeError) as exc:
+            raise ValueError(f"result file {str(path)!r} is not a result saved by hoist_ocp (.npz): "
+                             f"{type(exc).__name__}") from None
+
+    @classmethod
+    def _load_csv(cls, path: Path) -> "SimResult":
+        bad = f"result file {str(path)!r} is not a result saved by hoist_ocp (.csv)"
+        try:
+            lines = path.read_text(encoding="utf-8").splitlines()
+            meta = json.loads(lines[-1][len(CSV_META_PREFIX):]) if lines[-1].startswith(CSV_META_PREFIX) else None
+            header = lines[0].split(",")
+            if meta is None:
+                raise ValueError("no metadata line")
+            table = np.loadtxt(lines[1:-1], delimiter=",", ndmin=2)
+            col = {name: table[:, i] for i, name in enumerate(header)}
+            nq = sum(1 for h in header if h.startswith("q") and not h.startswith("qd"))
+            q = np.column_stack([col[f"q{i}"] for i in range(nq)])
+            qd = np.column_stack([col[f"qd{i}"] for i in range(nq)])
+            mult = np.column_stack([col[name] for name, _, _ in MULTIPLIERS])
+            return cls(t=col["t"], l=col["l"], v=col["v"], a=col["a"], q=q, qd=qd, multipliers=mult,
+                       constraint_residual=col["constraint_residual"], params=HoistParams(**meta["params"]),
+                       method=meta["method"], stats=meta["stats"])
+        except (ValueError, KeyError, IndexError, TypeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{bad}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+
+
+#: The start of the last line of a result .csv, followed by the JSON metadata.
+CSV_META_PREFIX = "# hoist-ocp result "
 
 
 def _jsonable(obj):
@@ -174,20 +222,3 @@ def _jsonable(obj):
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     return obj
-
-
-def atomic_write(path, writer, mode="wb"):
-    """Call ``writer(fileobj)`` on a temporary file beside ``path``, then rename it to ``path``."""
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise FileNotFoundError(f"output directory {str(directory)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, mode, **({"newline": ""} if "b" not in mode else {})) as fh:
-            writer(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

@@ -13,18 +13,22 @@ the output times and the breakpoints, and each grid interval lies inside one pol
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import sys
 import tempfile
 import threading
 import time
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
+from ._compiled import CompileWarning, compiled_dae, compiled_fixed_path
+from ._radau import default_step
 from .model import HoistModel, model_for, physical_vector
-from .params import HoistParams
+from .params import MIN_STEP, HoistParams
 from .profiles import DEGREE, Profile
 from .results import SimResult
 
@@ -105,11 +109,15 @@ class TimeGrid:
     @classmethod
     def build(cls, profile: Profile, t_end: float, dt_out: float) -> "TimeGrid":
         t0 = float(profile.breaks[0])
-        if not t_end > t0:
-            raise ValueError(f"t_end = {t_end!r} s: must be after the profile start {t0!r} s")
-        if not dt_out > 0:
-            raise ValueError(f"dt_out = {dt_out!r} s: must be > 0")
+        if not (math.isfinite(t_end) and t_end >= t0 + MIN_STEP):
+            raise ValueError(f"t_end = {t_end!r} s: must be finite and at least {MIN_STEP:g} s after the profile "
+                             f"start {t0!r} s")
+        if not (math.isfinite(dt_out) and dt_out >= MIN_STEP):
+            raise ValueError(f"dt_out = {dt_out!r} s: must be finite and >= {MIN_STEP:g} s")
         n_out = int(round((t_end - t0) / dt_out))
+        if n_out + 1 > MAX_SAMPLES:
+            raise ValueError(f"dt_out = {dt_out!r} s over {t_end - t0:.6g} s: {n_out + 1} output samples, more than "
+                             f"the {MAX_SAMPLES} allowed; use a longer output step or a shorter t_end")
         t_out = t0 + dt_out * np.arange(n_out + 1)
         t_out = t_out[t_out < t_end - 1e-9 * dt_out]
         t_out = np.append(t_out, t_end)
@@ -150,9 +158,9 @@ def excitation_at(p: HoistParams, t):
 
 
 def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_out: float | None = None,
-             method: str = "idas", *, dt: float | None = None, freeze_steps: int | None = None,
+             method: str = "fixed", *, dt: float | None = None, freeze_steps: int | None = None,
              rtol: float = 1e-6, atol: float | None = None, max_steps: int = 1_000_000, initial=None,
-             progress=None, compiled: bool = False, max_order: int | None = None,
+             progress=None, compiled: bool | None = None, max_order: int | None = None,
              atol_velocity: float | None = None) -> SimResult:
     """Simulate the hoist along a hoisting profile, from rest in static equilibrium.
 
@@ -165,10 +173,14 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     t_end, dt_out : float, optional
         End time and output step (s); default ``p.t_end``, ``p.dt_out``.
     method : {"idas", "nullspace", "fixed"}
-        Integration path (see the module docstring).
+        Integration path (see the module docstring); default ``"fixed"``, the fast one.
+        ``"idas"`` is the DAE with the multipliers as states.
     dt : float, optional
-        Step of the ``fixed`` method (s); default ``dt_out``. Each output interval is split
-        into equal steps no longer than ``dt``.
+        Step of the ``fixed`` method (s). Default: the output step, but at most
+        1 / (8 f_max), f_max the bucket's bounce frequency at the run's shortest cable length or
+        the excitation frequency if higher (:func:`hoist_ocp._radau.default_step`), so a coarse
+        output never coarsens the integration. Each output interval is split into equal steps no
+        longer than ``dt``; a ``dt`` above that bound gives an :class:`AccuracyWarning`.
     freeze_steps : int, optional
         ``fixed`` method: the most consecutive steps (of one profile piece) that share the reduced
         matrices MG, CG, KG, frozen at their common midpoint, and one factorisation; default 4.
@@ -185,7 +197,11 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         satisfy the constraints of Eq. (10). Default: rest in static equilibrium, q = qd = 0.
     progress : callable, optional
         Called as ``progress(t_reached, t_end)`` during long runs.
-    compiled : bool
+    compiled : bool, optional
+        Default (None): compiled when the discretisation is small enough to compile in seconds
+        (n and the guide modes <= :data:`AUTO_COMPILE_MAX_MODES`), the method is ``fixed`` or
+        ``idas``, and the environment variable ``HOIST_OCP_COMPILED`` is not ``0``; without a C
+        compiler the uncompiled path runs, silently. True: compile whatever the size; False: never.
         ``fixed`` method: run the step loop in C (the C export's step, :mod:`hoist_ocp.codegen`) and
         evaluate the model's other Functions compiled to C (:mod:`hoist_ocp._compiled`): the same
         numbers to rounding (LU solves where numpy multiplies by inverses: 1e-11 of the peaks at
@@ -220,36 +236,24 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     -------
     SimResult
     """
-    if method not in METHODS:
-        raise ValueError(f"method = {method!r}: allowed values are {', '.join(map(repr, METHODS))}")
-    if freeze_steps is not None and method != "fixed":
-        raise ValueError(f"freeze_steps = {freeze_steps!r}: only the 'fixed' method freezes matrices "
-                         f"(method = {method!r})")
-    if max_order is not None and (method != "idas" or not (isinstance(max_order, (int, np.integer))
-                                                          and 1 <= max_order <= 5)):
-        raise ValueError(f"max_order = {max_order!r}: an integer 1-5, for the 'idas' method only (method = {method!r})")
-    if atol_velocity is not None and (method != "idas" or isinstance(atol_velocity, bool)
-                                      or not isinstance(atol_velocity, (int, float, np.floating))
-                                      or not (np.isfinite(atol_velocity) and atol_velocity > 0)):
-        raise ValueError(f"atol_velocity = {atol_velocity!r}: a positive number (m/s, rad/s), for the 'idas' method "
-                         f"only (method = {method!r}; CVODES takes one scalar absolute tolerance)")
-    if compiled and method == "nullspace":
-        raise ValueError(f"compiled = True: for the 'fixed' and 'idas' methods only "
-                         f"(method = {method!r}: CVODES differentiates the symbolic null-space ODE)")
-    t_end = p.t_end if t_end is None else float(t_end)
-    dt_out = p.dt_out if dt_out is None else float(dt_out)
+    method, compiled = _check_options(p, method, dict(dt=dt, freeze_steps=freeze_steps, rtol=rtol, atol=atol,
+                                                     max_steps=max_steps, compiled=compiled, max_order=max_order,
+                                                     atol_velocity=atol_velocity))
+    t_end = p.t_end if t_end is None else _finite("t_end", t_end, "s")
+    dt_out = p.dt_out if dt_out is None else _finite("dt_out", dt_out, "s")
     profile.check_within(p, t_end)
+    grid = TimeGrid.build(profile, t_end, dt_out)
+    if method == "fixed":
+        dt = _fixed_step(p, profile, grid, dt_out, dt)
     model = symbolic = model_for(p)
     loop = dae = None
-    if compiled and method == "fixed":
-        from ._compiled import compiled_fixed_path
-
-        model, loop = compiled_fixed_path(symbolic)
-    elif compiled:
-        from ._compiled import compiled_dae
-
-        dae = compiled_dae(symbolic)
-    grid = TimeGrid.build(profile, t_end, dt_out)
+    with warnings.catch_warnings():
+        if compiled is None:  # automatic: fall back silently (stats["compiled"] says which ran)
+            warnings.simplefilter("ignore", CompileWarning)
+        if compiled is not False and method == "fixed":
+            model, loop = compiled_fixed_path(symbolic)
+        elif compiled is not False:
+            dae = compiled_dae(symbolic)
     phys = physical_vector(p)
     q0, qd0 = _initial_state(model, p, phys, grid, initial)
     started = time.perf_counter()
@@ -275,14 +279,109 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
         else:
             from ._radau import FREEZE_STEPS, integrate_radau
 
-            qi, qid, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt or dt_out,
+            qi, qid, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt,
                                              progress=progress, loop=loop,
                                              freeze_steps=FREEZE_STEPS if freeze_steps is None else freeze_steps)
         q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid)
     stats = dict(stats, wall_time=time.perf_counter() - started)
-    if compiled:  # False: no compiler, the VM was used
+    if compiled is not False:  # False in stats: no compiler, the VM was used
         stats["compiled"] = (model is not symbolic) if method == "fixed" else dae is not None
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
+
+
+#: The most output samples and ``fixed`` steps of one simulation: each sample stores the full
+#: coordinates and velocities (~0.7 kB at n = 10), and 2 million steps are hours of simulated time.
+MAX_SAMPLES = 1_000_000
+MAX_FIXED_STEPS = 2_000_000
+#: ``compiled=None`` compiles automatically only up to this many trial functions per field (the
+#: C compiler's time grows steeply with the generated code's length).
+AUTO_COMPILE_MAX_MODES = 12
+
+
+class AccuracyWarning(UserWarning):
+    """An option makes the result less accurate than the defaults would (a ``fixed`` step longer
+    than the one the dynamics need)."""
+
+
+def _finite(name, value, unit):
+    if isinstance(value, bool):
+        raise ValueError(f"{name} = {value!r}: must be a number ({unit})")
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}: must be a number ({unit})") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{name} = {value!r} {unit}: must be finite")
+    return value
+
+
+def _positive(name, value, unit, upper=None):
+    value = _finite(name, value, unit)
+    if not value > 0 or (upper is not None and not value < upper):
+        bound = f"in (0, {upper:g})" if upper is not None else "> 0"
+        raise ValueError(f"{name} = {value!r}{' ' + unit if unit else ''}: must be {bound}")
+    return value
+
+
+def _check_options(p, method, opts):
+    """Validate the per-method options of :func:`simulate`; returns (method, compiled) where an
+    automatic ``compiled=None`` has become True or False."""
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r}: allowed values are {', '.join(map(repr, METHODS))}")
+    owners = {"freeze_steps": ("fixed",), "dt": ("fixed",), "max_order": ("idas",), "atol_velocity": ("idas",)}
+    for name, allowed in owners.items():
+        if opts[name] is not None and method not in allowed:
+            raise ValueError(f"{name} = {opts[name]!r}: for the {' and '.join(map(repr, allowed))} method only "
+                             f"(method = {method!r})")
+    if opts["dt"] is not None:
+        _positive("dt", opts["dt"], "s")
+    if opts["freeze_steps"] is not None and not _is_int(opts["freeze_steps"], 1):
+        raise ValueError(f"freeze_steps = {opts['freeze_steps']!r}: must be an integer >= 1")
+    if opts["max_order"] is not None and not _is_int(opts["max_order"], 1, 5):
+        raise ValueError(f"max_order = {opts['max_order']!r}: must be an integer in [1, 5]")
+    if opts["atol_velocity"] is not None:
+        _positive("atol_velocity", opts["atol_velocity"], "m/s, rad/s")
+    if method != "fixed":
+        _positive("rtol", opts["rtol"], "", upper=1.0)
+        if opts["atol"] is not None:
+            _positive("atol", opts["atol"], "m, rad")
+        if not _is_int(opts["max_steps"], 1):
+            raise ValueError(f"max_steps = {opts['max_steps']!r}: must be an integer >= 1")
+    compiled = opts["compiled"]
+    if compiled is not None and not isinstance(compiled, (bool, np.bool_)):
+        raise ValueError(f"compiled = {compiled!r}: must be True, False or None (automatic)")
+    if compiled and method == "nullspace":
+        raise ValueError(f"compiled = True: for the 'fixed' and 'idas' methods only "
+                         f"(method = {method!r}: CVODES differentiates the symbolic null-space ODE)")
+    if compiled is None:
+        automatic = (method != "nullspace" and max(p.n, p.guide_modes) <= AUTO_COMPILE_MAX_MODES
+                     and os.environ.get("HOIST_OCP_COMPILED", "1") != "0")
+        compiled = None if automatic else False
+    return method, compiled
+
+
+def _is_int(value, lo, hi=None):
+    return (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= lo
+            and (hi is None or value <= hi))
+
+
+def _fixed_step(p, profile, grid, dt_out, dt):
+    """The ``fixed`` path's step: ``dt`` if given (warned when longer than the default), else
+    :func:`hoist_ocp._radau.default_step` at the run's shortest cable length; refused when the
+    run would take more than :data:`MAX_FIXED_STEPS` steps."""
+    shortest = float(profile.evaluate(np.union1d(grid.t, profile.breaks[profile.breaks <= grid.t[-1]]))[0].min())
+    needed = default_step(p, shortest, dt_out)
+    if dt is None:
+        dt = needed
+    elif dt > needed * (1 + 1e-9):
+        warnings.warn(f"dt = {dt!r} s is longer than the {needed:.4g} s the bucket's bounce at l = {shortest:.4g} m "
+                      "needs (8 steps per period): the fixed path's answer is not accurate", AccuracyWarning,
+                      stacklevel=3)
+    steps = int(np.sum(np.maximum(1, np.ceil(np.diff(grid.t) / dt - 1e-9))))
+    if steps > MAX_FIXED_STEPS:
+        raise ValueError(f"dt = {dt:.4g} s over {grid.t[-1] - grid.t[0]:.6g} s: {steps} fixed steps, more than "
+                         f"the {MAX_FIXED_STEPS} allowed; use a longer step or a shorter t_end")
+    return dt
 
 
 def _initial_state(model, p, phys, grid, initial):

@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import io
 import itertools
+import json
 import math
 import os
 import sys
@@ -29,18 +30,30 @@ from pathlib import Path
 import numpy as np
 
 from .ocp import METRICS
+from .outputs import atomic_write
 from .params import _FIELDS, FIELD_NAMES, ParameterError, _coerce
 from .simulate import METHODS
 
 #: Hoisting profiles a sweep can use at every point.
 SWEEP_PROFILES = ("trapezoid", "scurve", "optimize")
+#: The most points of one sweep (the grid's size is checked before any value is made).
+MAX_POINTS = 100_000
 #: Point status values.
 STATUSES = ("ok", "failed")
 METRIC_NAMES = tuple(METRICS)
 
 
 class SweepError(ValueError):
-    """A sweep specification or its output file is not usable (bad --vary, mismatching --resume)."""
+    """A sweep specification or its output file is not usable (a bad varied field or value, an
+    output that holds another sweep)."""
+
+
+class SweepConnectionError(RuntimeError):
+    """The dask scheduler could not be reached."""
+
+
+#: Seconds to wait for a dask scheduler.
+SCHEDULER_TIMEOUT = 10
 
 
 @dataclass(frozen=True)
@@ -52,33 +65,35 @@ class Axis:
 
     def __post_init__(self):
         if self.name not in FIELD_NAMES:
-            raise SweepError(f"--vary {self.name}: unknown model field; known fields: {', '.join(FIELD_NAMES)}")
+            raise SweepError(f"vary {self.name}: unknown model field; known fields: {', '.join(FIELD_NAMES)}")
         if not self.values:
-            raise SweepError(f"--vary {self.name}: no values")
+            raise SweepError(f"vary {self.name}: no values")
+        bad = [v for v in self.values if isinstance(v, float) and not math.isfinite(v)]
+        if bad:
+            raise SweepError(f"vary {self.name}: {bad[0]!r} is not a finite number")
         if len(set(self.values)) != len(self.values):
-            raise SweepError(f"--vary {self.name}: repeated values {list(self.values)}")
+            raise SweepError(f"vary {self.name}: repeated values {list(self.values)}")
 
 
 def parse_vary(text: str) -> Axis:
     """``NAME=V1,V2,...`` (a list) or ``NAME=START:STOP:COUNT`` (COUNT values, evenly spaced).
 
     Values are converted to the field's type (a number, an integer, or a choice such as
-    ``basis``); a value of the right type that is out of range (``lam=1.5``) is accepted here and
-    fails at its point, with the model's validation message, without stopping the sweep.
+    ``basis``); whether each point's model is valid is :func:`check_points`' concern.
     """
     if "=" not in text:
-        raise SweepError(f"--vary {text!r}: expected NAME=V1,V2,... or NAME=START:STOP:COUNT")
+        raise SweepError(f"vary {text!r}: expected NAME=V1,V2,... or NAME=START:STOP:COUNT")
     name, spec = (s.strip() for s in text.split("=", 1))
     if name not in FIELD_NAMES:
-        raise SweepError(f"--vary {name}: unknown model field; known fields: {', '.join(FIELD_NAMES)}")
+        raise SweepError(f"vary {name}: unknown model field; known fields: {', '.join(FIELD_NAMES)}")
     try:
         if ":" in spec:
             parts = spec.split(":")
             if len(parts) != 3:
-                raise SweepError(f"--vary {text!r}: a range is START:STOP:COUNT, e.g. m=1500:2500:5")
+                raise SweepError(f"vary {text!r}: a range is START:STOP:COUNT, e.g. m=1500:2500:5")
             start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
-            if count < 1:
-                raise SweepError(f"--vary {text!r}: COUNT must be >= 1")
+            if not 1 <= count <= MAX_POINTS:
+                raise SweepError(f"vary {text!r}: COUNT must be in [1, {MAX_POINTS}]")
             raw = [start] if count == 1 else list(np.linspace(start, stop, count))
             # round-off of linspace would put 1e-13 into printed values: round to 12 digits
             raw = [float(f"{v:.12g}") for v in raw]
@@ -88,9 +103,9 @@ def parse_vary(text: str) -> Axis:
     except SweepError:
         raise
     except ParameterError as exc:
-        raise SweepError(f"--vary {text!r}: {exc}") from None
+        raise SweepError(f"vary {text!r}: {exc}") from None
     except ValueError:
-        raise SweepError(f"--vary {text!r}: START and STOP must be numbers and COUNT an integer") from None
+        raise SweepError(f"vary {text!r}: START and STOP must be numbers and COUNT an integer") from None
     return Axis(name, values)
 
 
@@ -141,7 +156,7 @@ class SweepSpec:
             raise SweepError("a sweep needs at least one varied field (--vary NAME=...)")
         names = [a.name for a in self.axes]
         if len(set(names)) != len(names):
-            raise SweepError(f"--vary: a field is varied twice ({', '.join(names)})")
+            raise SweepError(f"vary: a field is varied twice ({', '.join(names)})")
         clash = set(names) & {k for k, _ in self.overrides}
         if clash:
             raise SweepError(f"{', '.join(sorted(clash))}: both varied and set")
@@ -176,8 +191,28 @@ class SweepSpec:
     def names(self) -> tuple:
         return tuple(a.name for a in self.axes)
 
+    @property
+    def size(self) -> int:
+        """The number of points."""
+        return math.prod(len(a.values) for a in self.axes)
+
+    def definition(self) -> dict:
+        """Everything that decides the sweep's numbers, as plain JSON values: the fixed model
+        fields (the model file with the overrides applied), the varied fields and their values,
+        the profile and its options, the method and the time after arrival. Stored in the output
+        file, so that a resume of a different sweep is refused."""
+        from .params import load_model
+
+        fixed = load_model(self.model, **dict(self.overrides)).as_dict()
+        for name in self.names:
+            fixed.pop(name)
+        return {"model": fixed, "vary": {a.name: list(a.values) for a in self.axes}, "profile": self.profile,
+                "method": self.method, "jerk_max": self.jerk_max, "duration": self.duration, "after": self.after}
+
     def points(self) -> list:
-        """``[(index, {name: value})]`` in row-major order."""
+        """``[(index, {name: value})]`` in row-major order (at most :data:`MAX_POINTS`)."""
+        if self.size > MAX_POINTS:
+            raise SweepError(f"the grid has {self.size} points, more than the {MAX_POINTS} allowed")
         return [(i, dict(zip(self.names, combo)))
                 for i, combo in enumerate(itertools.product(*(a.values for a in self.axes)))]
 
@@ -198,6 +233,19 @@ def _profile_for(spec: SweepSpec, p):
 
     duration = spec.duration if spec.duration is not None else trapezoid_profile(p).arrival + 2.0
     return optimize_profile(p, duration, jerk_max=spec.jerk_max, verbose=False).profile
+
+
+def check_points(spec: SweepSpec):
+    """Raise SweepError, naming the first bad point and its values, if any point's model is
+    invalid (a value outside its field's range): bad input, refused before anything runs."""
+    from .params import load_model
+
+    for index, values in spec.points():
+        try:
+            load_model(spec.model, **dict(spec.overrides), **values)
+        except ParameterError as exc:
+            shown = ", ".join(f"{k}={v}" for k, v in values.items())
+            raise SweepError(f"point {index} ({shown}): {exc}") from None
 
 
 def evaluate_point(spec: SweepSpec, index: int, values: dict) -> dict:
@@ -253,14 +301,38 @@ def _parse(names, rec: dict) -> dict:
     return row
 
 
+#: The first line of a sweep file: this prefix, then the sweep's definition as JSON.
+DEFINITION_PREFIX = "# hoist-ocp sweep "
+
+
+def read_definition(path) -> dict | None:
+    """The sweep definition stored in the first line of a sweep file, or None if it has none."""
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        first = fh.readline()
+    if not first.startswith(DEFINITION_PREFIX):
+        return None
+    try:
+        return json.loads(first[len(DEFINITION_PREFIX):])
+    except json.JSONDecodeError:
+        return None
+
+
 def read_sweep(path, spec: SweepSpec | None = None) -> list:
-    """The rows of a sweep CSV, sorted by point; a torn last line (an interrupted write) is
-    ignored.  With ``spec``, the columns must be the spec's and each row's values those of its
-    point (so that ``resume`` never mixes two sweeps)."""
+    """The rows of a sweep CSV, sorted by point (a repeated point: its last row); a torn last line
+    (an interrupted write) is ignored. With ``spec``, the file must hold this same sweep: its stored
+    definition (:meth:`SweepSpec.definition`) and columns equal to the spec's, and each row's values
+    those of its point, so that a resume never mixes two sweeps."""
     path = Path(path)
-    lines = path.read_text().splitlines(keepends=True)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    except UnicodeDecodeError:
+        raise SweepError(f"{path}: not a sweep file (not UTF-8 text)") from None
     if lines and not lines[-1].endswith("\n"):
         lines = lines[:-1]  # torn write: that point was not finished
+    stored = read_definition(path) if lines else None
+    if spec is not None:
+        _check_definition(path, stored, spec.definition())
+    lines = [ln for ln in lines if not ln.startswith("#")]
     if not lines:
         return []
     reader = csv.DictReader(lines)
@@ -285,33 +357,53 @@ def read_sweep(path, spec: SweepSpec | None = None) -> list:
     return [rows[i] for i in sorted(rows)]
 
 
-class _Appender:
-    """Appends one complete line per point and makes it durable before the next."""
+def _check_definition(path, stored, wanted):
+    if stored is None:
+        raise SweepError(f"{path}: holds no sweep definition (not written by this version's sweep), so a resume "
+                         "cannot be checked; start a new file")
+    for key in wanted:
+        if stored.get(key) != wanted[key]:
+            if key == "model":
+                diff = sorted(k for k in set(stored["model"]) | set(wanted["model"])
+                              if stored["model"].get(k) != wanted["model"].get(k))
+                what = "model field(s) " + ", ".join(
+                    f"{k} ({stored['model'].get(k)!r} in the file, {wanted['model'].get(k)!r} now)" for k in diff[:3])
+            else:
+                what = f"{key} ({stored.get(key)!r} in the file, {wanted[key]!r} now)"
+            raise SweepError(f"{path} holds another sweep: {what} differ; use another output file, or the "
+                             "command that wrote it")
 
-    def __init__(self, path, columns, fresh):
+
+class _Appender:
+    """Appends one complete line per point and makes it durable before the next. The file is
+    created (definition line and header, or the kept rows rewritten) only when the first row
+    arrives, so a sweep that fails before any point leaves no file."""
+
+    def __init__(self, path, columns, definition, kept_rows):
         self.path = Path(path)
         self.columns = columns
-        if fresh:
-            with open(self.path, "w", newline="") as fh:
-                fh.write(",".join(columns) + "\n")
-        else:
-            self._drop_torn_line()
+        self.definition = definition
+        self.kept = kept_rows
+        self.fh = None
+
+    def _open(self):
+        head = DEFINITION_PREFIX + json.dumps(self.definition, allow_nan=False) + "\n" + ",".join(self.columns) + "\n"
+        # the kept rows (duplicates and a torn line dropped) rewritten atomically, then appended to
+        atomic_write(self.path, lambda fh: fh.write(head + "".join(_line(self.columns, r) for r in self.kept)),
+                     mode="w")
         self.fh = open(self.path, "a", newline="")
 
-    def _drop_torn_line(self):
-        data = self.path.read_bytes()
-        if data and not data.endswith(b"\n"):
-            with open(self.path, "r+b") as fh:
-                fh.truncate(data.rfind(b"\n") + 1)
-
     def write(self, row):
+        if self.fh is None:
+            self._open()
         # one write of one whole line: a kill leaves at most a torn last line, which readers skip
         self.fh.write(_line(self.columns, row))
         self.fh.flush()
         os.fsync(self.fh.fileno())
 
     def close(self):
-        self.fh.close()
+        if self.fh is not None:
+            self.fh.close()
 
 
 # ---- execution ----------------------------------------------------------------------------------
@@ -362,7 +454,11 @@ def _dask(tasks, spec, scheduler):
     except ImportError:  # pragma: no cover - depends on the installation
         raise SweepError("--scheduler needs dask.distributed: pip install 'hoist_ocp[distributed]'") from None
     own = not isinstance(scheduler, Client)
-    client = Client(scheduler, set_as_default=False) if own else scheduler
+    try:
+        client = Client(scheduler, set_as_default=False, timeout=SCHEDULER_TIMEOUT) if own else scheduler
+    except (OSError, TimeoutError) as exc:
+        raise SweepConnectionError(f"cannot reach the dask scheduler {scheduler!r} within {SCHEDULER_TIMEOUT} s "
+                                   f"({type(exc).__name__})") from None
     try:
         # pure=False: every point is computed once even where two specs hash alike
         futures = [client.submit(evaluate_point, spec, i, v, pure=False) for i, v in tasks]
@@ -378,7 +474,7 @@ def _dask(tasks, spec, scheduler):
 
 
 def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume: bool = False,
-          progress=None) -> SweepResult:
+          progress=None, force: bool = False) -> SweepResult:
     """Run a design sweep.
 
     Parameters
@@ -386,16 +482,20 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
     spec : SweepSpec
         What to compute (see :class:`SweepSpec`); ``hoist_ocp.sweeps.parse_vary`` or :meth:`SweepSpec.build` builds it.
     out : path, optional
-        CSV the rows are appended to as points complete (columns :attr:`SweepSpec.columns`).  An
-        existing non-empty file is refused unless ``resume``.
+        CSV the rows are appended to as points complete: a first line ``# hoist-ocp sweep {json}``
+        with the sweep's definition (:meth:`SweepSpec.definition`), the header
+        (:attr:`SweepSpec.columns`), one row per point. An existing non-empty file is refused
+        unless ``resume`` (continue it) or ``force`` (start it anew).
     workers : int
         1: in this process; N > 1: a local pool of N processes.
     scheduler : str or distributed.Client, optional
         Address of a running ``dask.distributed`` scheduler (or a Client): the points run on its
         workers, which need ``hoist_ocp`` installed.  Excludes ``workers > 1``.
     resume : bool
-        Keep the rows already in ``out`` (which must come from the same sweep) and compute only
-        the missing points.
+        Keep the rows already in ``out`` (which must hold the same sweep: its definition is
+        compared) and compute only the missing points.
+    force : bool
+        Replace an existing ``out``.
     progress : callable, optional
         ``progress(done, total, row)`` after each point.
 
@@ -417,15 +517,15 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
         if not path.resolve().parent.is_dir():
             raise SweepError(f"out = {str(path)!r}: directory {str(path.parent)!r} does not exist")
         exists = path.exists() and path.stat().st_size > 0
-        if exists and not resume:
-            raise SweepError(f"{path} exists: resume=True (--resume) continues it; remove it to start over")
+        if exists and not (resume or force):
+            raise SweepError(f"{path} exists: resume=True (--resume) continues it, force=True (--force) starts it anew")
         if resume and exists:
             done_rows = read_sweep(path, spec)
     elif resume:
         raise SweepError("resume needs an output file")
     have = {r["point"] for r in done_rows}
     tasks = [(i, v) for i, v in points if i not in have]
-    appender = _Appender(path, spec.columns, fresh=not done_rows) if path is not None else None
+    appender = _Appender(path, spec.columns, spec.definition(), done_rows) if path is not None else None
     if scheduler is not None:
         stream, where = _dask(tasks, spec, scheduler), f"dask scheduler {scheduler}"
     elif workers > 1 and len(tasks) > 1:

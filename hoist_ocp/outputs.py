@@ -41,10 +41,10 @@ def check_file(path, suffixes=None, force: bool = False, what: str = "output") -
     """Validate an output file before any work: its suffix (one of ``suffixes``), an existing
     writable directory, not a directory itself, and not existing unless ``force``."""
     path = Path(path)
-    if suffixes and path.suffix not in suffixes:
-        raise OutputError(f"{what} {str(path)!r}: the suffix must be {' or '.join(suffixes)}")
     if path.is_dir():
         raise OutputError(f"{what} {str(path)!r} is a directory; give a file name")
+    if suffixes and path.suffix not in suffixes:
+        raise OutputError(f"{what} {str(path)!r}: the suffix must be {' or '.join(suffixes)}")
     _check_parent(path, what)
     if path.exists() and not force:
         raise OutputError(f"{what} {str(path)!r} exists; it is replaced only when forced", needs_force=True)

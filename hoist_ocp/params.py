@@ -183,7 +183,7 @@ def _check_field(f, value):
         lo = 1 if check == "count" else 0
         hi = f.metadata["upper"][0]
         if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
-            raise ParameterError(f"{name} = {value!r}: must be an integer in [{lo}, {hi}] "
+            raise ParameterError(f"{name} = {value!r}: must be an integer >= {lo} and <= {hi} "
                                  f"({f.metadata['upper'][1]})")
         return
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):

@@ -316,7 +316,10 @@ def profile_from_csv(path, p: HoistParams | None = None) -> Profile:
                       stacklevel=2)
     prof = Profile(t - t[0], coeffs, path.stem)
     if p is not None:
-        prof.check_within(p)
+        try:
+            prof.check_within(p)
+        except ProfileError as exc:
+            raise ProfileError(f"{where}: {exc}") from None
         if abs(lv[0] - p.l0) > 1e-6 * max(1.0, p.l0):
             warnings.warn(f"{where} starts at l = {lv[0]:g} m, the model's l0 = {p.l0:g} m: the simulation starts "
                           "from the profile's length", ProfileWarning, stacklevel=2)
@@ -355,7 +358,7 @@ def _read_columns(path: Path) -> dict:
             cols[name] = np.array([float(r[j]) for r in body])
         except (IndexError, ValueError) as exc:
             row = next(k for k, r in enumerate(body, start=2) if not _is_number(r, j))
-            raise ProfileError(f"{where}, row {row}: column {name!r} is missing or not a number ({exc})") from None
+            raise ProfileError(f"{where}, row {row}: column {name!r} is missing or non-numeric ({exc})") from None
         if not np.all(np.isfinite(cols[name])):
             row = int(np.argmax(~np.isfinite(cols[name]))) + 2
             raise ProfileError(f"{where}, row {row}: column {name!r} is not finite")

@@ -59,6 +59,8 @@ def run_capturing_solver_messages(fn, *args, **kwargs):
         sys.stderr.write(text)
     if error is None:
         return result
+    if "KeyboardInterrupt" in str(error) or "interrupted" in str(error).lower():  # Ctrl-C inside the solver
+        raise KeyboardInterrupt from None
     times = re.findall(r"At t = ([-+0-9.eE]+)", text)
     status = re.findall(r'returned "([A-Z_]+)"', str(error))
     raise SimulationError(f"{status[0] if status else 'solver error'}: {text.strip() or error}",
@@ -119,7 +121,7 @@ class TimeGrid:
             raise ValueError(f"dt_out = {dt_out!r} s over {t_end - t0:.6g} s: {n_out + 1} output samples, more than "
                              f"the {MAX_SAMPLES} allowed; use a longer output step or a shorter t_end")
         t_out = t0 + dt_out * np.arange(n_out + 1)
-        t_out = t_out[t_out < t_end - 1e-9 * dt_out]
+        t_out = t_out[t_out < t_end - 1e-9 * min(dt_out, t_end - t0)]
         t_out = np.append(t_out, t_end)
         pieces = profile.segments_until(t_end)
         cuts = np.array([s for s, _, _ in pieces[1:]])
@@ -318,7 +320,7 @@ def _finite(name, value, unit):
 def _positive(name, value, unit, upper=None):
     value = _finite(name, value, unit)
     if not value > 0 or (upper is not None and not value < upper):
-        bound = f"in (0, {upper:g})" if upper is not None else "> 0"
+        bound = f"in (0, {upper:g})" if upper is not None else "positive (> 0)"
         raise ValueError(f"{name} = {value!r}{' ' + unit if unit else ''}: must be {bound}")
     return value
 
@@ -331,8 +333,8 @@ def _check_options(p, method, opts):
     owners = {"freeze_steps": ("fixed",), "dt": ("fixed",), "max_order": ("idas",), "atol_velocity": ("idas",)}
     for name, allowed in owners.items():
         if opts[name] is not None and method not in allowed:
-            raise ValueError(f"{name} = {opts[name]!r}: for the {' and '.join(map(repr, allowed))} method only "
-                             f"(method = {method!r})")
+            raise ValueError(f"{name} = {opts[name]!r}: only the {' and '.join(map(repr, allowed))} method takes "
+                             f"it (method = {method!r})")
     if opts["dt"] is not None:
         _positive("dt", opts["dt"], "s")
     if opts["freeze_steps"] is not None and not _is_int(opts["freeze_steps"], 1):

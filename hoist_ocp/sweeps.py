@@ -132,9 +132,9 @@ class SweepSpec:
         for its limits, and the trapezoid's trip time + 2 s for the optimizer.
     after : float
         Time simulated after arrival (s), the excitation continuing (the metrics' window).
-    compiled : bool
-        Simulate with ``compiled=True`` (``fixed`` and ``idas``; :func:`hoist_ocp.simulate`): one
-        compilation per discretisation, cached on disk and shared by the points and the workers.
+    compiled : bool, optional
+        ``compiled`` of :func:`hoist_ocp.simulate` (default None: automatic): one compilation per
+        discretisation, cached on disk and shared by the points and the workers.
     """
 
     model: str = "paper"
@@ -145,7 +145,7 @@ class SweepSpec:
     jerk_max: float = 1.0
     duration: float | None = None
     after: float = 7.0
-    compiled: bool = False
+    compiled: bool | None = None
 
     def __post_init__(self):
         if self.profile not in SWEEP_PROFILES:
@@ -330,15 +330,15 @@ def read_sweep(path, spec: SweepSpec | None = None) -> list:
     if lines and not lines[-1].endswith("\n"):
         lines = lines[:-1]  # torn write: that point was not finished
     stored = read_definition(path) if lines else None
-    if spec is not None:
-        _check_definition(path, stored, spec.definition())
     lines = [ln for ln in lines if not ln.startswith("#")]
+    reader = csv.DictReader(lines)
+    if spec is not None:
+        if lines and tuple(reader.fieldnames) != spec.columns:
+            raise SweepError(f"{path}: its columns ({', '.join(reader.fieldnames)}) are not this sweep's "
+                             f"({', '.join(spec.columns)}); use another output file or the command that wrote it")
+        _check_definition(path, stored, spec.definition())
     if not lines:
         return []
-    reader = csv.DictReader(lines)
-    if spec is not None and tuple(reader.fieldnames) != spec.columns:
-        raise SweepError(f"{path}: its columns ({', '.join(reader.fieldnames)}) are not this sweep's "
-                         f"({', '.join(spec.columns)}); use another output file or the command that wrote it")
     names = spec.names if spec is not None else tuple(c for c in reader.fieldnames if c in FIELD_NAMES)
     expected = dict(spec.points()) if spec is not None else None
     rows = {}

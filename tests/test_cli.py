@@ -36,7 +36,9 @@ def test_simulate_profile_file_and_progress(tmp_path):
     t = np.linspace(0, 30, 301)
     l = 4 + 240 * (10 * (t / 30) ** 3 - 15 * (t / 30) ** 4 + 6 * (t / 30) ** 5)
     np.savetxt(prof, np.column_stack([t, l]), delimiter=",", header="t,l", comments="")
-    r = run("simulate", "--modes", "10", "--profile", str(prof), "--t-end", "30", "--out", str(tmp_path / "r.npz"),
+    # 15 m/s at mid-trip: above the paper winder's v_max, which the model must then allow
+    r = run("simulate", "--modes", "10", "--set", "v_max=16", "--profile", str(prof), "--t-end", "30",
+            "--out", str(tmp_path / "r.npz"),
             HOIST_OCP_PROGRESS_AFTER="0")  # progress from the start instead of after ~2 s
     assert r.returncode == 0, r.stderr
     assert "simulated" in r.stderr and "of 30.00 s" in r.stderr
@@ -143,5 +145,5 @@ def test_check_convergence_warning_is_not_fatal(tmp_path):
     assert r.returncode == 0 and out.exists()
     assert "warning: not converged in modes: max|u1| moved by" in r.stderr
     assert "enriched" in r.stderr
-    r = run("simulate", "--t-end", "30", "--check-convergence", "--out", str(out))
+    r = run("simulate", "--t-end", "30", "--check-convergence", "--out", str(out), "--force")
     assert r.returncode == 0 and "not converged" not in r.stderr, r.stderr

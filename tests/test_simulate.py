@@ -275,7 +275,7 @@ def test_compiled_functions_give_the_same_simulation(tmp_path, monkeypatch):
     monkeypatch.setenv("HOIST_OCP_CACHE", str(tmp_path / "cache"))
     p = ho.load_model("paper", n=2, n_guide=2, l_end=30.0, t_end=3.0)
     prof = ho.trapezoid_profile(p)
-    vm = ho.simulate(p, prof, method="fixed")
+    vm = ho.simulate(p, prof, method="fixed", compiled=False)
     fast = ho.simulate(p, prof, method="fixed", compiled=True)
     assert fast.stats["compiled"] is True and fast.stats["step_loop"] == "C" and vm.stats["step_loop"] == "numpy"
     objects = sorted((tmp_path / "cache").glob("*.so"))
@@ -358,6 +358,7 @@ def test_velocity_tolerance_lets_bdf2_damp_the_undamped_high_modes():
             ho.simulate(p, prof, method=method, atol_velocity=bad)
 
 
+@pytest.mark.filterwarnings("ignore::hoist_ocp.simulate.AccuracyWarning")
 def test_frozen_blocks_stay_below_twice_the_bounce_frequency(monkeypatch):
     """The frozen matrices jump at every block boundary; a block rate near twice the bucket's
     bounce frequency excites the bounce parametrically. From l0 = 2 m (f_b = 15 Hz) 4 steps of
@@ -379,11 +380,13 @@ def test_frozen_blocks_stay_below_twice_the_bounce_frequency(monkeypatch):
     def error(r):
         return np.abs(r.u1 - ref.u1).max() / peak
 
-    per_step = ho.simulate(p, prof, method="fixed", freeze_steps=1)
-    capped = ho.simulate(p, prof, method="fixed")
+    # the step of 0.01 s (the default output step), longer than the default step there: the
+    # blocks' rule is what is tested
+    per_step = ho.simulate(p, prof, method="fixed", freeze_steps=1, dt=0.01)
+    capped = ho.simulate(p, prof, method="fixed", dt=0.01)
     assert capped.stats["factorizations"] == 2 * 150  # 300 steps of the acceleration, 2 per block
     assert error(capped) <= 1.1 * error(per_step)  # measured 1.34e-3 against 1.35e-3
     monkeypatch.setattr(_radau, "BLOCK_RATE_MARGIN", 1e-9)  # no bounce limit: 4-step blocks
-    uncapped = ho.simulate(p, prof, method="fixed")
+    uncapped = ho.simulate(p, prof, method="fixed", dt=0.01)
     assert uncapped.stats["factorizations"] == 2 * 75
     assert error(uncapped) >= 3 * error(per_step)  # measured 9.9e-3

@@ -155,12 +155,12 @@ def test_resume_after_torn_write(serial_run, tmp_path):
     _, out = serial_run
     lines = out.read_text().splitlines(keepends=True)
     torn = tmp_path / "torn.csv"
-    torn.write_text("".join(lines[:4]) + lines[4][:17])  # header, points 0-2, half of point 3
+    torn.write_text("".join(lines[:5]) + lines[5][:17])  # definition, header, points 0-2, half of point 3
     assert [r["point"] for r in read_sweep(torn)] == [0, 1, 2]
     res = sweep(six_points(), torn, resume=True)
     assert res.computed == 3 and res.skipped == 3
     same(read_sweep(torn), serial_run[0].rows)
-    assert len(torn.read_text().splitlines()) == 7
+    assert len(torn.read_text().splitlines()) == 8
 
 
 def test_resume_after_kill(tmp_path):
@@ -172,7 +172,7 @@ def test_resume_after_kill(tmp_path):
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:
-        if out.exists() and len(out.read_text().splitlines()) >= 3:  # header + 2 points
+        if out.exists() and len(out.read_text().splitlines()) >= 4:  # definition, header + 2 points
             break
         time.sleep(0.02)
     assert proc.poll() is None, "the sweep finished before it could be killed"
@@ -187,7 +187,7 @@ def test_resume_after_kill(tmp_path):
     after = read_sweep(out)
     points = [r["point"] for r in after]
     assert points == list(range(8))
-    body = out.read_text().splitlines()[1:]
+    body = out.read_text().splitlines()[2:]
     assert sorted(int(line.split(",")[0]) for line in body) == list(range(8))  # no row twice
     assert all(r["status"] == "ok" for r in after)
     # the rows written before the kill are kept as they were
@@ -221,9 +221,10 @@ def test_cli_sweep_plot_and_errors(tmp_path, capsys):
         assert main(["sweep", *argv, *SMALL_SET, "--out", str(target)]) == 2, argv
         assert msg in capsys.readouterr().err, argv
         assert not target.exists()
-    # every point failed: exit 1
-    assert main(["sweep", "--vary", "lam=1.5,2", *SMALL_SET, "--out", str(tmp_path / "f.csv"), "--quiet"]) == 1
-    assert "lam = 2.0: must lie in [0, 1]" in capsys.readouterr().err
+    # a value out of range is bad input: exit 2, nothing written
+    assert main(["sweep", "--vary", "lam=1.5,2", *SMALL_SET, "--out", str(tmp_path / "f.csv"), "--quiet"]) == 2
+    assert "lam = 1.5: must lie in [0, 1]" in capsys.readouterr().err
+    assert not (tmp_path / "f.csv").exists()
 
 
 def test_model_built_once_per_discretisation():

@@ -163,19 +163,71 @@ def compiled_fixed_path(model, directory: Path | None = None):
     process and cache directory; the C compilations run in parallel, one per core. (model, None)
     with a :class:`CompileWarning` when compilation fails."""
     def build(directory):
-        # sources are generated here (CasADi is not thread-safe); only the compiler runs in threads
-        jobs = {name: (name, [(_generated(getattr(model, name)), True)]) for name in COMPILED_FUNCTIONS}
-        from .codegen import fixed_run_sources
-
-        generated, hand_written = fixed_run_sources(model)
-        jobs["loop"] = ("hoist_fixed_run", [(generated, True), (hand_written, False)])
-        with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
-            futures = {k: pool.submit(compile_source, name, parts, directory) for k, (name, parts) in jobs.items()}
-            paths = {k: f.result() for k, f in futures.items()}
+        paths = {k: _known(directory, name, model) for k, name in FIXED_OBJECTS.items()}
+        missing = [k for k, path in paths.items() if path is None]
+        if missing:
+            # sources are generated here (CasADi is not thread-safe); only the compiler runs in threads
+            jobs = {k: (FIXED_OBJECTS[k], _fixed_parts(model, k)) for k in missing}
+            with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
+                futures = {k: pool.submit(compile_source, name, parts, directory) for k, (name, parts) in jobs.items()}
+                for k, f in futures.items():
+                    paths[k] = _remember(directory, FIXED_OBJECTS[k], model, f.result())
         functions = {name: ca.external(name, str(paths[name])) for name in COMPILED_FUNCTIONS}
         return dataclasses.replace(model, **functions, _maps={}), FixedStepLoop(paths["loop"], model.n_reduced)
 
     return _load_once("fixed", model, directory, build, (model, None))
+
+
+#: The shared objects of the ``fixed`` path: the model's Functions and the step loop.
+FIXED_OBJECTS = {**{name: name for name in COMPILED_FUNCTIONS}, "loop": "hoist_fixed_run"}
+
+
+def _fixed_parts(model, key):
+    if key != "loop":
+        return [(_generated(getattr(model, key)), True)]
+    from .codegen import fixed_run_sources
+
+    generated, hand_written = fixed_run_sources(model)
+    return [(generated, True), (hand_written, False)]
+
+
+def _model_key(name: str, model) -> str:
+    """A key for the generated sources of ``name`` for ``model`` that needs no code generation:
+    the package's own source files (which generate them), the discretisation, the Functions'
+    sizes, CasADi's version, the compiler and its flags. Generating C of the long Functions takes
+    longer than the rest of a short simulation, so a cached object is found by this key."""
+    fingerprint = [name, repr(model.layout), repr(model.cable_basis), repr(model.guide_basis), str(model.n_reduced),
+                   ca.__version__, " ".join(_compiler()),
+                   " ".join(CFLAGS + GENERATED_OPT + HAND_WRITTEN_OPT + GCC_GENERATED_OPT), _package_digest()]
+    fingerprint += [f"{f.name()}:{f.n_instructions()}" for f in (getattr(model, n) for n in COMPILED_FUNCTIONS)]
+    return hashlib.sha256("\n".join(fingerprint).encode()).hexdigest()[:20]
+
+
+@functools.lru_cache(maxsize=1)
+def _package_digest() -> str:
+    h = hashlib.sha256()
+    for path in sorted(Path(__file__).resolve().parent.rglob("*")):
+        if path.suffix in (".py", ".c", ".h", ".mk") and path.is_file():
+            h.update(path.name.encode() + path.read_bytes())
+    return h.hexdigest()
+
+
+def _known(directory: Path, name: str, model) -> Path | None:
+    """The cached object recorded for ``name`` and ``model`` (:func:`_model_key`), if it is there."""
+    index = Path(directory) / f"{name}_{_model_key(name, model)}.key"
+    try:
+        target = Path(directory) / index.read_text().strip()
+    except OSError:
+        return None
+    return target if target.name and target.is_file() else None
+
+
+def _remember(directory: Path, name: str, model, target: Path) -> Path:
+    index = Path(directory) / f"{name}_{_model_key(name, model)}.key"
+    tmp = index.with_name(index.name + f".{os.getpid()}.tmp")
+    tmp.write_text(target.name)
+    os.replace(tmp, index)
+    return target
 
 
 def compiled_dae(model, directory: Path | None = None) -> ca.Function | None:

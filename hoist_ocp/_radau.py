@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import lu_factor, lu_solve
 
 _S6 = math.sqrt(6.0)
 RADAU_A = np.array([
@@ -283,6 +282,7 @@ _COMB = np.array([[_ROW_A2[0].real, 2 * _ROW_A2[1]], [_ROW_A[0].real, 2 * _ROW_A
 
 def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps):
     """Radau IIA with the matrices at each stage time: the coupled 3(4n - 2) stage system."""
+    from scipy.linalg import lu_factor, lu_solve  # here: scipy.linalg takes 0.3 s to import
     from .simulate import drive_at, excitation_at
 
     t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 from .model import model_for, physical_vector
 from .params import HoistParams
@@ -35,6 +34,8 @@ def modal_analysis(p: HoistParams, length: float):
     """
     model, Phi, MG, KG, _ = _frozen(p, length)
     KG = 0.5 * (KG + KG.T)  # symmetric at v = 0 up to round-off
+    import scipy.linalg  # here, not at import: scipy.linalg takes 0.3 s to import
+
     w2, vecs = scipy.linalg.eigh(KG, MG)
     freqs = np.sqrt(np.clip(w2, 0.0, None)) / (2 * np.pi)
     shapes = Phi @ vecs

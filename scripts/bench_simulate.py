@@ -2,7 +2,11 @@
 
 Usage:
     python scripts/bench_simulate.py [--modes 10] [--t-end 50] [--repeat 5] [--json FILE]
-                                     [--scaling 5 10 20 30] [--skip-slow] [--only TEXT ...]
+                                     [--scaling 5 10 20 30] [--skip-slow] [--only TEXT ...] [--defaults]
+
+First a table of what a user gets without options (``--defaults``: that table alone): the default
+Python call and the default CLI call in fresh processes after one warm-up run, and ``method="idas"``
+at its defaults, each against its target.
 
 Every row runs in its own subprocess (so its peak resident memory is its own), builds the model
 once (build time reported apart), warms up, then times ``--repeat`` integrations and reports the
@@ -90,7 +94,9 @@ def run_row(spec):
             build = time.perf_counter() - t0
 
         def once():
-            r = ho.simulate(p, prof, t_end=t_end, dt_out=0.01, method=spec["method"], **spec.get("options", {}))
+            # uncompiled unless the row says so (simulate's default compiles automatically)
+            options = {"compiled": False, **spec.get("options", {})}
+            r = ho.simulate(p, prof, t_end=t_end, dt_out=0.01, method=spec["method"], **options)
             st = r.stats
             return r.u1, r.theta1, st.get("nsteps", st.get("steps"))
     else:
@@ -196,6 +202,57 @@ def rows(modes, t_end, repeat, scaling, skip_slow, ivp_t_end=2.0):
     return out
 
 
+#: What a user gets without options: (row, target (s), command run in a fresh process). The Python
+#: calls print the seconds of the ``simulate`` call alone (model build and loading included); the
+#: CLI rows are timed as whole processes.
+DEFAULT_CALLS = (
+    ("Python: ho.simulate(p, prof), paper basis", 1.0,
+     "import hoist_ocp as ho, time; p = ho.load_model('paper', basis='paper'); prof = ho.trapezoid_profile(p); "
+     "s = time.perf_counter(); ho.simulate(p, prof); print(time.perf_counter() - s)"),
+    ("Python: ho.simulate(p, prof), default model", 1.0,
+     "import hoist_ocp as ho, time; p = ho.load_model('paper'); prof = ho.trapezoid_profile(p); "
+     "s = time.perf_counter(); ho.simulate(p, prof); print(time.perf_counter() - s)"),
+    ("CLI: hoist-ocp simulate --set basis=paper --out F", 1.0, ["simulate", "--set", "basis=paper"]),
+    ("CLI: hoist-ocp simulate --out F (default model)", 1.0, ["simulate"]),
+)
+IDAS_DEFAULT = ("import hoist_ocp as ho, time, json; p = ho.load_model('paper', basis='paper'); "
+                "prof = ho.trapezoid_profile(p); ho.simulate(p, prof, t_end=0.2, method='idas'); "
+                "s = time.perf_counter(); r = ho.simulate(p, prof, method='idas'); w = time.perf_counter() - s; "
+                "print(json.dumps([w, r.u1.tolist(), r.stats.get('compiled')]))")
+
+
+def default_calls_table(repeat):
+    """The default calls, each in fresh processes after one warm-up run (the disk cache of compiled
+    code then holds this discretisation: "after the first build"): median wall time against target."""
+    lines = ["| default call (paper case, 50 s) | median (s) | runs | target (s) | met |", "|---|---|---|---|---|"]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = str(Path(tmp) / "run.npz")
+        for name, target, call in DEFAULT_CALLS:
+            times = []
+            for k in range(repeat + 1):
+                s = time.perf_counter()
+                if isinstance(call, str):
+                    proc = subprocess.run([sys.executable, "-c", call], capture_output=True, text=True, check=True)
+                    took = float(proc.stdout.strip().splitlines()[-1])
+                else:
+                    subprocess.run([sys.executable, "-m", "hoist_ocp.cli", *call, "--out", out, "--force", "--quiet"],
+                                   check=True)
+                    took = time.perf_counter() - s
+                if k:  # the first run warms the cache
+                    times.append(took)
+            med = statistics.median(times)
+            lines.append(f"| {name} | {med:.3f} | {len(times)} | {target:g} | {'yes' if med <= target else 'NO'} |")
+        proc = subprocess.run([sys.executable, "-c", IDAS_DEFAULT], capture_output=True, text=True, check=True)
+        wall, u1, compiled = json.loads(proc.stdout.strip().splitlines()[-1])
+        ref_u1, _ = reference(10, 50.0)
+        u1 = np.asarray(u1)
+        m = min(len(u1), len(ref_u1))
+        err = float(np.abs(u1[:m] - ref_u1[:m]).max() / np.abs(ref_u1).max())
+        lines.append(f"| Python: method='idas' at its defaults (compiled: {compiled}), u1 trace err {err:.1e} "
+                     f"(target 2e-3) | {wall:.2f} | 1 | 10 | {'yes' if wall <= 10 and err <= 2e-3 else 'NO'} |")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--modes", type=int, default=10)
@@ -206,6 +263,8 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     ap.add_argument("--only", nargs="*", default=None, metavar="TEXT",
                     help="run only the rows whose name contains one of these texts (e.g. compiled)")
+    ap.add_argument("--defaults", action="store_true",
+                    help="only the table of the default calls (Python and CLI, fresh processes) against their targets")
     ap.add_argument("--row", default=None, help=argparse.SUPPRESS)  # child modes
     ap.add_argument("--reference", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -216,6 +275,11 @@ def main(argv=None):
     if args.row:
         print(json.dumps(run_row(json.loads(args.row))))
         return 0
+    if args.defaults or args.only is None:
+        subprocess.run([sys.executable, __file__, "--reference", json.dumps({"modes": 10, "t_end": 50.0})], check=True)
+        print(default_calls_table(args.repeat) + "\n")
+        if args.defaults:
+            return 0
     table = []
     for name, spec in rows(args.modes, args.t_end, args.repeat, args.scaling, args.skip_slow):
         if args.only is not None and not any(text in name for text in args.only):

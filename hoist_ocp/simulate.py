@@ -55,12 +55,12 @@ def run_capturing_solver_messages(fn, *args, **kwargs):
                 os.close(saved)
             tmp.seek(0)
             text = tmp.read().decode(errors="replace")
+    if error is not None and "KeyboardInterrupt" in text + str(error):  # Ctrl-C inside the solver
+        raise KeyboardInterrupt from None
     if text:
         sys.stderr.write(text)
     if error is None:
         return result
-    if "KeyboardInterrupt" in str(error) or "interrupted" in str(error).lower():  # Ctrl-C inside the solver
-        raise KeyboardInterrupt from None
     times = re.findall(r"At t = ([-+0-9.eE]+)", text)
     status = re.findall(r'returned "([A-Z_]+)"', str(error))
     raise SimulationError(f"{status[0] if status else 'solver error'}: {text.strip() or error}",

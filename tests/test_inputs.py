@@ -363,3 +363,21 @@ def test_cli_options_give_exit_2_one_line_or_a_result(tmp_path_factory, capsys, 
     else:
         assert code == 2 and len([ln for ln in err if "warning" not in ln]) == 1, err
         assert not out.exists()
+
+
+def test_ctrl_c_inside_the_solver_is_an_interruption_not_a_failure(tmp_path):
+    import signal
+    import time
+
+    env = dict(os.environ, MPLBACKEND="Agg", HOIST_OCP_COMPILED="0", HOIST_OCP_PROGRESS_AFTER="0")
+    proc = subprocess.Popen([sys.executable, "-m", "hoist_ocp.cli", "simulate", "--method", "nullspace", "--modes", "4",
+                             "--out", "n.npz"], cwd=tmp_path, stderr=subprocess.PIPE, text=True, env=env)
+    seen = ""
+    deadline = time.time() + 120
+    while "simulated" not in seen and time.time() < deadline:  # the progress line: CVODES is running
+        seen += proc.stderr.read(1)
+    proc.send_signal(signal.SIGINT)
+    rest = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 130, rest
+    assert "interrupted" in rest and "solver failed" not in rest and "Traceback" not in rest
+    assert not (tmp_path / "n.npz").exists()

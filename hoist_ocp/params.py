@@ -7,6 +7,7 @@ loader, the command line and the documentation all speak from one table.
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import math
 import sys
 from dataclasses import dataclass, field
@@ -17,8 +18,15 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python 3.10 only
     import tomli as tomllib
 
+def _models_dir() -> Path:
+    """The installed package data ``hoist_ocp.models`` (the tree's top-level ``models/``, shipped
+    inside the wheel); in a source checkout or an editable install, that ``models/`` itself."""
+    installed = Path(str(importlib.resources.files("hoist_ocp"))) / "models"
+    return installed if installed.is_dir() else Path(__file__).resolve().parent.parent / "models"
+
+
 #: Where the named models (``paper``, ``rigid_rail``, ...) live.
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = _models_dir()
 
 #: The shortest output step and simulated time span (s): the time grid merges points closer
 #: than 1e-9 s, and nothing in a hoist's dynamics is resolved by steps below a microsecond.

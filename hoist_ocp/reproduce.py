@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import sys
 import tempfile
@@ -37,7 +38,8 @@ def _peaks(res, eta):
 
 
 #: The files :func:`reproduce` writes.
-REPRODUCE_FILES = ("fig2.png", "fig3.png", "fig4.png", "fig5.png", "fig6.png", "fig7.png", "summary.md")
+REPRODUCE_FILES = ("fig2.png", "fig3.png", "fig4.png", "fig5.png", "fig6.png", "fig7.png", "summary.md",
+                   "summary.json")
 
 
 def reproduce(out: Path, quiet: bool = False, force: bool = False):
@@ -61,15 +63,24 @@ def reproduce(out: Path, quiet: bool = False, force: bool = False):
 
 
 def _reproduce_into(out: Path, quiet: bool):
-    from .plots import plot_lines, plot_profiles_of_guides
-
     started = time.perf_counter()
 
     def say(msg):
         if not quiet:
             print(f"[{time.perf_counter() - started:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
-    eta = np.linspace(0, 1, 201)
+    runs, conv, fig7 = _runs(say)
+    _figures(out, runs, fig7)
+    numbers = reproduction_numbers(runs, conv, fig7)
+    lines = _summary_lines(numbers) + ["", f"Run time: {time.perf_counter() - started:.0f} s."]
+    atomic_write(out / "summary.md", lambda fh: fh.write("\n".join(lines) + "\n"), mode="w")
+    atomic_write(out / "summary.json", lambda fh: json.dump(numbers, fh, indent=1), mode="w")
+    say("wrote fig2.png ... fig7.png, summary.md and summary.json")
+
+
+def _runs(say):
+    """The paper basis at every swivel of :data:`SWIVELS`, the converged model at 0, 0.5, 1, and
+    Fig. 7's pair: (runs, conv, (t, theta(l/2) of the cable-guided model, of the rigid-rail model))."""
     runs, conv = {}, {}
     for lam in SWIVELS:
         p = load_model("paper", lam=lam, basis="paper")
@@ -79,25 +90,6 @@ def _reproduce_into(out: Path, quiet: bool):
         p = load_model("paper", lam=lam, basis="enriched", guide_basis="auto")
         say(f"converged model (enriched basis), lam = {lam:g}")
         conv[lam] = simulate(p, trapezoid_profile(p), method="fixed")
-
-    def guide_fig(name, res, lam):
-        shapes = []
-        for tq in (22.0, 32.0):
-            k = int(np.argmin(np.abs(res.t - tq)))
-            shapes += [(res.field("y1", eta)[k], f"y1, t = {tq:g} s"), (res.field("y2", eta)[k], f"y2, t = {tq:g} s")]
-        plot_profiles_of_guides(out / name, eta, shapes, f"Guiding cables, λ = {lam:g}")
-
-    r = runs[0.5]
-    plot_lines(out / "fig2.png", r.t, [(r.theta_end, "θ(l,t)"), (r.theta1, "θ1")], "time t (s)", "torsion (rad)",
-               "Fig. 2: torsional displacements, λ = 0.5")
-    guide_fig("fig3.png", r, 0.5)
-    r = runs[1e-5]
-    plot_lines(out / "fig4.png", r.t, [(r.theta_end, "θ(l,t)"), (r.theta1, "θ1")], "time t (s)", "torsion (rad)",
-               "Fig. 4: torsional displacements, λ = 1e-5")
-    guide_fig("fig5.png", r, 1e-5)
-    plot_lines(out / "fig6.png", runs[0.5].t, [(runs[lam].u1, f"λ = {lam:g}") for lam in (1e-5, 0.5, 1.0)],
-               "time t (s)", "bucket displacement u1 (m)", "Fig. 6: longitudinal displacement u1")
-
     # Fig. 7: the cable-guided model with stiff guides (Tb = 1e8 N, n = 30) against a rigid-rail model
     p7 = load_model("rigid_rail")
     say("rigid-rail limit of the cable-guided model (n = 30)")
@@ -106,12 +98,58 @@ def _reproduce_into(out: Path, quiet: bool):
     t7, q7, m7 = simulate_rigid_rail(p7, trapezoid_profile(p7))
     mid_cable = r7.field("theta", [0.5])[:, 0]
     mid_rigid = q7[:, m7.n:2 * m7.n] @ m7.theta_basis.values([0.5])[0]
+    return runs, conv, (t7, mid_cable, mid_rigid)
+
+
+def _figures(out, runs, fig7):
+    from .plots import plot_lines, plot_profiles_of_guides
+
+    eta = np.linspace(0, 1, 201)
+
+    def guide_fig(name, res, lam):
+        shapes = []
+        for tq in (22.0, 32.0):
+            k = int(np.argmin(np.abs(res.t - tq)))
+            shapes += [(res.field("y1", eta)[k], f"y1, t = {tq:g} s"), (res.field("y2", eta)[k], f"y2, t = {tq:g} s")]
+        plot_profiles_of_guides(out / name, eta, shapes, f"Guiding cables, λ = {lam:g}")
+
+    for lam, fig, guides in ((0.5, "fig2.png", "fig3.png"), (1e-5, "fig4.png", "fig5.png")):
+        r = runs[lam]
+        plot_lines(out / fig, r.t, [(r.theta_end, "θ(l,t)"), (r.theta1, "θ1")], "time t (s)", "torsion (rad)",
+                   f"Fig. {fig[3]}: torsional displacements, λ = {lam:g}")
+        guide_fig(guides, r, lam)
+    plot_lines(out / "fig6.png", runs[0.5].t, [(runs[lam].u1, f"λ = {lam:g}") for lam in (1e-5, 0.5, 1.0)],
+               "time t (s)", "bucket displacement u1 (m)", "Fig. 6: longitudinal displacement u1")
+    t7, mid_cable, mid_rigid = fig7
     plot_lines(out / "fig7.png", t7, [(mid_cable, "cable-guided model, Tb = 1e8 N, n = 30"),
                                       (mid_rigid, "rigid-rail model (θ1 ≡ 0)")],
                "time t (s)", "θ(l/2, t) (rad)", "Fig. 7: torsion at the middle of the hoisting cable")
-    agreement = float(np.abs(mid_cable - mid_rigid).max() / np.abs(mid_rigid).max())
-    peak_ratio = float(np.abs(mid_cable).max() / np.abs(mid_rigid).max())
 
+
+def reproduction_numbers(runs, conv, fig7) -> dict:
+    """What the reproduction compares with the paper's statements: the peaks and the 2 Hz resonance
+    time of each run (:func:`_peaks`), and the ratios behind the paper's words: max|θ(l,t)| of the
+    free-spinning swivel over λ = 0.5's ("much larger"), the largest |u1| difference of λ = 0.5 and
+    λ = 1 through the resonance (t ≤ 25 s) and over 50 s, in % of the λ = 0.5 peak ("no
+    difference"), λ = 1e-5 against λ = 0, and Fig. 7's largest difference and peak ratio."""
+    eta = np.linspace(0, 1, 201)
+    pk = {lam: _peaks(runs[lam], eta) for lam in SWIVELS}
+    du = np.abs(runs[0.5].u1 - runs[1.0].u1)
+    through = runs[0.5].t <= 25.0
+    _, mid_cable, mid_rigid = fig7
+    return {
+        "paper_basis": {f"{lam:g}": pk[lam] for lam in SWIVELS},
+        "converged": {f"{lam:g}": _peaks(conv[lam], eta) for lam in conv},
+        "free_over_proportional_theta_end": pk[0.0]["theta_end"] / pk[0.5]["theta_end"],
+        "u1_lam05_vs_lam1_through_resonance_pct": float(100 * du[through].max() / pk[0.5]["u1"]),
+        "u1_lam05_vs_lam1_50s_pct": float(100 * du.max() / pk[0.5]["u1"]),
+        "u1_lam1e-5_vs_lam0_relative": abs(pk[1e-5]["u1"] - pk[0.0]["u1"]) / pk[0.0]["u1"],
+        "fig7_largest_difference_of_peak": float(np.abs(mid_cable - mid_rigid).max() / np.abs(mid_rigid).max()),
+        "fig7_peak_ratio": float(np.abs(mid_cable).max() / np.abs(mid_rigid).max()),
+    }
+
+
+def _summary_lines(k: dict) -> list:
     lines = ["# Reproduction of the paper's Section 3", "",
              "Paper case: trapezoid profile (2 m/s², 6 m/s, 4 → 244 m), head-sheave excitation 0.003 sin(4πt) m, "
              "a = b = 1 m (assumed), fixed-step Radau IIA at 0.01 s, 50 s.", "",
@@ -119,22 +157,18 @@ def _reproduce_into(out: Path, quiet: bool):
              "| λ | 2 Hz resonance of u1 (s) | paper | max\\|u1\\| (m) | max\\|θ1\\| (rad) | max\\|θ(l,t)\\| (rad) | "
              "max\\|y1\\| (m) | max\\|y2\\| (m) | the paper says |",
              "|---|---|---|---|---|---|---|---|---|"]
-    pk = {lam: _peaks(runs[lam], eta) for lam in SWIVELS}
     for lam in SWIVELS:
-        k = pk[lam]
-        lines.append(f"| {lam:g} | {k['resonance']:.2f} | {PAPER_SAYS[lam][0]} | {k['u1']:.4f} | {k['theta1']:.4g} | "
-                     f"{k['theta_end']:.4g} | {k['y1']:.4g} | {k['y2']:.4g} | {PAPER_SAYS[lam][1]} |")
-    du = np.abs(runs[0.5].u1 - runs[1.0].u1)
-    through = runs[0.5].t <= 25.0
+        r = k["paper_basis"][f"{lam:g}"]
+        lines.append(f"| {lam:g} | {r['resonance']:.2f} | {PAPER_SAYS[lam][0]} | {r['u1']:.4f} | {r['theta1']:.4g} | "
+                     f"{r['theta_end']:.4g} | {r['y1']:.4g} | {r['y2']:.4g} | {PAPER_SAYS[lam][1]} |")
     lines += ["",
-              f"* free spinning vs proportional: max|θ(l,t)| is {pk[0.0]['theta_end'] / pk[0.5]['theta_end']:.0f}× larger "
+              f"* free spinning vs proportional: max|θ(l,t)| is {k['free_over_proportional_theta_end']:.0f}× larger "
               "(paper: \"much larger\").",
-              f"* λ = 0.5 vs λ = 1: u1 differs by at most {100 * du[through].max() / pk[0.5]['u1']:.1f} % of its peak "
-              f"through the resonance (t ≤ 25 s), {100 * du.max() / pk[0.5]['u1']:.0f} % over 50 s as the phases drift "
-              "(paper: \"no difference\").",
-              f"* λ = 1e-5 vs λ = 0 (exact here): max|u1| differs by "
-              f"{abs(pk[1e-5]['u1'] - pk[0.0]['u1']) / pk[0.0]['u1']:.1e} relative.", "",
-              "## Converged answers (the default model: enriched basis, n = 10)", "",
+              f"* λ = 0.5 vs λ = 1: u1 differs by at most {k['u1_lam05_vs_lam1_through_resonance_pct']:.1f} % of its "
+              f"peak through the resonance (t ≤ 25 s), {k['u1_lam05_vs_lam1_50s_pct']:.0f} % over 50 s as the phases "
+              "drift (paper: \"no difference\").",
+              f"* λ = 1e-5 vs λ = 0 (exact here): max|u1| differs by {k['u1_lam1e-5_vs_lam0_relative']:.1e} relative.",
+              "", "## Converged answers (the default model: enriched basis, n = 10)", "",
               "The paper's trial functions have zero slope at the bucket, and the guiding cables' sines give the "
               "sleeve's point-load compliance only as an O(1/n) series, so its n = 10 numbers are not converged. "
               "The default model adds the static shape ξ to u and θ and, to each guiding cable, its exact static "
@@ -147,16 +181,13 @@ def _reproduce_into(out: Path, quiet: bool):
         return f"{100 * (new / old - 1):+.0f} %" if old else "—"
 
     for lam in (0.0, 0.5, 1.0):
-        k = _peaks(conv[lam], eta)
-        lines.append(f"| {lam:g} | {k['resonance']:.2f} | {k['u1']:.4f} | {k['theta1']:.4g} | {k['theta_end']:.4g} | "
-                     f"{change(k['u1'], pk[lam]['u1'])} | {change(k['theta1'], pk[lam]['theta1'])} | "
-                     f"{change(k['theta_end'], pk[lam]['theta_end'])} |")
-    lines += ["",
-              "## Fig. 7: rigid-rail limit", "",
-              f"θ(l/2, t), cable-guided model with Tb = 1e8 N and n = 30 (paper basis) against a separate rigid-rail "
-              f"model (θ1 ≡ 0; quarter sines for u, full sines for θ, n = 30): largest difference "
-              f"{100 * agreement:.0f} % of the rigid-rail peak; peak ratio {peak_ratio:.3f}. "
-              "(Both use the paper's quarter sines for u, which converge slowly.)", "",
-              f"Run time: {time.perf_counter() - started:.0f} s."]
-    atomic_write(out / "summary.md", lambda fh: fh.write("\n".join(lines) + "\n"), mode="w")
-    say("wrote fig2.png ... fig7.png and summary.md")
+        c, r = k["converged"][f"{lam:g}"], k["paper_basis"][f"{lam:g}"]
+        lines.append(f"| {lam:g} | {c['resonance']:.2f} | {c['u1']:.4f} | {c['theta1']:.4g} | {c['theta_end']:.4g} | "
+                     f"{change(c['u1'], r['u1'])} | {change(c['theta1'], r['theta1'])} | "
+                     f"{change(c['theta_end'], r['theta_end'])} |")
+    lines += ["", "## Fig. 7: rigid-rail limit", "",
+              "θ(l/2, t), cable-guided model with Tb = 1e8 N and n = 30 (paper basis) against a separate rigid-rail "
+              "model (θ1 ≡ 0; quarter sines for u, full sines for θ, n = 30): largest difference "
+              f"{100 * k['fig7_largest_difference_of_peak']:.0f} % of the rigid-rail peak; peak ratio "
+              f"{k['fig7_peak_ratio']:.3f}. (Both use the paper's quarter sines for u, which converge slowly.)"]
+    return lines

@@ -1,5 +1,6 @@
 """The hoist-ocp command line, driven as a user would (subprocess)."""
 
+import json
 import os
 import subprocess
 import sys
@@ -15,6 +16,7 @@ def run(*args, cwd=None, **extra_env):
     return subprocess.run(CLI + list(args), capture_output=True, text=True, cwd=cwd, env=env, timeout=600)
 
 
+@pytest.mark.slow
 def test_simulate_npz_csv_and_plot(tmp_path):
     out, csv, png = tmp_path / "run.npz", tmp_path / "run.csv", tmp_path / "run.png"
     r = run("simulate", "--model", "paper", "--swivel", "0.5", "--modes", "4", "--t-end", "5",
@@ -31,6 +33,7 @@ def test_simulate_npz_csv_and_plot(tmp_path):
     assert header[:8] == ["t", "l", "v", "a", "u1", "theta1", "theta_end", "constraint_residual"]
 
 
+@pytest.mark.slow
 def test_simulate_profile_file_and_progress(tmp_path):
     prof = tmp_path / "p.csv"
     t = np.linspace(0, 30, 301)
@@ -47,6 +50,7 @@ def test_simulate_profile_file_and_progress(tmp_path):
     assert quiet.returncode == 0 and quiet.stderr == ""
 
 
+@pytest.mark.slow
 def test_frequencies_csv_and_campbell(tmp_path):
     out, png = tmp_path / "f.csv", tmp_path / "f.png"
     r = run("frequencies", "--model", "paper", "--swivel", "1", "--lengths", "4:244:41", "--out", str(out),
@@ -126,17 +130,36 @@ def reproduced(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_reproduce_writes_figures_and_summary(reproduced):
     for k in range(2, 8):
         assert (reproduced / f"fig{k}.png").stat().st_size > 10_000
     text = (reproduced / "summary.md").read_text()
-    for word in ("23 s", "10 s", "much larger", "no difference", "rigid-rail", "Converged answers"):
-        assert word in text
-    rows = [line for line in text.splitlines() if line.startswith("| 0.5 |")]
-    resonance = float(rows[0].split("|")[2])
-    assert 22.5 <= resonance <= 23.5
+    numbers = json.loads((reproduced / "summary.json").read_text())
+    # the summary shows the numbers the reproduction computed
+    for lam in ("1e-05", "0", "0.5", "1"):
+        assert f"| {lam} | {numbers['paper_basis'][lam]['resonance']:.2f} |" in text
+    assert "rigid-rail" in text and "Converged answers" in text
 
 
+@pytest.mark.slow
+def test_reproduce_agrees_with_the_papers_statements(reproduced):
+    """Section 3's statements, with the tolerance of how they are printed: the u1 resonance at
+    "10 s" (λ = 0, 1e-5) and "23 s" (λ = 0.5, 1), to half a second; θ(l,t) of the free swivel "much
+    larger" than λ = 0.5's (over 10×); u1 of λ = 0.5 and 1 showing "no difference" through the
+    resonance (under 10 % of the peak); λ = 1e-5 the λ = 0 limit."""
+    k = json.loads((reproduced / "summary.json").read_text())
+    for lam, printed in (("1e-05", 10.0), ("0", 10.0), ("0.5", 23.0), ("1", 23.0)):
+        assert abs(k["paper_basis"][lam]["resonance"] - printed) <= 0.5, (lam, k["paper_basis"][lam])
+    assert k["free_over_proportional_theta_end"] > 10
+    assert k["u1_lam05_vs_lam1_through_resonance_pct"] < 10
+    assert k["u1_lam1e-5_vs_lam0_relative"] < 1e-4
+    # the converged model resonates at the same passage (the bounce mode's crossing of 2 Hz)
+    for lam in ("0.5", "1"):
+        assert abs(k["converged"][lam]["resonance"] - k["paper_basis"][lam]["resonance"]) <= 1.0
+
+
+@pytest.mark.slow
 def test_check_convergence_warning_is_not_fatal(tmp_path):
     """The paper's basis at its n = 10 warns (stderr, exit 0); the default model does not."""
     out = tmp_path / "run.npz"

@@ -15,7 +15,8 @@ from hoist_ocp.codegen import (FUNCTIONS, ExportError, column_runs, elimination_
 from hoist_ocp.model import physical_vector
 
 CC = shutil.which("cc") or shutil.which("gcc")
-pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (cc/gcc) on PATH")
+# the C export and the C toolchain: the whole module is slow
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(CC is None, reason="no C compiler (cc/gcc) on PATH")]
 N = 3  # mode count of the export under test (compile time grows fast with n; n = 10 in the benchmark)
 
 

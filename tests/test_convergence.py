@@ -39,6 +39,7 @@ def test_default_model_is_the_converged_one():
     assert p.basis == "enriched" and p.guide_static
 
 
+@pytest.mark.slow
 def test_enriched_bounce_settles_between_n10_and_n20():
     """max|u1| for lam = 0.5, trapezoid: < 0.5 % apart at n = 10 and n = 20 (paper basis: 18 %)."""
     p = ho.load_model("paper", lam=0.5)
@@ -48,6 +49,7 @@ def test_enriched_bounce_settles_between_n10_and_n20():
     assert u10 == pytest.approx(0.1435, rel=0.005)  # the independent implementation's 0.1436
 
 
+@pytest.mark.slow
 def test_bucket_torsion_settles_when_every_mode_count_is_doubled():
     """theta1, lam = 0.5, S-curve (1 m/s^3, 45 s): the default model within 1 % of the one with
     every mode count doubled, where the guides' plain sines creep by O(1/n)."""

@@ -178,6 +178,7 @@ def test_usage_errors_are_one_line(tmp_path):
     assert code == 2 and len(err.strip().splitlines()) == 1 and "--help" in err
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_is_one_line_exit_1_and_no_file(tmp_path):
     pytest.importorskip("distributed")
     code, err = run_cli(["sweep", "--vary", "lam=0.5", "--modes", "2", "--scheduler", "tcp://127.0.0.1:9",
@@ -341,6 +342,7 @@ OPTIONS = st.sampled_from(["--t-end", "--dt", "--rtol", "--max-steps", "--freeze
                                                                  HealthCheck.function_scoped_fixture])
 @given(option=OPTIONS, value=st.sampled_from(["0", "-1", "1e-12", "inf", "nan", "1e300", "0.05", "3", "x", "1e9"]),
        method=st.sampled_from(["fixed", "idas", "nullspace"]))
+@pytest.mark.slow
 def test_cli_options_give_exit_2_one_line_or_a_result(tmp_path_factory, capsys, option, value, method):
     tmp = tmp_path_factory.mktemp("cli")
     out = tmp / "r.npz"
@@ -365,6 +367,7 @@ def test_cli_options_give_exit_2_one_line_or_a_result(tmp_path_factory, capsys, 
         assert not out.exists()
 
 
+@pytest.mark.slow
 def test_ctrl_c_inside_the_solver_is_an_interruption_not_a_failure(tmp_path):
     import signal
     import time

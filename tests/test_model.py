@@ -163,6 +163,7 @@ def _longitudinal(p, l, count):
     return np.array([fi for fi, d in zip(f, dominant) if d in ("u", "u1")][:count])
 
 
+@pytest.mark.slow
 def test_tip_mass_bar_paper_basis_converges_slowly():
     errs = []
     for n in (5, 10, 20, 40):

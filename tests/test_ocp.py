@@ -81,6 +81,7 @@ def test_small_ocp_beats_the_scurve_on_the_converged_model(short_trip):
     assert o["transit_time"] == pytest.approx(12.0)
 
 
+@pytest.mark.slow
 def test_torsion_bound_holds_at_the_solution(short_trip):
     """theta_max bounds |theta1| at the collocation points: at the solution the predicted torsion
     at the nodes stays within it (the bound active: the unbounded optimum's peak is above it), the
@@ -100,6 +101,7 @@ def test_torsion_bound_holds_at_the_solution(short_trip):
         ocp.OcpOptions(theta_max=0.0)
 
 
+@pytest.mark.slow
 def test_torsion_bound_declared_stage_by_stage_too(monkeypatch):
     """FATROP's stage-by-stage declaration carries the same torsion-bound rows as the block one
     (counted on a two-iteration solve of a small problem with a hold, both declarations)."""
@@ -119,6 +121,7 @@ def test_torsion_bound_declared_stage_by_stage_too(monkeypatch):
     assert bounded - free == points and staged == bounded
 
 
+@pytest.mark.slow
 def test_raising_and_bad_durations():
     p = ho.load_model("paper", l0=40.0, l_end=4.0, e_amp=0.0, n=3)
     sol = ocp.optimize_profile(p, 12.0, intervals=30, jerk_max=5.0, verbose=False)  # adaptive: 62 iterations
@@ -141,6 +144,7 @@ def test_profile_csv_round_trip(short_trip, tmp_path):
     np.testing.assert_allclose(back.evaluate(t)[0], sol.profile.evaluate(t)[0], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_cli_optimize(tmp_path):
     from test_cli import run
 
@@ -165,6 +169,7 @@ def test_cli_optimize(tmp_path):
     assert r.returncode == 2 and "below the minimum" in r.stderr and not bad.exists()
 
 
+@pytest.mark.slow
 def test_hold_phase_after_arrival_is_collocated_and_predicts_the_residual():
     """With ``hold`` the NLP continues past arrival (l held): its predicted bucket bounce there
     matches the optimizer's own model re-simulated along the optimum past T. No sheave excitation
@@ -190,6 +195,7 @@ def test_hold_phase_after_arrival_is_collocated_and_predicts_the_residual():
         ocp.optimize_profile(p, 12.0, hold=-1.0)
 
 
+@pytest.mark.slow
 def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip, monkeypatch):
     """FATROP needs the NLP declared stage by stage. That declaration has the block declaration's
     variables and constraints (counts equal) in another order; IPOPT on it and FATROP both solve

@@ -89,6 +89,7 @@ def _rel(a, b):
     return np.abs(a - b).max() / np.abs(b).max()
 
 
+@pytest.mark.slow
 def test_idas_and_nullspace_agree(stretch):
     a, b = stretch["idas"], stretch["nullspace"]
     assert _rel(a.u1, b.u1) < 1e-6 and _rel(a.theta1, b.theta1) < 1e-6
@@ -194,6 +195,7 @@ def test_rayleigh_damping_ratio_and_decay():
     assert E[-1] < 0.95 * E[0] and np.all(np.diff(E) < 1e-9 * E[0])  # monotone decay
 
 
+@pytest.mark.slow
 def test_frozen_matrix_radau_matches_exact_stages():
     """The decoupled step (MG, CG, KG frozen at the step midpoint) against the coupled stage system
     with the matrices at every stage time, over the most strongly varying stretch (l = 4..64 m);
@@ -262,6 +264,7 @@ def test_output_multipliers_from_the_full_model_equal_eq19():
             np.testing.assert_allclose(mu[i], mu_r, rtol=0, atol=1e-9 * np.abs(mu_r).max())
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc")) is None, reason="no C compiler (cc or $CC)")
 def test_compiled_functions_give_the_same_simulation(tmp_path, monkeypatch):
     """simulate(..., compiled=True) runs the fixed path's step loop in C (the C export's step) and

@@ -15,17 +15,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import rayleigh_damping
+from .analysis import check_convergence, modal_analysis, rayleigh_damping
+from .export import export_c
 from .outputs import check_file, commit
 
 from .params import FIELD_NAMES, load_model
 from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
-from .ocp import SOLVERS as OCP_SOLVERS
-from .ocp import OcpOptions
-from .ocp import OcpError
-from .simulate import METHODS, SimulationError, simulate
+from . import planning
+from .planning import SOLVERS as OCP_SOLVERS
+from .planning import OcpError, OcpOptions
+from .simulation import METHODS, SimulationError, simulate
 from .sweeps import METRIC_NAMES as SWEEP_METRICS
-from .sweeps import SWEEP_PROFILES
+from .sweeps import SWEEP_PROFILES, SweepProgress, SweepSpec, check_points, metric_unit, parse_vary, sweep
 
 
 class InputError(Exception):
@@ -122,15 +123,13 @@ def cmd_simulate(args):
     finally:
         progress.done()
     if args.check_convergence:
-        from .analysis import check_convergence
-
         report = check_convergence(p, prof, method=args.method, base=res, warn=False, t_end=args.t_end,
                                    dt_out=args.dt)
         for msg in report["warnings"]:
             print(f"hoist-ocp: warning: not converged in modes: {msg}", file=sys.stderr)
     outputs = [(out, *res.writer(out))]
     if plot:
-        from .plots import plot_simulation
+        from .plots import plot_simulation  # matplotlib only when a plot is asked for
 
         outputs.append((plot, lambda fh: plot_simulation(res, fh), "wb"))
     commit(outputs)
@@ -172,8 +171,6 @@ def family_frequencies(p, lengths):
     """All natural frequencies per length, and per family (longitudinal, torsional, guide) the
     family's own frequencies in ascending order (NaN-padded), classified by the block that holds
     most of each mode's kinetic energy."""
-    from .analysis import modal_analysis
-
     allf, fam = [], {"longitudinal": [], "torsional": [], "guide": []}
     for length in lengths:
         f, _, dominant = modal_analysis(p, float(length))
@@ -235,8 +232,7 @@ def cmd_frequencies(args):
 
 
 def cmd_optimize(args):
-    from . import ocp
-
+    ocp = planning.ocp
     p = _model_from_args(args)
     out, report, plot = (_check_out(args, (".csv",)), _check_out(args, (".md",), "--report"),
                          _check_out(args, (".png",), "--plot"))
@@ -280,8 +276,6 @@ def cmd_optimize(args):
 
 
 def _sweep_spec(args):
-    from .sweeps import SweepSpec, parse_vary
-
     overrides = _overrides_from_args(args)
     axes = tuple(parse_vary(v) for v in args.vary)
     return SweepSpec(model=args.model, axes=axes, overrides=tuple(sorted(overrides.items())), profile=args.profile,
@@ -290,8 +284,6 @@ def _sweep_spec(args):
 
 
 def cmd_sweep(args):
-    from .sweeps import SweepProgress, check_points, metric_unit, sweep
-
     spec = _sweep_spec(args)
     load_model(args.model, **dict(spec.overrides))  # the fixed part must be valid before any point runs
     if args.resume and args.force:
@@ -335,8 +327,6 @@ def _check_sweep_out(args):
 
 
 def cmd_codegen(args):
-    from .codegen import export_c
-
     p = _model_from_args(args)
     files = export_c(p, Path(args.out), force=args.force)
     if not args.quiet:
@@ -347,7 +337,7 @@ def cmd_codegen(args):
 
 
 def cmd_reproduce(args):
-    from .reproduce import reproduce
+    from .reproduce import reproduce  # matplotlib only for this command
 
     reproduce(Path(args.out), quiet=args.quiet, force=args.force)
     return 0

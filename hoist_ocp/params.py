@@ -136,14 +136,14 @@ class HoistParams:
         unknown = set(changes) - set(FIELD_NAMES)
         if unknown:
             raise ParameterError(_unknown_message(sorted(unknown)[0]))
-        return dataclasses.replace(self, **{k: _coerce(k, v) for k, v in changes.items()})
+        return dataclasses.replace(self, **{k: coerce(k, v) for k, v in changes.items()})
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
 FIELD_NAMES = tuple(f.name for f in dataclasses.fields(HoistParams))
-_FIELDS = {f.name: f for f in dataclasses.fields(HoistParams)}
+FIELDS = {f.name: f for f in dataclasses.fields(HoistParams)}
 
 #: Defaults for the optional fields; every other field must be given in the TOML file.
 OPTIONAL_DEFAULTS = {"basis": "enriched", "guide_basis": "auto", "n_guide": 0,
@@ -154,9 +154,9 @@ def _unknown_message(key):
     return f"unknown model field {key!r}; known fields: {', '.join(FIELD_NAMES)}"
 
 
-def _coerce(name, value):
+def coerce(name, value):
     """Convert a TOML or command-line value to the field's type, naming the field on failure."""
-    f = _FIELDS[name]
+    f = FIELDS[name]
     check = f.metadata["check"]
     try:
         if check in ("count", "count0"):
@@ -246,7 +246,7 @@ def load_model(name_or_path="paper", **overrides) -> HoistParams:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ParameterError(f"model file {str(path)!r} is not valid TOML (UTF-8): {exc}") from None
     for key in list(data) + list(overrides):
-        if key not in _FIELDS:
+        if key not in FIELDS:
             raise ParameterError(_unknown_message(key))
     values = dict(OPTIONAL_DEFAULTS)
     values.update(data)
@@ -254,7 +254,7 @@ def load_model(name_or_path="paper", **overrides) -> HoistParams:
     missing = [k for k in FIELD_NAMES if k not in values]
     if missing:
         raise ParameterError(f"model file {str(path)!r} lacks field(s): {', '.join(missing)}")
-    return HoistParams(**{k: _coerce(k, v) for k, v in values.items()})
+    return HoistParams(**{k: coerce(k, v) for k, v in values.items()})
 
 
 def describe() -> list[tuple[str, str, str]]:

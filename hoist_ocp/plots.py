@@ -7,6 +7,7 @@ from __future__ import annotations
 from matplotlib.figure import Figure  # no pyplot: no global figure state, no display needed
 
 from .outputs import atomic_write
+from .sweeps import field_label, grid_of, metric_unit
 
 
 def _figure(nrows=1, ncols=1, **kw):
@@ -133,8 +134,6 @@ def plot_sweep(rows, names, metric, path):
     import math
 
     import numpy as np
-
-    from .sweeps import field_label, grid_of, metric_unit
 
     unit = metric_unit(metric)
     label = f"{metric} ({unit})" if unit != "-" else metric

@@ -12,11 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import resonance_time
-from .params import load_model
-from .profiles import trapezoid_profile
 from .outputs import atomic_write, check_directory, replace_directory_files
-from .rigid import simulate_rigid_rail
-from .simulate import simulate
+from .params import load_model
+from .plots import plot_lines, plot_profiles_of_guides
+from .profiles import trapezoid_profile
+from .simulation import simulate
+from .simulation.rigid_rail import simulate_rigid_rail
 
 SWIVELS = (1e-5, 0.0, 0.5, 1.0)
 PAPER_SAYS = {
@@ -102,8 +103,6 @@ def _runs(say):
 
 
 def _figures(out, runs, fig7):
-    from .plots import plot_lines, plot_profiles_of_guides
-
     eta = np.linspace(0, 1, 201)
 
     def guide_fig(name, res, lam):

@@ -29,10 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .ocp import METRICS
 from .outputs import atomic_write
-from .params import _FIELDS, FIELD_NAMES, ParameterError, _coerce
-from .simulate import METHODS
+from .params import FIELD_NAMES, FIELDS, ParameterError, coerce, load_model
+from .planning import METRICS, optimize_profile, profile_metrics
+from .profiles import scurve_profile, trapezoid_profile
+from .simulation import METHODS, simulate
 
 #: Hoisting profiles a sweep can use at every point.
 SWEEP_PROFILES = ("trapezoid", "scurve", "optimize")
@@ -99,7 +100,7 @@ def parse_vary(text: str) -> Axis:
             raw = [float(f"{v:.12g}") for v in raw]
         else:
             raw = [s.strip() for s in spec.split(",") if s.strip()]
-        values = tuple(_coerce(name, v) for v in raw)
+        values = tuple(coerce(name, v) for v in raw)
     except SweepError:
         raise
     except ParameterError as exc:
@@ -180,7 +181,7 @@ class SweepSpec:
                 if name not in FIELD_NAMES:
                     raise SweepError(f"vary {name}: unknown model field; known fields: {', '.join(FIELD_NAMES)}")
                 try:
-                    axes.append(Axis(name, tuple(_coerce(name, v) for v in values)))
+                    axes.append(Axis(name, tuple(coerce(name, v) for v in values)))
                 except ParameterError as exc:
                     raise SweepError(f"vary {name}: {exc}") from None
         else:
@@ -201,8 +202,6 @@ class SweepSpec:
         fields (the model file with the overrides applied), the varied fields and their values,
         the profile and its options, the method and the time after arrival. Stored in the output
         file, so that a resume of a different sweep is refused."""
-        from .params import load_model
-
         fixed = load_model(self.model, **dict(self.overrides)).as_dict()
         for name in self.names:
             fixed.pop(name)
@@ -223,14 +222,10 @@ class SweepSpec:
 
 
 def _profile_for(spec: SweepSpec, p):
-    from .profiles import scurve_profile, trapezoid_profile
-
     if spec.profile == "trapezoid":
         return trapezoid_profile(p)
     if spec.profile == "scurve":
         return scurve_profile(p, spec.jerk_max, duration=spec.duration)
-    from .ocp import optimize_profile
-
     duration = spec.duration if spec.duration is not None else trapezoid_profile(p).arrival + 2.0
     return optimize_profile(p, duration, jerk_max=spec.jerk_max, verbose=False).profile
 
@@ -238,8 +233,6 @@ def _profile_for(spec: SweepSpec, p):
 def check_points(spec: SweepSpec):
     """Raise SweepError, naming the first bad point and its values, if any point's model is
     invalid (a value outside its field's range): bad input, refused before anything runs."""
-    from .params import load_model
-
     for index, values in spec.points():
         try:
             load_model(spec.model, **dict(spec.overrides), **values)
@@ -252,10 +245,6 @@ def evaluate_point(spec: SweepSpec, index: int, values: dict) -> dict:
     """One sweep point: build the model, the profile, simulate to arrival + ``after`` and compute
     the metrics of :func:`hoist_ocp.profile_metrics`.  Never raises (but for KeyboardInterrupt):
     a failure is a row with ``status = "failed"``, NaN metrics and the message."""
-    from .ocp import profile_metrics
-    from .params import load_model
-    from .simulate import simulate
-
     started = time.perf_counter()
     row = {"point": index, **values}
     try:
@@ -291,7 +280,7 @@ def _line(columns, row) -> str:
 def _parse(names, rec: dict) -> dict:
     row = {"point": int(rec["point"])}
     for name in names:
-        row[name] = _coerce(name, rec[name])
+        row[name] = coerce(name, rec[name])
     for m in METRIC_NAMES:
         row[m] = float(rec[m])
     row["wall_time"] = float(rec["wall_time"])
@@ -594,5 +583,5 @@ def _order(v):
 
 
 def field_label(name):
-    unit = _FIELDS[name].metadata["unit"]
+    unit = FIELDS[name].metadata["unit"]
     return f"{name} ({unit})" if unit != "-" else name

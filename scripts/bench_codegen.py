@@ -20,8 +20,9 @@ from pathlib import Path
 import numpy as np
 
 import hoist_ocp as ho
-from hoist_ocp._radau import FREEZE_STEPS
-from hoist_ocp.codegen import export_functions, step_function
+from hoist_ocp.simulation.radau import FREEZE_STEPS
+from hoist_ocp.export.codegen import export_functions
+from hoist_ocp.simulation.cstep import step_function
 from hoist_ocp.model import physical_vector
 
 BENCH_C = r"""

@@ -13,7 +13,7 @@ import platform
 import time
 
 import hoist_ocp as ho
-from hoist_ocp import ocp
+from hoist_ocp.planning import ocp
 
 
 def main():

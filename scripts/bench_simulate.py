@@ -79,7 +79,7 @@ def run_row(spec):
         if spec.get("options", {}).get("compiled"):
             # the row's build includes compiling into a fresh cache (the first run of a discretisation);
             # loading the cached objects again (generate, hash, load) is timed apart
-            from hoist_ocp import _compiled
+            from hoist_ocp.simulation import compiled as _compiled
 
             os.environ["HOIST_OCP_CACHE"] = tempfile.mkdtemp(prefix="hoist_ocp_bench_")
             # fixed: the Functions and the C step loop, compiled in parallel; idas: the DAE and its Jacobian
@@ -106,7 +106,7 @@ def run_row(spec):
         base = pn.PaperModel(p, modes)
         build = time.perf_counter() - t0
         ind = base.ind
-        from hoist_ocp.simulate import TimeGrid  # only for the output grid, as the paths use
+        from hoist_ocp.simulation import TimeGrid  # only for the output grid, as the paths use
 
         t_out = TimeGrid.build(prof, t_end, 0.01).t
         t_out = t_out[np.isclose((t_out / 0.01) - np.round(t_out / 0.01), 0, atol=1e-6)]

@@ -26,7 +26,7 @@ import numpy as np
 def runs(skip_ocp: bool) -> dict:
     """name -> array (or JSON-able value) of every output of the fixed set."""
     import hoist_ocp as ho
-    from hoist_ocp.codegen import export_c
+    from hoist_ocp.export import export_c
 
     out = {}
     for basis in ("paper", "enriched"):
@@ -45,7 +45,7 @@ def runs(skip_ocp: bool) -> dict:
         files = export_c(p, Path(tmp) / "c")
         out["c_tree"] = {f: hashlib.sha256((Path(tmp) / "c" / f).read_bytes()).hexdigest() for f in files}
     if not skip_ocp:
-        from hoist_ocp.ocp import optimize_profile
+        from hoist_ocp.planning.ocp import optimize_profile
 
         out["ocp_objective"] = float(optimize_profile(p, 45.0, verbose=False).stats["objective"])
     return out

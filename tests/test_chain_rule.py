@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from hoist_ocp._chain_rule import chain_rule_derivatives
+from hoist_ocp.planning.chain_rule import chain_rule_derivatives
 
 
 def _toy(nonaffine_inputs=False, nonlinear_in_outputs=False):

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 import hoist_ocp as ho
-from hoist_ocp.codegen import (FUNCTIONS, ExportError, column_runs, elimination_order, export_c, export_functions,
-                               step_function, step_reference, step_system_functions)
+from hoist_ocp.export.codegen import FUNCTIONS, ExportError, export_c, export_functions
+from hoist_ocp.simulation.cstep import (column_runs, elimination_order, step_function, step_reference,
+                                        step_system_functions)
 from hoist_ocp.model import physical_vector
 
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -208,7 +209,7 @@ def test_refuses_non_empty_directory_and_leaves_nothing_on_failure(tmp_path, mon
         export_c(p, target)
     assert (target / "keep.txt").exists()
 
-    import hoist_ocp.codegen as cg
+    import hoist_ocp.export.codegen as cg
 
     def broken(*args, **kwargs):
         raise RuntimeError("disk full")

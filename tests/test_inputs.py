@@ -13,12 +13,12 @@ from hypothesis import strategies as st
 
 import hoist_ocp as ho
 from hoist_ocp.cli import main
-from hoist_ocp.codegen import EXPORT_FILES
+from hoist_ocp.export import EXPORT_FILES
 from hoist_ocp.sweeps import read_sweep
 from hoist_ocp.outputs import OutputError, check_directory, check_file, commit
 from hoist_ocp.params import FIELD_NAMES, ParameterError
 from hoist_ocp.profiles import ProfileError, ProfileWarning, profile_from_csv
-from hoist_ocp.simulate import AccuracyWarning
+from hoist_ocp.simulation import AccuracyWarning
 
 FAST = ["--modes", "2", "--t-end", "0.2", "--quiet"]
 

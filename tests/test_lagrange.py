@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from hoist_ocp.lagrange import LagrangianSystem, derive_equations
+from hoist_ocp.model.lagrange import LagrangianSystem, derive_equations
 
 
 def pendulum(mass=2.0, length=1.5, g=9.81):

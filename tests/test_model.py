@@ -8,7 +8,7 @@ from scipy.optimize import brentq
 import hoist_ocp as ho
 from hoist_ocp.analysis import modal_analysis, quasi_static_u1
 from hoist_ocp.model import build_model, model_for, physical_vector
-from hoist_ocp.modes import Basis, gauss_legendre, quadrature_points_for
+from hoist_ocp.model.modes import Basis, gauss_legendre, quadrature_points_for
 
 
 def _integrals(basis, npts=600):
@@ -112,7 +112,7 @@ def test_proportional_coefficients_are_combined_exactly():
     """combine_proportional sums the matrices of coefficients that are constant multiples of each
     other (v^2 / l and -2 v^2 / l), keeps the others apart (v, v^2 / l + 1), and the combined sum
     equals the term-by-term one."""
-    from hoist_ocp.modes import combine_proportional
+    from hoist_ocp.model.modes import combine_proportional
 
     v, l = ca.SX.sym("v"), ca.SX.sym("l")
     rng = np.random.default_rng(2)
@@ -227,7 +227,7 @@ def _numeric_flexibility(eta, Tb, r, L, npts=60):
 
 
 def test_sleeve_shape_flexibility_and_stiffness():
-    from hoist_ocp.modes import SleeveShape
+    from hoist_ocp.model.modes import SleeveShape
 
     Tb, r, L = 1.5e4, 0.2 * 9.81 * 250.0, 250.0
     for eta in (0.016, 0.4, 0.976):
@@ -256,7 +256,7 @@ def _sleeve_compliance(p, l):
 def test_static_correction_makes_sleeve_compliance_exact(l):
     """y(l/L) under a unit sleeve force is 1/kappa for any guide-mode count with the tent; the
     sines alone reach it only as an O(1/n) series (the cause of the creeping bucket torsion)."""
-    from hoist_ocp.modes import SleeveShape
+    from hoist_ocp.model.modes import SleeveShape
 
     p = ho.load_model("paper")
     exact = 1 / SleeveShape.stiffness(l / p.L, p.Tb1, p.rho2 * p.g * p.L, p.L)
@@ -271,7 +271,7 @@ def test_static_correction_makes_sleeve_compliance_exact(l):
 def test_moving_tent_kinetic_energy_against_finite_differences():
     """The guides' kinetic energy with a moving sleeve (v != 0), from the model's energy Function,
     against 1/2 rho2 L int ydot^2 with ydot from a central difference of y(eta; l(t)) in time."""
-    from hoist_ocp.modes import SleeveShape
+    from hoist_ocp.model.modes import SleeveShape
 
     p = ho.load_model("paper", n=3, n_guide=4)
     model, phys = model_for(p), physical_vector(p)
@@ -306,7 +306,7 @@ def test_sleeve_moment_rates_are_the_derivatives_of_the_moments():
     """sleeve_moments' rates (Leibniz' rule with the jumps at the kink) equal the exact
     derivative of its quadrature in l (AD through the moving nodes), for both preloads, several
     sleeve positions and raising (v < 0)."""
-    from hoist_ocp.model import sleeve_moments, sleeve_quadrature
+    from hoist_ocp.model.hoist import sleeve_moments, sleeve_quadrature
 
     p = ho.load_model("paper", n=3, n_guide=6)
     guide = model_for(p).guide_basis

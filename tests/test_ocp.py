@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import hoist_ocp as ho
-from hoist_ocp import ocp
+from hoist_ocp.planning import ocp
 
 
 @pytest.mark.parametrize("scheme, degree, order", [("radau", 3, 5), ("legendre", 3, 6), ("radau", 2, 3)])

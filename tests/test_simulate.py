@@ -203,10 +203,10 @@ def test_frozen_matrix_radau_matches_exact_stages():
     of the exact-stage step (the freezing costs less than the step's own discretisation error)."""
     import importlib
 
-    from hoist_ocp import _radau
+    from hoist_ocp.simulation import radau as _radau
     from hoist_ocp.model import physical_vector
 
-    sim = importlib.import_module("hoist_ocp.simulate")
+    sim = importlib.import_module("hoist_ocp.simulation.core")
     p = ho.load_model("paper", n=6)
     m = ho.model_for(p)
     phys = physical_vector(p)
@@ -242,7 +242,7 @@ def test_output_multipliers_from_the_full_model_equal_eq19():
 
     from hoist_ocp.model import physical_vector
 
-    sim = importlib.import_module("hoist_ocp.simulate")
+    sim = importlib.import_module("hoist_ocp.simulation.core")
     rng = np.random.default_rng(3)
     for lam in (0.0, 0.5):
         p = ho.load_model("paper", n=4, lam=lam)
@@ -272,8 +272,8 @@ def test_compiled_functions_give_the_same_simulation(tmp_path, monkeypatch):
     the stage systems by LU where numpy multiplies by their inverses), one compilation per
     discretisation (cached on disk, reused by the next call), and refused for the paths that
     differentiate the model."""
-    from hoist_ocp import _compiled
-    from hoist_ocp._radau import integrate_radau
+    from hoist_ocp.simulation import compiled as _compiled
+    from hoist_ocp.simulation.radau import integrate_radau
 
     monkeypatch.setenv("HOIST_OCP_CACHE", str(tmp_path / "cache"))
     p = ho.load_model("paper", n=2, n_guide=2, l_end=30.0, t_end=3.0)
@@ -324,7 +324,7 @@ def test_idas_order_default_follows_damping_and_is_validated():
     """BDF order 5 for an undamped model (its rope modes sit on the imaginary axis), 3 with
     stiffness-proportional damping of at least IDAS_ORDER3_BETA; both paths agree with each other."""
     from hoist_ocp.analysis import rayleigh_damping
-    from hoist_ocp.simulate import IDAS_ORDER3_BETA
+    from hoist_ocp.simulation.core import IDAS_ORDER3_BETA
 
     p = ho.load_model("paper", n=2, n_guide=2, l_end=30.0, t_end=1.0)
     prof = ho.trapezoid_profile(p)
@@ -361,13 +361,13 @@ def test_velocity_tolerance_lets_bdf2_damp_the_undamped_high_modes():
             ho.simulate(p, prof, method=method, atol_velocity=bad)
 
 
-@pytest.mark.filterwarnings("ignore::hoist_ocp.simulate.AccuracyWarning")
+@pytest.mark.filterwarnings("ignore::hoist_ocp.simulation.AccuracyWarning")
 def test_frozen_blocks_stay_below_twice_the_bounce_frequency(monkeypatch):
     """The frozen matrices jump at every block boundary; a block rate near twice the bucket's
     bounce frequency excites the bounce parametrically. From l0 = 2 m (f_b = 15 Hz) 4 steps of
     0.01 s (25 Hz) would do so: the blocks are cut to 2 steps while the cable is short, and the
     error stays that of freezing per step."""
-    from hoist_ocp import _radau
+    from hoist_ocp.simulation import radau as _radau
     from hoist_ocp.analysis import natural_frequencies
 
     p = ho.load_model("paper", n=4, n_guide=2, l0=2.0, t_end=3.0)

@@ -23,7 +23,7 @@ interior collocation points, since v is quadratic between nodes), |a| <= a_max,
 |j| <= jerk_max (optional), l between l0 and l_end (the bucket stays within the guides).
 
 With IPOPT and a fixed duration the NLP's Jacobian and Hessian are assembled by the chain rule
-from the collocation points' own derivatives (:mod:`hoist_ocp._chain_rule`; option
+from the collocation points' own derivatives (:mod:`hoist_ocp.planning.chain_rule`; option
 ``derivatives``), not by CasADi's AD of the whole NLP graph: the same numbers (tested to 1e-12),
 8-14x cheaper per evaluation on the default problem (measured).
 
@@ -54,11 +54,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ._chain_rule import chain_rule_derivatives
-from .analysis import quasi_static_u1
-from .model import model_for, physical_vector
-from .params import MAX_MODES, HoistParams
-from .profiles import Profile, ProfileError, from_jerk_segments, scurve_profile, trapezoid_profile
+from ..model.hoist import model_for, physical_vector
+from ..model.modal import quasi_static_u1
+from ..outputs import atomic_write
+from ..params import MAX_MODES, HoistParams
+from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile, trapezoid_profile
+from ..simulation.core import simulate
+from .chain_rule import chain_rule_derivatives
 
 SCHEMES = ("radau", "legendre")
 MU_STRATEGIES = ("adaptive", "monotone")
@@ -262,8 +264,6 @@ def _quasi_static_table(p: HoistParams, lo: float, hi: float, a_max: float):
 
 def _warm_start(p_int, profile, t_end):
     """The internal model simulated along ``profile`` to ``t_end`` (output every 5 ms)."""
-    from .simulate import simulate
-
     return simulate(p_int, profile, t_end=float(t_end) + 1e-9, dt_out=0.005, method="fixed")
 
 
@@ -874,8 +874,6 @@ def verify(p: HoistParams, profiles: dict, after: float = 7.0, method: str = "fi
     the excitation continuing.  ``fixed`` is the default path: it agrees with IDAS to < 1e-4 of
     the u1 and theta1 peaks on the paper case (README, speed table) at a fraction of the time.
     """
-    from .simulate import simulate
-
     out = {}
     for name, prof in profiles.items():
         T = float(prof.arrival)
@@ -906,8 +904,6 @@ def profile_csv_writer(profile: Profile, dt: float = 0.01):
 
 def write_profile_csv(path, profile: Profile, dt: float = 0.01):
     """CSV with columns t, l, v, a, jerk (s, m, m/s, m/s^2, m/s^3); ``hoist-ocp simulate --profile`` reads it."""
-    from .outputs import atomic_write
-
     atomic_write(path, profile_csv_writer(profile, dt), mode="w")
 
 
@@ -938,8 +934,6 @@ def collocation_check(solution: OcpSolution, dt: float = 0.0025) -> dict:
     the converged model agrees with this re-simulation to ~2 %: the grid, not the mode count,
     limits the prediction.  Returns the metrics of :data:`METRICS` over [0, T].
     """
-    from .simulate import simulate
-
     p_int = internal_model_params(solution.params, solution.options)
     T = float(solution.profile.arrival)
     res = simulate(p_int, solution.profile, t_end=T, method="fixed", dt=dt)

@@ -17,6 +17,8 @@ import math
 
 import numpy as np
 
+from .common import SimulationError, drive_at, excitation_at
+
 _S6 = math.sqrt(6.0)
 RADAU_A = np.array([
     [(88 - 7 * _S6) / 360, (296 - 169 * _S6) / 1800, (-2 + 3 * _S6) / 225],
@@ -58,10 +60,10 @@ def _steps_and_storage(grid, dt, q0, qd0):
 # complex-conjugate pair, ordered (real, complex, conjugate).
 _EIG, _T = np.linalg.eig(RADAU_A)
 _ORDER = [int(np.argmin(np.abs(_EIG.imag)))] + [int(i) for i in np.argsort(-_EIG.imag) if abs(_EIG[i].imag) > 1e-12][:1]
-_LAM_R, _LAM_C = float(_EIG[_ORDER[0]].real), complex(_EIG[_ORDER[1]])
+RADAU_LAM_R, RADAU_LAM_C = float(_EIG[_ORDER[0]].real), complex(_EIG[_ORDER[1]])
 _T = np.column_stack([_T[:, _ORDER[0]], _T[:, _ORDER[1]], np.conj(_T[:, _ORDER[1]])])
-_TINV = np.linalg.inv(_T)
-_ROW_A, _ROW_A2 = RADAU_A[2] @ _T, RADAU_A2[2] @ _T
+RADAU_TINV = np.linalg.inv(_T)
+RADAU_ROW_A, RADAU_ROW_A2 = RADAU_A[2] @ _T, RADAU_A2[2] @ _T
 
 
 # Frozen-matrix blocks of the fixed path: 4 steps (0.04 s at the default 0.01 s step); see the
@@ -145,8 +147,6 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
             raise ValueError("exact_stages = True: the compiled step loop freezes the matrices per block")
         # the coupled system's stacked 3 (4n - 2) matrices: smaller chunks
         return _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, min(chunk_steps, 500))
-    from .simulate import drive_at, excitation_at
-
     t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)
     nsteps, Ni = t_start.size, Q.shape[1]
     runs = _runs(interval, h, grid)
@@ -176,16 +176,12 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
             status = loop.run(first[b0:b1 + 1] - s0, hb, np.stack(mid, axis=1), np.stack(stage, axis=1).reshape(ns, 3, 5),
                               phys, xi, ends, XI, work)
             if status:
-                from .simulate import SimulationError
-
                 raise SimulationError("fixed-step stage matrix is singular", t_reached=float(t_start[starts[status - 1]]),
                                       status="SINGULAR")
             y = xi.reshape(2, Ni)
         else:
             y = _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, h[s0:s1], block_of_step[s0:s1] - b0, ends, y, Q, Pv)
         if not np.all(np.isfinite(y)):
-            from .simulate import SimulationError
-
             raise SimulationError("fixed-step state is not finite", t_reached=float(t_start[s0]), status="NONFINITE")
         if progress is not None:
             progress(float(t_start[s1 - 1] + h[s1 - 1]), float(grid.t[-1]))
@@ -201,10 +197,10 @@ def _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, hs, local, ends, y, Q,
     """The steps of one chunk of blocks in numpy; returns the last state (rows q, p)."""
     MG, CG, KG = model.evaluate("reduced", *mid, phys[:, None], chunk=_map_size(nb))
     FG = model.evaluate("forcing", *stage, phys[:, None])[0].reshape(ns, 3, Ni)
-    FGt = np.einsum("ij,kjn->kin", _TINV, FG)  # stage forces in the eigenbasis
+    FGt = np.einsum("ij,kjn->kin", RADAU_TINV, FG)  # stage forces in the eigenbasis
     hh = hb[:, None, None]
-    inv_r = _scaled_inverse(MG + hh * _LAM_R * CG + hh**2 * _LAM_R**2 * KG)
-    inv_c = _scaled_inverse(MG + hh * _LAM_C * CG + hh**2 * _LAM_C**2 * KG)
+    inv_r = _scaled_inverse(MG + hh * RADAU_LAM_R * CG + hh**2 * RADAU_LAM_R**2 * KG)
+    inv_c = _scaled_inverse(MG + hh * RADAU_LAM_C * CG + hh**2 * RADAU_LAM_C**2 * KG)
     # stage forces through the inverses, all steps of the chunk at once
     f0 = np.einsum("kij,kj->ki", inv_r[local], FGt[:, 0].real)
     f1 = np.einsum("kij,kj->ki", inv_c[local], FGt[:, 1])
@@ -214,8 +210,8 @@ def _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, hs, local, ends, y, Q,
         # R_m = (T^-1 FG)_m - TS_m (CG p + KG q) - h TC_m KG p;  w_m = inv_m R_m
         kq, kp = y @ KGt[b]
         base = CG[b] @ y[1] + kq
-        w0 = f0[k] - inv_r[b] @ (_TS0 * base + hk * _TC0 * kp)
-        w1 = f1[k] - inv_c[b] @ (_TS1 * base + hk * _TC1 * kp)
+        w0 = f0[k] - inv_r[b] @ (RADAU_TS0 * base + hk * RADAU_TC0 * kp)
+        w1 = f1[k] - inv_c[b] @ (RADAU_TS1 * base + hk * RADAU_TC1 * kp)
         # last stage: q + h p + h^2 Re(RA2_0 w0 + 2 RA2_1 w1), p + h Re(RA_0 w0 + 2 RA_1 w1)
         d = (_COMB[:, :1] * w0 + _COMB[:, 1:] * w1).real
         y = np.stack([y[0] + hk * y[1] + hk * hk * d[0], y[1] + hk * d[1]])
@@ -253,8 +249,6 @@ def _runs(interval, h, grid):
 
 def _run_lengths(runs, grid, interval, t_start, h):
     """The shortest cable length (m) of each of the ``runs`` (:func:`_runs`), over its steps' ends."""
-    from .simulate import drive_at
-
     c, st = grid.seg_coeffs[interval], grid.seg_start[interval]
     ends = np.minimum(drive_at(c, st, t_start)[0], drive_at(c, st, t_start + h)[0])
     return np.array([ends[r0:r1].min() for r0, r1 in zip(*runs)])
@@ -273,18 +267,16 @@ def _blocks(runs, h, freeze_steps, max_duration):
 
 
 # T^-1 applied to the stage-constant vector (1, 1, 1) and to the stage nodes c
-_TS = _TINV @ np.ones(3)
-_TC = _TINV @ RADAU_C
-_TS0, _TC0, _TS1, _TC1 = float(_TS[0].real), float(_TC[0].real), complex(_TS[1]), complex(_TC[1])
+RADAU_TS = RADAU_TINV @ np.ones(3)
+RADAU_TC = RADAU_TINV @ RADAU_C
+RADAU_TS0, RADAU_TC0, RADAU_TS1, RADAU_TC1 = float(RADAU_TS[0].real), float(RADAU_TC[0].real), complex(RADAU_TS[1]), complex(RADAU_TC[1])
 # rows of the last stage's update: (q, p) increments from (w0, w1)
-_COMB = np.array([[_ROW_A2[0].real, 2 * _ROW_A2[1]], [_ROW_A[0].real, 2 * _ROW_A[1]]])
+_COMB = np.array([[RADAU_ROW_A2[0].real, 2 * RADAU_ROW_A2[1]], [RADAU_ROW_A[0].real, 2 * RADAU_ROW_A[1]]])
 
 
 def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps):
     """Radau IIA with the matrices at each stage time: the coupled 3(4n - 2) stage system."""
     from scipy.linalg import lu_factor, lu_solve  # here: scipy.linalg takes 0.3 s to import
-    from .simulate import drive_at, excitation_at
-
     t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)
     nsteps, Ni = t_start.size, Q.shape[1]
     y_q, y_p = Q[0].copy(), Pv[0].copy()

@@ -84,9 +84,19 @@ class EquationsOfMotion:
         ``[M qdd - f - G^T mu ;  G qdd - gamma + 2 alpha gdot + alpha^2 g]``: the constraint
         then obeys gddot + 2 alpha gdot + alpha^2 g = 0, so drift decays instead of growing.
         """
-        dyn = ca.mtimes(self.M, qdd) - self.f - ca.mtimes(self.G.T, mu)
-        cons = ca.mtimes(self.G, qdd) - self.gamma + 2 * alpha * self.gdot + alpha**2 * self.g
-        return dyn, cons
+        return index1_residual(self.M, self.f, self.G, self.gamma, self.g, self.gdot, qdd, mu, alpha)
+
+
+def index1_residual(M, f, G, gamma, g, gdot, qdd, mu, alpha):
+    """The index-1 system with Baumgarte stabilisation, as (dynamics, constraint rows):
+
+        M qdd - f - G^T mu = 0,    G qdd - gamma + 2 alpha gdot + alpha^2 g = 0,
+
+    so that the constraint obeys gddot + 2 alpha gdot + alpha^2 g = 0 and drift decays. The one
+    source of this residual (the IDAS path and the C export use it too)."""
+    dyn = ca.mtimes(M, qdd) - f - ca.mtimes(G.T, mu)
+    cons = ca.mtimes(G, qdd) - gamma + 2 * alpha * gdot + alpha**2 * g
+    return dyn, cons
 
 
 def derive_equations(system: LagrangianSystem) -> EquationsOfMotion:

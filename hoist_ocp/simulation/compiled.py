@@ -35,6 +35,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from .cstep import fixed_run_sources
+from .idas import dae_function, state_jacobian
+
 #: Functions of :class:`hoist_ocp.model.HoistModel` evaluated numerically by the ``fixed`` path
 #: around its step loop (which :class:`FixedStepLoop` runs in C).
 COMPILED_FUNCTIONS = ("multipliers", "lift", "outputs")
@@ -185,8 +188,6 @@ FIXED_OBJECTS = {**{name: name for name in COMPILED_FUNCTIONS}, "loop": "hoist_f
 def _fixed_parts(model, key):
     if key != "loop":
         return [(_generated(getattr(model, key)), True)]
-    from .codegen import fixed_run_sources
-
     generated, hand_written = fixed_run_sources(model)
     return [(generated, True), (hand_written, False)]
 
@@ -236,8 +237,6 @@ def compiled_dae(model, directory: Path | None = None) -> ca.Function | None:
     which ``casadi.external`` finds in the same library and IDAS uses for its Newton matrix), or
     None with a :class:`CompileWarning` when it cannot be compiled. For forward simulation only:
     the Jacobian's blocks in t, p and u are structurally zero."""
-    from ._idas import dae_function, state_jacobian
-
     def build(directory):
         fn = dae_function(model)
         path = compile_source(fn.name(), [(_generated(fn, state_jacobian(fn)), True)], directory)

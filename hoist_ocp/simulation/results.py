@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import MULTIPLIERS, CoordinateLayout, discretisation_for
-from .modes import Basis, SleeveShape
-from .outputs import atomic_write
-from .params import HoistParams
+from ..model.hoist import MULTIPLIERS, CoordinateLayout, discretisation_for
+from ..model.modes import Basis, SleeveShape
+from ..outputs import atomic_write
+from ..params import HoistParams
 
 #: Time series written to .npz and .csv files, with units.
 SERIES = (

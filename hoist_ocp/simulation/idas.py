@@ -16,7 +16,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .profiles import DEGREE
+from ..profiles import DEGREE
+from ..model.lagrange import index1_residual
+from .common import drive_polynomial, excitation_terms, run_capturing_solver_messages
 
 #: Baumgarte rate (1/s): constraint drift decays like exp(-alpha t), critically damped.
 BAUMGARTE_ALPHA = 20.0
@@ -32,9 +34,10 @@ IDAS_LINEAR_SOLVER = "csparse"
 
 def build_dae(model, alpha=BAUMGARTE_ALPHA):
     """The DAE dictionary for ``casadi.integrator`` (built once per model and cached on it)."""
-    key = ("idas_dae", alpha)
-    if key in model._maps:
-        return model._maps[key]
+    return model.cached(("idas_dae", alpha), lambda: _dae(model, alpha))
+
+
+def _dae(model, alpha):
     N = model.n_q
     t = ca.SX.sym("t")
     x = ca.SX.sym("x", 2 * N)
@@ -44,21 +47,16 @@ def build_dae(model, alpha=BAUMGARTE_ALPHA):
     u = ca.SX.sym("u", DEGREE + 2)   # piece start time, then its polynomial coefficients
     q, qd = x[:N], x[N:]
     qdd, mu = z[:N], z[N:]
-    tau = t - u[0]
-    l = sum(u[1 + j] * tau**j for j in range(DEGREE + 1))
-    v = ca.jacobian(l, t)
-    acc = ca.jacobian(v, t)
-    ed = exc[0] * exc[1] * ca.cos(exc[1] * t)
-    edd = -exc[0] * exc[1] ** 2 * ca.sin(exc[1] * t)
+    l, v, acc = drive_polynomial(t, u)
+    _, ed, edd = excitation_terms(exc[0], exc[1], ca.sin(exc[1] * t), ca.cos(exc[1] * t))
     M, f, G, gamma, g, gdot = model.kkt(l, v, acc, ed, edd, q, qd, phys)
-    alg = ca.vertcat(ca.mtimes(M, qdd) - f - ca.mtimes(G.T, mu),
-                     ca.mtimes(G, qdd) - gamma + 2 * alpha * gdot + alpha**2 * g)
+    alg = ca.vertcat(*index1_residual(M, f, G, gamma, g, gdot, qdd, mu, alpha))
     dae = {"t": t, "x": x, "z": z, "p": ca.vertcat(phys, exc), "u": u,
            "ode": ca.vertcat(qd, qdd), "alg": alg}
     # alg is linear in z: its Jacobian and value at z = 0 give the consistent z0 in one solve.
     kkt_fn = ca.Function("kkt_init", [t, x, dae["p"], u],
                          [ca.jacobian(alg, z), ca.substitute(alg, z, ca.DM.zeros(z.shape))])
-    model._maps[key] = (dae, kkt_fn)
+    return dae, kkt_fn
     return dae, kkt_fn
 
 
@@ -128,8 +126,6 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
             "linear_solver": IDAS_LINEAR_SOLVER}
     intg = ca.integrator("idas_hoist", "idas", dae if compiled_dae is None else compiled_dae, float(grid.t[0]),
                          grid.t[1:].tolist(), opts)
-    from .simulate import run_capturing_solver_messages
-
     res = run_capturing_solver_messages(intg, x0=x0, z0=z0, p=p_vec, u=controls)
     xf = np.column_stack([x0, np.asarray(res["xf"])]).T      # (K + 1, 2N)
     zf = np.column_stack([z0, np.asarray(res["zf"])]).T

@@ -33,9 +33,9 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from ..params import HoistParams
 from .lagrange import EquationsOfMotion, LagrangianSystem, derive_equations
 from .modes import Basis, SleeveShape, gauss_legendre, integrate_quadratic_density, quadrature_points_for
-from .params import HoistParams
 
 #: Physical parameters passed to every model Function as one runtime vector, in this order.
 PHYSICAL_PARAMETERS = (
@@ -44,12 +44,34 @@ PHYSICAL_PARAMETERS = (
 )
 
 #: Constraint multipliers, in order, with their meaning and unit.
+#: The drive of every model Function: cable length (m), hoisting speed (m/s) and acceleration
+#: (m/s^2), the sheave excitation's velocity (m/s) and acceleration (m/s^2).
+DRIVE = ("l", "v", "a", "ed", "edd")
+
+
+def split_drive(d):
+    """The entries of a symbolic drive vector ``d`` in the order of :data:`DRIVE`."""
+    return [d[i] for i in range(len(DRIVE))]
+
+
 MULTIPLIERS = (
     ("axial_force", "N", "axial force of the hoisting cable on the bucket (mg at rest)"),
     ("swivel_torque", "N*m", "torque transmitted through the swivel"),
     ("guide_force_1", "N", "lateral force between guide sleeve 1 and guiding cable 1"),
     ("guide_force_2", "N", "lateral force between guide sleeve 2 and guiding cable 2"),
 )
+
+
+def cached_on(model, key, build):
+    """``build()`` once per ``key`` for a frozen model dataclass with a ``_maps`` dict."""
+    if key not in model._maps:
+        model._maps[key] = build()
+    return model._maps[key]
+
+
+def evaluate_batch(model, name, columns, chunk):
+    """Function ``name`` of ``model`` at many points (:class:`BatchEvaluator`, built once per chunk size)."""
+    return cached_on(model, (name, chunk), lambda: BatchEvaluator(getattr(model, name), chunk))(*columns)
 
 
 class BatchEvaluator:
@@ -219,10 +241,11 @@ class HoistModel:
         Inputs with one column are broadcast. Uses a ``map`` of fixed size ``chunk`` (built once
         and cached), padding the last chunk. Returns a list of arrays (npts, rows, cols).
         """
-        key = (name, chunk)
-        if key not in self._maps:
-            self._maps[key] = BatchEvaluator(getattr(self, name), chunk)
-        return self._maps[key](*columns)
+        return evaluate_batch(self, name, columns, chunk)
+
+    def cached(self, key, build):
+        """``build()`` once per ``key``, kept with the model (the integrators' symbolic systems)."""
+        return cached_on(self, key, build)
 
     def bucket_end_rows(self) -> np.ndarray:
         """Rows (2, 2 n_i) giving u(1) and theta(1) from the independent state xi = (q_i, qd_i).
@@ -531,7 +554,7 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
     Kx = -ca.jacobian(fx, q)
     Fx = ca.substitute(fx, z, ca.DM.zeros(2 * N))
     drive_in = [l, v, acc, ed, edd]
-    drive_names = ["l", "v", "a", "ed", "edd"]
+    drive_names = list(DRIVE)
     matrices = ca.Function("matrices", drive_in + [phys], [Mx, Cx, Kx, Fx, Gx],
                            drive_names + ["phys"], ["M", "C", "K", "F", "G"])
     kkt = ca.Function("kkt", drive_in + [q, qd, phys], [Mx, fx, Gx, gamma, gx, gdotx],

@@ -1,11 +1,11 @@
 """Simulation of the hoist: one model, three integration paths.
 
 * ``"idas"``: the index-1 DAE in (q, qd) with the accelerations and the four multipliers as
-  algebraic states, Baumgarte-stabilised, integrated by IDAS (:mod:`hoist_ocp._idas`);
+  algebraic states, Baumgarte-stabilised, integrated by IDAS (:mod:`hoist_ocp.simulation.idas`);
 * ``"nullspace"``: the reduced ODE of Eq. (19) in the independent coordinates, integrated by
-  CVODES (:mod:`hoist_ocp._nullspace`);
+  CVODES (:mod:`hoist_ocp.simulation.nullspace`);
 * ``"fixed"``: 3-stage Radau IIA collocation (order 5, L-stable) with a fixed step on the reduced
-  ODE (:mod:`hoist_ocp._radau`).
+  ODE (:mod:`hoist_ocp.simulation.radau`).
 
 All three integrate piecewise between the profile's breakpoints: the time grid is the union of
 the output times and the breakpoints, and each grid interval lies inside one polynomial piece.
@@ -13,61 +13,24 @@ the output times and the breakpoints, and each grid interval lies inside one pol
 
 from __future__ import annotations
 
-import math
 import os
-import re
-import sys
-import tempfile
-import threading
 import time
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 
-from ._compiled import CompileWarning, compiled_dae, compiled_fixed_path
-from ._radau import default_step
-from .model import HoistModel, model_for, physical_vector
-from .params import MIN_STEP, HoistParams
-from .profiles import DEGREE, Profile
+from ..model.hoist import HoistModel, model_for, physical_vector
+from ..params import HoistParams
+from ..profiles import Profile
+from .common import (MAX_FIXED_STEPS, AccuracyWarning, TimeGrid, drive_at, excitation_at, finite, is_int,
+                     positive)
+from .compiled import CompileWarning, compiled_dae, compiled_fixed_path
+from .idas import integrate_idas
+from .nullspace import integrate_nullspace
+from .radau import FREEZE_STEPS, default_step, integrate_radau
 from .results import SimResult
 
 METHODS = ("idas", "nullspace", "fixed")
-#: fd 2 is process-wide: threads that capture the solver's messages take turns.
-_STDERR_LOCK = threading.Lock()
-
-
-def run_capturing_solver_messages(fn, *args, **kwargs):
-    """Call ``fn``; on failure turn the SUNDIALS message printed on the C-level stderr ("At t = ...")
-    into a SimulationError carrying the time reached. The message is passed on to stderr as well."""
-    with _STDERR_LOCK:
-        sys.stderr.flush()
-        saved = os.dup(2)
-        with tempfile.TemporaryFile(mode="w+b") as tmp:
-            os.dup2(tmp.fileno(), 2)
-            try:
-                result = fn(*args, **kwargs)
-                error = None
-            except RuntimeError as exc:
-                result, error = None, exc
-            finally:
-                os.dup2(saved, 2)
-                os.close(saved)
-            tmp.seek(0)
-            text = tmp.read().decode(errors="replace")
-    if error is not None and "KeyboardInterrupt" in text + str(error):  # Ctrl-C inside the solver
-        raise KeyboardInterrupt from None
-    if text:
-        sys.stderr.write(text)
-    if error is None:
-        return result
-    times = re.findall(r"At t = ([-+0-9.eE]+)", text)
-    status = re.findall(r'returned "([A-Z_]+)"', str(error))
-    raise SimulationError(f"{status[0] if status else 'solver error'}: {text.strip() or error}",
-                          t_reached=float(times[-1]) if times else float("nan"),
-                          status=status[0] if status else "") from None
-
-
 #: rayleigh_beta (s) from which the ``idas`` path defaults to BDF order 3 instead of 5. Undamped, the
 #: rope modes sit on the imaginary axis, where BDF of order >= 3 is unstable, so IDAS resolves them and
 #: order 5 takes the fewest steps (order 3 did not finish 10 s of the paper case in 5 minutes, order 5
@@ -76,87 +39,6 @@ def run_capturing_solver_messages(fn, *args, **kwargs):
 #: setups, u1 trace error 4.2e-5 against 7.3e-5); 0.1 % (beta = 1.45e-5 s) 38.3 s against 37.7 s: the
 #: crossover.
 IDAS_ORDER3_BETA = 1.5e-5
-
-
-class SimulationError(RuntimeError):
-    """The integrator failed; ``t_reached`` is the simulated time reached (s)."""
-
-    def __init__(self, message, t_reached=float("nan"), status=""):
-        super().__init__(message)
-        self.t_reached = t_reached
-        self.status = status
-
-
-@dataclass(frozen=True)
-class TimeGrid:
-    """Integration grid: times, and for each interval the polynomial piece it lies in.
-
-    Attributes
-    ----------
-    t : ndarray (K + 1,)
-        Grid times: output times and breakpoints.
-    seg_start : ndarray (K,)
-        Start time of the profile piece of each interval.
-    seg_coeffs : ndarray (K, DEGREE + 1)
-        Its polynomial coefficients.
-    output : ndarray of int
-        Indices into ``t`` of the requested output times.
-    """
-
-    t: np.ndarray
-    seg_start: np.ndarray
-    seg_coeffs: np.ndarray
-    output: np.ndarray
-
-    @classmethod
-    def build(cls, profile: Profile, t_end: float, dt_out: float) -> "TimeGrid":
-        t0 = float(profile.breaks[0])
-        if not (math.isfinite(t_end) and t_end >= t0 + MIN_STEP):
-            raise ValueError(f"t_end = {t_end!r} s: must be finite and at least {MIN_STEP:g} s after the profile "
-                             f"start {t0!r} s")
-        if not (math.isfinite(dt_out) and dt_out >= MIN_STEP):
-            raise ValueError(f"dt_out = {dt_out!r} s: must be finite and >= {MIN_STEP:g} s")
-        n_out = int(round((t_end - t0) / dt_out))
-        if n_out + 1 > MAX_SAMPLES:
-            raise ValueError(f"dt_out = {dt_out!r} s over {t_end - t0:.6g} s: {n_out + 1} output samples, more than "
-                             f"the {MAX_SAMPLES} allowed; use a longer output step or a shorter t_end")
-        t_out = t0 + dt_out * np.arange(n_out + 1)
-        t_out = t_out[t_out < t_end - 1e-9 * min(dt_out, t_end - t0)]
-        t_out = np.append(t_out, t_end)
-        pieces = profile.segments_until(t_end)
-        cuts = np.array([s for s, _, _ in pieces[1:]])
-        t_all = np.union1d(t_out, cuts)
-        # merge points closer than 1e-9 s (a breakpoint on an output time up to round-off)
-        keep = np.concatenate([[True], np.diff(t_all) > 1e-9])
-        t_all = t_all[keep]
-        mids = 0.5 * (t_all[:-1] + t_all[1:])
-        starts = np.array([s for s, _, _ in pieces])
-        k = np.clip(np.searchsorted(starts, mids, side="right") - 1, 0, len(pieces) - 1)
-        coeffs = np.array([c for _, _, c in pieces])[k]
-        output = np.searchsorted(t_all, t_out - 1e-9)
-        output = np.clip(output, 0, t_all.size - 1)
-        return cls(t=t_all, seg_start=starts[k], seg_coeffs=coeffs, output=output)
-
-
-def drive_at(coeffs, start, t):
-    """l, v, a of the polynomial pieces ``coeffs`` (rows) started at ``start``, at times ``t``."""
-    tau = np.asarray(t) - np.asarray(start)
-    c = np.asarray(coeffs)
-    lv = np.zeros_like(tau, dtype=float)
-    vv = np.zeros_like(lv)
-    av = np.zeros_like(lv)
-    for j in range(DEGREE, -1, -1):  # Horner for l, with its derivatives alongside
-        av = av * tau + 2 * vv
-        vv = vv * tau + lv
-        lv = lv * tau + c[..., j]
-    return lv, vv, av
-
-
-def excitation_at(p: HoistParams, t):
-    """Head-sheave excitation e(t) = e_amp sin(e_omega t) and its first two derivatives."""
-    t = np.asarray(t, dtype=float)
-    w = p.e_omega
-    return (p.e_amp * np.sin(w * t), p.e_amp * w * np.cos(w * t), -p.e_amp * w**2 * np.sin(w * t))
 
 
 def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_out: float | None = None,
@@ -241,8 +123,8 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     method, compiled = _check_options(p, method, dict(dt=dt, freeze_steps=freeze_steps, rtol=rtol, atol=atol,
                                                      max_steps=max_steps, compiled=compiled, max_order=max_order,
                                                      atol_velocity=atol_velocity))
-    t_end = p.t_end if t_end is None else _finite("t_end", t_end, "s")
-    dt_out = p.dt_out if dt_out is None else _finite("dt_out", dt_out, "s")
+    t_end = p.t_end if t_end is None else finite("t_end", t_end, "s")
+    dt_out = p.dt_out if dt_out is None else finite("dt_out", dt_out, "s")
     profile.check_within(p, t_end)
     grid = TimeGrid.build(profile, t_end, dt_out)
     if method == "fixed":
@@ -260,8 +142,6 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     q0, qd0 = _initial_state(model, p, phys, grid, initial)
     started = time.perf_counter()
     if method == "idas":
-        from ._idas import integrate_idas
-
         if max_order is None:
             max_order = 3 if p.rayleigh_beta >= IDAS_ORDER3_BETA else 5
         q, qd, mu, stats = integrate_idas(model, p, phys, grid, q0, qd0, rtol=rtol, atol=atol or rtol * 1e-3,
@@ -273,14 +153,10 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
             return x[list(model.layout.independent)]
 
         if method == "nullspace":
-            from ._nullspace import integrate_nullspace
-
             qi, qid, stats = integrate_nullspace(model, p, phys, grid, ind(q0), ind(qd0), rtol=rtol,
                                                  atol=atol or rtol * 1e-3,
                                                  max_steps=max_steps, progress=progress)
         else:
-            from ._radau import FREEZE_STEPS, integrate_radau
-
             qi, qid, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt,
                                              progress=progress, loop=loop,
                                              freeze_steps=FREEZE_STEPS if freeze_steps is None else freeze_steps)
@@ -291,38 +167,9 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
 
 
-#: The most output samples and ``fixed`` steps of one simulation: each sample stores the full
-#: coordinates and velocities (~0.7 kB at n = 10), and 2 million steps are hours of simulated time.
-MAX_SAMPLES = 1_000_000
-MAX_FIXED_STEPS = 2_000_000
 #: ``compiled=None`` compiles automatically only up to this many trial functions per field (the
 #: C compiler's time grows steeply with the generated code's length).
 AUTO_COMPILE_MAX_MODES = 12
-
-
-class AccuracyWarning(UserWarning):
-    """An option makes the result less accurate than the defaults would (a ``fixed`` step longer
-    than the one the dynamics need)."""
-
-
-def _finite(name, value, unit):
-    if isinstance(value, bool):
-        raise ValueError(f"{name} = {value!r}: must be a number ({unit})")
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} = {value!r}: must be a number ({unit})") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{name} = {value!r} {unit}: must be finite")
-    return value
-
-
-def _positive(name, value, unit, upper=None):
-    value = _finite(name, value, unit)
-    if not value > 0 or (upper is not None and not value < upper):
-        bound = f"in (0, {upper:g})" if upper is not None else "positive (> 0)"
-        raise ValueError(f"{name} = {value!r}{' ' + unit if unit else ''}: must be {bound}")
-    return value
 
 
 def _check_options(p, method, opts):
@@ -336,18 +183,18 @@ def _check_options(p, method, opts):
             raise ValueError(f"{name} = {opts[name]!r}: only the {' and '.join(map(repr, allowed))} method takes "
                              f"it (method = {method!r})")
     if opts["dt"] is not None:
-        _positive("dt", opts["dt"], "s")
-    if opts["freeze_steps"] is not None and not _is_int(opts["freeze_steps"], 1):
+        positive("dt", opts["dt"], "s")
+    if opts["freeze_steps"] is not None and not is_int(opts["freeze_steps"], 1):
         raise ValueError(f"freeze_steps = {opts['freeze_steps']!r}: must be an integer >= 1")
-    if opts["max_order"] is not None and not _is_int(opts["max_order"], 1, 5):
+    if opts["max_order"] is not None and not is_int(opts["max_order"], 1, 5):
         raise ValueError(f"max_order = {opts['max_order']!r}: must be an integer in [1, 5]")
     if opts["atol_velocity"] is not None:
-        _positive("atol_velocity", opts["atol_velocity"], "m/s, rad/s")
+        positive("atol_velocity", opts["atol_velocity"], "m/s, rad/s")
     if method != "fixed":
-        _positive("rtol", opts["rtol"], "", upper=1.0)
+        positive("rtol", opts["rtol"], "", upper=1.0)
         if opts["atol"] is not None:
-            _positive("atol", opts["atol"], "m, rad")
-        if not _is_int(opts["max_steps"], 1):
+            positive("atol", opts["atol"], "m, rad")
+        if not is_int(opts["max_steps"], 1):
             raise ValueError(f"max_steps = {opts['max_steps']!r}: must be an integer >= 1")
     compiled = opts["compiled"]
     if compiled is not None and not isinstance(compiled, (bool, np.bool_)):
@@ -360,11 +207,6 @@ def _check_options(p, method, opts):
                      and os.environ.get("HOIST_OCP_COMPILED", "1") != "0")
         compiled = None if automatic else False
     return method, compiled
-
-
-def _is_int(value, lo, hi=None):
-    return (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= lo
-            and (hi is None or value <= hi))
 
 
 def _fixed_step(p, profile, grid, dt_out, dt):

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .hoist import PHYSICAL_PARAMETERS, evaluate_batch, hoisting_cable_energy
 from .lagrange import LagrangianSystem, derive_equations
-from .model import PHYSICAL_PARAMETERS, BatchEvaluator, hoisting_cable_energy
 from .modes import Basis
 
 
@@ -42,10 +42,8 @@ class RigidRailModel:
         return 2 * self.n
 
     def evaluate(self, name, *columns, chunk: int = 256):
-        key = (name, chunk)
-        if key not in self._maps:
-            self._maps[key] = BatchEvaluator(getattr(self, name), chunk)
-        return self._maps[key](*columns)
+        """As :meth:`hoist_ocp.model.hoist.HoistModel.evaluate`."""
+        return evaluate_batch(self, name, columns, chunk)
 
 
 def build_rigid_rail_model(n: int, torque_transmitting: bool = True) -> RigidRailModel:
@@ -96,20 +94,3 @@ def build_rigid_rail_model(n: int, torque_transmitting: bool = True) -> RigidRai
     forcing = ca.Function("forcing_rigid", drive, [FG], names, ["FG"])
     return RigidRailModel(n=n, u_basis=ub, theta_basis=tb, nullspace=nullspace, reduced=reduced,
                           forcing=forcing, Phi=Phi)
-
-
-def simulate_rigid_rail(p, profile, t_end=None, dt_out=None, dt=None):
-    """Fixed-step simulation of the rigid-rail model for the parameters ``p`` (its n and lam).
-
-    Returns (t, q) with q the full coordinates (q_u, q_theta, u1) at the output times, and the model.
-    """
-    from ._radau import integrate_radau
-    from .model import physical_vector
-    from .simulate import TimeGrid
-    model = build_rigid_rail_model(p.n, torque_transmitting=p.lam > 0)
-    t_end = p.t_end if t_end is None else t_end
-    dt_out = p.dt_out if dt_out is None else dt_out
-    grid = TimeGrid.build(profile, t_end, dt_out)
-    zeros = np.zeros(model.n_reduced)
-    qi, _, _ = integrate_radau(model, p, physical_vector(p), grid, zeros, zeros, dt=dt or dt_out)
-    return grid.t[grid.output], qi @ model.Phi.T, model

@@ -11,32 +11,29 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .profiles import DEGREE
+from ..profiles import DEGREE
+from .common import drive_polynomial, excitation_terms, run_capturing_solver_messages
 
 
 def build_ode(model):
     """The ODE dictionary for ``casadi.integrator`` (built once per model and cached on it)."""
-    key = ("nullspace_ode",)
-    if key in model._maps:
-        return model._maps[key]
+    return model.cached(("nullspace_ode",), lambda: _ode(model))
+
+
+def _ode(model):
     Ni = model.n_reduced
     t = ca.MX.sym("t")
     x = ca.MX.sym("x", 2 * Ni)
     phys = ca.MX.sym("phys", model.nullspace.size1_in("phys"))
     exc = ca.MX.sym("exc", 2)
     u = ca.MX.sym("u", DEGREE + 2)
-    tau = t - u[0]
-    l = sum(u[1 + j] * tau**j for j in range(DEGREE + 1))
-    v = sum(j * u[1 + j] * tau ** (j - 1) for j in range(1, DEGREE + 1))
-    acc = sum(j * (j - 1) * u[1 + j] * tau ** (j - 2) for j in range(2, DEGREE + 1))
-    ed = exc[0] * exc[1] * ca.cos(exc[1] * t)
-    edd = -exc[0] * exc[1] ** 2 * ca.sin(exc[1] * t)
+    l, v, acc = drive_polynomial(t, u)
+    _, ed, edd = excitation_terms(exc[0], exc[1], ca.sin(exc[1] * t), ca.cos(exc[1] * t))
     out = model.nullspace(l, v, acc, ed, edd, phys)
     MG, CG, KG, FG = out[3], out[4], out[5], out[6]
     qi, qid = x[:Ni], x[Ni:]
     qidd = ca.solve(MG, FG - ca.mtimes(CG, qid) - ca.mtimes(KG, qi))
     ode = {"t": t, "x": x, "p": ca.vertcat(phys, exc), "u": u, "ode": ca.vertcat(qid, qidd)}
-    model._maps[key] = ode
     return ode
 
 
@@ -49,8 +46,6 @@ def integrate_nullspace(model, p, phys, grid, qi0, qid0, rtol, atol, max_steps, 
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps, "print_stats": False}
     intg = ca.integrator("cvodes_hoist", "cvodes", ode, float(grid.t[0]), grid.t[1:].tolist(), opts)
     x0 = np.concatenate([qi0, qid0])
-    from .simulate import run_capturing_solver_messages
-
     res = run_capturing_solver_messages(intg, x0=x0, p=p_vec, u=controls)
     xf = np.column_stack([x0, np.asarray(res["xf"])]).T
     if progress is not None:

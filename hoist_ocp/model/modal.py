@@ -1,0 +1,96 @@
+"""Frozen-length analysis: natural frequencies, mode shapes and the quasi-static response."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..params import HoistParams
+from .hoist import model_for, physical_vector
+
+
+def _frozen(p: HoistParams, length: float, a: float = 0.0):
+    if not 0 < length < p.L:
+        raise ValueError(f"length = {length!r} m: must lie in (0, L) = (0, {p.L:g}) m")
+    model = model_for(p)
+    out = model.nullspace(length, 0.0, a, 0.0, 0.0, physical_vector(p))
+    Phi, MG, KG, FG = (np.asarray(out[i]) for i in (0, 3, 5, 6))
+    return model, Phi, MG, KG, FG
+
+
+def modal_analysis(p: HoistParams, length: float):
+    """Natural frequencies and mode shapes of the constrained system frozen at ``length``.
+
+    Solves ``KG phi = omega^2 MG phi`` (Eq. 19 with v = a = 0, no excitation).
+
+    Returns
+    -------
+    freqs : ndarray
+        Natural frequencies (Hz), ascending.
+    shapes : ndarray (n_q, n_modes)
+        Mode shapes in the full coordinates q (mass-normalised).
+    dominant : list of str
+        For each mode the block holding most of its kinetic energy
+        (``"u"``, ``"theta"``, ``"y1"``, ``"y2"``, ``"u1"``, ``"theta1"``).
+    """
+    model, Phi, MG, KG, _ = _frozen(p, length)
+    KG = 0.5 * (KG + KG.T)  # symmetric at v = 0 up to round-off
+    import scipy.linalg  # here, not at import: scipy.linalg takes 0.3 s to import
+
+    w2, vecs = scipy.linalg.eigh(KG, MG)
+    freqs = np.sqrt(np.clip(w2, 0.0, None)) / (2 * np.pi)
+    shapes = Phi @ vecs
+    M = np.asarray(model.matrices(length, 0, 0, 0, 0, physical_vector(p))[0])
+    dominant = []
+    blocks = model.layout.blocks
+    for k in range(shapes.shape[1]):
+        s = shapes[:, k]
+        energy = {name: float(s[sl] @ M[sl, sl] @ s[sl]) for name, sl in blocks.items()}
+        dominant.append(max(energy, key=energy.get))
+    return freqs, shapes, dominant
+
+
+def natural_frequencies(p: HoistParams, length: float) -> np.ndarray:
+    """Natural frequencies (Hz, ascending) of the constrained system frozen at ``length`` (m)."""
+    return modal_analysis(p, length)[0]
+
+
+def quasi_static_state(p: HoistParams, length: float, a: float) -> np.ndarray:
+    """Static deflection q under a constant hoisting acceleration ``a`` (m/s^2) at ``length``.
+
+    Solves ``KG q_i = FG`` with v = 0; q = 0 is the static state at a = 0, so this is the
+    stretch (a < 0, lowering decelerating: longer) caused by the acceleration alone.
+    """
+    model, Phi, _, KG, FG = _frozen(p, length, a)
+    return Phi @ np.linalg.solve(KG, FG[:, 0])
+
+
+def quasi_static_u1(p: HoistParams, length, a) -> np.ndarray:
+    """Quasi-static bucket displacement u1 (m) for cable length ``length`` and acceleration ``a``.
+
+    Vectorised over ``length`` and ``a`` (broadcast). For Q23 = 0 it tends, as n grows, to
+    ``-a (m l + rho1 l^2 / 2) / Q1``.
+    """
+    length, a = np.broadcast_arrays(np.asarray(length, dtype=float), np.asarray(a, dtype=float))
+    i_u1 = model_for(p).layout.index("u1")
+    out = np.empty(length.shape)
+    for idx in np.ndindex(length.shape):
+        out[idx] = quasi_static_state(p, float(length[idx]), float(a[idx]))[i_u1]
+    return out
+
+
+def rayleigh_damping(p: HoistParams, zeta: float, f1: float | None = None, f2: float | None = None) -> HoistParams:
+    """``p`` with Rayleigh damping C = alpha M + beta K giving damping ratio ``zeta`` at f1 and f2.
+
+    ``alpha = 2 zeta w1 w2 / (w1 + w2)``, ``beta = 2 zeta / (w1 + w2)`` (w = 2 pi f). Between f1
+    and f2 the ratio is a little below ``zeta``; above f2 it grows like f, which damps the stiff
+    rope modes. Defaults: f1 = the head-sheave excitation frequency, f2 = 10 f1.
+    """
+    if not zeta >= 0:
+        raise ValueError(f"zeta = {zeta!r}: must be >= 0")
+    f1 = p.e_omega / (2 * np.pi) if f1 is None else f1
+    f1 = 2.0 if not f1 > 0 else f1
+    f2 = 10 * f1 if f2 is None else f2
+    if not f2 > f1 > 0:
+        raise ValueError(f"f1 = {f1!r} Hz, f2 = {f2!r} Hz: need 0 < f1 < f2")
+    w1, w2 = 2 * np.pi * f1, 2 * np.pi * f2
+    return p.replace(rayleigh_alpha=2 * zeta * w1 * w2 / (w1 + w2), rayleigh_beta=2 * zeta / (w1 + w2))

@@ -1,0 +1,97 @@
+"""Analysis of simulated time series: when a resonance passage peaks, and whether a run is
+converged in the number of trial functions."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from ..params import HoistParams
+from .core import simulate
+
+
+def resonance_time(t, y, frequency_hz: float, window: float | None = None) -> float:
+    """Time at which the ``frequency_hz`` component of ``y(t)`` peaks.
+
+    Complex demodulation: ``y`` is multiplied by exp(-2 pi i f t) and averaged over a window of
+    whole periods (default two), which removes the slowly varying quasi-static part exactly;
+    the time of the largest envelope is returned.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if frequency_hz <= 0:
+        raise ValueError(f"frequency_hz = {frequency_hz!r}: must be > 0")
+    dt = float(np.median(np.diff(t)))
+    window = 2.0 / frequency_hz if window is None else window
+    k = max(1, int(round(window / dt)))
+    z = (y - y.mean()) * np.exp(-2j * np.pi * frequency_hz * t)
+    env = np.abs(np.convolve(z, np.ones(k) / k, mode="same"))
+    half = k // 2
+    env[:half] = 0
+    env[len(env) - half:] = 0
+    return float(t[int(np.argmax(env))])
+
+
+class ConvergenceWarning(UserWarning):
+    """A peak moved by more than the tolerance when the number of modes was raised."""
+
+
+#: Peaks compared by :func:`check_convergence`: name -> (label, unit).
+CONVERGENCE_OUTPUTS = {"u1": ("max|u1|", "m"), "theta1": ("max|theta1|", "rad"),
+                       "theta_end": ("max|theta(l,t)|", "rad")}
+
+
+def check_convergence(p: HoistParams, profile, factors=(1.5, 2.0), tol: float = 0.02, method: str = "fixed",
+                      base=None, warn: bool = True, **simulate_options):
+    """Rerun with more modes and report how much each peak moved.
+
+    The model is simulated with n, ceil(1.5 n) and 2 n trial functions (guide modes scaled alike
+    when set separately). For each output of :data:`CONVERGENCE_OUTPUTS` the relative change of its
+    peak from n to the largest n is reported; when it exceeds ``tol`` a :class:`ConvergenceWarning`
+    names the output and the n at which it settles (the smallest n whose peak is within ``tol`` of
+    the next one's), or says that it had not settled by 2 n.
+
+    Parameters
+    ----------
+    base : SimResult, optional
+        The run at n, if already computed.
+
+    Returns
+    -------
+    dict with ``"n"`` (the mode counts), ``"peaks"`` {output: [peak per n]}, ``"change"``
+    {output: relative change from n to the largest n}, ``"warnings"`` (list of str).
+    """
+    counts = [p.n] + [int(math.ceil(f * p.n)) for f in factors]
+    peaks = {name: [] for name in CONVERGENCE_OUTPUTS}
+    for k, n in enumerate(counts):
+        if k == 0 and base is not None:
+            res = base
+        else:
+            q = p.replace(n=n, n_guide=int(math.ceil(p.n_guide * n / p.n)) if p.n_guide else 0)
+            res = simulate(q, profile, method=method, **simulate_options)
+        for name in CONVERGENCE_OUTPUTS:
+            peaks[name].append(float(np.max(np.abs(getattr(res, name)))))
+    change, messages = {}, []
+    for name, values in peaks.items():
+        ref = values[-1]
+        if ref == 0:
+            change[name] = 0.0
+            continue
+        change[name] = abs(values[0] - ref) / abs(ref)
+        if change[name] > tol:
+            settled = next((counts[i] for i in range(len(values) - 1)
+                            if abs(values[i] - values[i + 1]) <= tol * abs(values[i + 1])), None)
+            label, unit = CONVERGENCE_OUTPUTS[name]
+            hint = (f"it settles at about n = {settled}" if settled is not None and settled != p.n
+                    else f"it has not settled by n = {counts[-1]}; raise n further")
+            messages.append(f"{label} moved by {100 * change[name]:.1f} % from n = {p.n} ({values[0]:.4g} {unit}) "
+                            f"to n = {counts[-1]} ({ref:.4g} {unit}); {hint}"
+                            + ("; the 'enriched' basis converges faster" if p.basis == "paper"
+                               else "; guide_basis = 'sine+static' makes the sleeve compliance exact"
+                               if name == "theta1" and not p.guide_static else ""))
+    if warn:
+        for msg in messages:
+            warnings.warn(msg, ConvergenceWarning, stacklevel=2)
+    return {"n": counts, "peaks": peaks, "change": change, "warnings": messages}

@@ -1,0 +1,187 @@
+"""What the simulation methods share: the time grid, the drive and the excitation along it, the
+solver-message capture, the error and warning types, and the checks of option values.
+
+A leaf of the simulation layer: it imports only the model layer's parameters and profiles.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import sys
+import tempfile
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import MIN_STEP, HoistParams
+from ..profiles import DEGREE, Profile
+
+#: The most output samples and ``fixed`` steps of one simulation: each sample stores the full
+#: coordinates and velocities (~0.7 kB at n = 10), and 2 million steps are hours of simulated time.
+MAX_SAMPLES = 1_000_000
+MAX_FIXED_STEPS = 2_000_000
+class SimulationError(RuntimeError):
+    """The integrator failed; ``t_reached`` is the simulated time reached (s)."""
+
+    def __init__(self, message, t_reached=float("nan"), status=""):
+        super().__init__(message)
+        self.t_reached = t_reached
+        self.status = status
+
+
+class AccuracyWarning(UserWarning):
+    """An option makes the result less accurate than the defaults would (a ``fixed`` step longer
+    than the one the dynamics need)."""
+
+
+def finite(name, value, unit):
+    if isinstance(value, bool):
+        raise ValueError(f"{name} = {value!r}: must be a number ({unit})")
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r}: must be a number ({unit})") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{name} = {value!r} {unit}: must be finite")
+    return value
+
+
+def positive(name, value, unit, upper=None):
+    value = finite(name, value, unit)
+    if not value > 0 or (upper is not None and not value < upper):
+        bound = f"in (0, {upper:g})" if upper is not None else "positive (> 0)"
+        raise ValueError(f"{name} = {value!r}{' ' + unit if unit else ''}: must be {bound}")
+    return value
+
+
+def is_int(value, lo, hi=None):
+    return (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= lo
+            and (hi is None or value <= hi))
+
+
+@dataclass(frozen=True)
+class TimeGrid:
+    """Integration grid: times, and for each interval the polynomial piece it lies in.
+
+    Attributes
+    ----------
+    t : ndarray (K + 1,)
+        Grid times: output times and breakpoints.
+    seg_start : ndarray (K,)
+        Start time of the profile piece of each interval.
+    seg_coeffs : ndarray (K, DEGREE + 1)
+        Its polynomial coefficients.
+    output : ndarray of int
+        Indices into ``t`` of the requested output times.
+    """
+
+    t: np.ndarray
+    seg_start: np.ndarray
+    seg_coeffs: np.ndarray
+    output: np.ndarray
+
+    @classmethod
+    def build(cls, profile: Profile, t_end: float, dt_out: float) -> "TimeGrid":
+        t0 = float(profile.breaks[0])
+        if not (math.isfinite(t_end) and t_end >= t0 + MIN_STEP):
+            raise ValueError(f"t_end = {t_end!r} s: must be finite and at least {MIN_STEP:g} s after the profile "
+                             f"start {t0!r} s")
+        if not (math.isfinite(dt_out) and dt_out >= MIN_STEP):
+            raise ValueError(f"dt_out = {dt_out!r} s: must be finite and >= {MIN_STEP:g} s")
+        n_out = int(round((t_end - t0) / dt_out))
+        if n_out + 1 > MAX_SAMPLES:
+            raise ValueError(f"dt_out = {dt_out!r} s over {t_end - t0:.6g} s: {n_out + 1} output samples, more than "
+                             f"the {MAX_SAMPLES} allowed; use a longer output step or a shorter t_end")
+        t_out = t0 + dt_out * np.arange(n_out + 1)
+        t_out = t_out[t_out < t_end - 1e-9 * min(dt_out, t_end - t0)]
+        t_out = np.append(t_out, t_end)
+        pieces = profile.segments_until(t_end)
+        cuts = np.array([s for s, _, _ in pieces[1:]])
+        t_all = np.union1d(t_out, cuts)
+        # merge points closer than 1e-9 s (a breakpoint on an output time up to round-off)
+        keep = np.concatenate([[True], np.diff(t_all) > 1e-9])
+        t_all = t_all[keep]
+        mids = 0.5 * (t_all[:-1] + t_all[1:])
+        starts = np.array([s for s, _, _ in pieces])
+        k = np.clip(np.searchsorted(starts, mids, side="right") - 1, 0, len(pieces) - 1)
+        coeffs = np.array([c for _, _, c in pieces])[k]
+        output = np.searchsorted(t_all, t_out - 1e-9)
+        output = np.clip(output, 0, t_all.size - 1)
+        return cls(t=t_all, seg_start=starts[k], seg_coeffs=coeffs, output=output)
+
+
+def drive_at(coeffs, start, t):
+    """l, v, a of the polynomial pieces ``coeffs`` (rows) started at ``start``, at times ``t``."""
+    tau = np.asarray(t) - np.asarray(start)
+    c = np.asarray(coeffs)
+    lv = np.zeros_like(tau, dtype=float)
+    vv = np.zeros_like(lv)
+    av = np.zeros_like(lv)
+    for j in range(DEGREE, -1, -1):  # Horner for l, with its derivatives alongside
+        av = av * tau + 2 * vv
+        vv = vv * tau + lv
+        lv = lv * tau + c[..., j]
+    return lv, vv, av
+
+
+def excitation_terms(amp, omega, sin_wt, cos_wt):
+    """Head-sheave excitation e = amp sin(omega t) and its first two derivatives, from sin(omega t)
+    and cos(omega t): numbers, arrays or CasADi expressions alike (the one source of the formula)."""
+    return amp * sin_wt, amp * omega * cos_wt, -amp * omega**2 * sin_wt
+
+
+def excitation_at(p: HoistParams, t):
+    """Head-sheave excitation e(t) = e_amp sin(e_omega t) and its first two derivatives."""
+    t = np.asarray(t, dtype=float)
+    w = p.e_omega
+    return excitation_terms(p.e_amp, w, np.sin(w * t), np.cos(w * t))
+
+
+def drive_polynomial(t, u):
+    """l, v, a at time ``t`` of the piece ``u = (start, c_0, ..., c_DEGREE)``, l = sum_j c_j (t - start)^j,
+    as CasADi expressions (SX or MX; the symbolic twin of :func:`drive_at`)."""
+    tau = t - u[0]
+    l = sum(u[1 + j] * tau**j for j in range(DEGREE + 1))
+    v = sum(j * u[1 + j] * tau ** (j - 1) for j in range(1, DEGREE + 1))
+    acc = sum(j * (j - 1) * u[1 + j] * tau ** (j - 2) for j in range(2, DEGREE + 1))
+    return l, v, acc
+
+
+#: fd 2 is process-wide: threads that capture the solver's messages take turns.
+_STDERR_LOCK = threading.Lock()
+
+
+def run_capturing_solver_messages(fn, *args, **kwargs):
+    """Call ``fn``; on failure turn the SUNDIALS message printed on the C-level stderr ("At t = ...")
+    into a SimulationError carrying the time reached. The message is passed on to stderr as well."""
+    with _STDERR_LOCK:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        with tempfile.TemporaryFile(mode="w+b") as tmp:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                result = fn(*args, **kwargs)
+                error = None
+            except RuntimeError as exc:
+                result, error = None, exc
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode(errors="replace")
+    if error is not None and "KeyboardInterrupt" in text + str(error):  # Ctrl-C inside the solver
+        raise KeyboardInterrupt from None
+    if text:
+        sys.stderr.write(text)
+    if error is None:
+        return result
+    times = re.findall(r"At t = ([-+0-9.eE]+)", text)
+    status = re.findall(r'returned "([A-Z_]+)"', str(error))
+    raise SimulationError(f"{status[0] if status else 'solver error'}: {text.strip() or error}",
+                          t_reached=float(times[-1]) if times else float("nan"),
+                          status=status[0] if status else "") from None
+
+

@@ -1,7 +1,6 @@
 """C export: compiled with the system compiler, against the Python functions and the fixed path."""
 
 import filecmp
-import re
 import shutil
 import subprocess
 
@@ -156,7 +155,7 @@ def test_threaded_example_factorises_ahead_and_prints_the_serial_csv(exported, t
         assert run.returncode == 1 and "usage:" in run.stderr and run.stdout == "", bad
     # a failing factorisation (all parameters zero: MG = 0) stops every thread, with a message
     src = (out / "example_main.c").read_text()
-    zero = re.sub(r"static const double PHYS\[HOIST_N_PHYS\] = \{[^}]*\};", "static const double PHYS[HOIST_N_PHYS] = {0};", src)
+    zero = src.replace("PHYS[HOIST_N_PHYS] = HOIST_DEFAULT_PHYS;", "PHYS[HOIST_N_PHYS] = {0};")
     assert zero != src
     (tmp_path / "singular.c").write_text(zero)
     subprocess.run([CC, "-O2", "-std=c99", "-DHOIST_THREADS", "-pthread", f"-I{out}", "-o", str(tmp_path / "singular"),

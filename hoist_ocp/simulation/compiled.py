@@ -68,11 +68,11 @@ def cache_dir() -> Path:
     return Path(base) / "hoist_ocp"
 
 
-def compile_source(name: str, parts, directory: Path | None = None) -> Path:
+def compile_source(name: str, parts, directory: Path | None = None, headers: dict | None = None) -> Path:
     """The shared object of the C sources ``parts`` — (source, generated) pairs, one translation
     unit each, ``generated`` telling CasADi's generated code (compiled with :data:`GENERATED_OPT`)
     from hand-written code (:data:`HAND_WRITTEN_OPT`) — compiled into ``directory`` (the cache)
-    unless already there.
+    unless already there; ``headers`` ({file name: text}) are written beside the sources.
 
     Raises
     ------
@@ -83,7 +83,9 @@ def compile_source(name: str, parts, directory: Path | None = None) -> Path:
     compiler = _compiler()
     generated_opt = (*GENERATED_OPT, *GCC_GENERATED_OPT) if _is_gcc(tuple(compiler)) else GENERATED_OPT
     parts = [(src, generated_opt if generated else HAND_WRITTEN_OPT) for src, generated in parts]
+    headers = dict(headers or {})
     text = [" ".join(compiler), " ".join(CFLAGS), ca.__version__] + [f"{' '.join(o)}\n{src}" for src, o in parts]
+    text += [f"{k}\n{v}" for k, v in sorted(headers.items())]
     key = hashlib.sha256("\n".join(text).encode())
     target = directory / f"{name}_{key.hexdigest()[:20]}.so"
     if not target.exists():
@@ -91,6 +93,8 @@ def compile_source(name: str, parts, directory: Path | None = None) -> Path:
         # compile into a private temporary name, then rename: concurrent processes never load a
         # half-written object, and a failed compilation leaves nothing behind
         with tempfile.TemporaryDirectory(dir=directory) as tmp:
+            for header, header_text in headers.items():
+                (Path(tmp) / header).write_text(header_text)
             objects = []
             for i, (source, opt) in enumerate(parts):
                 src, obj = Path(tmp) / f"{name}_{i}.c", Path(tmp) / f"{name}_{i}.o"
@@ -170,9 +174,10 @@ def compiled_fixed_path(model, directory: Path | None = None):
         missing = [k for k, path in paths.items() if path is None]
         if missing:
             # sources are generated here (CasADi is not thread-safe); only the compiler runs in threads
-            jobs = {k: (FIXED_OBJECTS[k], _fixed_parts(model, k)) for k in missing}
+            jobs = {k: (FIXED_OBJECTS[k], *_fixed_parts(model, k)) for k in missing}
             with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
-                futures = {k: pool.submit(compile_source, name, parts, directory) for k, (name, parts) in jobs.items()}
+                futures = {k: pool.submit(compile_source, name, parts, directory, headers)
+                           for k, (name, parts, headers) in jobs.items()}
                 for k, f in futures.items():
                     paths[k] = _remember(directory, FIXED_OBJECTS[k], model, f.result())
         functions = {name: ca.external(name, str(paths[name])) for name in COMPILED_FUNCTIONS}
@@ -186,10 +191,11 @@ FIXED_OBJECTS = {**{name: name for name in COMPILED_FUNCTIONS}, "loop": "hoist_f
 
 
 def _fixed_parts(model, key):
+    """(parts, headers) of :func:`compile_source` for the object ``key`` of :data:`FIXED_OBJECTS`."""
     if key != "loop":
-        return [(_generated(getattr(model, key)), True)]
-    generated, hand_written = fixed_run_sources(model)
-    return [(generated, True), (hand_written, False)]
+        return [(_generated(getattr(model, key)), True)], {}
+    generated, hand_written, headers = fixed_run_sources(model)
+    return [(generated, True), (hand_written, False)], headers
 
 
 def _model_key(name: str, model) -> str:

@@ -11,6 +11,8 @@ hand-written C, operation for operation.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import casadi as ca
 import numpy as np
 
@@ -336,308 +338,66 @@ def work_struct(sizes):
     ]
 
 
-def step_source(order, runs):
-    """C source of ``hoist_step_factor`` / ``hoist_step_apply`` / ``hoist_step_eval``: the stage
-    systems formed from ``hoist_step_matrices`` (:func:`stage_matrices`) with the forces of
-    ``hoist_step_forces``, solved by LU.
+#: The hand-written C of the step and of the fixed path's loop (package data).
+C_DIR = Path(__file__).resolve().parent / "c"
 
-    Mirrors :func:`step_function` (and the numpy loop of :mod:`hoist_ocp._radau`): the real system
-    and the complex one (real and imaginary parts kept apart), both scaled symmetrically by
-    d = 1 / sqrt(|diag A_r|), factorised with partial pivoting (O(N_I^3 / 3) each, where CasADi's
-    generated QR of the 2 N_I real form cost ~10x more), then combined into the new state. The
-    loops skip the exact zeros (runs of nonzero rows per column): about half of the stage matrices'
-    entries and a third of the factors' at n = 10, which made the 50 s case 8 % faster in C with the
-    same results bit for bit (the C step equals :func:`step_reference` exactly, measured). The
-    systems are factorised with their rows and columns in ``order`` (:func:`elimination_order`);
-    ``runs``: the structural runs of CG and KG (:func:`damping_runs`), which the products use.
-    """
+
+def c_source(name: str) -> str:
+    """The text of a hand-written C file of :data:`C_DIR` (``hoist_step.c``, ``hoist_fixed_run.c``)."""
+    return (C_DIR / name).read_text()
+
+
+def step_header_lines(model: HoistModel) -> list:
+    """What ``hoist_step.c`` needs of its generated header beyond the sizes and structs: the
+    elimination order (:func:`elimination_order`), the structural nonzero runs of CG and KG
+    (:func:`damping_runs`), HOIST_RUN_GAP (:data:`RUN_GAP`), and the Radau IIA constants of the
+    decoupled stage systems (:data:`STAGE_LAM`; the stage forces' and the state update's
+    coefficients), written as the shortest decimals that round-trip."""
     def lit(x):
         return repr(float(x))
+
+    order = ", ".join(str(int(i)) for i in elimination_order(model))
+    (cg_ptr, cg_run), (kg_ptr, kg_run) = ([", ".join(str(int(i)) for i in x) for x in pair]
+                                          for pair in damping_runs(model))
     a0, a1 = RADAU_ROW_A[0], RADAU_ROW_A[1]
     b0, b1 = RADAU_ROW_A2[0], RADAU_ROW_A2[1]
-    order_c = ", ".join(str(int(i)) for i in order)
-    (cg_ptr, cg_run), (kg_ptr, kg_run) = ([", ".join(str(int(i)) for i in x) for x in pair] for pair in runs)
-    return f"""
-#include <math.h>
-
-/* the order in which the stage systems eliminate the coordinates (fill-reducing; see
- * hoist_ocp.codegen.elimination_order): row and column i of the factors is coordinate hoist_order[i] */
-static const int hoist_order[HOIST_N_I] = {{{order_c}}};
-
-/* the nonzero runs (as hoist_pattern) of the columns of CG and KG, from their structure */
-static const int hoist_cg_ptr[HOIST_N_I + 1] = {{{cg_ptr}}}, hoist_cg_run[] = {{{cg_run}}};
-static const int hoist_kg_ptr[HOIST_N_I + 1] = {{{kg_ptr}}}, hoist_kg_run[] = {{{kg_run}}};
-
-/* The structure of the stage systems: the reduced matrices couple each cable field's modes with
- * those of the fields it meets (about half of the N_I^2 entries are zero, and LU keeps most of
- * them zero), so every loop below runs over the nonzero runs of a column only. Runs are found from
- * the values (exact zeros), so row interchanges are handled like any other fill; a zero inside a
- * run costs one multiply-add, which is why gaps shorter than HOIST_RUN_GAP do not end a run.
- * Skipping a zero changes no sum: the results are those of the dense loops. */
-#define HOIST_RUN_GAP {RUN_GAP}
-
-/* Runs [run[2r], run[2r + 1]) of rows lo <= i < hi where (re[i], im[i]) != 0 (im may be NULL). */
-static int hoist_runs(const double *re, const double *im, int lo, int hi, int *run) {{
-    int nr = 0, i = lo;
-    while (i < hi) {{
-        int end;
-        while (i < hi && re[i] == 0.0 && (!im || im[i] == 0.0)) ++i;
-        if (i == hi) break;
-        run[2 * nr] = i;
-        end = i + 1;
-        for (++i; i < hi && i < end + HOIST_RUN_GAP; ++i)
-            if (re[i] != 0.0 || (im && im[i] != 0.0)) end = i + 1;
-        run[2 * nr + 1] = end;
-        ++nr;
-        i = end;
-    }}
-    return nr;
-}}
-
-/* The runs above the diagonal of every column of the n x n column-major (re, im): an upper
- * factor's off-diagonal part. */
-static void hoist_upper_runs(int n, const double *re, const double *im, hoist_pattern *p) {{
-    int j, nr = 0;
-    for (j = 0; j < n; ++j) {{
-        p->ptr[j] = nr;
-        nr += hoist_runs(re + j * n, im ? im + j * n : NULL, 0, j, p->run + 2 * nr);
-    }}
-    p->ptr[n] = nr;
-}}
-
-/* In-place LU with partial pivoting of the n x n column-major a; 1 if singular. The interchanges
- * are LINPACK's: rows are swapped in the columns not yet factorised only, so each column of
- * multipliers stays where it was computed and its runs (lo) are final when found; the solve
- * interleaves the interchanges with the columns (the same operations as swapping all first). */
-static int hoist_lu_real(int n, double *a, int *piv, hoist_pattern *lo) {{
-    int i, j, k, r, nr, *run;
-    lo->ptr[0] = 0;
-    for (k = 0; k < n; ++k) {{
-        int p = k;
-        double big = fabs(a[k + k * n]), inv, *ck = a + k * n;
-        for (i = k + 1; i < n; ++i)
-            if (fabs(ck[i]) > big) {{ big = fabs(ck[i]); p = i; }}
-        piv[k] = p;
-        if (big == 0.0) return 1;
-        if (p != k)
-            for (j = k; j < n; ++j) {{ double t = a[k + j * n]; a[k + j * n] = a[p + j * n]; a[p + j * n] = t; }}
-        inv = 1.0 / ck[k];
-        run = lo->run + 2 * lo->ptr[k];
-        nr = hoist_runs(ck, NULL, k + 1, n, run);
-        lo->ptr[k + 1] = lo->ptr[k] + nr;
-        for (r = 0; r < nr; ++r)
-            for (i = run[2 * r]; i < run[2 * r + 1]; ++i) ck[i] *= inv;
-        for (j = k + 1; j < n; ++j) {{
-            double ukj = a[k + j * n], *cj = a + j * n;
-            if (ukj != 0.0)
-                for (r = 0; r < nr; ++r)
-                    for (i = run[2 * r]; i < run[2 * r + 1]; ++i) cj[i] -= ck[i] * ukj;
-        }}
-    }}
-    return 0;
-}}
-
-/* Solve with the factors of hoist_lu_real (lo its runs, up: hoist_upper_runs(a)). */
-static void hoist_lu_solve_real(int n, const double *a, const int *piv, const hoist_pattern *lo,
-                                const hoist_pattern *up, double *b) {{
-    int i, k, r;
-    for (k = 0; k < n; ++k) {{
-        const double *ck = a + k * n;
-        double bk;
-        if (piv[k] != k) {{ double t = b[k]; b[k] = b[piv[k]]; b[piv[k]] = t; }}
-        bk = b[k];
-        for (r = lo->ptr[k]; r < lo->ptr[k + 1]; ++r)
-            for (i = lo->run[2 * r]; i < lo->run[2 * r + 1]; ++i) b[i] -= ck[i] * bk;
-    }}
-    for (k = n - 1; k >= 0; --k) {{
-        const double *ck = a + k * n;
-        double bk;
-        b[k] /= ck[k];
-        bk = b[k];
-        for (r = up->ptr[k]; r < up->ptr[k + 1]; ++r)
-            for (i = up->run[2 * r]; i < up->run[2 * r + 1]; ++i) b[i] -= ck[i] * bk;
-    }}
-}}
-
-/* The same for the complex matrix ar + i ai (pivot on |a_ik|^2). */
-static int hoist_lu_complex(int n, double *ar, double *ai, int *piv, hoist_pattern *lo) {{
-    int i, j, k, r, nr, *run;
-    lo->ptr[0] = 0;
-    for (k = 0; k < n; ++k) {{
-        int p = k;
-        double *lr = ar + k * n, *li = ai + k * n;
-        double big = lr[k] * lr[k] + li[k] * li[k], den, ir, ii;
-        for (i = k + 1; i < n; ++i) {{
-            double m = lr[i] * lr[i] + li[i] * li[i];
-            if (m > big) {{ big = m; p = i; }}
-        }}
-        piv[k] = p;
-        if (big == 0.0) return 1;
-        if (p != k)
-            for (j = k; j < n; ++j) {{
-                double t = ar[k + j * n]; ar[k + j * n] = ar[p + j * n]; ar[p + j * n] = t;
-                t = ai[k + j * n]; ai[k + j * n] = ai[p + j * n]; ai[p + j * n] = t;
-            }}
-        den = big;
-        ir = lr[k] / den;   /* 1 / a_kk = conj(a_kk) / |a_kk|^2 */
-        ii = -li[k] / den;
-        run = lo->run + 2 * lo->ptr[k];
-        nr = hoist_runs(lr, li, k + 1, n, run);
-        lo->ptr[k + 1] = lo->ptr[k] + nr;
-        for (r = 0; r < nr; ++r)
-            for (i = run[2 * r]; i < run[2 * r + 1]; ++i) {{
-                double xr = lr[i], xi_ = li[i];
-                lr[i] = xr * ir - xi_ * ii;
-                li[i] = xr * ii + xi_ * ir;
-            }}
-        for (j = k + 1; j < n; ++j) {{
-            double ur = ar[k + j * n], ui = ai[k + j * n], *cr = ar + j * n, *ci = ai + j * n;
-            if (ur != 0.0 || ui != 0.0)
-                for (r = 0; r < nr; ++r)
-                    for (i = run[2 * r]; i < run[2 * r + 1]; ++i) {{
-                        cr[i] -= lr[i] * ur - li[i] * ui;
-                        ci[i] -= lr[i] * ui + li[i] * ur;
-                    }}
-        }}
-    }}
-    return 0;
-}}
-
-static void hoist_lu_solve_complex(int n, const double *ar, const double *ai, const int *piv,
-                                   const hoist_pattern *lo, const hoist_pattern *up, double *br, double *bi) {{
-    int i, k, r;
-    for (k = 0; k < n; ++k) {{
-        const double *lr = ar + k * n, *li = ai + k * n;
-        double xr, xi_;
-        if (piv[k] != k) {{
-            double t = br[k]; br[k] = br[piv[k]]; br[piv[k]] = t;
-            t = bi[k]; bi[k] = bi[piv[k]]; bi[piv[k]] = t;
-        }}
-        xr = br[k]; xi_ = bi[k];
-        for (r = lo->ptr[k]; r < lo->ptr[k + 1]; ++r)
-            for (i = lo->run[2 * r]; i < lo->run[2 * r + 1]; ++i) {{
-                br[i] -= lr[i] * xr - li[i] * xi_;
-                bi[i] -= lr[i] * xi_ + li[i] * xr;
-            }}
-    }}
-    for (k = n - 1; k >= 0; --k) {{
-        const double *ur = ar + k * n, *ui = ai + k * n;
-        double dr = ur[k], di = ui[k], den = dr * dr + di * di;
-        double xr = (br[k] * dr + bi[k] * di) / den, xi_ = (bi[k] * dr - br[k] * di) / den;
-        br[k] = xr; bi[k] = xi_;
-        for (r = up->ptr[k]; r < up->ptr[k + 1]; ++r)
-            for (i = up->run[2 * r]; i < up->run[2 * r + 1]; ++i) {{
-                br[i] -= ur[i] * xr - ui[i] * xi_;
-                bi[i] -= ur[i] * xi_ + ui[i] * xr;
-            }}
-    }}
-}}
-
-size_t hoist_work_size(void) {{ return sizeof(hoist_work); }}
-size_t hoist_factor_size(void) {{ return sizeof(hoist_factor); }}
-
-int hoist_step_factor(const double *h, const double *drive, const double *phys, hoist_factor *factor,
-                      hoist_work *work) {{
-    const int n = HOIST_N_I;
-    double *ar = factor->ar, *cr = factor->cr, *ci = factor->ci, *d = factor->d;
-    const double *mg = work->step_mg, *cg = factor->cg, *kg = factor->kg, hh = *h, h2 = hh * hh;
-    /* A = MG + h lam CG + h^2 lam^2 KG for the real and the complex eigenvalue lam (stage_matrices) */
-    const double r1 = hh * {lit(STAGE_LAM[0])}, r2 = h2 * {lit(STAGE_LAM[1])};
-    const double c1 = hh * {lit(STAGE_LAM[2])}, c2 = h2 * {lit(STAGE_LAM[3])};
-    const double i1 = hh * {lit(STAGE_LAM[4])}, i2 = h2 * {lit(STAGE_LAM[5])};
-    int i, j, flag;
-    factor->ready = 0;
-    flag = hoist_step_matrices_eval(drive, phys, work->step_mg, factor->cg, factor->kg, work);
-    if (flag) return flag;
-    /* symmetric diagonal scaling: masses and stiffnesses span ~10 decades */
-    for (i = 0; i < n; ++i) {{
-        const int ii = i + i * n;
-        double a = fabs(mg[ii] + r1 * cg[ii] + r2 * kg[ii]);
-        if (a == 0.0) return 1;
-        d[i] = 1.0 / sqrt(a);
-    }}
-    /* the stage systems, scaled and permuted to the elimination order, in one pass */
-    for (j = 0; j < n; ++j) {{
-        const int oj = hoist_order[j];
-        for (i = 0; i < n; ++i) {{
-            const int oi = hoist_order[i], k = oi + oj * n;
-            const double s = d[oi] * d[oj], m = mg[k], c = cg[k], q = kg[k];
-            ar[i + j * n] = (m + r1 * c + r2 * q) * s;
-            cr[i + j * n] = (m + c1 * c + c2 * q) * s;
-            ci[i + j * n] = (i1 * c + i2 * q) * s;
-        }}
-    }}
-    if (hoist_lu_real(n, ar, factor->piv, &factor->lr)) return 1;
-    if (hoist_lu_complex(n, cr, ci, factor->pivc, &factor->lc)) return 1;
-    hoist_upper_runs(n, ar, NULL, &factor->ur);
-    hoist_upper_runs(n, cr, ci, &factor->uc);
-    factor->h = *h;
-    factor->ready = 1;
-    return 0;
-}}
-
-/* y = a x over the runs (ptr, run) of a's columns, column by column (the order of the Python
- * twin's sums) */
-static void hoist_matvec(int n, const double *a, const int *ptr, const int *run, const double *x, double *y) {{
-    int i, j, r;
-    for (i = 0; i < n; ++i) y[i] = 0.0;
-    for (j = 0; j < n; ++j) {{
-        const double xj = x[j], *aj = a + j * n;
-        for (r = ptr[j]; r < ptr[j + 1]; ++r)
-            for (i = run[2 * r]; i < run[2 * r + 1]; ++i) y[i] += aj[i] * xj;
-    }}
-}}
-
-int hoist_step_apply(const hoist_factor *factor, const double *xi, const double *drive3, const double *phys,
-                     double *xi_next, hoist_work *work) {{
-    const int n = HOIST_N_I;
-    const double *d = factor->d, hh = factor->h;
-    double *r0 = work->step_r0, *r1r = work->step_r1r, *r1i = work->step_r1i;
-    double *p0 = work->step_p0, *p1r = work->step_p1r, *p1i = work->step_p1i;
-    double *kq = work->step_kq, *kp = work->step_kp, *cp = work->step_cp;
-    int i, j, flag;
-    if (factor->ready != 1) return 2;
-    flag = hoist_step_forces_eval(drive3, phys, r0, r1r, r1i, work);
-    if (flag) return flag;
-    /* r_m = f_m - TS_m (CG p + KG q) - h TC_m KG p, then scaled and in the elimination order */
-    hoist_matvec(n, factor->kg, hoist_kg_ptr, hoist_kg_run, xi, kq);
-    hoist_matvec(n, factor->kg, hoist_kg_ptr, hoist_kg_run, xi + n, kp);
-    hoist_matvec(n, factor->cg, hoist_cg_ptr, hoist_cg_run, xi + n, cp);
-    for (i = 0; i < n; ++i) {{
-        double base = cp[i] + kq[i];
-        r0[i] = r0[i] - {lit(RADAU_TS0R)} * base - hh * {lit(RADAU_TC0R)} * kp[i];
-        r1r[i] = r1r[i] - {lit(RADAU_TS1R)} * base - hh * {lit(RADAU_TC1R)} * kp[i];
-        r1i[i] = r1i[i] - {lit(RADAU_TS1I)} * base - hh * {lit(RADAU_TC1I)} * kp[i];
-    }}
-    for (i = 0; i < n; ++i) {{
-        const int k = hoist_order[i];
-        p0[i] = d[k] * r0[k]; p1r[i] = d[k] * r1r[k]; p1i[i] = d[k] * r1i[k];
-    }}
-    hoist_lu_solve_real(n, factor->ar, factor->piv, &factor->lr, &factor->ur, p0);
-    hoist_lu_solve_complex(n, factor->cr, factor->ci, factor->pivc, &factor->lc, &factor->uc, p1r, p1i);
-    for (j = 0; j < n; ++j) {{
-        const int i = hoist_order[j];
-        double w0 = d[i] * p0[j], wr = d[i] * p1r[j], wi = d[i] * p1i[j];
-        /* Re(row[0] w0 + 2 row[1] w1) for the rows of a and a^2 at the last stage */
-        double dp = {lit(a0.real)} * w0 + 2 * ({lit(a1.real)} * wr - {lit(a1.imag)} * wi);
-        double dq = {lit(b0.real)} * w0 + 2 * ({lit(b1.real)} * wr - {lit(b1.imag)} * wi);
-        xi_next[i] = xi[i] + hh * xi[n + i] + hh * hh * dq;
-        xi_next[n + i] = xi[n + i] + hh * dp;
-    }}
-    return 0;
-}}
-
-int hoist_step_eval(const double *xi, const double *h, const double *drive4, const double *phys,
-                    double *xi_next, hoist_factor *factor, hoist_work *work) {{
-    int flag = hoist_step_factor(h, drive4, phys, factor, work);
-    return flag ? flag : hoist_step_apply(factor, xi, drive4 + 5, phys, xi_next, work);
-}}
-"""
+    constants = {"HOIST_LAM_R": STAGE_LAM[0], "HOIST_LAM_R2": STAGE_LAM[1], "HOIST_LAM_C_RE": STAGE_LAM[2],
+                 "HOIST_LAM_C2_RE": STAGE_LAM[3], "HOIST_LAM_C_IM": STAGE_LAM[4], "HOIST_LAM_C2_IM": STAGE_LAM[5],
+                 "HOIST_TS0": RADAU_TS0R, "HOIST_TC0": RADAU_TC0R, "HOIST_TS1_RE": RADAU_TS1R, "HOIST_TC1_RE": RADAU_TC1R,
+                 "HOIST_TS1_IM": RADAU_TS1I, "HOIST_TC1_IM": RADAU_TC1I, "HOIST_ROW_A_0": a0.real,
+                 "HOIST_ROW_A_1_RE": a1.real, "HOIST_ROW_A_1_IM": a1.imag, "HOIST_ROW_A2_0": b0.real,
+                 "HOIST_ROW_A2_1_RE": b1.real, "HOIST_ROW_A2_1_IM": b1.imag}
+    return [
+        "/* the order in which the stage systems eliminate the coordinates (fill-reducing; see",
+        " * hoist_ocp.simulation.cstep.elimination_order): row and column i of the factors is coordinate hoist_order[i] */",
+        f"static const int hoist_order[HOIST_N_I] = {{{order}}};",
+        "",
+        "/* the nonzero runs (as hoist_pattern) of the columns of CG and KG, from their structure */",
+        f"static const int hoist_cg_ptr[HOIST_N_I + 1] = {{{cg_ptr}}}, hoist_cg_run[] = {{{cg_run}}};",
+        f"static const int hoist_kg_ptr[HOIST_N_I + 1] = {{{kg_ptr}}}, hoist_kg_run[] = {{{kg_run}}};",
+        "",
+        "/* zeros inside a run of nonzero rows that do not end it */",
+        f"#define HOIST_RUN_GAP {RUN_GAP}",
+        "",
+        "/* Radau IIA: the stage systems' coefficients h lam, h^2 lam^2 (real and complex eigenvalue of the",
+        " * Radau matrix), the stage forces' T^-1 1 and T^-1 c, the last row of a T and of a^2 T */",
+        *(f"#define {name} {lit(value)}" for name, value in constants.items()),
+    ]
 
 
-def wrapper_source(functions, model):
-    """C of the ``<name>_eval`` wrappers of ``functions`` and of the hand-written step of ``model``
-    (needs the declarations of ``hoist.h``: the generated functions, HOIST_N_I, ``hoist_work``)."""
+def wrapper_prototypes(functions) -> list:
+    """Declarations of the ``<name>_eval`` wrappers of :func:`wrapper_source`."""
+    out = []
+    for f in functions:
+        ins = ", ".join(f"const double *{f.name_in(i)}" for i in range(f.n_in()))
+        outs = ", ".join(f"double *{f.name_out(i)}" for i in range(f.n_out()))
+        out.append(f"int {f.name()}_eval({ins}, {outs}, hoist_work *work);")
+    return out
+
+
+def wrapper_source(functions):
+    """C of the ``<name>_eval`` wrappers of ``functions``: each fills ``hoist_work``'s argument and
+    result pointers and calls the generated function (needs the declarations of ``hoist.h``)."""
     lines = []
     for f in functions:
         ins = ", ".join(f"const double *{f.name_in(i)}" for i in range(f.n_in()))
@@ -650,57 +410,33 @@ def wrapper_source(functions, model):
         lines.append(f"    return {f.name()}(work->arg, work->res, work->iw, work->w, 0);")
         lines.append("}")
         lines.append("")
-    return "\n".join(lines) + step_source(elimination_order(model), damping_runs(model))
+    return "\n".join(lines)
 
 
 def fixed_run_sources(model: HoistModel) -> tuple:
-    """C sources of a library running the ``fixed`` path's whole step loop (``hoist_fixed_run``).
+    """C sources of a library running the ``fixed`` path's whole step loop (``hoist_fixed_run``):
+    ``(generated, hand_written, headers)``.
 
     Two translation units: the generated ``hoist_step_matrices`` / ``hoist_step_forces`` of the
-    export, and the hand-written part — its ``hoist_step_factor`` / ``hoist_step_apply`` (LU, as in
-    ``hoist.c``) and a loop over blocks of steps — so that each can be compiled at its own
-    optimisation level. The Python side only tabulates the drive. :mod:`hoist_ocp._compiled`
-    compiles and caches it for ``simulate(..., compiled=True)``.
+    export, and the hand-written part — the wrappers, ``hoist_step.c`` (as in the export's
+    ``hoist.c``) and ``hoist_fixed_run.c`` — so that each can be compiled at its own optimisation
+    level; ``headers`` holds the generated ``hoist.h`` they include. The Python side only tabulates
+    the drive. :mod:`hoist_ocp.simulation.compiled` compiles and caches it for
+    ``simulate(..., compiled=True)``.
     """
     functions = list(step_system_functions(model))
     gen = ca.CodeGenerator("hoist_fixed_run.c", {"with_header": False, "verbose": False})
     for f in functions:
         gen.add(f)
-    declarations = ["#include <stddef.h>", "#include <stdint.h>", "#include <string.h>",
-                    "#define casadi_real double", "#define casadi_int long long int"]
-    declarations += [f"int {f.name()}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, "
-                     "int mem);" for f in functions]
-    hand = [*declarations, "", f"#define HOIST_N_I {model.n_reduced}", f"#define HOIST_N_XI {2 * model.n_reduced}",
-            *work_struct(work_sizes(functions)), "", wrapper_source(functions, model), RUN_LOOP]
-    return gen.dump(), "\n".join(hand)
+    header = ["#ifndef HOIST_H", "#define HOIST_H", "#include <stddef.h>", "#include <stdint.h>", "#include <string.h>",
+              "#define casadi_real double", "#define casadi_int long long int"]
+    header += [f"int {f.name()}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, "
+               "int mem);" for f in functions]
+    header += ["", f"#define HOIST_N_I {model.n_reduced}", f"#define HOIST_N_XI {2 * model.n_reduced}",
+               *work_struct(work_sizes(functions)), "", *wrapper_prototypes(functions), "",
+               *step_header_lines(model), "", "#endif", ""]
+    hand = ['#include "hoist.h"', "", wrapper_source(functions), c_source("hoist_step.c"), c_source("hoist_fixed_run.c")]
+    return gen.dump(), "\n".join(hand), {"hoist.h": "\n".join(header)}
 
-
-RUN_LOOP = """
-/* the loop's work: the scratch and the current block's factorisation */
-typedef struct { hoist_work work; hoist_factor factor; } hoist_fixed_work;
-
-size_t hoist_fixed_work_size(void) { return sizeof(hoist_fixed_work); }
-
-/* The fixed path's step loop. Block b (0 <= b < nb) is the steps first[b] .. first[b + 1] - 1, of
- * step h_block[b] (s), sharing one factorisation at the drive drive_mid + 5 b; step k takes the drive
- * at its three stage times, drive_stage + 15 k (5 x 3, column-major), and advances xi (2 N_I, in
- * place); when out_row[k] >= 0 the new state is copied to row out_row[k] of xi_out (rows of 2 N_I).
- * Returns 0, or 1 + the index of the block whose stage matrix is singular. */
-int hoist_fixed_run(int64_t nb, const int64_t *first, const double *h_block, const double *drive_mid,
-                    const double *drive_stage, const double *phys, double *xi, const int64_t *out_row,
-                    double *xi_out, hoist_fixed_work *work) {
-    double next[HOIST_N_XI];
-    int64_t b, k;
-    for (b = 0; b < nb; ++b) {
-        if (hoist_step_factor(h_block + b, drive_mid + 5 * b, phys, &work->factor, &work->work)) return (int)(1 + b);
-        for (k = first[b]; k < first[b + 1]; ++k) {
-            if (hoist_step_apply(&work->factor, xi, drive_stage + 15 * k, phys, next, &work->work)) return (int)(1 + b);
-            memcpy(xi, next, sizeof next);
-            if (out_row[k] >= 0) memcpy(xi_out + HOIST_N_XI * out_row[k], xi, sizeof next);
-        }
-    }
-    return 0;
-}
-"""
 
 

@@ -17,15 +17,14 @@ Problem (:func:`optimize_profile`), on N intervals of length h = T / N:
   regular for every swivel;
 * the head-sheave excitation e(t) as the known function of time it is.
 
-Constraints: l(0) = l0, l(T) = l_end, v = a = 0 at both ends, start at rest in static
-equilibrium (xi = 0), 0 <= v <= v_max lowering (-v_max <= v <= 0 raising; at the nodes and at the
-interior collocation points, since v is quadratic between nodes), |a| <= a_max,
-|j| <= jerk_max (optional), l between l0 and l_end (the bucket stays within the guides).
+Constraints: l(0) = l0, l(T) = l_end, v = a = 0 at both ends, rest in static equilibrium at the
+start, 0 <= v <= v_max lowering (<= 0 raising; at the nodes and interior collocation points),
+|a| <= a_max, |j| <= jerk_max (optional), l between l0 and l_end.
 
 With IPOPT and a fixed duration the NLP's Jacobian and Hessian are assembled by the chain rule
 from the collocation points' own derivatives (:mod:`hoist_ocp.planning.chain_rule`; option
 ``derivatives``), not by CasADi's AD of the whole NLP graph: the same numbers (tested to 1e-12),
-8-14x cheaper per evaluation on the default problem (measured).
+far cheaper per evaluation (docs/planner.md).
 
 Objective (each term divided by its value along the warm-start S-curve, so the weights are
 dimensionless relative importances; defaults in :class:`OcpOptions`):
@@ -438,128 +437,213 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         raise ProfileError(f"duration = {duration!r} s: below the minimum {t_min:.3f} s for v_max = {p.v_max:g} m/s, "
                            f"a_max = {p.a_max:g} m/s^2{limit}")
     started = time.perf_counter()
+    pb = _problem(p, opt, duration, t_min)
+    guess = _guess(pb)
+    sc = _scales(pb, guess)
+    v = _variables(pb, sc)
+    dy = _dynamics(pb, sc, v)
+    (_constrain_stagewise if v.stagewise else _constrain_flat)(pb, sc, v, dy)
+    ob = _objective(pb, sc, v, dy)
+    _set_initial(pb, guess, sc, v)
+    _configure_solver(pb, v, dy, ob)
+    built = time.perf_counter() - started
+    sol, info = _solve(pb, v, ob, built, started, dy.point.error)
+    return _solution(pb, sc, v, sol, info)
+
+
+@dataclass
+class _Problem:
+    """The problem's fixed data: the hoist, the options, the internal model and the collocation."""
+
+    p: HoistParams
+    opt: OcpOptions
+    duration: float
+    t_min: float
+    p_int: HoistParams
+    model: object
+    phys: np.ndarray
+    Ni: int
+    nx: int
+    N: int
+    d: int
+    tau: np.ndarray
+    Cc: np.ndarray
+    Dc: np.ndarray
+    Bc: np.ndarray
+    sgn: float
+    lo: float
+    hi: float
+    h_g: float
+    Nh: int
+
+
+def _problem(p, opt, duration, t_min) -> _Problem:
     p_int = internal_model_params(p, opt)
     model = model_for(p_int)
-    phys = physical_vector(p_int)
-    Ni = model.n_reduced
-    nx = 2 * Ni
-    N, d = opt.intervals, opt.degree
-    tau, Cc, Dc, Bc = collocation(d, opt.scheme)
-    sgn = 1.0 if p.l_end > p.l0 else -1.0
-    lo, hi = min(p.l0, p.l_end), max(p.l0, p.l_end)
+    tau, Cc, Dc, Bc = collocation(opt.degree, opt.scheme)
+    h_g = duration / opt.intervals
+    return _Problem(p=p, opt=opt, duration=duration, t_min=t_min, p_int=p_int, model=model,
+                    phys=physical_vector(p_int), Ni=model.n_reduced, nx=2 * model.n_reduced, N=opt.intervals,
+                    d=opt.degree, tau=tau, Cc=Cc, Dc=Dc, Bc=Bc, sgn=1.0 if p.l_end > p.l0 else -1.0,
+                    lo=min(p.l0, p.l_end), hi=max(p.l0, p.l_end), h_g=h_g,
+                    Nh=int(round(opt.hold / h_g)))  # hold intervals after arrival, of the same length h
 
-    # --- warm start: the S-curve of the same duration, jerk min(limit, 2 m/s^3) (or the limit if
-    # that is too gentle for the duration) ------------------------------------------------------
+
+def _guess(pb: _Problem) -> dict:
+    """The warm start: the S-curve of the same duration, jerk min(limit, 2 m/s^3) (or the limit if
+    that is too gentle for the duration), and the internal model simulated along it."""
+    p, opt, duration, N, d, tau, h_g, Nh = pb.p, pb.opt, pb.duration, pb.N, pb.d, pb.tau, pb.h_g, pb.Nh
     jerk_guess = opt.jerk_max if opt.jerk_max else 1.0
     try:
         guess_profile = scurve_profile(p, min(jerk_guess, 2.0), duration=duration)
     except ProfileError:
         guess_profile = scurve_profile(p, jerk_guess, duration=duration)
-    h_g = duration / N
-    Nh = int(round(opt.hold / h_g))  # hold intervals after arrival, of the same length h
     t_nodes = duration * np.arange(N + 1) / N
     t_coll = h_g * (np.arange(N)[None, :] + tau[1:, None])  # (d, N)
-    guess_res = _warm_start(p_int, guess_profile, duration + Nh * h_g)
-    x_nodes = _warm_start_interp(guess_res, model, t_nodes)
-    x_coll = np.stack([_warm_start_interp(guess_res, model, t_coll[j]) for j in range(d)])  # (d, nx, N)
+    res = _warm_start(pb.p_int, guess_profile, duration + Nh * h_g)
     t_hold = duration + h_g * np.arange(1, Nh + 1)
     t_coll_hold = duration + h_g * (np.arange(Nh)[None, :] + tau[1:, None])  # (d, Nh)
-    x_hold = _warm_start_interp(guess_res, model, t_hold)
-    x_coll_hold = np.stack([_warm_start_interp(guess_res, model, t_coll_hold[j]) for j in range(d)])
     l_g, v_g, a_g = guess_profile.evaluate(t_nodes)[:3]
-    j_g = np.diff(a_g) / (duration / N)
+    return {"x_nodes": _warm_start_interp(res, pb.model, t_nodes),
+            "x_coll": np.stack([_warm_start_interp(res, pb.model, t_coll[j]) for j in range(d)]),  # (d, nx, N)
+            "x_hold": _warm_start_interp(res, pb.model, t_hold),
+            "x_coll_hold": np.stack([_warm_start_interp(res, pb.model, t_coll_hold[j]) for j in range(d)]),
+            "l": l_g, "v": v_g, "a": a_g, "j": np.diff(a_g) / (duration / N)}
 
-    # scales: states from the warm start, outputs' references for the objective
+
+def _scales(pb: _Problem, guess: dict) -> dict:
+    """Scales of the states from the warm start, and the objective terms' references along it."""
+    p, model, Ni, h_g = pb.p, pb.model, pb.Ni, pb.h_g
+    x_nodes = guess["x_nodes"]
     x_scale = np.maximum(np.abs(x_nodes).max(axis=1), 1e-6 * max(1.0, np.abs(x_nodes).max()))
-    rows = output_rows(model, p_int.lam)
-    u1_qs_fn = _quasi_static_table(p_int, lo, hi, p.a_max)
+    rows = output_rows(model, pb.p_int.lam)
+    u1_qs_fn = _quasi_static_table(pb.p_int, pb.lo, pb.hi, p.a_max)
     out_g = rows @ x_nodes
-    qs_g = np.asarray(u1_qs_fn(np.vstack([l_g, a_g]))).ravel()
+    qs_g = np.asarray(u1_qs_fn(np.vstack([guess["l"], guess["a"]]))).ravel()
     torsion_row = 1 if p.lam > 0 else 2
-    ref_theta = max(float(np.sum(out_g[torsion_row] ** 2) * h_g), 1e-12)
-    ref_u = max(float(np.sum((out_g[0] - qs_g) ** 2) * h_g), 1e-12)
-    MG_end, _, KG_end = (np.asarray(m) for m in model.reduced(p.l_end, 0, 0, 0, 0, phys))
+    MG_end, _, KG_end = (np.asarray(m) for m in model.reduced(p.l_end, 0, 0, 0, 0, pb.phys))
     xe = x_nodes[:, -1]
-    ref_energy = max(0.5 * xe[Ni:] @ MG_end @ xe[Ni:] + 0.5 * xe[:Ni] @ KG_end @ xe[:Ni], 1e-12)
-    ref_jerk = max(float(np.sum(j_g**2) * h_g), 1e-12)
+    return {"x": x_scale, "rows": rows, "u1_qs": u1_qs_fn, "torsion_row": torsion_row,
+            "theta": max(float(np.sum(out_g[torsion_row] ** 2) * h_g), 1e-12),
+            "u": max(float(np.sum((out_g[0] - qs_g) ** 2) * h_g), 1e-12),
+            "energy": max(0.5 * xe[Ni:] @ MG_end @ xe[Ni:] + 0.5 * xe[:Ni] @ KG_end @ xe[:Ni], 1e-12),
+            "jerk": max(float(np.sum(guess["j"]**2) * h_g), 1e-12), "MG_end": MG_end, "KG_end": KG_end}
 
-    # --- the NLP -------------------------------------------------------------------------------
+
+@dataclass
+class _Variables:
+    """The NLP's variables and their unscaled forms. X: cable state (q_i, qd_i) at interval starts;
+    XC[j]: the coordinates q_i alone at collocation point j of every interval (the velocities there
+    are the collocation polynomial's derivative: the kinematic equations, linear, eliminated
+    exactly); S: (l, v, a) at interval starts, scaled by (l range, v_max, a_max); Jk: the jerk per
+    interval, scaled; XH, XCH[j]: the same for the hold intervals."""
+
+    opti: object
+    stagewise: bool
+    X: object
+    XC: list
+    S: object
+    Jk: object
+    XH: object
+    XCH: list
+    stage_vars: object
+    T: object
+    h: object
+    xs: object
+    s_scale: object
+    j_scale: float
+    Xp: object
+    qs_scale: object
+    Sp: object
+    Jp: object
+
+
+def _variables(pb: _Problem, sc: dict) -> _Variables:
+    opt, p = pb.opt, pb.p
     opti = ca.Opti()
     stagewise = opt.solver in _STAGEWISE
-    # X: cable state (q_i, qd_i) at interval starts; XC[j]: the coordinates q_i alone at collocation
-    # point j of every interval (the velocities there are the collocation polynomial's derivative,
-    # substituted: the kinematic equations are linear, so eliminating them is exact, and it takes a
-    # third of the rows and columns out of the KKT system); S: (l, v, a) at interval starts, scaled
-    # by (l range, v_max, a_max); Jk: jerk per interval, scaled by the jerk scale; XH, XCH[j]: the
-    # same for the hold intervals (all scaled)
-    X, XC, S, Jk, XH, XCH, stage_vars = _declare(opti, nx, Ni, d, N, Nh, stagewise)
-    stages = stage_vars[0] if stagewise else None
-    T = opti.variable() if opt.free_time else duration
-    h = T / N
-    xs = ca.DM(x_scale)
-    s_scale = ca.DM([max(hi, 1.0), p.v_max, p.a_max])
+    X, XC, S, Jk, XH, XCH, stage_vars = _declare(opti, pb.nx, pb.Ni, pb.d, pb.N, pb.Nh, stagewise)
+    T = opti.variable() if opt.free_time else pb.duration
+    xs = ca.DM(sc["x"])
+    s_scale = ca.DM([max(pb.hi, 1.0), p.v_max, p.a_max])
     j_scale = opt.jerk_max if opt.jerk_max else 10.0
-    Xp = ca.diag(xs) @ X
-    qs_scale = ca.diag(xs[:Ni])
-    Sp = ca.diag(s_scale) @ S
-    Jp = j_scale * Jk
-    l_k, v_k, a_k = Sp[0, :N], Sp[1, :N], Sp[2, :N]
+    return _Variables(opti=opti, stagewise=stagewise, X=X, XC=XC, S=S, Jk=Jk, XH=XH, XCH=XCH, stage_vars=stage_vars,
+                      T=T, h=T / pb.N, xs=xs, s_scale=s_scale, j_scale=j_scale, Xp=ca.diag(xs) @ X,
+                      qs_scale=ca.diag(xs[:pb.Ni]), Sp=ca.diag(s_scale) @ S, Jp=j_scale * Jk)
 
+
+@dataclass
+class _Dynamics:
+    """The profile's cubic per interval (S_next), the collocated dynamics (force, its unscaled
+    force_raw, the mapped point Function), the collocation states, the continuity (X_next,
+    XH_next), v at the interior collocation points (v_points), and the points' inputs."""
+
+    S_next: object
+    point: object
+    force_raw: object
+    force: object
+    v_points: list
+    XCp: list
+    XCHp: list
+    X_next: object
+    XH_next: object
+    Xall: object
+    XDall: object
+    Dall: object
+
+
+def _dynamics(pb: _Problem, sc: dict, v: _Variables) -> _Dynamics:
+    p, N, Nh, d, h = pb.p, pb.N, pb.Nh, pb.d, v.h
+    Sp, Jp, xs = v.Sp, v.Jp, v.xs
+    l_k, v_k, a_k = Sp[0, :N], Sp[1, :N], Sp[2, :N]
     # profile: exact cubic per interval (scaled next state)
     S_next = ca.vertcat(l_k + v_k * h + a_k * h**2 / 2 + Jp * h**3 / 6, v_k + a_k * h + Jp * h**2 / 2,
-                        a_k + Jp * h) / ca.repmat(s_scale, 1, N)
-    # Bounds on the interior nodes only: the end values are fixed by equalities, and an equality
-    # holding a variable on its own bound makes the interior-point KKT system degenerate.
-    v_lo, v_hi = (0, 1) if sgn > 0 else (-1, 0)
-
-    def stage_bounds(cols):
-        out = [opti.bounded(lo / s_scale[0], S[0, cols], hi / s_scale[0]), opti.bounded(v_lo, S[1, cols], v_hi),
-               opti.bounded(-1, S[2, cols], 1)]
-        return out
-
-    def speed_bounds(cols):  # v between the nodes of the intervals cols (see v_points)
-        return [opti.bounded(v_lo, ca.horzcat(*[vp[:, cols] for vp in v_points]), v_hi)] if v_points else []
-
-    def torsion_bounds(trip, held):  # |torsion| <= theta_max at the collocation points of the intervals
-        if opt.theta_max is None:
-            return []
-        row = ca.DM(rows[torsion_row]).T / opt.theta_max  # scaled: the bound is +-1
-        points = [row @ xc[:, trip] for xc in XCp] + ([row @ xc[:, held] for xc in XCHp] if Nh else [])
-        return [opti.bounded(-1, ca.horzcat(*points), 1)]
-
-    start = [Sp[:, 0] == ca.DM([p.l0, 0.0, 0.0]), X[:, 0] == 0]  # at rest in static equilibrium (q = 0)
-    final = [Sp[:, N] == ca.DM([p.l_end, 0.0, 0.0])]
-    if opt.free_time:
-        opti.subject_to(opti.bounded(t_min, T, 3 * duration))
-
+                        a_k + Jp * h) / ca.repmat(v.s_scale, 1, N)
     # dynamics at the collocation points, vectorised over all intervals with one mapped Function
-    point = interpolated_dynamics(model, phys, lo, hi, (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2))
-    interp_error = point.error
-    MG0, _, KG0 = (np.asarray(m) for m in model.reduced(0.5 * (lo + hi), 0, 0, 0, 0, phys))
+    point = interpolated_dynamics(pb.model, pb.phys, pb.lo, pb.hi,
+                                  (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2))
+    MG0, _, KG0 = (np.asarray(m) for m in pb.model.reduced(0.5 * (pb.lo + pb.hi), 0, 0, 0, 0, pb.phys))
     # row scaling: each force equation in units of its inertial and elastic force at the scale, times
     # h, so that every residual is O(1)
-    row_dyn = h_g / (np.abs(np.diag(MG0)) * x_scale[Ni:] + np.abs(np.diag(KG0)) * x_scale[:Ni] * h_g)
-    mapped = point.residual.map((N + Nh) * d)
-    e_amp, w = p.e_amp, p.e_omega
-    cols_x, cols_xd, cols_drive = [], [], []
-    # v (scaled by v_max) at the collocation points inside each interval: v is quadratic there, and
-    # with its bounds at the nodes alone the optimum overshot v_max between them (raising 244 -> 4 m
-    # in 45 s: -6.03 m/s; measured). Radau's last point is the next node (bounded already; at arrival
-    # fixed by an equality, which a bound on the same value would make degenerate).
-    v_points = []
-    XCp = _collocation_states(Xp[:, :N], [qs_scale @ xc for xc in XC], Cc, h)
-    Z = [Xp[:, :N]] + XCp
+    x_scale, Ni = sc["x"], pb.Ni
+    row_dyn = pb.h_g / (np.abs(np.diag(MG0)) * x_scale[Ni:] + np.abs(np.diag(KG0)) * x_scale[:Ni] * pb.h_g)
+    XCp = _collocation_states(v.Xp[:, :N], [v.qs_scale @ xc for xc in v.XC], pb.Cc, h)
     # hold after arrival: l = l_end, v = a = 0, the excitation continuing
-    XHp = ca.diag(xs) @ XH
-    ZH0 = ca.horzcat(Xp[:, N], XHp[:, :Nh - 1]) if Nh else None
-    XCHp = _collocation_states(ZH0, [qs_scale @ xc for xc in XCH], Cc, h) if Nh else []
+    XHp = ca.diag(xs) @ v.XH
+    ZH0 = ca.horzcat(v.Xp[:, N], XHp[:, :Nh - 1]) if Nh else None
+    XCHp = _collocation_states(ZH0, [v.qs_scale @ xc for xc in v.XCH], pb.Cc, h) if Nh else []
+    cols_x, cols_xd, cols_drive, v_points = _collocation_columns(pb, v, (l_k, v_k, a_k), XCp, ZH0, XCHp)
+    Xall, XDall, Dall = ca.horzcat(*cols_x), ca.horzcat(*cols_xd), ca.horzcat(*cols_drive)
+    force_raw = point.residual.map((N + Nh) * d)(Xall, XDall, Dall)  # unscaled
+    # continuity: the interval's polynomial at tau = 1, in scaled variables
+    X_next = (float(pb.Dc[0]) * v.Xp[:, :N] + sum(float(pb.Dc[r]) * XCp[r - 1] for r in range(1, d + 1))) \
+        / ca.repmat(xs, 1, N)
     ZH = [ZH0] + XCHp if Nh else []
+    XH_next = sum(float(pb.Dc[r]) * ZH[r] for r in range(d + 1)) / ca.repmat(xs, 1, Nh) if Nh else None
+    return _Dynamics(S_next=S_next, point=point, force_raw=force_raw, force=ca.diag(ca.DM(row_dyn)) @ force_raw,
+                     v_points=v_points, XCp=XCp, XCHp=XCHp, X_next=X_next, XH_next=XH_next, Xall=Xall, XDall=XDall,
+                     Dall=Dall)
+
+
+def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
+    """The inputs of the mapped dynamics, point by point: the collocation states, their
+    derivatives and the drive (l, v, a, ed, edd), trip then hold for each collocation point j;
+    and v (scaled by v_max) at the interior collocation points, where v is quadratic between
+    nodes and its node bounds alone would let it overshoot. Radau's last point is the next node
+    (bounded already; at arrival fixed by an equality, which a bound on the same value would make
+    degenerate)."""
+    p, N, Nh, d, h, tau, Cc = pb.p, pb.N, pb.Nh, pb.d, v.h, pb.tau, pb.Cc
+    l_k, v_k, a_k = node_profile
+    e_amp, w = p.e_amp, p.e_omega
+    Z = [v.Xp[:, :N]] + XCp
+    ZH = [ZH0] + XCHp if Nh else []
+    cols_x, cols_xd, cols_drive, v_points = [], [], [], []
     for j in range(d):
         xdot = sum(float(Cc[r, j]) * Z[r] for r in range(d + 1)) / h
         th = tau[1 + j] * h
-        lj = l_k + v_k * th + a_k * th**2 / 2 + Jp * th**3 / 6
-        vj = v_k + a_k * th + Jp * th**2 / 2
-        aj = a_k + Jp * th
+        lj = l_k + v_k * th + a_k * th**2 / 2 + v.Jp * th**3 / 6
+        vj = v_k + a_k * th + v.Jp * th**2 / 2
+        aj = a_k + v.Jp * th
         tj = (ca.DM(np.arange(N)).T + tau[1 + j]) * h
         ed = e_amp * w * ca.cos(w * tj)
         edd = -e_amp * w**2 * ca.sin(w * tj)
@@ -569,130 +653,172 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         if tau[1 + j] < 1 - 1e-12:
             v_points.append(vj / p.v_max)
         if Nh:
-            th_hold = T + (ca.DM(np.arange(Nh)).T + tau[1 + j]) * h
+            th_hold = v.T + (ca.DM(np.arange(Nh)).T + tau[1 + j]) * h
             cols_x.append(XCHp[j])
             cols_xd.append(sum(float(Cc[r, j]) * ZH[r] for r in range(d + 1)) / h)
             cols_drive.append(ca.vertcat(p.l_end * ca.DM.ones(1, Nh), ca.DM.zeros(2, Nh),
                                          e_amp * w * ca.cos(w * th_hold), -e_amp * w**2 * ca.sin(w * th_hold)))
-    Xall, XDall, Dall = ca.horzcat(*cols_x), ca.horzcat(*cols_xd), ca.horzcat(*cols_drive)
-    force_raw = mapped(Xall, XDall, Dall)  # unscaled
-    force = ca.diag(ca.DM(row_dyn)) @ force_raw
-    # continuity: the interval's polynomial at tau = 1, in scaled variables
-    X_next = (float(Dc[0]) * Xp[:, :N] + sum(float(Dc[r]) * XCp[r - 1] for r in range(1, d + 1))) / ca.repmat(xs, 1, N)
-    if Nh:  # continuity through the hold
-        XH_next = sum(float(Dc[r]) * ZH[r] for r in range(d + 1)) / ca.repmat(xs, 1, Nh)
-    if not stagewise:
-        for c in start + final + stage_bounds(slice(1, N)):
-            opti.subject_to(c)
-        opti.subject_to(S[:, 1:] == S_next)
-        opti.subject_to(X[:, 1:] == X_next)
-        if Nh:
-            opti.subject_to(XH == XH_next)
-        opti.subject_to(force == 0)
-        for c in speed_bounds(slice(0, N)) + torsion_bounds(slice(0, N), slice(0, Nh)):
-            opti.subject_to(c)
-        if opt.jerk_max:
-            opti.subject_to(opti.bounded(-1, Jk, 1))
-    else:
-        # stage k: its gap-closing constraint (the next state alone on the left), then its own
-        # constraints; the columns of the mapped dynamics of stage k are j (N + Nh) + k
-        for k in range(N + Nh):
-            nxt = ca.vertcat(X_next[:, k], S_next[:, k]) if k < N else XH_next[:, k - N]
-            opti.subject_to(stages[k + 1] == nxt)
-            if k == 0:
-                for c in start:
-                    opti.subject_to(c)
-            elif k < N:
-                for c in stage_bounds(slice(k, k + 1)):
-                    opti.subject_to(c)
-            elif k == N:
-                for c in final:
-                    opti.subject_to(c)
-            cols = [j * (N + Nh) + k for j in range(d)]
-            opti.subject_to(ca.vec(force[:, cols]) == 0)
-            if k < N:
-                for c in speed_bounds(slice(k, k + 1)) + torsion_bounds(slice(k, k + 1), slice(0, 0)):
-                    opti.subject_to(c)
-            elif opt.theta_max is not None:
-                for c in torsion_bounds(slice(0, 0), slice(k - N, k - N + 1)):
-                    opti.subject_to(c)
-            if k < N and opt.jerk_max:
-                opti.subject_to(opti.bounded(-1, Jk[k], 1))
-        if not Nh:
-            for c in final:
-                opti.subject_to(c)
-    # objective: the torsion and bounce integrals by the collocation quadrature, as one mapped point
-    # Function (its Hessian enters the chain rule), phi(u, c) = c_t (theta row . x)^2 +
-    # c_u (u1 row . x - u1_qs(l, a))^2, c = quadrature weight x term weight / its reference
-    U_all = ca.vertcat(Xall, XDall, Dall)
-    weights = ca.horzcat(*[float(Bc[j]) * factor * ca.DM.ones(1, n_cols) for j in range(d) for n_cols, factor in
-                           (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * h
-    u_pt, c_pt = ca.MX.sym("u", U_all.shape[0]), ca.MX.sym("c", 2)
-    out_pt = ca.DM(rows) @ u_pt[:nx]
-    integrand = (c_pt[0] * out_pt[torsion_row] ** 2
-                 + c_pt[1] * (out_pt[0] - u1_qs_fn(ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))) ** 2)
-    objective_point = ca.Function("objective_point", [u_pt, c_pt], [integrand])
-    objective_point_hessian = ca.Function("objective_point_hessian", [u_pt, c_pt], [ca.hessian(integrand, u_pt)[0]])
-    objective_coeffs = ca.vertcat(opt.w_theta / ref_theta * weights, opt.w_u / ref_u * weights)
-    integrals = ca.sum2(objective_point.map(U_all.shape[1])(U_all, objective_coeffs))
-    xe = Xp[:, N]
-    energy = 0.5 * ca.mtimes([xe[Ni:].T, MG_end, xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, KG_end, xe[:Ni]])
-    jerk = ca.sum2(Jp**2) * h
-    objective_rest = opt.w_energy * energy / ref_energy + opt.w_jerk * jerk / ref_jerk
-    objective = integrals + objective_rest
-    if opt.free_time:
-        objective = objective + opt.time_weight * T / duration
-    opti.minimize(objective)
+    return cols_x, cols_xd, cols_drive, v_points
 
-    # --- initial guess ---------------------------------------------------------------------------
-    X0 = x_nodes / x_scale[:, None]
-    XC0 = [x_coll[j][:Ni] / x_scale[:Ni, None] for j in range(d)]
-    S0 = np.vstack([l_g, v_g, a_g]) / np.asarray(s_scale)
-    J0 = j_g / j_scale
-    if not stagewise:
-        opti.set_initial(X, X0)
+
+def _bounds(pb, sc, v, dy):
+    """The constraint builders: the profile's bounds at the interior nodes (cols), v between the
+    nodes, |torsion| <= theta_max at the collocation points, and the start and final conditions.
+    Bounds are on the interior nodes only: the end values are fixed by equalities, and an equality
+    holding a variable on its own bound makes the interior-point KKT system degenerate."""
+    opti, S, p, opt = v.opti, v.S, pb.p, pb.opt
+    v_lo, v_hi = (0, 1) if pb.sgn > 0 else (-1, 0)
+
+    def stage(cols):
+        return [opti.bounded(pb.lo / v.s_scale[0], S[0, cols], pb.hi / v.s_scale[0]),
+                opti.bounded(v_lo, S[1, cols], v_hi), opti.bounded(-1, S[2, cols], 1)]
+
+    def speed(cols):
+        return [opti.bounded(v_lo, ca.horzcat(*[vp[:, cols] for vp in dy.v_points]), v_hi)] if dy.v_points else []
+
+    def torsion(trip, held):
+        if opt.theta_max is None:
+            return []
+        row = ca.DM(sc["rows"][sc["torsion_row"]]).T / opt.theta_max  # scaled: the bound is +-1
+        points = [row @ xc[:, trip] for xc in dy.XCp] + ([row @ xc[:, held] for xc in dy.XCHp] if pb.Nh else [])
+        return [opti.bounded(-1, ca.horzcat(*points), 1)]
+
+    start = [v.Sp[:, 0] == ca.DM([p.l0, 0.0, 0.0]), v.X[:, 0] == 0]  # at rest in static equilibrium (q = 0)
+    final = [v.Sp[:, pb.N] == ca.DM([p.l_end, 0.0, 0.0])]
+    if opt.free_time:
+        opti.subject_to(opti.bounded(pb.t_min, v.T, 3 * pb.duration))
+    return stage, speed, torsion, start, final
+
+
+def _constrain_flat(pb, sc, v, dy):
+    """All constraints as whole blocks (IPOPT)."""
+    stage, speed, torsion, start, final = _bounds(pb, sc, v, dy)
+    opti, N, Nh = v.opti, pb.N, pb.Nh
+    for c in start + final + stage(slice(1, N)):
+        opti.subject_to(c)
+    opti.subject_to(v.S[:, 1:] == dy.S_next)
+    opti.subject_to(v.X[:, 1:] == dy.X_next)
+    if Nh:
+        opti.subject_to(v.XH == dy.XH_next)
+    opti.subject_to(dy.force == 0)
+    for c in speed(slice(0, N)) + torsion(slice(0, N), slice(0, Nh)):
+        opti.subject_to(c)
+    if pb.opt.jerk_max:
+        opti.subject_to(opti.bounded(-1, v.Jk, 1))
+
+
+def _constrain_stagewise(pb, sc, v, dy):
+    """The constraints stage by stage (FATROP's structure detection reads the order): stage k's
+    gap-closing constraint (the next state alone on the left), then its own constraints; the
+    columns of the mapped dynamics of stage k are j (N + Nh) + k."""
+    stage, speed, torsion, start, final = _bounds(pb, sc, v, dy)
+    opti, N, Nh, d, stages = v.opti, pb.N, pb.Nh, pb.d, v.stage_vars[0]
+    for k in range(N + Nh):
+        nxt = ca.vertcat(dy.X_next[:, k], dy.S_next[:, k]) if k < N else dy.XH_next[:, k - N]
+        opti.subject_to(stages[k + 1] == nxt)
+        own = start if k == 0 else stage(slice(k, k + 1)) if k < N else final if k == N else []
+        for c in own:
+            opti.subject_to(c)
+        cols = [j * (N + Nh) + k for j in range(d)]
+        opti.subject_to(ca.vec(dy.force[:, cols]) == 0)
+        if k < N:
+            for c in speed(slice(k, k + 1)) + torsion(slice(k, k + 1), slice(0, 0)):
+                opti.subject_to(c)
+        elif pb.opt.theta_max is not None:
+            for c in torsion(slice(0, 0), slice(k - N, k - N + 1)):
+                opti.subject_to(c)
+        if k < N and pb.opt.jerk_max:
+            opti.subject_to(opti.bounded(-1, v.Jk[k], 1))
+    if not Nh:
+        for c in final:
+            opti.subject_to(c)
+
+
+def _objective(pb, sc, v, dy) -> dict:
+    """The torsion and bounce integrals by the collocation quadrature, as one mapped point Function
+    (its Hessian enters the chain rule), phi(u, c) = c_t (theta row . x)^2 + c_u (u1 row . x -
+    u1_qs(l, a))^2, c = quadrature weight x term weight / its reference; plus the energy at
+    arrival, the jerk and (free time) the duration."""
+    opt, N, Nh, d, nx, Ni = pb.opt, pb.N, pb.Nh, pb.d, pb.nx, pb.Ni
+    U_all = ca.vertcat(dy.Xall, dy.XDall, dy.Dall)
+    weights = ca.horzcat(*[float(pb.Bc[j]) * factor * ca.DM.ones(1, n_cols) for j in range(d) for n_cols, factor in
+                           (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * v.h
+    u_pt, c_pt = ca.MX.sym("u", U_all.shape[0]), ca.MX.sym("c", 2)
+    out_pt = ca.DM(sc["rows"]) @ u_pt[:nx]
+    integrand = (c_pt[0] * out_pt[sc["torsion_row"]] ** 2
+                 + c_pt[1] * (out_pt[0] - sc["u1_qs"](ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))) ** 2)
+    objective_point = ca.Function("objective_point", [u_pt, c_pt], [integrand])
+    point_hessian = ca.Function("objective_point_hessian", [u_pt, c_pt], [ca.hessian(integrand, u_pt)[0]])
+    coeffs = ca.vertcat(opt.w_theta / sc["theta"] * weights, opt.w_u / sc["u"] * weights)
+    integrals = ca.sum2(objective_point.map(U_all.shape[1])(U_all, coeffs))
+    xe = v.Xp[:, N]
+    energy = 0.5 * ca.mtimes([xe[Ni:].T, sc["MG_end"], xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, sc["KG_end"], xe[:Ni]])
+    jerk = ca.sum2(v.Jp**2) * v.h
+    rest = opt.w_energy * energy / sc["energy"] + opt.w_jerk * jerk / sc["jerk"]
+    objective = integrals + rest
+    if opt.free_time:
+        objective = objective + opt.time_weight * v.T / pb.duration
+    v.opti.minimize(objective)
+    return {"objective": objective, "rest": rest, "point_hessian": point_hessian, "coeffs": coeffs, "U_all": U_all}
+
+
+def _set_initial(pb, guess, sc, v):
+    """The warm start as the initial values (scaled)."""
+    d, N, Nh, Ni, x_scale, opti = pb.d, pb.N, pb.Nh, pb.Ni, sc["x"], v.opti
+    X0 = guess["x_nodes"] / x_scale[:, None]
+    XC0 = [guess["x_coll"][j][:Ni] / x_scale[:Ni, None] for j in range(d)]
+    S0 = np.vstack([guess["l"], guess["v"], guess["a"]]) / np.asarray(v.s_scale)
+    J0 = guess["j"] / v.j_scale
+    XH0 = guess["x_hold"] / x_scale[:, None] if Nh else None
+    XCH0 = [guess["x_coll_hold"][j][:Ni] / x_scale[:Ni, None] for j in range(d)] if Nh else None
+    if not v.stagewise:
+        opti.set_initial(v.X, X0)
         for j in range(d):
-            opti.set_initial(XC[j], XC0[j])
-        opti.set_initial(S, S0)
-        opti.set_initial(Jk, J0)
+            opti.set_initial(v.XC[j], XC0[j])
+        opti.set_initial(v.S, S0)
+        opti.set_initial(v.Jk, J0)
         if Nh:
-            opti.set_initial(XH, x_hold / x_scale[:, None])
+            opti.set_initial(v.XH, XH0)
             for j in range(d):
-                opti.set_initial(XCH[j], x_coll_hold[j][:Ni] / x_scale[:Ni, None])
+                opti.set_initial(v.XCH[j], XCH0[j])
     else:  # Opti sets initial values on variables, not on the blocks assembled from them
-        states, controls = stage_vars
-        XH0 = x_hold / x_scale[:, None] if Nh else None
-        XCH0 = [x_coll_hold[j][:Ni] / x_scale[:Ni, None] for j in range(d)] if Nh else None
+        states, controls = v.stage_vars
         for k in range(N + Nh + 1):
             opti.set_initial(states[k], np.concatenate([X0[:, k], S0[:, k]]) if k <= N else XH0[:, k - N - 1])
             if k < N:
                 opti.set_initial(controls[k], np.concatenate([XC0[j][:, k] for j in range(d)] + [[J0[k]]]))
             elif k < N + Nh:
                 opti.set_initial(controls[k], np.concatenate([XCH0[j][:, k - N] for j in range(d)]))
-    if opt.free_time:
-        opti.set_initial(T, duration)
+    if pb.opt.free_time:
+        opti.set_initial(v.T, pb.duration)
 
+
+def _configure_solver(pb, v, dy, ob):
+    """The solver and its options; the exact derivatives by the chain rule through the mapped point
+    Functions (:mod:`.chain_rule`); a progress line per iteration when verbose."""
+    opt, opti = pb.opt, v.opti
     plugin_opts, solver_opts = _solver_options(opt)
     if opt.derivatives == "chain_rule":
-        # exact derivatives through the mapped point function (see _chain_rule): ~40x cheaper per
-        # IPOPT iteration than CasADi's AD of the whole NLP graph here (measured, default problem)
         plugin_opts = dict(plugin_opts, **chain_rule_derivatives(
-            opti.x, opti.p, opti.f, opti.g, U_all, [force_raw], point.jacobian, point.hessian,
-            objective_points=(objective_rest, objective_point_hessian, objective_coeffs)))
-    if stagewise and opt.verbose:
+            opti.x, opti.p, opti.f, opti.g, ob["U_all"], [dy.force_raw], dy.point.jacobian, dy.point.hessian,
+            objective_points=(ob["rest"], ob["point_hessian"], ob["coeffs"])))
+    if v.stagewise and opt.verbose:
         solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
     opti.solver(opt.solver, plugin_opts, solver_opts)
-    if opt.verbose and not stagewise:
+    if opt.verbose and not v.stagewise:
         violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))
 
         def report(i):
-            print(f"{opt.solver} iteration {i:4d}: objective {float(opti.debug.value(objective)):.6g}, "
+            print(f"{opt.solver} iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, "
                   f"infeasibility {float(np.max(opti.debug.value(violation))):.3g}", file=sys.stderr, flush=True)
         opti.callback(report)
-    built = time.perf_counter() - started
 
+
+def _solve(pb, v, ob, built, started, interp_error):
+    """Solve; (the solution or the last iterate, the statistics). Raises OcpError on failure."""
+    opt, opti, objective = pb.opt, v.opti, ob["objective"]
     try:
-        with _stdout_to_stderr() if stagewise and opt.verbose else contextlib.nullcontext():
+        with _stdout_to_stderr() if v.stagewise and opt.verbose else contextlib.nullcontext():
             sol = opti.solve()
         stats = opti.stats()
         status, success = stats.get("return_status", "ok"), True
@@ -711,27 +837,33 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
             "iterations": int(stats.get("iter_count", -1)), "solve_time": time.perf_counter() - started - built,
             "build_time": built, "objective": objective_value,
             "variables": int(opti.nx), "constraints": int(opti.ng),
-            "interpolation_error": interp_error, "hold": Nh * duration / N,
+            "interpolation_error": interp_error, "hold": pb.Nh * pb.duration / pb.N,
             "timings": {k[7:]: float(v) for k, v in stats.items() if k.startswith("t_wall_")}}
     if not success:
         raise OcpError(f"{opt.solver} failed: {status} after {info['iterations']} iterations", info)
-    Tval = float(sol.value(T)) if opt.free_time else duration
-    Sv = np.asarray(sol.value(Sp))
-    Jv = np.atleast_1d(np.asarray(sol.value(Jp))).ravel()
-    Xv = np.asarray(sol.value(Xp))
+    return sol, info
+
+
+def _solution(pb, sc, v, sol, info) -> OcpSolution:
+    """The optimal profile and the internal model's predictions at the interval ends."""
+    p, N, Nh, nx, rows, u1_qs_fn = pb.p, pb.N, pb.Nh, pb.nx, sc["rows"], sc["u1_qs"]
+    Tval = float(sol.value(v.T)) if pb.opt.free_time else pb.duration
+    Sv = np.asarray(sol.value(v.Sp))
+    Jv = np.atleast_1d(np.asarray(sol.value(v.Jp))).ravel()
+    Xv = np.asarray(sol.value(v.Xp))
     hv = Tval / N
     profile = from_jerk_segments(p.l0, [(hv, float(Sv[2, k]), float(Jv[k])) for k in range(N)], "optimized")
-    t_nodes = Tval * np.arange(N + 1) / N
     out_v = rows @ Xv
-    predicted = {"t": t_nodes, "l": Sv[0], "v": Sv[1], "a": Sv[2], "jerk": np.append(Jv, 0.0),
+    predicted = {"t": Tval * np.arange(N + 1) / N, "l": Sv[0], "v": Sv[1], "a": Sv[2], "jerk": np.append(Jv, 0.0),
                  "u1": out_v[0], "theta1": out_v[1], "theta_end": out_v[2],
                  "u1_qs": np.asarray(u1_qs_fn(np.vstack([Sv[0], Sv[2]]))).ravel()}
     if Nh:  # the hold after arrival, at its interval ends
+        XHp = ca.diag(v.xs) @ v.XH
         out_h = rows @ np.atleast_2d(np.asarray(sol.value(XHp))).reshape(nx, Nh)
         predicted["hold"] = {"t": Tval + hv * np.arange(1, Nh + 1), "u1": out_h[0], "theta1": out_h[1],
                              "theta_end": out_h[2],
                              "u1_qs": np.asarray(u1_qs_fn(np.vstack([np.full(Nh, p.l_end), np.zeros(Nh)]))).ravel()}
-    return OcpSolution(profile=profile, predicted=predicted, stats=info, options=opt, params=p)
+    return OcpSolution(profile=profile, predicted=predicted, stats=info, options=pb.opt, params=p)
 
 
 @contextlib.contextmanager

@@ -41,15 +41,13 @@ from .idas import dae_function, state_jacobian
 #: Functions of :class:`hoist_ocp.model.HoistModel` evaluated numerically by the ``fixed`` path
 #: around its step loop (which :class:`FixedStepLoop` runs in C).
 COMPILED_FUNCTIONS = ("multipliers", "lift", "outputs")
-#: Link flags, and the optimisation of CasADi's generated code (straight-line code: -O2 ran it no
-#: faster and compiled 3x slower, measured) and of the hand-written loops (LU, products: -O2 ran the
-#: step loop 1.25x faster than -O1).
+#: Link flags, and the optimisation of CasADi's generated code (long straight-line code: -O1, since
+#: -O2 runs it no faster and compiles it much longer) and of the hand-written loops (-O2).
 CFLAGS = ("-fPIC", "-shared")
 GENERATED_OPT = ("-O1",)
 HAND_WRITTEN_OPT = ("-O2",)
 #: Added for GCC on the generated code: its dominator optimisations take half of the -O1 compile
-#: time of these long functions for no run-time gain (``multipliers`` at n = 10: 22 -> 11 s to
-#: compile, 115 -> 114 ms for 5,000 points; measured with gcc 12).
+#: time of these long functions for no run-time gain.
 GCC_GENERATED_OPT = ("-fno-tree-dominator-opts",)
 
 _LOCK = threading.Lock()

@@ -31,13 +31,10 @@ from .radau import FREEZE_STEPS, default_step, integrate_radau
 from .results import SimResult
 
 METHODS = ("idas", "nullspace", "fixed")
-#: rayleigh_beta (s) from which the ``idas`` path defaults to BDF order 3 instead of 5. Undamped, the
-#: rope modes sit on the imaginary axis, where BDF of order >= 3 is unstable, so IDAS resolves them and
-#: order 5 takes the fewest steps (order 3 did not finish 10 s of the paper case in 5 minutes, order 5
-#: took 84 s); stiffness-proportional damping moves them off the axis. Paper case, 50 s, rtol 1e-6
-#: (measured): 1 % damping (beta = 1.45e-4 s) order 3 7.0 s against 11.4 s (2.0k against 5.0k Jacobian
-#: setups, u1 trace error 4.2e-5 against 7.3e-5); 0.1 % (beta = 1.45e-5 s) 38.3 s against 37.7 s: the
-#: crossover.
+#: rayleigh_beta (s) from which the ``idas`` path defaults to BDF order 3 instead of 5: undamped, the
+#: rope modes sit on the imaginary axis, where BDF of order >= 3 is unstable and order 5 takes the
+#: fewest steps; stiffness-proportional damping moves them off the axis, where order 3 needs fewer
+#: Newton iterations. 1.5e-5 s (0.1 % damping in the paper case) is where the two tie.
 IDAS_ORDER3_BETA = 1.5e-5
 
 
@@ -48,77 +45,35 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
              atol_velocity: float | None = None) -> SimResult:
     """Simulate the hoist along a hoisting profile, from rest in static equilibrium.
 
-    Parameters
-    ----------
-    p : HoistParams
-        The model (its ``n``, ``basis`` and guide modes choose the discretisation).
-    profile : Profile
-        The hoisting profile l(t).
-    t_end, dt_out : float, optional
-        End time and output step (s); default ``p.t_end``, ``p.dt_out``.
-    method : {"idas", "nullspace", "fixed"}
-        Integration path (see the module docstring); default ``"fixed"``, the fast one.
-        ``"idas"`` is the DAE with the multipliers as states.
-    dt : float, optional
-        Step of the ``fixed`` method (s). Default: the output step, but at most
-        1 / (8 f_max), f_max the bucket's bounce frequency at the run's shortest cable length or
-        the excitation frequency if higher (:func:`hoist_ocp._radau.default_step`), so a coarse
-        output never coarsens the integration. Each output interval is split into equal steps no
-        longer than ``dt``; a ``dt`` above that bound gives an :class:`AccuracyWarning`.
-    freeze_steps : int, optional
-        ``fixed`` method: the most consecutive steps (of one profile piece) that share the reduced
-        matrices MG, CG, KG, frozen at their common midpoint, and one factorisation; default 4.
-        1 freezes them per step. Blocks are also kept shorter than
-        :func:`hoist_ocp._radau.max_block_duration` at the run's shortest cable length (a block
-        rate near twice the bucket's bounce frequency would excite it parametrically).
-    rtol, atol : float
-        Tolerances of the ``idas`` and ``nullspace`` methods; ``atol`` defaults to ``rtol * 1e-3``
-        (displacements are of order 0.1 m, rotations up to tens of rad).
-    max_steps : int
-        Step limit of the variable-step methods.
-    initial : (q0, qd0), optional
-        Initial coordinates and velocities (full vector q of the model's layout); they must
-        satisfy the constraints of Eq. (10). Default: rest in static equilibrium, q = qd = 0.
-    progress : callable, optional
-        Called as ``progress(t_reached, t_end)`` during long runs.
-    compiled : bool, optional
-        Default (None): compiled when the discretisation is small enough to compile in seconds
-        (n and the guide modes <= :data:`AUTO_COMPILE_MAX_MODES`), the method is ``fixed`` or
-        ``idas``, and the environment variable ``HOIST_OCP_COMPILED`` is not ``0``; without a C
-        compiler the uncompiled path runs, silently. True: compile whatever the size; False: never.
-        ``fixed`` method: run the step loop in C (the C export's step, :mod:`hoist_ocp.codegen`) and
-        evaluate the model's other Functions compiled to C (:mod:`hoist_ocp._compiled`): the same
-        numbers to rounding (LU solves where numpy multiplies by inverses: 1e-11 of the peaks at
-        n = 10, measured); the 50 s case at n = 10 in 0.071 s against 0.79 s (paper basis), 0.14
-        against 1.4 s (default model). The first use per discretisation compiles (with ``cc``, two
-        jobs in parallel: 2.0 s / 4–8 s at n = 10, paper basis / default model; 91 s for the paper
-        basis at n = 30) and caches the result on disk; without a compiler a
-        :class:`~hoist_ocp._compiled.CompileWarning` is issued and the numpy loop and CasADi's
-        virtual machine are used. ``stats["step_loop"]`` says which loop ran.
-        ``idas`` method: hand IDAS the DAE residual and its Jacobian in the states compiled to C
-        (:func:`hoist_ocp._compiled.compiled_dae`): the same steps and numbers (bit for bit,
-        measured), 0.98 s against 4.7 s for the damped 50 s case at n = 10 (paper basis), 13.8 s
-        against 71 s undamped; the first use compiles for ~2 s. ``stats["compiled"]`` says
-        whether compiled code ran.
+    p : the model (its n, basis and guide modes choose the discretisation); profile : l(t).
+    t_end, dt_out : end time and output step (s); default ``p.t_end``, ``p.dt_out``.
+    method : ``"fixed"`` (default: Radau IIA, fixed step), ``"idas"`` (the DAE with the multipliers
+        as states) or ``"nullspace"`` (the reduced ODE, CVODES); see the module docstring.
+    dt : ``fixed``: the step (s); default the output step, at most 1 / (8 f_max), f_max the bucket's
+        bounce frequency at the run's shortest length or the excitation's (:func:`.radau.default_step`);
+        a longer ``dt`` gives an :class:`AccuracyWarning`.
+    freeze_steps : ``fixed``: the most steps of one piece sharing MG, CG, KG frozen at their midpoint
+        and one factorisation (default 4; blocks also stay below :func:`.radau.max_block_duration`).
+    rtol, atol, max_steps : ``idas`` and ``nullspace``: tolerances (``atol`` default ``rtol * 1e-3``)
+        and step limit.
+    initial : (q0, qd0) satisfying the constraints of Eq. (10); default rest, q = qd = 0.
+    progress : called as ``progress(t_reached, t_end)`` during long runs.
+    compiled : None (default): compiled when n and the guide modes are at most
+        :data:`AUTO_COMPILE_MAX_MODES`, the method is ``fixed`` or ``idas`` and ``HOIST_OCP_COMPILED``
+        is not ``0``, silently uncompiled without a C compiler; True: compiled, with a
+        :class:`~.compiled.CompileWarning` if that fails; False: never. ``fixed``: the step loop in C
+        (the C export's step) and the other Functions compiled, equal to rounding; ``idas``: the DAE
+        residual and its Jacobian in C, the same steps bit for bit. Compiled objects are cached on
+        disk, one compilation per discretisation. ``stats["compiled"]`` says what ran.
+    max_order : ``idas``: the largest BDF order, 1-5; default 3 when ``rayleigh_beta`` >=
+        :data:`IDAS_ORDER3_BETA`, else 5.
+    atol_velocity : ``idas``: the absolute tolerance of the velocities (m/s, rad/s); default ``atol``.
+        Above the excited high rope modes' own velocities (~1e-5 m/s at l = 4 m) they leave the error
+        test, and with ``max_order=2`` (A-stable) BDF damps them instead of resolving them: a setting
+        for lowering, not a general one (docs/model.md).
 
-    max_order : int, optional
-        ``idas`` method: the largest BDF order, 1-5. Default: 3 when the stiffness-proportional
-        Rayleigh coefficient is at least :data:`IDAS_ORDER3_BETA`, else 5 (see there).
-    atol_velocity : float, optional
-        ``idas`` method: absolute tolerance of the velocities q̇ (m/s for the displacement
-        coordinates, rad/s for the rotations); default ``atol``. The error test weights component
-        i by ``rtol |y_i| + atol_i``: the excited high rope modes of the undamped model have tiny
-        velocities of their own (~1e-5 m/s at l = 4 m), and with ``atol_velocity`` above that they
-        leave the error test, so that BDF of order 2 (``max_order=2``, A-stable) damps them
-        instead of resolving them, as the ``fixed`` path's L-stable step does. Paper case
-        (lowering, n = 10, undamped, compiled): ``rtol=2e-7, atol=2e-10, atol_velocity=1e-3,
-        max_order=2`` takes 3.9 s against 13.8 s at the defaults, u1 within 0.11 % of its peak;
-        it is no general setting — raising (the rope's high modes excited at 244 m, where they
-        are slow and large) took 165 s against 62 s at the defaults (measured; see the README).
-
-    Returns
-    -------
-    SimResult
+    Returns a :class:`SimResult`; raises ValueError for a bad option (naming it and its range),
+    ProfileError for a profile outside the model's limits, SimulationError when the solver fails.
     """
     method, compiled = _check_options(p, method, dict(dt=dt, freeze_steps=freeze_steps, rtol=rtol, atol=atol,
                                                      max_steps=max_steps, compiled=compiled, max_order=max_order,
@@ -260,8 +215,7 @@ def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid):
     ``q = Phi qi`` and ``qd = Phi qid + Phid qi`` (``lift``); the multipliers from the saddle-point
     system of the full model at the output times, ``M qdd = f + G^T mu``, ``G qdd = gamma``, by its
     Schur complement (the model's ``multipliers``). For the consistent states of the reduced paths
-    this is Eq. (19)'s answer (equal to 1e-12, measured), and the full model's matrices cost half
-    the reduced ones (no null-space products).
+    this is Eq. (19)'s answer (tested), and the full model's matrices cost half the reduced ones.
     """
     drive = _grid_drive(p, grid, grid.output)
     q, qd = (x[..., 0] for x in model.evaluate("lift", qi.T, qid.T, *drive, phys[:, None]))

@@ -23,12 +23,8 @@ from .common import drive_polynomial, excitation_terms, run_capturing_solver_mes
 #: Baumgarte rate (1/s): constraint drift decays like exp(-alpha t), critically damped.
 BAUMGARTE_ALPHA = 20.0
 
-#: IDAS's linear solver for its Newton matrix: CSparse's sparse LU. CasADi's default here, its
-#: sparse QR, was 24 % of the compiled run's samples (perf) and made the damped paper case
-#: (n = 10, 50 s, compiled) take 1.50 s against 1.08 s with CSparse, the undamped one at n = 4
-#: (10 s) 11.1 against 7.6 s; the step counts agree within 1.5 % and u1 within 2e-5 of its peak
-#: (the two are different rounding of the same Newton systems; measured on the paper and default
-#: models, lam = 0, 0.5, 1, lowering and raising).
+#: IDAS's linear solver for its Newton matrix: CSparse's sparse LU, faster here than CasADi's
+#: default sparse QR for the same Newton systems (docs/performance.md).
 IDAS_LINEAR_SOLVER = "csparse"
 
 

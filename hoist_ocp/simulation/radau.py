@@ -66,17 +66,14 @@ RADAU_TINV = np.linalg.inv(_T)
 RADAU_ROW_A, RADAU_ROW_A2 = RADAU_A[2] @ _T, RADAU_A2[2] @ _T
 
 
-# Frozen-matrix blocks of the fixed path: 4 steps (0.04 s at the default 0.01 s step); see the
-# README's speed table for the error against freeze_steps = 1.
+#: The most steps of a frozen-matrix block of the fixed path (0.04 s at the 0.01 s step): freezing
+#: four steps costs about as much accuracy as the step itself (tested), five clearly more.
 FREEZE_STEPS = 4
 #: Blocks are also kept shorter than 1 / (2 BLOCK_RATE_MARGIN f_b), f_b the bucket's bounce
-#: frequency at the shortest cable length of the run (:func:`bounce_frequency`). Why: the frozen
+#: frequency at the shortest cable length of the run (:func:`bounce_frequency`): the frozen
 #: matrices jump at every block boundary, a modulation at the block rate, and a block rate near
-#: 2 f_b excites the bounce mode parametrically (principal parametric resonance). Measured on the
-#: paper case (lowering from 4 m, f_b = 10.6 Hz there), u1 trace error against block length, the
-#: same at dt = 0.01, 0.005 and 0.0025 s (so it is the block's duration that counts): 40 ms
-#: (25 Hz) 5e-5, 45 ms 7e-5, 50 ms (20 Hz) 5e-4; from l0 = 2 m (f_b = 15 Hz) 4 steps of 0.01 s
-#: gave 2.5e-4 against 3.2e-5 for 3 steps. The margin keeps the paper case at 4 steps.
+#: 2 f_b excites the bounce mode parametrically (principal parametric resonance). It is the
+#: block's duration that counts, not its step count; the margin keeps the paper case at 4 steps.
 BLOCK_RATE_MARGIN = 1.15
 
 

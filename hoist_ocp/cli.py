@@ -356,10 +356,21 @@ def _common(sp, profile=True):
 
 
 def build_parser():
+    """The argument parser of every subcommand (one function each)."""
     parser = OneLineParser(
         prog="hoist-ocp",
         description="Coupled longitudinal-torsional vibration of a cable-guided hoist (SI units).")
     sub = parser.add_subparsers(dest="command", required=True)
+    _add_simulate(sub)
+    _add_frequencies(sub)
+    _add_optimize(sub)
+    _add_codegen(sub)
+    _add_sweep(sub)
+    _add_reproduce(sub)
+    return parser
+
+
+def _add_simulate(sub):
     sim = sub.add_parser("simulate", help="simulate a hoisting trip and save the time series",
                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _common(sim)
@@ -388,6 +399,9 @@ def build_parser():
     sim.add_argument("--out", required=True, help="output file, .npz or .csv")
     sim.add_argument("--plot", default=None, help="also plot l/v, u1, theta1, theta(l,t) to this .png")
     sim.set_defaults(func=cmd_simulate)
+
+
+def _add_frequencies(sub):
     fr = sub.add_parser("frequencies", help="natural frequencies against cable length (Campbell diagram)",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _common(fr)
@@ -395,6 +409,9 @@ def build_parser():
     fr.add_argument("--out", required=True, help="output .csv: columns l, f1, f2, ... (m, Hz)")
     fr.add_argument("--plot", default=None, help="Campbell diagram .png with the excitation frequency and crossings")
     fr.set_defaults(func=cmd_frequencies)
+
+
+def _add_optimize(sub):
     op = sub.add_parser("optimize", help="optimal hoisting profile by direct collocation, verified by simulation",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _common(op, profile=False)
@@ -419,12 +436,18 @@ def build_parser():
     op.add_argument("--report", default=None, help="metrics table .md (trapezoid, S-curve, optimized)")
     op.add_argument("--plot", default=None, help=".png: profiles and u1, theta1 side by side")
     op.set_defaults(func=cmd_optimize)
+
+
+def _add_codegen(sub):
     cg = sub.add_parser("codegen", help="export the dynamics as self-contained C99 sources",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _common(cg, profile=False)
     cg.add_argument("--out", required=True, help="output directory (created; refused if not empty; with --force "
                                                  "its own files replaced, refused if it holds anything else)")
     cg.set_defaults(func=cmd_codegen)
+
+
+def _add_sweep(sub):
     sw = sub.add_parser("sweep", help="profile metrics over a grid of model parameters (in-process, processes, dask)",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _common(sw, profile=False)
@@ -450,14 +473,15 @@ def build_parser():
     where.add_argument("--scheduler", default=None,
                        help="address of a running dask.distributed scheduler (pip install 'hoist_ocp[distributed]')")
     sw.set_defaults(func=cmd_sweep)
+
+
+def _add_reproduce(sub):
     rp = sub.add_parser("reproduce", help="the paper's Figs. 2-7 and a summary table",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     rp.add_argument("--out", required=True, help="output directory (created; files fig2.png ... fig7.png, summary.md)")
     rp.add_argument("--quiet", action="store_true", help="no progress on stderr")
     rp.add_argument("--force", action="store_true", help=FORCE_HELP)
     rp.set_defaults(func=cmd_reproduce)
-    return parser
-
 
 class OneLineParser(argparse.ArgumentParser):
     """argparse with its usage errors in one line (and where to find the usage)."""

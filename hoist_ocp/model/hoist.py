@@ -443,132 +443,173 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
         Default: True for ``"enriched"``, False for ``"paper"``.
     """
     cable, guide, layout = discretisation(n, basis, n_guide, guide_static)
-    guide_static = layout.n_static > 0
-    blk = layout.blocks
-    N = layout.size
+    sym = _symbols(layout.size)
+    T_cable, V_cable = _cable_energy(cable, layout, sym)
+    T_guides, V_guides, moments = _guide_energies(guide, layout, sym)
+    q, qd, P, w = sym["q"], sym["qd"], sym["P"], sym["w"]
+    i_u1, i_th1 = layout.index("u1"), layout.index("theta1")
+    T_bucket = 0.5 * P["m"] * (w + qd[i_u1]) ** 2 + 0.5 * P["J"] * qd[i_th1] ** 2
+    V_bucket = -P["m"] * P["g"] * q[i_u1]
+    kinetic = T_cable + T_guides + T_bucket
+    potential = V_cable + V_guides + V_bucket
+    U1 = ca.DM(cable.values([1.0]))  # trial functions at the bucket end, xi = 1
+    eom, drive = _equations(sym, layout, kinetic, potential, _constraints(guide, layout, sym, U1), moments)
+    full = _full_functions(sym, eom, drive)
+    reduced = _nullspace_functions(sym, layout, full)
+    theta_end = ca.mtimes(U1, q[layout.blocks["theta"]])
+    outputs = ca.Function("outputs", [q, sym["l"], sym["phys"]], [q[i_u1], q[i_th1], theta_end, full["g"]],
+                          ["q", "l", "phys"], ["u1", "theta1", "theta_end", "g"])
+    energy = ca.Function("energy", [q, qd, sym["l"], sym["v"], sym["ed"], sym["phys"]],
+                         [drive(kinetic), drive(potential)],
+                         ["q", "qd", "l", "v", "ed", "phys"], ["T", "V"])
+    return HoistModel(layout=layout, cable_basis=cable, guide_basis=guide, eom=eom,
+                      matrices=full["matrices"], kkt=full["kkt"], multipliers=full["multipliers"], outputs=outputs,
+                      energy=energy, **reduced)
 
-    q = ca.SX.sym("q", N)
-    qd = ca.SX.sym("qd", N)
-    z = ca.vertcat(q, qd)
+
+def _symbols(N: int) -> dict:
+    """The model's symbols: q, qd (and z = (q, qd)), phys and its entries P, and the drive:
+    s = (l, v, w) with w = v + de/dt the rigid velocity of the cable at the sheave, sd and sdd
+    their time derivatives (sd[0] = v, sdd[0] = a are substituted later), a, ed, edd."""
+    q, qd = ca.SX.sym("q", N), ca.SX.sym("qd", N)
     phys = ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))
-    P = {name: phys[i] for i, name in enumerate(PHYSICAL_PARAMETERS)}
-
-    # Drive quantities: s = (l, v, w) with w = v + de/dt the rigid velocity of the cable at
-    # the sheave; sd and sdd their time derivatives (sd[0] = v, sdd[0] = a are substituted below).
     l, v, w = (ca.SX.sym(name) for name in ("l", "v", "w"))
     sd = ca.SX.sym("sd", 3)
     sdd = ca.SX.sym("sdd", 3)
-    s = ca.vertcat(l, v, w)
-    acc = ca.SX.sym("a")
-    ed, edd = ca.SX.sym("ed"), ca.SX.sym("edd")
+    out = {"N": N, "q": q, "qd": qd, "z": ca.vertcat(q, qd), "phys": phys,
+           "P": {name: phys[i] for i, name in enumerate(PHYSICAL_PARAMETERS)}, "l": l, "v": v, "w": w,
+           "sd": sd, "sdd": sdd, "s": ca.vertcat(l, v, w), "a": ca.SX.sym("a")}
+    out["ed"], out["edd"] = ca.SX.sym("ed"), ca.SX.sym("edd")
+    return out
 
-    def rows(block, shape_fn, velocity=False):
-        offset = N if velocity else 0
-        sl = blk[block]
 
-        def fn(nodes):
-            out = np.zeros((len(nodes), 2 * N))
-            out[:, offset + sl.start: offset + sl.stop] = shape_fn(nodes)
-            return out
-        return fn
+def _rows(layout, block, shape_fn, velocity=False):
+    """A function nodes -> rows (len(nodes), 2 N) placing ``shape_fn(nodes)`` in the columns of
+    ``block`` of z = (q, qd) (of qd with ``velocity``)."""
+    N = layout.size
+    offset = N if velocity else 0
+    sl = layout.blocks[block]
 
-    T_cable, V_cable = hoisting_cable_energy(cable, cable, rows("u", cable.values, True), rows("u", cable.values),
-                                             rows("u", cable.slopes), rows("theta", cable.values, True),
-                                             rows("theta", cable.slopes), z, P, l, v, w)
+    def fn(nodes):
+        out = np.zeros((len(nodes), 2 * N))
+        out[:, offset + sl.start: offset + sl.stop] = shape_fn(nodes)
+        return out
+    return fn
 
-    # --- guiding cables: density per unit eta (dx = L deta), tension T_i(eta) of Eq. (8) ------
+
+def _cable_energy(cable, layout, sym):
+    return hoisting_cable_energy(cable, cable, _rows(layout, "u", cable.values, True), _rows(layout, "u", cable.values),
+                                 _rows(layout, "u", cable.slopes), _rows(layout, "theta", cable.values, True),
+                                 _rows(layout, "theta", cable.slopes), sym["z"], sym["P"], sym["l"], sym["v"],
+                                 sym["w"])
+
+
+def _guide_energies(guide, layout, sym):
+    """Kinetic and potential energy of the guiding cables: density per unit eta (dx = L deta),
+    tension T_i(eta) of Eq. (8), and with the static sleeve shapes their correction terms. The
+    tents' moments enter the energies as symbols, driven like l: (symbols, rate symbols,
+    acceleration symbols, values, rates), substituted after the equations of motion are derived
+    (:func:`sleeve_moments`)."""
+    P, z, q, qd, l, v, blk = sym["P"], sym["z"], sym["q"], sym["qd"], sym["l"], sym["v"], layout.blocks
+    guide_static = layout.n_static > 0
     eta = ca.SX.sym("eta")
     y_eta, y_t = ca.SX.sym("y_eta"), ca.SX.sym("y_t")
     en, ew = gauss_legendre(quadrature_points_for(guide.max_wavenumber))
     T_guides, V_guides = 0, 0
     sleeve_nodes = sleeve_quadrature(guide, l / P["L"]) if guide_static else None
-    # the tents' moments enter the energies as symbols, driven like l: their values and rates
-    # (sleeve_moments) are substituted after the equations of motion are derived
-    moment_syms, moment_rate_syms, moment_acc_syms, moment_values, moment_rates = [], [], [], [], []
+    moments = ([], [], [], [], [])
     for name, static, Tb in (("y1", "s1", P["Tb1"]), ("y2", "s2", P["Tb2"])):
         tension = Tb + P["rho2"] * P["g"] * P["L"] * (1 - eta)
         T_guides += integrate_quadratic_density(0.5 * P["rho2"] * P["L"] * y_t**2, eta,
-                                                [(y_t, rows(name, guide.values, True))], z, en, ew)
+                                                [(y_t, _rows(layout, name, guide.values, True))], z, en, ew)
         V_guides += integrate_quadratic_density(0.5 * tension * (y_eta / P["L"]) ** 2 * P["L"], eta,
-                                                [(y_eta, rows(name, guide.slopes))], z, en, ew)
+                                                [(y_eta, _rows(layout, name, guide.slopes))], z, en, ew)
         if guide_static:
             i_c = blk[static].start
             values, rates = sleeve_moments(guide, sleeve_nodes, l, v, Tb, P)
-            for group, tag in ((moment_syms, ""), (moment_rate_syms, "d"), (moment_acc_syms, "dd")):
+            for group, tag in zip(moments[:3], ("", "d", "dd")):
                 group.append(ca.SX.sym(f"moments{tag}_{name}", values.shape[0]))
-            moment_values.append(values)
-            moment_rates.append(rates)
-            T_c, V_c = sleeve_correction_energy(guide, moment_syms[-1], q[blk[name]], qd[blk[name]], q[i_c],
+            moments[3].append(values)
+            moments[4].append(rates)
+            T_c, V_c = sleeve_correction_energy(guide, moments[0][-1], q[blk[name]], qd[blk[name]], q[i_c],
                                                 qd[i_c], l, v, Tb, P)
             T_guides += T_c
             V_guides += V_c
+    return T_guides, V_guides, moments
 
-    # --- bucket --------------------------------------------------------------------------
+
+def _constraints(guide, layout, sym, U1):
+    """The constraints of Eq. (10): u(1) = u1, lam theta(1) = theta1, y1(l/L) = a theta1,
+    y2(l/L) = -b theta1 (the sleeve value includes the tent, which is 1 at its kink)."""
+    q, P, blk = sym["q"], sym["P"], layout.blocks
     i_u1, i_th1 = layout.index("u1"), layout.index("theta1")
-    T_bucket = 0.5 * P["m"] * (w + qd[i_u1]) ** 2 + 0.5 * P["J"] * qd[i_th1] ** 2
-    V_bucket = -P["m"] * P["g"] * q[i_u1]
+    W_sleeve = guide.symbolic_values(sym["l"] / P["L"])  # guide trial functions at the sleeve, eta = l/L
 
-    kinetic = T_cable + T_guides + T_bucket
-    potential = V_cable + V_guides + V_bucket
-
-    # --- constraints, Eq. (10) -------------------------------------------------------------
-    U1 = ca.DM(cable.values([1.0]))            # trial functions at the bucket end, xi = 1
-    W_sleeve = guide.symbolic_values(l / P["L"])  # guide trial functions at the sleeve, eta = l/L
-
-    def sleeve(name, static):  # y_i(l/L): the tent is 1 at its kink
+    def sleeve(name, static):
         value = ca.mtimes(W_sleeve, q[blk[name]])
-        return value + q[blk[static].start] if guide_static else value
+        return value + q[blk[static].start] if layout.n_static > 0 else value
 
-    constraints = ca.vertcat(
-        ca.mtimes(U1, q[blk["u"]]) - q[i_u1],
-        P["lam"] * ca.mtimes(U1, q[blk["theta"]]) - q[i_th1],
-        sleeve("y1", "s1") - P["a"] * q[i_th1],
-        sleeve("y2", "s2") + P["b"] * q[i_th1],
-    )
+    return ca.vertcat(ca.mtimes(U1, q[blk["u"]]) - q[i_u1], P["lam"] * ca.mtimes(U1, q[blk["theta"]]) - q[i_th1],
+                      sleeve("y1", "s1") - P["a"] * q[i_th1], sleeve("y2", "s2") + P["b"] * q[i_th1])
 
-    # --- Rayleigh damping: Q = -(alpha M + beta K_V) qd, M and K_V from the energies ----------
+
+def _equations(sym, layout, kinetic, potential, constraints, moment_groups):
+    """Lagrange's equations with Rayleigh damping Q = -(alpha M + beta K_V) qd (M and K_V from the
+    energies), and the substitution tying the drive's derivatives to the profile: sd = (v, a,
+    a + edd), sdd = (a, ., .), the moments their values and rates. Returns (eom, drive), drive(expr)
+    applying that substitution; the constraints depend on l only, so the jerk never appears."""
+    q, qd, P, v, acc, ed, edd = sym["q"], sym["qd"], sym["P"], sym["v"], sym["a"], sym["ed"], sym["edd"]
     mass = ca.hessian(kinetic, qd)[0]
     stiff = ca.hessian(potential, q)[0]
     damping_force = -ca.mtimes(P["rayleigh_alpha"] * mass + P["rayleigh_beta"] * stiff, qd)
-
-    moments, moments_d, moments_dd = (ca.vertcat(*group) for group in (moment_syms, moment_rate_syms, moment_acc_syms))
-    system = LagrangianSystem(q=q, qd=qd, s=ca.vertcat(s, moments), sd=ca.vertcat(sd, moments_d),
-                              sdd=ca.vertcat(sdd, moments_dd), kinetic=kinetic,
+    moments, moments_d, moments_dd = (ca.vertcat(*group) for group in moment_groups[:3])
+    system = LagrangianSystem(q=q, qd=qd, s=ca.vertcat(sym["s"], moments), sd=ca.vertcat(sym["sd"], moments_d),
+                              sdd=ca.vertcat(sym["sdd"], moments_dd), kinetic=kinetic,
                               potential=potential, constraints=constraints, forces=damping_force)
     eom = derive_equations(system)
-
-    # Tie the drive derivatives to the profile: sd = (v, a, a + edd), sdd = (a, ., .); the
-    # constraints depend on l only, so the jerk and the third derivative of e never appear.
-    subs_from = [w, sd, sdd, moments, moments_d, moments_dd]
-    subs_to = [v + ed, ca.vertcat(v, acc, acc + edd), ca.vertcat(acc, 0, 0), ca.vertcat(*moment_values),
-               ca.vertcat(*moment_rates), ca.DM.zeros(moments_dd.shape)]
-    if ca.depends_on(eom.gamma, ca.vertcat(sdd[1:], moments_dd)):  # structural guard for the substitution below
+    subs_from = [sym["w"], sym["sd"], sym["sdd"], moments, moments_d, moments_dd]
+    subs_to = [v + ed, ca.vertcat(v, acc, acc + edd), ca.vertcat(acc, 0, 0), ca.vertcat(*moment_groups[3]),
+               ca.vertcat(*moment_groups[4]), ca.DM.zeros(moments_dd.shape)]
+    if ca.depends_on(eom.gamma, ca.vertcat(sym["sdd"][1:], moments_dd)):  # structural guard for the substitution
         raise ValueError("constraint acceleration depends on the jerk: the constraints must depend on l only")
 
     def drive(expr):
         return ca.substitute([expr], subs_from, subs_to)[0]
+    return eom, drive
 
+
+def _full_functions(sym, eom, drive) -> dict:
+    """``matrices`` and ``kkt`` of the full model, and ``multipliers`` of a state from the
+    saddle-point system's Schur complement: with X = M^-1 [f, G^T], (G X_G) mu = gamma - G X_f (M
+    is nearly diagonal: the trial functions are orthogonal, so CasADi's sparse symbolic solve is
+    cheap and replaces a dense solve per point)."""
+    q, qd, z, phys, N = sym["q"], sym["qd"], sym["z"], sym["phys"], sym["N"]
     Mx, fx, Gx = drive(eom.M), drive(eom.f), drive(eom.G)
     gamma, gx, gdotx = drive(eom.gamma), drive(eom.g), drive(eom.gdot)
     Cx = -ca.jacobian(fx, qd)
     Kx = -ca.jacobian(fx, q)
     Fx = ca.substitute(fx, z, ca.DM.zeros(2 * N))
-    drive_in = [l, v, acc, ed, edd]
-    drive_names = list(DRIVE)
+    drive_in = [sym["l"], sym["v"], sym["a"], sym["ed"], sym["edd"]]
+    names = list(DRIVE)
     matrices = ca.Function("matrices", drive_in + [phys], [Mx, Cx, Kx, Fx, Gx],
-                           drive_names + ["phys"], ["M", "C", "K", "F", "G"])
+                           names + ["phys"], ["M", "C", "K", "F", "G"])
     kkt = ca.Function("kkt", drive_in + [q, qd, phys], [Mx, fx, Gx, gamma, gx, gdotx],
-                      drive_names + ["q", "qd", "phys"], ["M", "f", "G", "gamma", "g", "gdot"])
-    # The multipliers of a state, from the saddle-point system's Schur complement: with
-    # X = M^-1 [f, G^T], (G X_G) mu = gamma - G X_f. M is nearly diagonal (86 nonzeros of 46^2 at
-    # the default n = 10: orthogonal trial functions), so CasADi's sparse symbolic solve costs 10 %
-    # of the Function (the generalised force f is the rest) and replaces a dense solve per point.
+                      names + ["q", "qd", "phys"], ["M", "f", "G", "gamma", "g", "gdot"])
     X = ca.solve(Mx, ca.horzcat(fx, Gx.T))
     mu_state = ca.solve(ca.mtimes(Gx, X[:, 1:]), gamma - ca.mtimes(Gx, X[:, 0]))
     multipliers = ca.Function("multipliers", drive_in + [q, qd, phys], [mu_state],
-                              drive_names + ["q", "qd", "phys"], ["mu"])
+                              names + ["q", "qd", "phys"], ["mu"])
+    return {"M": Mx, "C": Cx, "K": Kx, "F": Fx, "G": Gx, "g": gx, "drive_in": drive_in, "matrices": matrices,
+            "kkt": kkt, "multipliers": multipliers}
 
-    # --- null-space reduction, Eqs. (16)-(20), with the partition of CoordinateLayout --------
+
+def _nullspace_functions(sym, layout, full) -> dict:
+    """The null-space reduction, Eqs. (16)-(20), with the partition of :class:`CoordinateLayout`:
+    Phi and its rates, MG, CG, KG, FG (Phi^T applied once to each sum), and the full state and
+    multipliers from the reduced one: q = Phi qi, qd = Phi qid + Phid qi, qdd = Phi qidd +
+    2 Phid qid + Phidd qi, G_d^T mu = (M qdd - f)_d from the rows of the dependent coordinates."""
+    Mx, Cx, Kx, Fx, Gx, drive_in = full["M"], full["C"], full["K"], full["F"], full["G"], full["drive_in"]
+    N, phys, l, v, acc, names = sym["N"], sym["phys"], sym["l"], sym["v"], sym["a"], list(DRIVE)
     dep, ind = list(layout.dependent), list(layout.independent)
     G_d, G_i = Gx[:, dep], Gx[:, ind]
     E_d = ca.DM(np.eye(N)[:, dep])
@@ -578,17 +619,13 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
     ddPhi = ca.reshape(ca.jacobian(ca.vec(dPhi), l), Phi.shape)
     Phid = dPhi * v
     Phidd = ddPhi * v**2 + dPhi * acc
-    # Phi^T applied once to each sum: 20 % fewer operations than one triple product per term
     MG = ca.mtimes(Phi.T, ca.mtimes(Mx, Phi))
     CG = ca.mtimes(Phi.T, 2 * ca.mtimes(Mx, Phid) + ca.mtimes(Cx, Phi))
     KG = ca.mtimes(Phi.T, ca.mtimes(Mx, Phidd) + ca.mtimes(Cx, Phid) + ca.mtimes(Kx, Phi))
     FG = ca.mtimes(Phi.T, Fx)
     nullspace = ca.Function("nullspace", drive_in + [phys], [Phi, Phid, Phidd, MG, CG, KG, FG],
-                            drive_names + ["phys"], ["Phi", "Phid", "Phidd", "MG", "CG", "KG", "FG"])
-    reduced = ca.Function("reduced", drive_in + [phys], [MG, CG, KG], drive_names + ["phys"], ["MG", "CG", "KG"])
-    # Full state and multipliers from the reduced one: q = Phi qi, qd = Phi qid + Phid qi,
-    # qdd = Phi qidd + 2 Phid qid + Phidd qi, and G_d^T mu = (M qdd - f)_d from the rows of the
-    # dependent coordinates (only those rows are built into the Function, which keeps it small).
+                            names + ["phys"], ["Phi", "Phid", "Phidd", "MG", "CG", "KG", "FG"])
+    reduced = ca.Function("reduced", drive_in + [phys], [MG, CG, KG], names + ["phys"], ["MG", "CG", "KG"])
     qi, qid, qidd = (ca.SX.sym(nm, len(ind)) for nm in ("qi", "qid", "qidd"))
     q_full = ca.mtimes(Phi, qi)
     qd_full = ca.mtimes(Phi, qid) + ca.mtimes(Phid, qi)
@@ -597,18 +634,8 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
     mu = ca.solve(G_d.T, (ca.mtimes(Mx, qdd_full) - f_full)[dep])
     recover = ca.Function("recover", [qi, qid, qidd] + drive_in + [phys],
                           [q_full, qd_full, mu, ca.mtimes(Gx, q_full)],
-                          ["qi", "qid", "qidd"] + drive_names + ["phys"], ["q", "qd", "mu", "g"])
-    forcing = ca.Function("forcing", drive_in + [phys], [FG], drive_names + ["phys"], ["FG"])
+                          ["qi", "qid", "qidd"] + names + ["phys"], ["q", "qd", "mu", "g"])
+    forcing = ca.Function("forcing", drive_in + [phys], [FG], names + ["phys"], ["FG"])
     lift = ca.Function("lift", [qi, qid] + drive_in + [phys], [q_full, qd_full],
-                       ["qi", "qid"] + drive_names + ["phys"], ["q", "qd"])
-
-    theta_end = ca.mtimes(U1, q[blk["theta"]])
-    outputs = ca.Function("outputs", [q, l, phys], [q[i_u1], q[i_th1], theta_end, gx],
-                          ["q", "l", "phys"], ["u1", "theta1", "theta_end", "g"])
-    energy = ca.Function("energy", [q, qd, l, v, ed, phys],
-                         [drive(kinetic), drive(potential)],
-                         ["q", "qd", "l", "v", "ed", "phys"], ["T", "V"])
-
-    return HoistModel(layout=layout, cable_basis=cable, guide_basis=guide, eom=eom,
-                      matrices=matrices, kkt=kkt, multipliers=multipliers, nullspace=nullspace, reduced=reduced, forcing=forcing,
-                      recover=recover, lift=lift, outputs=outputs, energy=energy)
+                       ["qi", "qid"] + names + ["phys"], ["q", "qd"])
+    return {"nullspace": nullspace, "reduced": reduced, "forcing": forcing, "recover": recover, "lift": lift}

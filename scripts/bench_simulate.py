@@ -80,10 +80,11 @@ def run_row(spec):
             # the row's build includes compiling into a fresh cache (the first run of a discretisation);
             # loading the cached objects again (generate, hash, load) is timed apart
             from hoist_ocp.simulation import compiled as _compiled
+            from hoist_ocp.simulation.idas import compiled_dae_of
 
             os.environ["HOIST_OCP_CACHE"] = tempfile.mkdtemp(prefix="hoist_ocp_bench_")
             # fixed: the Functions and the C step loop, compiled in parallel; idas: the DAE and its Jacobian
-            prepare = _compiled.compiled_model if spec["method"] == "fixed" else _compiled.compiled_dae
+            prepare = _compiled.compiled_model if spec["method"] == "fixed" else compiled_dae_of
             prepare(model)
             build = time.perf_counter() - t0
             t1 = time.perf_counter()

@@ -242,7 +242,7 @@ def test_output_multipliers_from_the_full_model_equal_eq19():
 
     from hoist_ocp.model import physical_vector
 
-    sim = importlib.import_module("hoist_ocp.simulation.core")
+    sim = importlib.import_module("hoist_ocp.simulation.common")
     rng = np.random.default_rng(3)
     for lam in (0.0, 0.5):
         p = ho.load_model("paper", n=4, lam=lam)
@@ -252,7 +252,7 @@ def test_output_multipliers_from_the_full_model_equal_eq19():
         k = grid.output.size
         qi, qid = 1e-2 * rng.standard_normal((k, m.n_reduced)), 1e-2 * rng.standard_normal((k, m.n_reduced))
         q, qd, mu = sim.reduced_to_full(m, p, phys, grid, qi, qid)
-        drive = sim._grid_drive(p, grid, grid.output)
+        drive = sim.grid_drive(p, grid, grid.output)
         for i in range(k):
             d = [x[i] for x in drive]
             MG, CG, KG = (np.asarray(x) for x in m.reduced(*d, phys))

@@ -52,7 +52,8 @@ from ..params import HoistParams
 from ..simulation.cstep import (c_source, step_header_lines, step_system_functions, work_sizes, work_struct,
                                wrapper_source)
 from ..simulation.idas import BAUMGARTE_ALPHA
-from ..simulation.radau import BLOCK_RATE_MARGIN, FREEZE_STEPS, RADAU_C
+from ..simulation.radau import BLOCK_RATE_MARGIN, FREEZE_STEPS
+from ..simulation.tableau import RADAU_C
 
 FUNCTIONS = ("hoist_dae_residual", "hoist_dae_jac", "hoist_ode", "hoist_ode_jac", "hoist_matrices",
              "hoist_step_matrices", "hoist_step_forces", "hoist_step", "hoist_outputs")

@@ -32,6 +32,80 @@ class SimulationError(RuntimeError):
         self.status = status
 
 
+#: ``compiled=None`` compiles automatically only up to this many trial functions per field (the
+#: C compiler's time grows steeply with the generated code's length).
+AUTO_COMPILE_MAX_MODES = 12
+
+
+def check_compiled(compiled, p, can_compile=True, method=""):
+    """``compiled`` validated: True, False, or None (automatic) — None stays None when automatic
+    compilation applies (n and the guide modes <= :data:`AUTO_COMPILE_MAX_MODES`, and
+    ``HOIST_OCP_COMPILED`` is not ``0``) and becomes False otherwise."""
+    if compiled is not None and not isinstance(compiled, (bool, np.bool_)):
+        raise ValueError(f"compiled = {compiled!r}: must be True, False or None (automatic)")
+    if compiled and not can_compile:
+        raise ValueError(f"compiled = True: for the 'fixed' and 'idas' methods only (method = {method!r})")
+    if compiled is None:
+        automatic = (can_compile and max(p.n, p.guide_modes) <= AUTO_COMPILE_MAX_MODES
+                     and os.environ.get("HOIST_OCP_COMPILED", "1") != "0")
+        return None if automatic else False
+    return bool(compiled)
+
+
+def check_tolerances(rtol, atol, max_steps):
+    """The variable-step methods' rtol in (0, 1), atol > 0 (default rtol * 1e-3: displacements are
+    of order 0.1 m, rotations up to tens of rad) and max_steps >= 1; returns (rtol, atol)."""
+    rtol = positive("rtol", rtol, "", upper=1.0)
+    atol = rtol * 1e-3 if atol is None else positive("atol", atol, "m, rad")
+    if not is_int(max_steps, 1):
+        raise ValueError(f"max_steps = {max_steps!r}: must be an integer >= 1")
+    return rtol, atol
+
+
+class Method:
+    """One integration path of :func:`hoist_ocp.simulate`, one subclass per module (as scipy's
+    ``integrate._ivp``): the constructor validates the method's own options (:attr:`OPTIONS`),
+    :meth:`prepare` builds or compiles what the run needs and returns the model to start from,
+    :meth:`integrate` returns the full coordinates, velocities and multipliers at the output
+    times, and statistics."""
+
+    name = ""
+    #: the keyword options of :func:`hoist_ocp.simulate` this method takes
+    OPTIONS: tuple = ()
+
+    def prepare(self, p, profile, grid, dt_out, symbolic):
+        raise NotImplementedError
+
+    def integrate(self, p, phys, grid, q0, qd0, progress):
+        raise NotImplementedError
+
+
+def grid_drive(p, grid, idx):
+    """Drive (l, v, a, ed, edd) at grid points ``idx``, each taken on the piece to its left
+    (the right end of the last interval included), except the first point."""
+    t = grid.t[idx]
+    interval = np.clip(idx - 1, 0, grid.seg_start.size - 1)
+    lv, vv, av = drive_at(grid.seg_coeffs[interval], grid.seg_start[interval], t)
+    _, ed, edd = excitation_at(p, t)
+    return lv, vv, av, ed, edd
+
+
+def reduced_to_full(model, p, phys, grid, qi, qid):
+    """Full coordinates, velocities and multipliers from the reduced (independent) ones.
+
+    ``q = Phi qi`` and ``qd = Phi qid + Phid qi`` (``lift``); the multipliers from the saddle-point
+    system of the full model at the output times, ``M qdd = f + G^T mu``, ``G qdd = gamma``, by its
+    Schur complement (the model's ``multipliers``). For the consistent states of the reduced paths
+    this is Eq. (19)'s answer (tested), and the full model's matrices cost half the reduced ones.
+    """
+    drive = grid_drive(p, grid, grid.output)
+    q, qd = (x[..., 0] for x in model.evaluate("lift", qi.T, qid.T, *drive, phys[:, None]))
+    mu = model.evaluate("multipliers", *drive, q.T, qd.T, phys[:, None])[0][..., 0]
+    return q, qd, mu
+
+
+
+
 class AccuracyWarning(UserWarning):
     """An option makes the result less accurate than the defaults would (a ``fixed`` step longer
     than the one the dynamics need)."""

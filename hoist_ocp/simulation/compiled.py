@@ -36,7 +36,6 @@ import casadi as ca
 import numpy as np
 
 from .cstep import fixed_run_sources
-from .idas import dae_function, state_jacobian
 
 #: Functions of :class:`hoist_ocp.model.HoistModel` evaluated numerically by the ``fixed`` path
 #: around its step loop (which :class:`FixedStepLoop` runs in C).
@@ -235,15 +234,16 @@ def _remember(directory: Path, name: str, model, target: Path) -> Path:
     return target
 
 
-def compiled_dae(model, directory: Path | None = None) -> ca.Function | None:
-    """The ``idas`` path's DAE (:func:`hoist_ocp._idas.dae_function`) compiled to C together with
-    its Jacobian in the states (:func:`hoist_ocp._idas.state_jacobian`, named ``jac_hoist_dae``,
-    which ``casadi.external`` finds in the same library and IDAS uses for its Newton matrix), or
-    None with a :class:`CompileWarning` when it cannot be compiled. For forward simulation only:
-    the Jacobian's blocks in t, p and u are structurally zero."""
+def compiled_dae(model, functions, directory: Path | None = None) -> ca.Function | None:
+    """The ``idas`` path's DAE compiled to C together with its Jacobian in the states:
+    ``functions()`` gives the two (:func:`hoist_ocp.simulation.idas.dae_function` and
+    :func:`~hoist_ocp.simulation.idas.state_jacobian`, named ``jac_hoist_dae``, which
+    ``casadi.external`` finds in the same library and IDAS uses for its Newton matrix). None with a
+    :class:`CompileWarning` when it cannot be compiled. For forward simulation only: the Jacobian's
+    blocks in t, p and u are structurally zero."""
     def build(directory):
-        fn = dae_function(model)
-        path = compile_source(fn.name(), [(_generated(fn, state_jacobian(fn)), True)], directory)
+        fn, jac = functions()
+        path = compile_source(fn.name(), [(_generated(fn, jac), True)], directory)
         return ca.external(fn.name(), str(path))
 
     return _load_once("dae", model, directory, build, None)

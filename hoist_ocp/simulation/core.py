@@ -13,29 +13,25 @@ the output times and the breakpoints, and each grid interval lies inside one pol
 
 from __future__ import annotations
 
-import os
 import time
-import warnings
 
 import numpy as np
 
-from ..model.hoist import HoistModel, model_for, physical_vector
+from ..model.hoist import model_for, physical_vector
 from ..params import HoistParams
 from ..profiles import Profile
-from .common import (MAX_FIXED_STEPS, AccuracyWarning, TimeGrid, drive_at, excitation_at, finite, is_int,
-                     positive)
-from .compiled import CompileWarning, compiled_dae, compiled_fixed_path
-from .idas import integrate_idas
-from .nullspace import integrate_nullspace
-from .radau import FREEZE_STEPS, default_step, integrate_radau
+from .common import AUTO_COMPILE_MAX_MODES, TimeGrid, finite, grid_drive
+from .idas import IDAS_ORDER3_BETA, IdasMethod
+from .nullspace import NullspaceMethod
+from .radau import FixedMethod
 from .results import SimResult
 
-METHODS = ("idas", "nullspace", "fixed")
-#: rayleigh_beta (s) from which the ``idas`` path defaults to BDF order 3 instead of 5: undamped, the
-#: rope modes sit on the imaginary axis, where BDF of order >= 3 is unstable and order 5 takes the
-#: fewest steps; stiffness-proportional damping moves them off the axis, where order 3 needs fewer
-#: Newton iterations. 1.5e-5 s (0.1 % damping in the paper case) is where the two tie.
-IDAS_ORDER3_BETA = 1.5e-5
+__all__ = ["METHODS", "METHOD_SPECIFIC", "AUTO_COMPILE_MAX_MODES", "IDAS_ORDER3_BETA", "simulate"]
+
+#: The integration paths, one module each behind one interface (:class:`.common.Method`).
+METHODS = {m.name: m for m in (IdasMethod, NullspaceMethod, FixedMethod)}
+#: Options that only some methods take: given to another, they are refused.
+METHOD_SPECIFIC = ("dt", "freeze_steps", "max_order", "atol_velocity")
 
 
 def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_out: float | None = None,
@@ -75,112 +71,27 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     Returns a :class:`SimResult`; raises ValueError for a bad option (naming it and its range),
     ProfileError for a profile outside the model's limits, SimulationError when the solver fails.
     """
-    method, compiled = _check_options(p, method, dict(dt=dt, freeze_steps=freeze_steps, rtol=rtol, atol=atol,
-                                                     max_steps=max_steps, compiled=compiled, max_order=max_order,
-                                                     atol_velocity=atol_velocity))
+    cls = METHODS.get(method) if isinstance(method, str) else None
+    if cls is None:
+        raise ValueError(f"method = {method!r}: allowed values are {', '.join(map(repr, METHODS))}")
+    options = dict(dt=dt, freeze_steps=freeze_steps, rtol=rtol, atol=atol, max_steps=max_steps, compiled=compiled,
+                   max_order=max_order, atol_velocity=atol_velocity)
+    for name in METHOD_SPECIFIC:
+        if options[name] is not None and name not in cls.OPTIONS:
+            owners = " and ".join(repr(m.name) for m in METHODS.values() if name in m.OPTIONS)
+            raise ValueError(f"{name} = {options[name]!r}: only the {owners} method takes it (method = {method!r})")
+    solver = cls(p, **{name: options[name] for name in cls.OPTIONS})
     t_end = p.t_end if t_end is None else finite("t_end", t_end, "s")
     dt_out = p.dt_out if dt_out is None else finite("dt_out", dt_out, "s")
     profile.check_within(p, t_end)
     grid = TimeGrid.build(profile, t_end, dt_out)
-    if method == "fixed":
-        dt = _fixed_step(p, profile, grid, dt_out, dt)
-    model = symbolic = model_for(p)
-    loop = dae = None
-    with warnings.catch_warnings():
-        if compiled is None:  # automatic: fall back silently (stats["compiled"] says which ran)
-            warnings.simplefilter("ignore", CompileWarning)
-        if compiled is not False and method == "fixed":
-            model, loop = compiled_fixed_path(symbolic)
-        elif compiled is not False:
-            dae = compiled_dae(symbolic)
+    model = solver.prepare(p, profile, grid, dt_out, model_for(p))
     phys = physical_vector(p)
     q0, qd0 = _initial_state(model, p, phys, grid, initial)
     started = time.perf_counter()
-    if method == "idas":
-        if max_order is None:
-            max_order = 3 if p.rayleigh_beta >= IDAS_ORDER3_BETA else 5
-        q, qd, mu, stats = integrate_idas(model, p, phys, grid, q0, qd0, rtol=rtol, atol=atol or rtol * 1e-3,
-                                          max_steps=max_steps, progress=progress, max_order=max_order,
-                                          atol_velocity=atol_velocity, compiled_dae=dae)
-        stats["max_order"] = int(max_order)
-    else:
-        def ind(x):
-            return x[list(model.layout.independent)]
-
-        if method == "nullspace":
-            qi, qid, stats = integrate_nullspace(model, p, phys, grid, ind(q0), ind(qd0), rtol=rtol,
-                                                 atol=atol or rtol * 1e-3,
-                                                 max_steps=max_steps, progress=progress)
-        else:
-            qi, qid, stats = integrate_radau(model, p, phys, grid, ind(q0), ind(qd0), dt=dt,
-                                             progress=progress, loop=loop,
-                                             freeze_steps=FREEZE_STEPS if freeze_steps is None else freeze_steps)
-        q, qd, mu = reduced_to_full(model, p, phys, grid, qi, qid)
+    q, qd, mu, stats = solver.integrate(p, phys, grid, q0, qd0, progress)
     stats = dict(stats, wall_time=time.perf_counter() - started)
-    if compiled is not False:  # False in stats: no compiler, the VM was used
-        stats["compiled"] = (model is not symbolic) if method == "fixed" else dae is not None
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
-
-
-#: ``compiled=None`` compiles automatically only up to this many trial functions per field (the
-#: C compiler's time grows steeply with the generated code's length).
-AUTO_COMPILE_MAX_MODES = 12
-
-
-def _check_options(p, method, opts):
-    """Validate the per-method options of :func:`simulate`; returns (method, compiled) where an
-    automatic ``compiled=None`` has become True or False."""
-    if method not in METHODS:
-        raise ValueError(f"method = {method!r}: allowed values are {', '.join(map(repr, METHODS))}")
-    owners = {"freeze_steps": ("fixed",), "dt": ("fixed",), "max_order": ("idas",), "atol_velocity": ("idas",)}
-    for name, allowed in owners.items():
-        if opts[name] is not None and method not in allowed:
-            raise ValueError(f"{name} = {opts[name]!r}: only the {' and '.join(map(repr, allowed))} method takes "
-                             f"it (method = {method!r})")
-    if opts["dt"] is not None:
-        positive("dt", opts["dt"], "s")
-    if opts["freeze_steps"] is not None and not is_int(opts["freeze_steps"], 1):
-        raise ValueError(f"freeze_steps = {opts['freeze_steps']!r}: must be an integer >= 1")
-    if opts["max_order"] is not None and not is_int(opts["max_order"], 1, 5):
-        raise ValueError(f"max_order = {opts['max_order']!r}: must be an integer in [1, 5]")
-    if opts["atol_velocity"] is not None:
-        positive("atol_velocity", opts["atol_velocity"], "m/s, rad/s")
-    if method != "fixed":
-        positive("rtol", opts["rtol"], "", upper=1.0)
-        if opts["atol"] is not None:
-            positive("atol", opts["atol"], "m, rad")
-        if not is_int(opts["max_steps"], 1):
-            raise ValueError(f"max_steps = {opts['max_steps']!r}: must be an integer >= 1")
-    compiled = opts["compiled"]
-    if compiled is not None and not isinstance(compiled, (bool, np.bool_)):
-        raise ValueError(f"compiled = {compiled!r}: must be True, False or None (automatic)")
-    if compiled and method == "nullspace":
-        raise ValueError(f"compiled = True: for the 'fixed' and 'idas' methods only "
-                         f"(method = {method!r}: CVODES differentiates the symbolic null-space ODE)")
-    if compiled is None:
-        automatic = (method != "nullspace" and max(p.n, p.guide_modes) <= AUTO_COMPILE_MAX_MODES
-                     and os.environ.get("HOIST_OCP_COMPILED", "1") != "0")
-        compiled = None if automatic else False
-    return method, compiled
-
-
-def _fixed_step(p, profile, grid, dt_out, dt):
-    """The ``fixed`` path's step: ``dt`` if given (warned when longer than the default), else
-    :func:`hoist_ocp._radau.default_step` at the run's shortest cable length; refused when the
-    run would take more than :data:`MAX_FIXED_STEPS` steps."""
-    shortest = float(profile.evaluate(np.union1d(grid.t, profile.breaks[profile.breaks <= grid.t[-1]]))[0].min())
-    needed = default_step(p, shortest, dt_out)
-    if dt is None:
-        dt = needed
-    elif dt > needed * (1 + 1e-9):
-        warnings.warn(f"dt = {dt!r} s is longer than the {needed:.4g} s the bucket's bounce at l = {shortest:.4g} m "
-                      "needs (8 steps per period): the fixed path's answer is not accurate", AccuracyWarning,
-                      stacklevel=3)
-    steps = int(np.sum(np.maximum(1, np.ceil(np.diff(grid.t) / dt - 1e-9))))
-    if steps > MAX_FIXED_STEPS:
-        raise ValueError(f"dt = {dt:.4g} s over {grid.t[-1] - grid.t[0]:.6g} s: {steps} fixed steps, more than "
-                         f"the {MAX_FIXED_STEPS} allowed; use a longer step or a shorter t_end")
-    return dt
 
 
 def _initial_state(model, p, phys, grid, initial):
@@ -191,7 +102,7 @@ def _initial_state(model, p, phys, grid, initial):
     q0, qd0 = (np.asarray(x, dtype=float).ravel() for x in initial)
     if q0.size != N or qd0.size != N:
         raise ValueError(f"initial: q0 and qd0 must have {N} entries (the model's coordinates)")
-    lv, vv, av, ed, edd = _grid_drive(p, grid, np.array([0]))
+    lv, vv, av, ed, edd = grid_drive(p, grid, np.array([0]))
     _, _, G, _, g, gdot = model.kkt(lv[0], vv[0], av[0], ed[0], edd[0], q0, qd0, phys)
     scale = max(1.0, float(np.max(np.abs(q0))), float(np.max(np.abs(qd0))))
     if np.max(np.abs(np.asarray(g))) > 1e-10 * scale or np.max(np.abs(np.asarray(gdot))) > 1e-10 * scale:
@@ -199,33 +110,9 @@ def _initial_state(model, p, phys, grid, initial):
     return q0, qd0
 
 
-def _grid_drive(p, grid, idx):
-    """Drive (l, v, a, ed, edd) at grid points ``idx``, each taken on the piece to its left
-    (the right end of the last interval included), except the first point."""
-    t = grid.t[idx]
-    interval = np.clip(idx - 1, 0, grid.seg_start.size - 1)
-    lv, vv, av = drive_at(grid.seg_coeffs[interval], grid.seg_start[interval], t)
-    _, ed, edd = excitation_at(p, t)
-    return lv, vv, av, ed, edd
-
-
-def reduced_to_full(model: HoistModel, p, phys, grid, qi, qid):
-    """Full coordinates, velocities and multipliers from the reduced (independent) ones.
-
-    ``q = Phi qi`` and ``qd = Phi qid + Phid qi`` (``lift``); the multipliers from the saddle-point
-    system of the full model at the output times, ``M qdd = f + G^T mu``, ``G qdd = gamma``, by its
-    Schur complement (the model's ``multipliers``). For the consistent states of the reduced paths
-    this is Eq. (19)'s answer (tested), and the full model's matrices cost half the reduced ones.
-    """
-    drive = _grid_drive(p, grid, grid.output)
-    q, qd = (x[..., 0] for x in model.evaluate("lift", qi.T, qid.T, *drive, phys[:, None]))
-    mu = model.evaluate("multipliers", *drive, q.T, qd.T, phys[:, None])[0][..., 0]
-    return q, qd, mu
-
-
 def _assemble(model, p, phys, grid, q, qd, mu, method, stats) -> SimResult:
     idx = grid.output
-    lv, vv, av, _, _ = _grid_drive(p, grid, idx)
+    lv, vv, av, _, _ = grid_drive(p, grid, idx)
     t = grid.t[idx]
     g = model.evaluate("outputs", q.T, lv, phys[:, None])[3][..., 0]
     residual = np.max(np.abs(g), axis=1)

@@ -17,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from ..model.hoist import DRIVE, PHYSICAL_PARAMETERS, HoistModel, split_drive
-from .radau import RADAU_LAM_C, RADAU_LAM_R, RADAU_ROW_A, RADAU_ROW_A2, RADAU_TC, RADAU_TINV, RADAU_TS
+from .tableau import RADAU_LAM_C, RADAU_LAM_R, RADAU_ROW_A, RADAU_ROW_A2, RADAU_TC, RADAU_TINV, RADAU_TS
 
 #: The stage systems' coefficients (the eigenvalues lam of the Radau matrix): real, complex real
 #: and imaginary parts of lam and of lam^2; hoist.c spells them as these literals.

@@ -13,12 +13,16 @@ on the integration grid, so IDAS never steps across a breakpoint.
 
 from __future__ import annotations
 
+import warnings
+
 import casadi as ca
 import numpy as np
 
 from ..profiles import DEGREE
 from ..model.lagrange import index1_residual
-from .common import drive_polynomial, excitation_terms, run_capturing_solver_messages
+from .common import (Method, check_compiled, check_tolerances, drive_polynomial, excitation_terms, is_int, positive,
+                     run_capturing_solver_messages)
+from .compiled import CompileWarning, compiled_dae
 
 #: Baumgarte rate (1/s): constraint drift decays like exp(-alpha t), critically damped.
 BAUMGARTE_ALPHA = 20.0
@@ -133,3 +137,58 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
             if k in stats}
     keep["atol_velocity"] = float(atol_v)
     return xf[out, :N], xf[out, N:], zf[out, N:], keep
+
+
+#: rayleigh_beta (s) from which the ``idas`` path defaults to BDF order 3 instead of 5: undamped, the
+#: rope modes sit on the imaginary axis, where BDF of order >= 3 is unstable and order 5 takes the
+#: fewest steps; stiffness-proportional damping moves them off the axis, where order 3 needs fewer
+#: Newton iterations. 1.5e-5 s (0.1 % damping in the paper case) is where the two tie.
+IDAS_ORDER3_BETA = 1.5e-5
+
+
+def compiled_dae_of(model):
+    """The DAE of ``model`` compiled to C (:func:`.compiled.compiled_dae`), or None."""
+    def functions():
+        fn = dae_function(model)
+        return fn, state_jacobian(fn)
+    return compiled_dae(model, functions)
+
+
+class IdasMethod(Method):
+    """``method="idas"``: the index-1 DAE with the multipliers as algebraic states, IDAS.
+
+    Options: ``rtol``, ``atol``, ``max_steps`` (:func:`.common.check_tolerances`), ``max_order``
+    (1-5; default 3 when ``rayleigh_beta`` >= :data:`IDAS_ORDER3_BETA`, else 5), ``atol_velocity``
+    (m/s, rad/s; default ``atol``), ``compiled`` (the residual and its Jacobian in C)."""
+
+    name = "idas"
+    OPTIONS = ("rtol", "atol", "max_steps", "max_order", "atol_velocity", "compiled")
+
+    def __init__(self, p, rtol=1e-6, atol=None, max_steps=1_000_000, max_order=None, atol_velocity=None,
+                 compiled=None):
+        self.rtol, self.atol = check_tolerances(rtol, atol, max_steps)
+        self.max_steps = max_steps
+        if max_order is not None and not is_int(max_order, 1, 5):
+            raise ValueError(f"max_order = {max_order!r}: must be an integer in [1, 5]")
+        self.max_order = max_order if max_order is not None else 3 if p.rayleigh_beta >= IDAS_ORDER3_BETA else 5
+        self.atol_velocity = None if atol_velocity is None else positive("atol_velocity", atol_velocity, "m/s, rad/s")
+        self.compiled = check_compiled(compiled, p)
+        self.model = self.dae = None
+
+    def prepare(self, p, profile, grid, dt_out, symbolic):
+        self.model = symbolic
+        if self.compiled is not False:
+            with warnings.catch_warnings():
+                if self.compiled is None:  # automatic: fall back silently
+                    warnings.simplefilter("ignore", CompileWarning)
+                self.dae = compiled_dae_of(symbolic)
+        return symbolic
+
+    def integrate(self, p, phys, grid, q0, qd0, progress):
+        q, qd, mu, stats = integrate_idas(self.model, p, phys, grid, q0, qd0, rtol=self.rtol, atol=self.atol,
+                                          max_steps=self.max_steps, progress=progress, max_order=self.max_order,
+                                          atol_velocity=self.atol_velocity, compiled_dae=self.dae)
+        stats["max_order"] = int(self.max_order)
+        if self.compiled is not False:
+            stats["compiled"] = self.dae is not None
+        return q, qd, mu, stats

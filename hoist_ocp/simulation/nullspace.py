@@ -12,7 +12,8 @@ import casadi as ca
 import numpy as np
 
 from ..profiles import DEGREE
-from .common import drive_polynomial, excitation_terms, run_capturing_solver_messages
+from .common import (Method, check_compiled, check_tolerances, drive_polynomial, excitation_terms, reduced_to_full,
+                     run_capturing_solver_messages)
 
 
 def build_ode(model):
@@ -55,3 +56,28 @@ def integrate_nullspace(model, p, phys, grid, qi0, qid0, rtol, atol, max_steps, 
             if k in stats}
     out = grid.output
     return xf[out, :Ni], xf[out, Ni:], keep
+
+
+class NullspaceMethod(Method):
+    """``method="nullspace"``: the reduced ODE of Eq. (19), CVODES. Options: ``rtol``, ``atol``,
+    ``max_steps`` (:func:`.common.check_tolerances`); ``compiled`` must not be True (CVODES
+    differentiates the symbolic ODE)."""
+
+    name = "nullspace"
+    OPTIONS = ("rtol", "atol", "max_steps", "compiled")
+
+    def __init__(self, p, rtol=1e-6, atol=None, max_steps=1_000_000, compiled=None):
+        self.rtol, self.atol = check_tolerances(rtol, atol, max_steps)
+        self.max_steps = max_steps
+        check_compiled(compiled, p, can_compile=False, method=self.name)
+        self.model = None
+
+    def prepare(self, p, profile, grid, dt_out, symbolic):
+        self.model = symbolic
+        return symbolic
+
+    def integrate(self, p, phys, grid, q0, qd0, progress):
+        ind = list(self.model.layout.independent)
+        qi, qid, stats = integrate_nullspace(self.model, p, phys, grid, q0[ind], qd0[ind], rtol=self.rtol,
+                                             atol=self.atol, max_steps=self.max_steps, progress=progress)
+        return (*reduced_to_full(self.model, p, phys, grid, qi, qid), stats)

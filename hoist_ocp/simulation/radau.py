@@ -14,20 +14,15 @@ letting them ring, while the resolved ones keep fifth-order accuracy.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
-from .common import SimulationError, drive_at, excitation_at
-
-_S6 = math.sqrt(6.0)
-RADAU_A = np.array([
-    [(88 - 7 * _S6) / 360, (296 - 169 * _S6) / 1800, (-2 + 3 * _S6) / 225],
-    [(296 + 169 * _S6) / 1800, (88 + 7 * _S6) / 360, (-2 - 3 * _S6) / 225],
-    [(16 - _S6) / 36, (16 + _S6) / 36, 1 / 9],
-])
-RADAU_C = RADAU_A.sum(axis=1)
-RADAU_A2 = RADAU_A @ RADAU_A
-
+from .common import (MAX_FIXED_STEPS, AccuracyWarning, Method, SimulationError, check_compiled, drive_at,
+                     excitation_at, is_int, positive, reduced_to_full)
+from .compiled import CompileWarning, compiled_fixed_path
+from .tableau import (RADAU_A, RADAU_A2, RADAU_C, RADAU_COMB, RADAU_LAM_C, RADAU_LAM_R, RADAU_TC0, RADAU_TC1,
+                      RADAU_TINV, RADAU_TS0, RADAU_TS1)
 
 def step_grid(grid, dt):
     """Steps (t_start, h, interval) splitting each grid interval into equal steps <= dt."""
@@ -54,16 +49,6 @@ def _steps_and_storage(grid, dt, q0, qd0):
     grid_of_step_end = np.full(t_start.size, -1)
     grid_of_step_end[done_after - 1] = np.arange(1, grid.t.size)
     return t_start, h, interval, grid_of_step_end, Q, Pv
-
-
-# Eigen-decomposition of the Radau matrix, a = T diag(lam) T^-1: one real eigenvalue and a
-# complex-conjugate pair, ordered (real, complex, conjugate).
-_EIG, _T = np.linalg.eig(RADAU_A)
-_ORDER = [int(np.argmin(np.abs(_EIG.imag)))] + [int(i) for i in np.argsort(-_EIG.imag) if abs(_EIG[i].imag) > 1e-12][:1]
-RADAU_LAM_R, RADAU_LAM_C = float(_EIG[_ORDER[0]].real), complex(_EIG[_ORDER[1]])
-_T = np.column_stack([_T[:, _ORDER[0]], _T[:, _ORDER[1]], np.conj(_T[:, _ORDER[1]])])
-RADAU_TINV = np.linalg.inv(_T)
-RADAU_ROW_A, RADAU_ROW_A2 = RADAU_A[2] @ _T, RADAU_A2[2] @ _T
 
 
 #: The most steps of a frozen-matrix block of the fixed path (0.04 s at the 0.01 s step): freezing
@@ -210,7 +195,7 @@ def _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, hs, local, ends, y, Q,
         w0 = f0[k] - inv_r[b] @ (RADAU_TS0 * base + hk * RADAU_TC0 * kp)
         w1 = f1[k] - inv_c[b] @ (RADAU_TS1 * base + hk * RADAU_TC1 * kp)
         # last stage: q + h p + h^2 Re(RA2_0 w0 + 2 RA2_1 w1), p + h Re(RA_0 w0 + 2 RA_1 w1)
-        d = (_COMB[:, :1] * w0 + _COMB[:, 1:] * w1).real
+        d = (RADAU_COMB[:, :1] * w0 + RADAU_COMB[:, 1:] * w1).real
         y = np.stack([y[0] + hk * y[1] + hk * hk * d[0], y[1] + hk * d[1]])
         if ends[k] >= 0:
             Q[ends[k]], Pv[ends[k]] = y
@@ -263,14 +248,6 @@ def _blocks(runs, h, freeze_steps, max_duration):
     return np.array(first + [runs[1][-1]], dtype=int)
 
 
-# T^-1 applied to the stage-constant vector (1, 1, 1) and to the stage nodes c
-RADAU_TS = RADAU_TINV @ np.ones(3)
-RADAU_TC = RADAU_TINV @ RADAU_C
-RADAU_TS0, RADAU_TC0, RADAU_TS1, RADAU_TC1 = float(RADAU_TS[0].real), float(RADAU_TC[0].real), complex(RADAU_TS[1]), complex(RADAU_TC[1])
-# rows of the last stage's update: (q, p) increments from (w0, w1)
-_COMB = np.array([[RADAU_ROW_A2[0].real, 2 * RADAU_ROW_A2[1]], [RADAU_ROW_A[0].real, 2 * RADAU_ROW_A[1]]])
-
-
 def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps):
     """Radau IIA with the matrices at each stage time: the coupled 3(4n - 2) stage system."""
     from scipy.linalg import lu_factor, lu_solve  # here: scipy.linalg takes 0.3 s to import
@@ -312,3 +289,61 @@ def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_st
             progress(float(t_start[c1 - 1] + h[c1 - 1]), float(grid.t[-1]))
     stats = {"steps": int(nsteps), "factorizations": int(nsteps), "dt_max": float(h.max())}
     return Q[grid.output], Pv[grid.output], stats
+
+
+class FixedMethod(Method):
+    """``method="fixed"``: this module's Radau IIA with a fixed step on the reduced ODE.
+
+    Options: ``dt`` (s; default :func:`default_step`, a longer one gives an
+    :class:`AccuracyWarning`), ``freeze_steps`` (an integer >= 1; default :data:`FREEZE_STEPS`),
+    ``compiled`` (the step loop in C, :func:`.compiled.compiled_fixed_path`; see
+    :func:`.common.check_compiled`)."""
+
+    name = "fixed"
+    OPTIONS = ("dt", "freeze_steps", "compiled")
+
+    def __init__(self, p, dt=None, freeze_steps=None, compiled=None):
+        self.dt = None if dt is None else positive("dt", dt, "s")
+        if freeze_steps is not None and not is_int(freeze_steps, 1):
+            raise ValueError(f"freeze_steps = {freeze_steps!r}: must be an integer >= 1")
+        self.freeze_steps = FREEZE_STEPS if freeze_steps is None else freeze_steps
+        self.compiled = check_compiled(compiled, p)
+        self.model = self.loop = None
+
+    def prepare(self, p, profile, grid, dt_out, symbolic):
+        self.dt = _fixed_step(p, profile, grid, dt_out, self.dt)
+        self.model = symbolic
+        if self.compiled is not False:
+            with warnings.catch_warnings():
+                if self.compiled is None:  # automatic: fall back silently (stats["compiled"] says which ran)
+                    warnings.simplefilter("ignore", CompileWarning)
+                self.model, self.loop = compiled_fixed_path(symbolic)
+        self.symbolic = symbolic
+        return self.model
+
+    def integrate(self, p, phys, grid, q0, qd0, progress):
+        ind = list(self.model.layout.independent)
+        qi, qid, stats = integrate_radau(self.model, p, phys, grid, q0[ind], qd0[ind], dt=self.dt, progress=progress,
+                                         loop=self.loop, freeze_steps=self.freeze_steps)
+        if self.compiled is not False:  # False in stats: no compiler, the uncompiled path ran
+            stats["compiled"] = self.model is not self.symbolic
+        return (*reduced_to_full(self.model, p, phys, grid, qi, qid), stats)
+
+
+def _fixed_step(p, profile, grid, dt_out, dt):
+    """The step: ``dt`` if given (warned when longer than the default), else :func:`default_step`
+    at the run's shortest cable length; refused when the run would take more than
+    :data:`.common.MAX_FIXED_STEPS` steps."""
+    shortest = float(profile.evaluate(np.union1d(grid.t, profile.breaks[profile.breaks <= grid.t[-1]]))[0].min())
+    needed = default_step(p, shortest, dt_out)
+    if dt is None:
+        dt = needed
+    elif dt > needed * (1 + 1e-9):
+        warnings.warn(f"dt = {dt!r} s is longer than the {needed:.4g} s the bucket's bounce at l = {shortest:.4g} m "
+                      "needs (8 steps per period): the fixed path's answer is not accurate", AccuracyWarning,
+                      stacklevel=4)
+    steps = int(np.sum(np.maximum(1, np.ceil(np.diff(grid.t) / dt - 1e-9))))
+    if steps > MAX_FIXED_STEPS:
+        raise ValueError(f"dt = {dt:.4g} s over {grid.t[-1] - grid.t[0]:.6g} s: {steps} fixed steps, more than "
+                         f"the {MAX_FIXED_STEPS} allowed; use a longer step or a shorter t_end")
+    return dt

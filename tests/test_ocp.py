@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import hoist_ocp as ho
-from hoist_ocp.planning import ocp
+from hoist_ocp.planning import ocp, transcription
 
 
 @pytest.mark.parametrize("scheme, degree, order", [("radau", 3, 5), ("legendre", 3, 6), ("radau", 2, 3)])
@@ -115,7 +115,7 @@ def test_torsion_bound_declared_stage_by_stage_too(monkeypatch):
             return exc.stats["constraints"]
 
     free, bounded = constraints(), constraints(theta_max=0.01)
-    monkeypatch.setattr(ocp, "_STAGEWISE", ("fatrop", "ipopt"))
+    monkeypatch.setattr(transcription, "STAGEWISE_SOLVERS", ("fatrop", "ipopt"))
     staged = constraints(theta_max=0.01, derivatives="ad")
     points = (12 + 2) * 3  # collocation points of the trip (12 intervals of 1 s) and the hold (2)
     assert bounded - free == points and staged == bounded
@@ -206,9 +206,9 @@ def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip, 
     FATROP is refused."""
     p, sol = short_trip
     kw = dict(intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone", ocp_modes=2, degree=3, w_u=1.0)
-    monkeypatch.setattr(ocp, "_STAGEWISE", ("fatrop", "ipopt"))
+    monkeypatch.setattr(transcription, "STAGEWISE_SOLVERS", ("fatrop", "ipopt"))
     staged = ocp.optimize_profile(p, 12.0, **kw)
-    monkeypatch.setattr(ocp, "_STAGEWISE", ("fatrop",))
+    monkeypatch.setattr(transcription, "STAGEWISE_SOLVERS", ("fatrop",))
     fat = ocp.optimize_profile(p, 12.0, **dict(kw, solver="fatrop"))
     for name in ("variables", "constraints"):
         assert staged.stats[name] == fat.stats[name] == sol.stats[name]
@@ -233,7 +233,7 @@ def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch):
     import casadi as ca
 
     captured = {}
-    build = ocp.chain_rule_derivatives
+    build = transcription.chain_rule_derivatives
 
     def capture(x, p_, f, g, *args, **kwargs):
         captured.update(x=x, p=p_, f=f, g=g, derivatives=build(x, p_, f, g, *args, **kwargs))
@@ -242,7 +242,7 @@ def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch):
     def no_solve(self):
         raise RuntimeError("not solved: the test compares derivatives")
 
-    monkeypatch.setattr(ocp, "chain_rule_derivatives", capture)
+    monkeypatch.setattr(transcription, "chain_rule_derivatives", capture)
     monkeypatch.setattr(ca.Opti, "solve", no_solve)
     p = ho.load_model("paper", l_end=40.0, n=4)
     with pytest.raises(ocp.OcpError):
@@ -301,7 +301,7 @@ def test_spline_tables_are_clamped_past_their_span():
         assert np.abs(residual(l) - exact(l)).max() <= 1e-6 * np.abs(exact(l)).max()
     assert np.array_equal(residual(hi + 5.0), residual(hi))
     assert np.array_equal(residual(0.5 * lo), residual(lo))
-    u1_qs = ocp._quasi_static_table(p_int, p.l0, p.l_end, p.a_max)
+    u1_qs = ocp.quasi_static_table(p_int, p.l0, p.l_end, p.a_max)
     at = np.asarray(u1_qs(np.array([[p.l_end, p.l_end + 1e-12, p.l_end], [p.a_max, p.a_max, p.a_max * (1 + 1e-12)]])))
     assert at[0, 0] != 0 and np.abs(at - at[0, 0]).max() <= 1e-9 * abs(at[0, 0])
     ref = ho.quasi_static_u1(p_int, np.array([0.5 * (hi + p.l_end)]), np.array([-p.a_max]))

@@ -15,14 +15,14 @@ physical parameters a runtime vector, :data:`~hoist_ocp.model.PHYSICAL_PARAMETER
 Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s), acceleration
 (m/s^2), sheave-excitation velocity (m/s) and acceleration (m/s^2)):
 
-* ``hoist_dae_residual(x, xdot, z, drive, phys) -> res`` — the index-1 DAE of :mod:`._idas`,
+* ``hoist_dae_residual(x, xdot, z, drive, phys) -> res`` — the index-1 DAE of :mod:`hoist_ocp.simulation.idas`,
   x = (q, qd), z = (qdd, mu), with Baumgarte stabilisation; ``hoist_dae_jac`` its Jacobians
   d res / d(x, xdot, z);
 * ``hoist_ode(xi, drive, phys) -> xi_dot`` — the null-space ODE (Eq. 19), xi = (q_i, qd_i);
   ``hoist_ode_jac`` its Jacobian;
 * ``hoist_matrices(drive, phys) -> M, C, K, F, G`` — ``M qdd + C qd + K q = F + G^T mu``, ``G q = 0``;
 * ``hoist_step(xi, h, drive4, phys) -> xi_next`` — one step of the fixed-step 3-stage Radau IIA of
-  :mod:`._radau` (MG, CG, KG frozen at drive4's first column, FG at the stage times); ``drive4`` is
+  :mod:`hoist_ocp.simulation.radau` (MG, CG, KG frozen at drive4's first column, FG at the stage times); ``drive4`` is
   5 x 4 column-major: the drive where the matrices are frozen, then at the three stage times
   t + c_i h. Hand-written C (in ``hoist.c``) in two parts, as the fixed path runs it:
   ``hoist_step_factor`` forms and factorises the stage systems of a block of steps (from the

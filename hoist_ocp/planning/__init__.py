@@ -1,5 +1,6 @@
-"""The planning layer: the optimizer of the hoisting profile by direct collocation (:mod:`.ocp`) and
-the chain-rule derivatives of its NLP (:mod:`.chain_rule`)."""
+"""The planning layer: the problem (:mod:`.problem`), its transcription by direct collocation
+(:mod:`.transcription`, with the chain-rule derivatives of :mod:`.chain_rule`), the solution
+(:mod:`.solution`) and the metrics and verification (:mod:`.metrics`); :mod:`.ocp` gathers the API."""
 
 from .ocp import (METRICS, SOLVERS, OcpError, OcpOptions, OcpSolution, minimum_duration, optimize_profile,
                   profile_metrics, verify, write_profile_csv)

@@ -1,6 +1,6 @@
 """Exact NLP derivatives by the chain rule through one mapped point function.
 
-The collocation NLP of :mod:`hoist_ocp.ocp` has all its nonlinearity in one mapped call
+The collocation NLP of :mod:`hoist_ocp.planning.ocp` has all its nonlinearity in one mapped call
 r_m = R(u_m), m = 1..M (the dynamics at the collocation points), whose inputs are affine in the
 decision vector w (fixed duration) and whose outputs enter the constraints linearly::
 

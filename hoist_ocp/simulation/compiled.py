@@ -1,7 +1,7 @@
 """The simulation paths' numeric work compiled to C, cached on disk (``simulate(..., compiled=True)``).
 
 * ``fixed``: the whole step loop (:class:`FixedStepLoop`: the C export's LU step of
-  :mod:`hoist_ocp.codegen`, called once per chunk of steps through ctypes) and the Functions
+  :mod:`hoist_ocp.export.codegen`, called once per chunk of steps through ctypes) and the Functions
   around it (:data:`COMPILED_FUNCTIONS`: multipliers, lift, outputs at the output times);
 * ``idas``: the DAE residual and its Jacobian in the states (:func:`compiled_dae`), which IDAS
   calls in place of the symbolic DAE.
@@ -266,7 +266,7 @@ def compiled_step_loop(model, directory: Path | None = None):
 
 
 class FixedStepLoop:
-    """The ``fixed`` path's whole step loop in C (:func:`hoist_ocp.codegen.fixed_run_sources`),
+    """The ``fixed`` path's whole step loop in C (:func:`hoist_ocp.simulation.cstep.fixed_run_sources`),
     called through ctypes: the C export's ``hoist_step_factor`` / ``hoist_step_apply`` per block and
     step, so that Python only tabulates the drive (and no Python statement runs per step)."""
 

@@ -36,7 +36,7 @@ def stage_matrices(MG, CG, KG, h):
 
 
 def _step_parts(model: HoistModel):
-    """Symbolic pieces of one Radau IIA step of :func:`hoist_ocp._radau.integrate_radau`.
+    """Symbolic pieces of one Radau IIA step of :func:`hoist_ocp.simulation.radau.integrate_radau`.
 
     The step is split as the fixed path splits it: the matrices of a block of steps, MG, CG, KG
     frozen at one drive (``drive``), and the stage forces of one step (the drive at t + c_i h,
@@ -87,7 +87,7 @@ def _matvec(A, x):
 
 
 def step_function(model: HoistModel):
-    """One Radau IIA step of :func:`hoist_ocp._radau.integrate_radau` as a CasADi Function.
+    """One Radau IIA step of :func:`hoist_ocp.simulation.radau.integrate_radau` as a CasADi Function.
 
     ``hoist_step(xi, h, drive4, phys)``, drive4 the drive at the point where MG, CG, KG are
     frozen (column 0) and at the three stage times: the Function a Python user calls, with

@@ -62,7 +62,7 @@ def _dae(model, alpha):
 
 def dae_function(model, alpha=BAUMGARTE_ALPHA) -> ca.Function:
     """The DAE of :func:`build_dae` as a Function with CasADi's DAE signature (``ca.dyn_in()`` ->
-    ``ca.dyn_out()``), the form an integrator takes compiled (:func:`hoist_ocp._compiled.compiled_dae`)."""
+    ``ca.dyn_out()``), the form an integrator takes compiled (:func:`hoist_ocp.simulation.compiled.compiled_dae`)."""
     dae, _ = build_dae(model, alpha)
     empty = ca.SX(0, 1)
     return ca.Function("hoist_dae", [dae[k] for k in ca.dyn_in()], [dae["ode"], dae["alg"], empty, empty],
@@ -74,7 +74,7 @@ def state_jacobian(fn: ca.Function) -> ca.Function:
     (``fn.jacobian()``'s name, inputs and outputs) with only the blocks IDAS's Newton matrix uses,
     d(ode, alg)/d(x, z); the blocks in t, p and u are left structurally zero.
 
-    For the compiled forward simulation only (:func:`hoist_ocp._compiled.compiled_dae`, no
+    For the compiled forward simulation only (:func:`hoist_ocp.simulation.compiled.compiled_dae`, no
     parametric sensitivities): the full Jacobian's p and u blocks are 90 % of its instructions
     (109k against 12k at n = 10, paper basis) and of its compile time (9.6 against 2.3 s, measured).
     """
@@ -98,7 +98,7 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
     """Integrate the DAE on ``grid``; returns q, qd, mu at the output times and statistics.
 
     ``compiled_dae``: the DAE Function of :func:`dae_function` compiled to C with its Jacobian
-    (:func:`hoist_ocp._compiled.compiled_dae`), given to IDAS in place of the symbolic DAE: the
+    (:func:`hoist_ocp.simulation.compiled.compiled_dae`), given to IDAS in place of the symbolic DAE: the
     same steps and numbers (bit for bit, measured), each residual and Jacobian evaluation in C.
     """
     dae, kkt_fn = build_dae(model)

@@ -117,7 +117,7 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
     ``exact_stages=True`` solves the full coupled stage system with the matrices at each stage
     time (slower; the reference for the tests).
 
-    ``loop`` (a :class:`hoist_ocp._compiled.FixedStepLoop`) runs the same blocks and steps in C: the
+    ``loop`` (a :class:`hoist_ocp.simulation.compiled.FixedStepLoop`) runs the same blocks and steps in C: the
     stage systems factorised by LU instead of inverted (equal to rounding), no Python per step.
 
     Returns the independent coordinates and velocities at the output times, and statistics.

@@ -104,7 +104,7 @@ class SimResult:
 
         ``"u"`` (m) and ``"theta"`` (rad) of the hoisting cable at xi = x/l(t);
         ``"y1"``, ``"y2"`` (m) of the guiding cables at eta = x/L, including the static-correction
-        shape (:class:`~hoist_ocp.modes.SleeveShape`) where the model has one.
+        shape (:class:`~hoist_ocp.model.modes.SleeveShape`) where the model has one.
         """
         x = np.atleast_1d(np.asarray(x, dtype=float))
         if np.any((x < 0) | (x > 1)):

@@ -63,7 +63,7 @@ static int piece_of(double tmid) {
 
 /* The longest block (s) at cable length l: below half the period of the bucket's bounce,
    f_b = sqrt(Q1 / (l (m + rho1 l / 3))) / (2 pi), by the margin HOIST_BLOCK_RATE_MARGIN: block-rate jumps of the
-   frozen matrices near 2 f_b excite the bounce parametrically (hoist_ocp._radau.max_block_duration) */
+   frozen matrices near 2 f_b excite the bounce parametrically (hoist_ocp.simulation.radau.max_block_duration) */
 static double max_block_duration(double l) {
     double fb = sqrt(PHYS[HOIST_PHYS_Q1] / (l * (PHYS[HOIST_PHYS_M] + PHYS[HOIST_PHYS_RHO1] * l / 3.0))) / HOIST_TWO_PI;
     return 1.0 / (2.0 * HOIST_BLOCK_RATE_MARGIN * fb);

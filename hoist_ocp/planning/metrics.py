@@ -1,0 +1,119 @@
+"""The metrics of a profile (one function for every profile: trapezoid, S-curve, optimized), the
+verification by re-simulation on the converged model, the collocation check of the internal model,
+and the report."""
+
+from __future__ import annotations
+
+
+import numpy as np
+
+from ..model.modal import quasi_static_u1
+from ..params import HoistParams
+from ..simulation.core import simulate
+from .problem import internal_model_params
+from .solution import OcpSolution
+
+
+METRICS = {
+    "peak_theta1": ("rad", "max |theta1| (bucket torsion)"),
+    "peak_theta_end": ("rad", "max |theta(l, t)| (cable torsion at the bucket)"),
+    "peak_u1_dyn": ("m", "max |u1 - u1_qs(l, a)| (dynamic bucket bounce)"),
+    "residual_u1": ("m", "max |u1 - u1_qs| over [T, T + after]"),
+    "residual_theta1": ("rad", "max |theta1| over [T, T + after]"),
+    "peak_guide_force": ("N", "max |guide-sleeve force| (either guide)"),
+    "transit_time": ("s", "trip time T"),
+}
+
+
+def profile_metrics(p: HoistParams, result, arrival: float) -> dict:
+    """The metrics of :data:`METRICS` for a simulation ``result`` of a trip arriving at ``arrival``.
+
+    One function for every profile, so comparisons are fair: the quasi-static bounce u1_qs(l, a)
+    is the model's own (:func:`hoist_ocp.quasi_static_u1`) along the simulated l(t), a(t).
+    """
+    u1_qs = _quasi_static_along(p, result.l, result.a)
+    dyn = np.abs(result.u1 - u1_qs)
+    after = result.t >= arrival - 1e-9
+    guide = np.abs(result.multipliers[:, 2:4]).max()
+    return {"peak_theta1": float(np.abs(result.theta1).max()),
+            "peak_theta_end": float(np.abs(result.theta_end).max()),
+            "peak_u1_dyn": float(dyn.max()),
+            "residual_u1": float(dyn[after].max()),
+            "residual_theta1": float(np.abs(result.theta1[after]).max()),
+            "peak_guide_force": float(guide),
+            "transit_time": float(arrival)}
+
+
+def _quasi_static_along(p, l, a):
+    """u1_qs at many (l, a): exact at the distinct accelerations on a table in l, interpolated."""
+    lo, hi = float(np.min(l)), float(np.max(l))
+    grid = np.linspace(lo, hi, 121) if hi > lo else np.array([lo])
+    out = np.empty_like(np.asarray(l, dtype=float))
+    a = np.asarray(a, dtype=float)
+    # u1_qs is affine in a up to the (tiny) a-dependence of KG: tabulate at three accelerations
+    acc = np.array([-p.a_max, 0.0, p.a_max])
+    table = quasi_static_u1(p, grid[:, None], acc[None, :])  # (len(grid), 3)
+    at = np.stack([np.interp(l, grid, table[:, k]) for k in range(3)])  # (3, len(l))
+    # quadratic Lagrange interpolation in a on the three nodes
+    x0, x1, x2 = acc
+    w0 = (a - x1) * (a - x2) / ((x0 - x1) * (x0 - x2))
+    w1 = (a - x0) * (a - x2) / ((x1 - x0) * (x1 - x2))
+    w2 = (a - x0) * (a - x1) / ((x2 - x0) * (x2 - x1))
+    out[...] = w0 * at[0] + w1 * at[1] + w2 * at[2]
+    return out
+
+
+def verify(p: HoistParams, profiles: dict, after: float = 7.0, method: str = "fixed", progress=None) -> dict:
+    """Re-simulate each profile with the model ``p`` (converged by default) and compute its metrics.
+
+    ``profiles`` maps a label to a :class:`Profile`; each runs to its arrival + ``after`` seconds,
+    the excitation continuing.  ``fixed`` is the default path: it agrees with IDAS to < 1e-4 of
+    the u1 and theta1 peaks on the paper case (README, speed table) at a fraction of the time.
+    """
+    out = {}
+    for name, prof in profiles.items():
+        T = float(prof.arrival)
+        res = simulate(p, prof, t_end=T + after, method=method, progress=progress)
+        out[name] = {"metrics": profile_metrics(p, res, T), "result": res}
+    return out
+
+
+
+def collocation_check(solution: OcpSolution, dt: float = 0.0025) -> dict:
+    """The optimizer's own internal model re-simulated along the optimum (``fixed``, step ``dt``).
+
+    The NLP's prediction differs from this only by the collocation error of the grid, so the two
+    side by side say whether ``intervals`` and ``degree`` resolve the dynamics: on the default
+    grid (225 intervals of 0.2 s, Radau 3) the guide and torsion modes of 0.5-2.7 Hz are
+    under-resolved, and the re-simulated max|theta1| is ~2.6x the predicted one (measured), while
+    the converged model agrees with this re-simulation to ~2 %: the grid, not the mode count,
+    limits the prediction.  Returns the metrics of :data:`METRICS` over [0, T].
+    """
+    p_int = internal_model_params(solution.params, solution.options)
+    T = float(solution.profile.arrival)
+    res = simulate(p_int, solution.profile, t_end=T, method="fixed", dt=dt)
+    return profile_metrics(p_int, res, T)
+
+
+def report_markdown(verified: dict, predicted: dict, stats: dict, internal: dict | None = None) -> str:
+    """The metrics table: trapezoid, S-curve, optimized (predicted and verified), % of the trapezoid."""
+    trap = verified["trapezoid"]["metrics"]
+    extra = " optimized, internal model re-simulated |" if internal is not None else ""
+    lines = ["| metric | unit | trapezoid | S-curve | optimized, predicted |" + extra
+             + " optimized, verified | verified / trapezoid |",
+             "|---|---|---|---|---|" + ("---|" if internal is not None else "") + "---|---|"]
+    for name, (unit, _) in METRICS.items():
+        s, o = verified["scurve"]["metrics"][name], verified["optimized"]["metrics"][name]
+        pr = predicted.get(name, float("nan"))
+        ratio = f"{100 * o / trap[name]:.1f} %" if trap[name] else "—"
+        mid = f" {internal[name]:.4g} |" if internal is not None else ""
+        lines.append(f"| {name} | {unit} | {trap[name]:.4g} | {s:.4g} | {pr:.4g} |{mid} {o:.4g} | {ratio} |")
+    lines += ["", f"Solver {stats['solver']}: {stats['status']}, {stats['iterations']} iterations, "
+              f"{stats['solve_time']:.1f} s (+ {stats['build_time']:.1f} s to build); {stats['variables']} variables, "
+              f"{stats['constraints']} constraints. "
+              + (f"Predicted residuals are the maxima over the NLP's {stats['hold']:g} s hold after arrival."
+                 if stats.get("hold") else "Predicted residuals are the values at arrival (the NLP ends at T).")]
+    if internal is not None:
+        lines += ["", "Re-simulated: the optimizer's internal model along the optimum over [0, T] (fixed step "
+                  "0.0025 s); its difference from the prediction is the collocation error of the grid."]
+    return "\n".join(lines) + "\n"

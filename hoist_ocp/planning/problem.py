@@ -1,0 +1,132 @@
+"""The planning problem: its options (:class:`OcpOptions`, validated), its errors, the shortest
+feasible trip, and the internal model the transcription collocates."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+from ..params import MAX_MODES, HoistParams
+from ..profiles import scurve_profile, trapezoid_profile
+
+SCHEMES = ("radau", "legendre")
+MU_STRATEGIES = ("adaptive", "monotone")
+# FATROP's structure detection needs the NLP declared stage by stage: with solver "fatrop" the
+# variables are created per interval (state, then its collocation points and jerk) and every
+# interval's constraints are added in order, the gap-closing one first.
+SOLVERS = ("ipopt", "fatrop")
+#: The fewest collocation intervals (one interval leaves the speed bounds between nodes empty).
+MIN_INTERVALS = 2
+STAGEWISE_SOLVERS = ("fatrop",)  # solvers that get the stage-by-stage declaration
+DERIVATIVES = ("chain_rule", "ad")
+
+
+class OcpError(RuntimeError):
+    """The NLP solver failed; ``stats`` holds its status, iterations and timings."""
+
+    def __init__(self, message, stats):
+        super().__init__(message)
+        self.stats = stats
+
+
+@dataclass(frozen=True)
+class OcpOptions:
+    """Options of :func:`optimize_profile` (validated; errors name the option and allowed values)."""
+
+    duration: float = 45.0          # s, trip time (the initial guess when free_time)
+    free_time: bool = False
+    time_weight: float = 1.0        # -, weight of T / T_ref with free time
+    jerk_max: float | None = 20.0   # m/s^3, None: unlimited
+    ocp_modes: int = 3              # trial functions per cable field of the internal model
+    ocp_guide_modes: int = 4        # sine modes per guiding cable of the internal model
+    intervals: int = 225
+    # 3 s of hold weighted 10x: the residual vibration in the objective, not only the energy at
+    # arrival (T = 45 s: residual_u1 7.9 % of the trapezoid's with it, 14.6 % without, at about
+    # the same cost per iteration; measured, README)
+    hold: float = 3.0               # s, time after arrival kept in the NLP (l held at l_end, the
+                                    # excitation continuing), so the objective sees the residual vibration;
+                                    # rounded to whole intervals of T / intervals; 0: none
+    w_hold: float = 10.0            # -, factor on the torsion and bounce integrands over the hold
+    # Degree 5: degree 3 on 225 intervals of 0.2 s under-resolved the 0.5-2.7 Hz guide/torsion
+    # modes and predicted max|theta1| 2.6x too small (collocation_check; measured, README).
+    degree: int = 5
+    scheme: str = "radau"
+    solver: str = "ipopt"
+    # "chain_rule": IPOPT gets the exact Jacobian and Hessian assembled from the collocation points'
+    # own derivatives (fixed duration only); "ad": CasADi differentiates the whole NLP (free time,
+    # FATROP, and as the reference the chain rule is tested against)
+    derivatives: str | None = None   # None: "chain_rule" where it applies, else "ad"
+    max_iter: int = 500
+    tol: float = 1e-6
+    mu_strategy: str = "adaptive"   # IPOPT barrier update: adaptive solved the default problem, monotone
+                                    # the small test problems more directly (both measured)
+    w_theta: float = 1.0
+    w_u: float = 2.5                # 2.5 with 3 modes met the lam = 0.5 bounce targets where 1.0 did not
+    w_energy: float = 1.0
+    w_jerk: float = 1e-3
+    # rad, bound on the torsion the objective penalises (|theta1|, or |theta(l)| for the
+    # free-spinning swivel) at every collocation point of the trip and the hold; None: unbounded.
+    # The objective is an integral; a bound caps the peak (lam = 0, T = 45 s: theta_max = 7.5 rad
+    # brought the verified peak from 24.3 % to 18.5 % of the trapezoid's; measured, README)
+    theta_max: float | None = None
+    verbose: bool = True
+
+    def __post_init__(self):
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"scheme = {self.scheme!r}: allowed values are {', '.join(map(repr, SCHEMES))}")
+        if self.mu_strategy not in MU_STRATEGIES:
+            raise ValueError(f"mu_strategy = {self.mu_strategy!r}: allowed values are "
+                             f"{', '.join(map(repr, MU_STRATEGIES))}")
+        if self.derivatives is None:
+            chain = self.solver == "ipopt" and not self.free_time
+            object.__setattr__(self, "derivatives", "chain_rule" if chain else "ad")
+        if self.derivatives not in DERIVATIVES:
+            raise ValueError(f"derivatives = {self.derivatives!r}: allowed values are "
+                             f"{', '.join(map(repr, DERIVATIVES))}")
+        if self.derivatives == "chain_rule" and (self.free_time or self.solver != "ipopt"):
+            raise ValueError("derivatives = 'chain_rule': only with solver = 'ipopt' and a fixed duration "
+                             "(free_time = False); use derivatives = 'ad'")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver = {self.solver!r}: allowed values are {', '.join(map(repr, SOLVERS))}")
+        if self.solver == "fatrop" and self.free_time:
+            raise ValueError("free_time = True: not with solver = 'fatrop' (its stage structure has no variable "
+                             "shared by all stages); use solver = 'ipopt'")
+        for name, lo in (("ocp_modes", 1), ("ocp_guide_modes", 1), ("intervals", MIN_INTERVALS), ("degree", 1),
+                         ("max_iter", 1)):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < lo:
+                raise ValueError(f"{name} = {value!r}: must be an integer >= {lo}")
+        for name in ("duration", "time_weight", "hold", "w_hold", "w_theta", "w_u", "w_energy", "w_jerk", "tol",
+                     "jerk_max", "theta_max"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                      or not math.isfinite(value)):
+                raise ValueError(f"{name} = {value!r}: must be a finite number")
+        if self.ocp_modes > MAX_MODES or self.ocp_guide_modes > MAX_MODES:
+            raise ValueError(f"ocp_modes = {self.ocp_modes!r}, ocp_guide_modes = {self.ocp_guide_modes!r}: "
+                             f"must be at most {MAX_MODES}")
+        if not self.duration > 0:
+            raise ValueError(f"duration = {self.duration!r} s: must be > 0")
+        if not self.hold >= 0:
+            raise ValueError(f"hold = {self.hold!r} s: must be >= 0")
+        if self.jerk_max is not None and not self.jerk_max > 0:
+            raise ValueError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0 (or None for no limit)")
+        if self.theta_max is not None and not self.theta_max > 0:
+            raise ValueError(f"theta_max = {self.theta_max!r} rad: must be > 0 (or None for no bound)")
+        for name in ("w_theta", "w_u", "w_energy", "w_jerk", "time_weight", "w_hold"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must be >= 0")
+
+
+
+def minimum_duration(p: HoistParams, jerk_max: float | None, l0=None, l_end=None) -> float:
+    """Shortest trip for the limits v_max, a_max (and jerk_max): trapezoid or S-curve."""
+    if jerk_max is None:
+        return float(trapezoid_profile(p, l0, l_end).arrival)
+    return float(scurve_profile(p, jerk_max, l0=l0, l_end=l_end).arrival)
+
+
+def internal_model_params(p: HoistParams, options: OcpOptions) -> HoistParams:
+    """The optimizer's small model: enriched basis (static shapes in cable and guides)."""
+    return p.replace(n=options.ocp_modes, n_guide=options.ocp_guide_modes, basis="enriched", guide_basis="auto")

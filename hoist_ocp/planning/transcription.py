@@ -1,0 +1,818 @@
+"""Optimal hoisting profile by direct collocation.
+
+Problem (:func:`optimize_profile`), on N intervals of length h = T / N:
+
+* profile states l, v, a (m, m/s, m/s^2) at the interval starts and the jerk j (m/s^3) as a
+  piecewise-constant control, so l is an exact cubic on each interval (the profile the
+  simulators then follow, breakpoints at the interval boundaries);
+* cable/bucket states xi = (q_i, qd_i) of the null-space ODE (Eq. 19) of a small internal model
+  (enriched basis, ``ocp_modes`` cable modes, ``ocp_guide_modes`` guide modes plus the sleeve
+  shape), collocated at the ``degree`` Radau or Legendre points of each interval.  The dynamics
+  are imposed implicitly, ``MG xdot_p + CG qd_i + KG q_i - FG = 0`` at every collocation point,
+  with the collocation derivative xdot: no matrix is inverted, so the NLP stays sparse.  Only the
+  coordinates q_i are variables at the collocation points; their velocities are the collocation
+  polynomial's derivative (the kinematic equations, linear, eliminated exactly), which takes a
+  third of the rows and columns out of the KKT system.  The null-space ODE rather than the
+  index-1 DAE: half the collocation variables (no q_dd, no multipliers), and its partition is
+  regular for every swivel;
+* the head-sheave excitation e(t) as the known function of time it is.
+
+Constraints: l(0) = l0, l(T) = l_end, v = a = 0 at both ends, rest in static equilibrium at the
+start, 0 <= v <= v_max lowering (<= 0 raising; at the nodes and interior collocation points),
+|a| <= a_max, |j| <= jerk_max (optional), l between l0 and l_end.
+
+With IPOPT and a fixed duration the NLP's Jacobian and Hessian are assembled by the chain rule
+from the collocation points' own derivatives (:mod:`hoist_ocp.planning.chain_rule`; option
+``derivatives``), not by CasADi's AD of the whole NLP graph: the same numbers (tested to 1e-12),
+far cheaper per evaluation (docs/planner.md).
+
+Objective (each term divided by its value along the warm-start S-curve, so the weights are
+dimensionless relative importances; defaults in :class:`OcpOptions`):
+
+* ``w_theta``: int theta1^2 dt (rad^2 s); for the free-spinning swivel int theta(l)^2 dt;
+* ``w_u``: int (u1 - u1_qs(l, a))^2 dt (m^2 s), the dynamic part of the bucket bounce;
+* ``w_energy``: the vibration energy left at arrival, 1/2 qd_i^T MG qd_i + 1/2 q_i^T KG q_i (J);
+* ``w_jerk``: int j^2 dt (m^2/s^5);
+* ``time_weight`` (free time only): T (s), in units of the S-curve's duration.
+
+With ``hold`` > 0 the NLP continues that long past arrival (l = l_end, v = a = 0, the excitation
+continuing, the cable states collocated on intervals of the same length); the torsion and bounce
+integrals run over it too, their integrands multiplied by ``w_hold``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..model.hoist import model_for, physical_vector
+from ..model.modal import quasi_static_u1
+from ..params import HoistParams
+from ..profiles import ProfileError, from_jerk_segments, scurve_profile
+from ..simulation.core import simulate
+from .chain_rule import chain_rule_derivatives
+from .problem import (STAGEWISE_SOLVERS, OcpError, OcpOptions, internal_model_params, minimum_duration)
+from .solution import OcpSolution
+
+
+def collocation(degree: int, scheme: str):
+    """Collocation points tau (with tau_0 = 0), derivative matrix C, continuity D, quadrature B.
+
+    For the Lagrange basis L_r on tau_0..tau_d: ``C[r, j] = L_r'(tau_j)`` (j = 1..d),
+    ``D[r] = L_r(1)``, ``B[j] = int_0^1 L_j``.  Radau IIA includes tau_d = 1 (stiffly accurate,
+    L-stable, order 2d - 1); Legendre (Gauss) has order 2d.
+    """
+    tau = np.append(0.0, ca.collocation_points(degree, scheme))
+    d = degree
+    C = np.zeros((d + 1, d + 1))
+    D = np.zeros(d + 1)
+    B = np.zeros(d + 1)
+    for r in range(d + 1):
+        poly = np.poly1d([1.0])
+        for s in range(d + 1):
+            if s != r:
+                poly *= np.poly1d([1.0, -tau[s]]) / (tau[r] - tau[s])
+        D[r] = poly(1.0)
+        dpoly = np.polyder(poly)
+        for j in range(d + 1):
+            C[r, j] = dpoly(tau[j])
+        B[r] = np.polyint(poly)(1.0)
+    return tau, C[:, 1:], D, B[1:]
+
+
+
+def output_rows(model, lam: float) -> np.ndarray:
+    """Rows mapping xi = (q_i, qd_i) to (u1, theta1, theta(l)): u1 = u(1), theta1 = lam theta(1)."""
+    u_end, theta_end = model.bucket_end_rows()
+    return np.vstack([u_end, lam * theta_end, theta_end])
+
+
+def table_span(lo: float, hi: float) -> tuple[float, float]:
+    """The span of a spline table in l for the range [lo, hi]: widened by 1 % of the range (below by
+    at most a quarter of lo, keeping l > 0), so that the NLP's iterates, which meet the bounds and the
+    end conditions only up to round-off, stay inside the table."""
+    margin = 0.01 * (hi - lo)
+    return lo - min(margin, 0.25 * lo), hi + margin
+
+
+def clamped(spline: ca.Function, lower, upper, name: str) -> ca.Function:
+    """``spline`` with its argument clamped to [lower, upper] (elementwise).
+
+    CasADi's B-spline interpolant is zero outside its knots: an l of l_end + 1e-13 made every matrix of
+    the collocation residual vanish, and IPOPT saw a jump of 2 in the constraints after a full step
+    (T = 50 s did not converge; measured).  Clamped, the table is continuous everywhere and exact
+    inside; the span (:func:`table_span`) is wide enough that a converged iterate never reaches the clamp.
+    """
+    x = ca.MX.sym("x", spline.size1_in(0))
+    return ca.Function(name, [x], [spline(ca.fmin(ca.fmax(x, ca.DM(lower)), ca.DM(upper)))])
+
+
+def quasi_static_table(p: HoistParams, lo: float, hi: float, a_max: float):
+    """u1_qs(l, a) of the internal model as a cubic B-spline over the :func:`table_span` of [lo, hi]
+    times [-1.01 a_max, 1.01 a_max], its argument clamped to that box (:func:`clamped`)."""
+    span = table_span(lo, hi)
+    ls = np.linspace(*span, 49)
+    acc = np.linspace(-1.01 * a_max, 1.01 * a_max, 5)
+    L, A = np.meshgrid(ls, acc, indexing="ij")
+    values = quasi_static_u1(p, L, A)
+    table = ca.interpolant("u1_qs_table", "bspline", [ls, acc], values.ravel(order="F"))
+    return clamped(table, [span[0], acc[0]], [span[1], acc[-1]], "u1_qs")
+
+
+def _warm_start(p_int, profile, t_end):
+    """The internal model simulated along ``profile`` to ``t_end`` (output every 5 ms)."""
+    return simulate(p_int, profile, t_end=float(t_end) + 1e-9, dt_out=0.005, method="fixed")
+
+
+def drive_polynomial(model, phys, degree: int = 2):
+    """MG, CG, KG, FG as polynomials in (v, a, ed, edd) with coefficients depending on l only.
+
+    Returns (monomial exponents, coefficient Function l -> [c_alpha]), and checks at random
+    points that the polynomial is exact (it is, of degree 2: 1, v, v^2, a, edd, v ed).
+    """
+    import itertools
+
+    l, z = ca.SX.sym("l"), ca.SX.sym("z", 4)
+    MG, CG, KG = model.reduced(l, z[0], z[1], z[2], z[3], phys)
+    FG = model.forcing(l, z[0], z[1], z[2], z[3], phys)
+    F = ca.vertcat(ca.vec(MG), ca.vec(CG), ca.vec(KG), FG)
+    alphas, coeffs = [], []
+    for alpha in itertools.product(range(degree + 1), repeat=4):
+        if sum(alpha) > degree:
+            continue
+        d = F
+        for i, k in enumerate(alpha):
+            for _ in range(k):
+                d = ca.jacobian(d, z[i])
+        c = ca.substitute(d, z, ca.DM.zeros(4)) / float(np.prod([math.factorial(k) for k in alpha]))
+        if c.nnz() and not ca.simplify(c).is_zero():
+            alphas.append(alpha)
+            coeffs.append(c)
+    coeff_fn = ca.Function("drive_coefficients", [l], [ca.horzcat(*coeffs)])
+    exact = ca.Function("drive_exact", [l, z], [F])
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        lv, zv = rng.uniform(5.0, 240.0), rng.uniform(-1, 1, 4) * np.array([6.0, 2.0, 0.05, 0.6])
+        ref = np.asarray(exact(lv, zv)).ravel()
+        mono = np.array([np.prod(zv ** np.array(a)) for a in alphas])
+        rec = np.asarray(coeff_fn(lv)) @ mono
+        if np.abs(rec - ref).max() > 1e-9 * np.abs(ref).max():
+            raise ValueError(f"the reduced matrices are not polynomials of degree {degree} in (v, a, ed, edd)")
+    return alphas, coeff_fn
+
+
+def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_grid: int = 241):
+    """The collocation residual with the l-dependence of MG, CG, KG, FG tabulated as cubic B-splines.
+
+    The reduced matrices are exact polynomials in (v, a, ed, edd) (:func:`drive_polynomial`); their
+    coefficients depend on l alone and are smooth, so they are sampled once on Chebyshev-Lobatto
+    points of [lo, hi] widened by :func:`table_span` (dense near the ends, where the stiffness ~ 1/l
+    varies fastest), the lookup's argument clamped to that span (:func:`clamped`).  Each
+    collocation point then costs a spline lookup instead of the full symbolic model: the NLP's
+    derivatives are cheap to build and to evaluate.  Returns a :class:`CollocationPoint`: the
+    residual Function (x, xd, drive) -> MG xd_p + CG qd + KG q - FG, its exact Jacobian and
+    Lagrangian Hessian, and the worst interpolation error at the midpoints of the table relative to the
+    largest term of the same matrix at the ``typical_drive`` magnitudes (v, a, ed, edd).
+    """
+    alphas, coeff_fn = drive_polynomial(model, phys)
+    Ni = model.n_reduced
+    lo, hi = table_span(lo, hi)
+    grid = lo + (hi - lo) * 0.5 * (1 - np.cos(np.pi * np.arange(n_grid) / (n_grid - 1)))
+    table = np.stack([np.asarray(coeff_fn(x)) for x in grid])  # (n_grid, entries, monomials)
+    # Size of each term at typical drive values, per matrix (MG, CG, KG, FG): entries below 1e-12
+    # of their matrix's largest term are round-off (FG at rest, say) and are dropped.
+    typical_z = np.asarray(typical_drive)
+    weight = np.array([np.prod(typical_z ** np.array(a)) for a in alphas])
+    block = np.minimum(np.arange(table.shape[1]) // (Ni * Ni), 3)
+    size = np.abs(table).max(axis=0) * weight[None, :]  # (entries, monomials)
+    block_scale = np.array([size[block == b].max() for b in range(4)])
+    keep = size > 1e-12 * block_scale[block][:, None]
+    rows, monos = np.nonzero(keep)
+    values = table[:, rows, monos]  # (n_grid, n_kept)
+    table = ca.interpolant("drive_coefficient_table", "bspline", [grid], values.ravel(order="C"))
+    spline = clamped(table, lo, hi, "drive_coefficient_spline")
+    mids = 0.5 * (grid[1:] + grid[:-1])
+    approx = np.asarray(table(mids[None, :])).reshape(len(rows), -1)
+    exact = np.stack([np.asarray(coeff_fn(x))[rows, monos] for x in mids], axis=1)
+    rel = np.abs(approx - exact) * weight[monos][:, None] / block_scale[block[rows]][:, None]
+    error = float(rel.max())
+    # scatter matrices: F = sum_alpha z^alpha (P_alpha c)
+    scatter = []
+    for k in range(len(alphas)):
+        sel = np.nonzero(monos == k)[0]
+        scatter.append(ca.DM.triplet(rows[sel].tolist(), sel.tolist(), [1.0] * sel.size, keep.shape[0], len(rows)))
+    # The residual is polynomial in (x, xd, z, c): SX; only the spline lookup c(l) is an MX call.
+    x, xd = ca.SX.sym("x", 2 * Ni), ca.SX.sym("xd", 2 * Ni)
+    z, c = ca.SX.sym("z", 4), ca.SX.sym("c", len(rows))
+    F = 0
+    for alpha, P in zip(alphas, scatter):
+        mono = 1
+        for i, k in enumerate(alpha):
+            mono = mono * z[i] ** k if k else mono
+        F = F + mono * ca.mtimes(P, c)
+    n2 = Ni * Ni
+    MG = ca.reshape(F[:n2], Ni, Ni)
+    CG = ca.reshape(F[n2:2 * n2], Ni, Ni)
+    KG = ca.reshape(F[2 * n2:3 * n2], Ni, Ni)
+    FG = F[3 * n2:]
+    force = ca.mtimes(MG, xd[Ni:]) + ca.mtimes(CG, x[Ni:]) + ca.mtimes(KG, x[:Ni]) - FG
+    # (the kinematic part of xd - f(x) is no residual: the NLP makes the points' velocities the
+    # collocation polynomial's derivative)
+    residual = ca.Function("collocation_residual", [x, xd, z, c], [force])
+    xm, xdm, drive = ca.MX.sym("x", 2 * Ni), ca.MX.sym("xd", 2 * Ni), ca.MX.sym("drive", 5)
+    fn = ca.Function("collocation_point", [xm, xdm, drive], [residual(xm, xdm, drive[1:], spline(drive[0]))],
+                     ["x", "xd", "drive"], ["force"])
+    jacobian, hessian = _point_derivatives(residual, spline, Ni, len(rows))
+    return CollocationPoint(fn, jacobian, hessian, error)
+
+
+@dataclass(frozen=True)
+class CollocationPoint:
+    """The collocation residual at one point and its exact derivatives (see :func:`interpolated_dynamics`).
+
+    ``residual``: (x, xd, drive) -> force residual (Ni); ``jacobian``: u -> d force / du and
+    ``hessian``: (u, mu) -> d2(mu^T force)/du2, with u = (x, xd, drive) stacked;
+    ``error``: the spline tables' worst relative interpolation error.
+    """
+
+    residual: ca.Function
+    jacobian: ca.Function
+    hessian: ca.Function
+    error: float
+
+
+def _point_derivatives(residual, spline, Ni, n_coeff):
+    """The residual's Jacobian and Lagrangian Hessian at one point, in SX but for the spline.
+
+    The spline c(l) enters through its local Taylor polynomial c0 + c1 (l - l0) + c2 (l - l0)^2 / 2,
+    evaluated at l0 = l: exact first and second derivatives in l, while everything else is the
+    SX residual, whose symbolic derivatives keep only the structural nonzeros (MG, CG, KG and the
+    drive column).  Used by :mod:`hoist_ocp.planning.chain_rule`.
+    """
+    n_in = 4 * Ni + 5
+    u, l0 = ca.SX.sym("u", n_in), ca.SX.sym("l0")
+    c0, c1, c2 = (ca.SX.sym(name, n_coeff) for name in ("c0", "c1", "c2"))
+    mu = ca.SX.sym("mu", Ni)
+    dl = u[4 * Ni] - l0
+    R = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], u[4 * Ni + 1:], c0 + c1 * dl + 0.5 * c2 * dl**2)
+    jac_sx = ca.Function("collocation_jacobian_sx", [u, l0, c0, c1, c2], [ca.jacobian(R, u)])
+    hess_sx = ca.Function("collocation_hessian_sx", [u, l0, c0, c1, c2, mu], [ca.hessian(ca.dot(mu, R), u)[0]])
+    lm = ca.MX.sym("l")
+    cm = spline(lm)
+    d1 = ca.jacobian(cm, lm)
+    taylor = ca.Function("spline_taylor", [lm], [cm, d1, ca.jacobian(d1, lm)])
+    um, mum = ca.MX.sym("u", n_in), ca.MX.sym("mu", Ni)
+    coeffs = taylor(um[4 * Ni])
+    jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, um[4 * Ni], *coeffs)], ["u"], ["jac"])
+    hessian = ca.Function("collocation_point_hessian", [um, mum], [hess_sx(um, um[4 * Ni], *coeffs, mum)],
+                          ["u", "mu"], ["hess"])
+    return jacobian, hessian
+
+
+def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSolution:
+    """Plan l(t) from l0 to l_end minimising torsion, dynamic bounce and residual vibration.
+
+    Parameters
+    ----------
+    p : HoistParams
+        The hoist (its l0, l_end, v_max, a_max, excitation and swivel).
+    duration : float
+        Trip time T (s); the initial guess with ``free_time=True``.
+    **options
+        Fields of :class:`OcpOptions`.
+
+    Raises
+    ------
+    ProfileError
+        ``duration`` below the minimum feasible one for the limits (the message gives it).
+    OcpError
+        The solver failed (the message gives its status; ``.stats`` its statistics).
+    """
+    opt = OcpOptions(duration=duration, **options)
+    t_min = minimum_duration(p, opt.jerk_max)
+    if duration < t_min * (1 - 1e-9):
+        limit = f", jerk {opt.jerk_max:g} m/s^3" if opt.jerk_max else ""
+        raise ProfileError(f"duration = {duration!r} s: below the minimum {t_min:.3f} s for v_max = {p.v_max:g} m/s, "
+                           f"a_max = {p.a_max:g} m/s^2{limit}")
+    started = time.perf_counter()
+    pb = _problem(p, opt, duration, t_min)
+    guess = _guess(pb)
+    sc = _scales(pb, guess)
+    v = _variables(pb, sc)
+    dy = _dynamics(pb, sc, v)
+    (_constrain_stagewise if v.stagewise else _constrain_flat)(pb, sc, v, dy)
+    ob = _objective(pb, sc, v, dy)
+    _set_initial(pb, guess, sc, v)
+    _configure_solver(pb, v, dy, ob)
+    built = time.perf_counter() - started
+    sol, info = _solve(pb, v, ob, built, started, dy.point.error)
+    return _solution(pb, sc, v, sol, info)
+
+
+@dataclass
+class _Problem:
+    """The problem's fixed data: the hoist, the options, the internal model and the collocation."""
+
+    p: HoistParams
+    opt: OcpOptions
+    duration: float
+    t_min: float
+    p_int: HoistParams
+    model: object
+    phys: np.ndarray
+    Ni: int
+    nx: int
+    N: int
+    d: int
+    tau: np.ndarray
+    Cc: np.ndarray
+    Dc: np.ndarray
+    Bc: np.ndarray
+    sgn: float
+    lo: float
+    hi: float
+    h_g: float
+    Nh: int
+
+
+def _problem(p, opt, duration, t_min) -> _Problem:
+    p_int = internal_model_params(p, opt)
+    model = model_for(p_int)
+    tau, Cc, Dc, Bc = collocation(opt.degree, opt.scheme)
+    h_g = duration / opt.intervals
+    return _Problem(p=p, opt=opt, duration=duration, t_min=t_min, p_int=p_int, model=model,
+                    phys=physical_vector(p_int), Ni=model.n_reduced, nx=2 * model.n_reduced, N=opt.intervals,
+                    d=opt.degree, tau=tau, Cc=Cc, Dc=Dc, Bc=Bc, sgn=1.0 if p.l_end > p.l0 else -1.0,
+                    lo=min(p.l0, p.l_end), hi=max(p.l0, p.l_end), h_g=h_g,
+                    Nh=int(round(opt.hold / h_g)))  # hold intervals after arrival, of the same length h
+
+
+def _guess(pb: _Problem) -> dict:
+    """The warm start: the S-curve of the same duration, jerk min(limit, 2 m/s^3) (or the limit if
+    that is too gentle for the duration), and the internal model simulated along it."""
+    p, opt, duration, N, d, tau, h_g, Nh = pb.p, pb.opt, pb.duration, pb.N, pb.d, pb.tau, pb.h_g, pb.Nh
+    jerk_guess = opt.jerk_max if opt.jerk_max else 1.0
+    try:
+        guess_profile = scurve_profile(p, min(jerk_guess, 2.0), duration=duration)
+    except ProfileError:
+        guess_profile = scurve_profile(p, jerk_guess, duration=duration)
+    t_nodes = duration * np.arange(N + 1) / N
+    t_coll = h_g * (np.arange(N)[None, :] + tau[1:, None])  # (d, N)
+    res = _warm_start(pb.p_int, guess_profile, duration + Nh * h_g)
+    t_hold = duration + h_g * np.arange(1, Nh + 1)
+    t_coll_hold = duration + h_g * (np.arange(Nh)[None, :] + tau[1:, None])  # (d, Nh)
+    l_g, v_g, a_g = guess_profile.evaluate(t_nodes)[:3]
+    return {"x_nodes": _warm_start_interp(res, pb.model, t_nodes),
+            "x_coll": np.stack([_warm_start_interp(res, pb.model, t_coll[j]) for j in range(d)]),  # (d, nx, N)
+            "x_hold": _warm_start_interp(res, pb.model, t_hold),
+            "x_coll_hold": np.stack([_warm_start_interp(res, pb.model, t_coll_hold[j]) for j in range(d)]),
+            "l": l_g, "v": v_g, "a": a_g, "j": np.diff(a_g) / (duration / N)}
+
+
+def _scales(pb: _Problem, guess: dict) -> dict:
+    """Scales of the states from the warm start, and the objective terms' references along it."""
+    p, model, Ni, h_g = pb.p, pb.model, pb.Ni, pb.h_g
+    x_nodes = guess["x_nodes"]
+    x_scale = np.maximum(np.abs(x_nodes).max(axis=1), 1e-6 * max(1.0, np.abs(x_nodes).max()))
+    rows = output_rows(model, pb.p_int.lam)
+    u1_qs_fn = quasi_static_table(pb.p_int, pb.lo, pb.hi, p.a_max)
+    out_g = rows @ x_nodes
+    qs_g = np.asarray(u1_qs_fn(np.vstack([guess["l"], guess["a"]]))).ravel()
+    torsion_row = 1 if p.lam > 0 else 2
+    MG_end, _, KG_end = (np.asarray(m) for m in model.reduced(p.l_end, 0, 0, 0, 0, pb.phys))
+    xe = x_nodes[:, -1]
+    return {"x": x_scale, "rows": rows, "u1_qs": u1_qs_fn, "torsion_row": torsion_row,
+            "theta": max(float(np.sum(out_g[torsion_row] ** 2) * h_g), 1e-12),
+            "u": max(float(np.sum((out_g[0] - qs_g) ** 2) * h_g), 1e-12),
+            "energy": max(0.5 * xe[Ni:] @ MG_end @ xe[Ni:] + 0.5 * xe[:Ni] @ KG_end @ xe[:Ni], 1e-12),
+            "jerk": max(float(np.sum(guess["j"]**2) * h_g), 1e-12), "MG_end": MG_end, "KG_end": KG_end}
+
+
+@dataclass
+class _Variables:
+    """The NLP's variables and their unscaled forms. X: cable state (q_i, qd_i) at interval starts;
+    XC[j]: the coordinates q_i alone at collocation point j of every interval (the velocities there
+    are the collocation polynomial's derivative: the kinematic equations, linear, eliminated
+    exactly); S: (l, v, a) at interval starts, scaled by (l range, v_max, a_max); Jk: the jerk per
+    interval, scaled; XH, XCH[j]: the same for the hold intervals."""
+
+    opti: object
+    stagewise: bool
+    X: object
+    XC: list
+    S: object
+    Jk: object
+    XH: object
+    XCH: list
+    stage_vars: object
+    T: object
+    h: object
+    xs: object
+    s_scale: object
+    j_scale: float
+    Xp: object
+    qs_scale: object
+    Sp: object
+    Jp: object
+
+
+def _variables(pb: _Problem, sc: dict) -> _Variables:
+    opt, p = pb.opt, pb.p
+    opti = ca.Opti()
+    stagewise = opt.solver in STAGEWISE_SOLVERS
+    X, XC, S, Jk, XH, XCH, stage_vars = _declare(opti, pb.nx, pb.Ni, pb.d, pb.N, pb.Nh, stagewise)
+    T = opti.variable() if opt.free_time else pb.duration
+    xs = ca.DM(sc["x"])
+    s_scale = ca.DM([max(pb.hi, 1.0), p.v_max, p.a_max])
+    j_scale = opt.jerk_max if opt.jerk_max else 10.0
+    return _Variables(opti=opti, stagewise=stagewise, X=X, XC=XC, S=S, Jk=Jk, XH=XH, XCH=XCH, stage_vars=stage_vars,
+                      T=T, h=T / pb.N, xs=xs, s_scale=s_scale, j_scale=j_scale, Xp=ca.diag(xs) @ X,
+                      qs_scale=ca.diag(xs[:pb.Ni]), Sp=ca.diag(s_scale) @ S, Jp=j_scale * Jk)
+
+
+@dataclass
+class _Dynamics:
+    """The profile's cubic per interval (S_next), the collocated dynamics (force, its unscaled
+    force_raw, the mapped point Function), the collocation states, the continuity (X_next,
+    XH_next), v at the interior collocation points (v_points), and the points' inputs."""
+
+    S_next: object
+    point: object
+    force_raw: object
+    force: object
+    v_points: list
+    XCp: list
+    XCHp: list
+    X_next: object
+    XH_next: object
+    Xall: object
+    XDall: object
+    Dall: object
+
+
+def _dynamics(pb: _Problem, sc: dict, v: _Variables) -> _Dynamics:
+    p, N, Nh, d, h = pb.p, pb.N, pb.Nh, pb.d, v.h
+    Sp, Jp, xs = v.Sp, v.Jp, v.xs
+    l_k, v_k, a_k = Sp[0, :N], Sp[1, :N], Sp[2, :N]
+    # profile: exact cubic per interval (scaled next state)
+    S_next = ca.vertcat(l_k + v_k * h + a_k * h**2 / 2 + Jp * h**3 / 6, v_k + a_k * h + Jp * h**2 / 2,
+                        a_k + Jp * h) / ca.repmat(v.s_scale, 1, N)
+    # dynamics at the collocation points, vectorised over all intervals with one mapped Function
+    point = interpolated_dynamics(pb.model, pb.phys, pb.lo, pb.hi,
+                                  (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2))
+    MG0, _, KG0 = (np.asarray(m) for m in pb.model.reduced(0.5 * (pb.lo + pb.hi), 0, 0, 0, 0, pb.phys))
+    # row scaling: each force equation in units of its inertial and elastic force at the scale, times
+    # h, so that every residual is O(1)
+    x_scale, Ni = sc["x"], pb.Ni
+    row_dyn = pb.h_g / (np.abs(np.diag(MG0)) * x_scale[Ni:] + np.abs(np.diag(KG0)) * x_scale[:Ni] * pb.h_g)
+    XCp = _collocation_states(v.Xp[:, :N], [v.qs_scale @ xc for xc in v.XC], pb.Cc, h)
+    # hold after arrival: l = l_end, v = a = 0, the excitation continuing
+    XHp = ca.diag(xs) @ v.XH
+    ZH0 = ca.horzcat(v.Xp[:, N], XHp[:, :Nh - 1]) if Nh else None
+    XCHp = _collocation_states(ZH0, [v.qs_scale @ xc for xc in v.XCH], pb.Cc, h) if Nh else []
+    cols_x, cols_xd, cols_drive, v_points = _collocation_columns(pb, v, (l_k, v_k, a_k), XCp, ZH0, XCHp)
+    Xall, XDall, Dall = ca.horzcat(*cols_x), ca.horzcat(*cols_xd), ca.horzcat(*cols_drive)
+    force_raw = point.residual.map((N + Nh) * d)(Xall, XDall, Dall)  # unscaled
+    # continuity: the interval's polynomial at tau = 1, in scaled variables
+    X_next = (float(pb.Dc[0]) * v.Xp[:, :N] + sum(float(pb.Dc[r]) * XCp[r - 1] for r in range(1, d + 1))) \
+        / ca.repmat(xs, 1, N)
+    ZH = [ZH0] + XCHp if Nh else []
+    XH_next = sum(float(pb.Dc[r]) * ZH[r] for r in range(d + 1)) / ca.repmat(xs, 1, Nh) if Nh else None
+    return _Dynamics(S_next=S_next, point=point, force_raw=force_raw, force=ca.diag(ca.DM(row_dyn)) @ force_raw,
+                     v_points=v_points, XCp=XCp, XCHp=XCHp, X_next=X_next, XH_next=XH_next, Xall=Xall, XDall=XDall,
+                     Dall=Dall)
+
+
+def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
+    """The inputs of the mapped dynamics, point by point: the collocation states, their
+    derivatives and the drive (l, v, a, ed, edd), trip then hold for each collocation point j;
+    and v (scaled by v_max) at the interior collocation points, where v is quadratic between
+    nodes and its node bounds alone would let it overshoot. Radau's last point is the next node
+    (bounded already; at arrival fixed by an equality, which a bound on the same value would make
+    degenerate)."""
+    p, N, Nh, d, h, tau, Cc = pb.p, pb.N, pb.Nh, pb.d, v.h, pb.tau, pb.Cc
+    l_k, v_k, a_k = node_profile
+    e_amp, w = p.e_amp, p.e_omega
+    Z = [v.Xp[:, :N]] + XCp
+    ZH = [ZH0] + XCHp if Nh else []
+    cols_x, cols_xd, cols_drive, v_points = [], [], [], []
+    for j in range(d):
+        xdot = sum(float(Cc[r, j]) * Z[r] for r in range(d + 1)) / h
+        th = tau[1 + j] * h
+        lj = l_k + v_k * th + a_k * th**2 / 2 + v.Jp * th**3 / 6
+        vj = v_k + a_k * th + v.Jp * th**2 / 2
+        aj = a_k + v.Jp * th
+        tj = (ca.DM(np.arange(N)).T + tau[1 + j]) * h
+        ed = e_amp * w * ca.cos(w * tj)
+        edd = -e_amp * w**2 * ca.sin(w * tj)
+        cols_x.append(XCp[j])
+        cols_xd.append(xdot)
+        cols_drive.append(ca.vertcat(lj, vj, aj, ed, edd))
+        if tau[1 + j] < 1 - 1e-12:
+            v_points.append(vj / p.v_max)
+        if Nh:
+            th_hold = v.T + (ca.DM(np.arange(Nh)).T + tau[1 + j]) * h
+            cols_x.append(XCHp[j])
+            cols_xd.append(sum(float(Cc[r, j]) * ZH[r] for r in range(d + 1)) / h)
+            cols_drive.append(ca.vertcat(p.l_end * ca.DM.ones(1, Nh), ca.DM.zeros(2, Nh),
+                                         e_amp * w * ca.cos(w * th_hold), -e_amp * w**2 * ca.sin(w * th_hold)))
+    return cols_x, cols_xd, cols_drive, v_points
+
+
+def _bounds(pb, sc, v, dy):
+    """The constraint builders: the profile's bounds at the interior nodes (cols), v between the
+    nodes, |torsion| <= theta_max at the collocation points, and the start and final conditions.
+    Bounds are on the interior nodes only: the end values are fixed by equalities, and an equality
+    holding a variable on its own bound makes the interior-point KKT system degenerate."""
+    opti, S, p, opt = v.opti, v.S, pb.p, pb.opt
+    v_lo, v_hi = (0, 1) if pb.sgn > 0 else (-1, 0)
+
+    def stage(cols):
+        return [opti.bounded(pb.lo / v.s_scale[0], S[0, cols], pb.hi / v.s_scale[0]),
+                opti.bounded(v_lo, S[1, cols], v_hi), opti.bounded(-1, S[2, cols], 1)]
+
+    def speed(cols):
+        return [opti.bounded(v_lo, ca.horzcat(*[vp[:, cols] for vp in dy.v_points]), v_hi)] if dy.v_points else []
+
+    def torsion(trip, held):
+        if opt.theta_max is None:
+            return []
+        row = ca.DM(sc["rows"][sc["torsion_row"]]).T / opt.theta_max  # scaled: the bound is +-1
+        points = [row @ xc[:, trip] for xc in dy.XCp] + ([row @ xc[:, held] for xc in dy.XCHp] if pb.Nh else [])
+        return [opti.bounded(-1, ca.horzcat(*points), 1)]
+
+    start = [v.Sp[:, 0] == ca.DM([p.l0, 0.0, 0.0]), v.X[:, 0] == 0]  # at rest in static equilibrium (q = 0)
+    final = [v.Sp[:, pb.N] == ca.DM([p.l_end, 0.0, 0.0])]
+    if opt.free_time:
+        opti.subject_to(opti.bounded(pb.t_min, v.T, 3 * pb.duration))
+    return stage, speed, torsion, start, final
+
+
+def _constrain_flat(pb, sc, v, dy):
+    """All constraints as whole blocks (IPOPT)."""
+    stage, speed, torsion, start, final = _bounds(pb, sc, v, dy)
+    opti, N, Nh = v.opti, pb.N, pb.Nh
+    for c in start + final + stage(slice(1, N)):
+        opti.subject_to(c)
+    opti.subject_to(v.S[:, 1:] == dy.S_next)
+    opti.subject_to(v.X[:, 1:] == dy.X_next)
+    if Nh:
+        opti.subject_to(v.XH == dy.XH_next)
+    opti.subject_to(dy.force == 0)
+    for c in speed(slice(0, N)) + torsion(slice(0, N), slice(0, Nh)):
+        opti.subject_to(c)
+    if pb.opt.jerk_max:
+        opti.subject_to(opti.bounded(-1, v.Jk, 1))
+
+
+def _constrain_stagewise(pb, sc, v, dy):
+    """The constraints stage by stage (FATROP's structure detection reads the order): stage k's
+    gap-closing constraint (the next state alone on the left), then its own constraints; the
+    columns of the mapped dynamics of stage k are j (N + Nh) + k."""
+    stage, speed, torsion, start, final = _bounds(pb, sc, v, dy)
+    opti, N, Nh, d, stages = v.opti, pb.N, pb.Nh, pb.d, v.stage_vars[0]
+    for k in range(N + Nh):
+        nxt = ca.vertcat(dy.X_next[:, k], dy.S_next[:, k]) if k < N else dy.XH_next[:, k - N]
+        opti.subject_to(stages[k + 1] == nxt)
+        own = start if k == 0 else stage(slice(k, k + 1)) if k < N else final if k == N else []
+        for c in own:
+            opti.subject_to(c)
+        cols = [j * (N + Nh) + k for j in range(d)]
+        opti.subject_to(ca.vec(dy.force[:, cols]) == 0)
+        if k < N:
+            for c in speed(slice(k, k + 1)) + torsion(slice(k, k + 1), slice(0, 0)):
+                opti.subject_to(c)
+        elif pb.opt.theta_max is not None:
+            for c in torsion(slice(0, 0), slice(k - N, k - N + 1)):
+                opti.subject_to(c)
+        if k < N and pb.opt.jerk_max:
+            opti.subject_to(opti.bounded(-1, v.Jk[k], 1))
+    if not Nh:
+        for c in final:
+            opti.subject_to(c)
+
+
+def _objective(pb, sc, v, dy) -> dict:
+    """The torsion and bounce integrals by the collocation quadrature, as one mapped point Function
+    (its Hessian enters the chain rule), phi(u, c) = c_t (theta row . x)^2 + c_u (u1 row . x -
+    u1_qs(l, a))^2, c = quadrature weight x term weight / its reference; plus the energy at
+    arrival, the jerk and (free time) the duration."""
+    opt, N, Nh, d, nx, Ni = pb.opt, pb.N, pb.Nh, pb.d, pb.nx, pb.Ni
+    U_all = ca.vertcat(dy.Xall, dy.XDall, dy.Dall)
+    weights = ca.horzcat(*[float(pb.Bc[j]) * factor * ca.DM.ones(1, n_cols) for j in range(d) for n_cols, factor in
+                           (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * v.h
+    u_pt, c_pt = ca.MX.sym("u", U_all.shape[0]), ca.MX.sym("c", 2)
+    out_pt = ca.DM(sc["rows"]) @ u_pt[:nx]
+    integrand = (c_pt[0] * out_pt[sc["torsion_row"]] ** 2
+                 + c_pt[1] * (out_pt[0] - sc["u1_qs"](ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))) ** 2)
+    objective_point = ca.Function("objective_point", [u_pt, c_pt], [integrand])
+    point_hessian = ca.Function("objective_point_hessian", [u_pt, c_pt], [ca.hessian(integrand, u_pt)[0]])
+    coeffs = ca.vertcat(opt.w_theta / sc["theta"] * weights, opt.w_u / sc["u"] * weights)
+    integrals = ca.sum2(objective_point.map(U_all.shape[1])(U_all, coeffs))
+    xe = v.Xp[:, N]
+    energy = 0.5 * ca.mtimes([xe[Ni:].T, sc["MG_end"], xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, sc["KG_end"], xe[:Ni]])
+    jerk = ca.sum2(v.Jp**2) * v.h
+    rest = opt.w_energy * energy / sc["energy"] + opt.w_jerk * jerk / sc["jerk"]
+    objective = integrals + rest
+    if opt.free_time:
+        objective = objective + opt.time_weight * v.T / pb.duration
+    v.opti.minimize(objective)
+    return {"objective": objective, "rest": rest, "point_hessian": point_hessian, "coeffs": coeffs, "U_all": U_all}
+
+
+def _set_initial(pb, guess, sc, v):
+    """The warm start as the initial values (scaled)."""
+    d, N, Nh, Ni, x_scale, opti = pb.d, pb.N, pb.Nh, pb.Ni, sc["x"], v.opti
+    X0 = guess["x_nodes"] / x_scale[:, None]
+    XC0 = [guess["x_coll"][j][:Ni] / x_scale[:Ni, None] for j in range(d)]
+    S0 = np.vstack([guess["l"], guess["v"], guess["a"]]) / np.asarray(v.s_scale)
+    J0 = guess["j"] / v.j_scale
+    XH0 = guess["x_hold"] / x_scale[:, None] if Nh else None
+    XCH0 = [guess["x_coll_hold"][j][:Ni] / x_scale[:Ni, None] for j in range(d)] if Nh else None
+    if not v.stagewise:
+        opti.set_initial(v.X, X0)
+        for j in range(d):
+            opti.set_initial(v.XC[j], XC0[j])
+        opti.set_initial(v.S, S0)
+        opti.set_initial(v.Jk, J0)
+        if Nh:
+            opti.set_initial(v.XH, XH0)
+            for j in range(d):
+                opti.set_initial(v.XCH[j], XCH0[j])
+    else:  # Opti sets initial values on variables, not on the blocks assembled from them
+        states, controls = v.stage_vars
+        for k in range(N + Nh + 1):
+            opti.set_initial(states[k], np.concatenate([X0[:, k], S0[:, k]]) if k <= N else XH0[:, k - N - 1])
+            if k < N:
+                opti.set_initial(controls[k], np.concatenate([XC0[j][:, k] for j in range(d)] + [[J0[k]]]))
+            elif k < N + Nh:
+                opti.set_initial(controls[k], np.concatenate([XCH0[j][:, k - N] for j in range(d)]))
+    if pb.opt.free_time:
+        opti.set_initial(v.T, pb.duration)
+
+
+def _configure_solver(pb, v, dy, ob):
+    """The solver and its options; the exact derivatives by the chain rule through the mapped point
+    Functions (:mod:`.chain_rule`); a progress line per iteration when verbose."""
+    opt, opti = pb.opt, v.opti
+    plugin_opts, solver_opts = _solver_options(opt)
+    if opt.derivatives == "chain_rule":
+        plugin_opts = dict(plugin_opts, **chain_rule_derivatives(
+            opti.x, opti.p, opti.f, opti.g, ob["U_all"], [dy.force_raw], dy.point.jacobian, dy.point.hessian,
+            objective_points=(ob["rest"], ob["point_hessian"], ob["coeffs"])))
+    if v.stagewise and opt.verbose:
+        solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
+    opti.solver(opt.solver, plugin_opts, solver_opts)
+    if opt.verbose and not v.stagewise:
+        violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))
+
+        def report(i):
+            print(f"{opt.solver} iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, "
+                  f"infeasibility {float(np.max(opti.debug.value(violation))):.3g}", file=sys.stderr, flush=True)
+        opti.callback(report)
+
+
+def _solve(pb, v, ob, built, started, interp_error):
+    """Solve; (the solution or the last iterate, the statistics). Raises OcpError on failure."""
+    opt, opti, objective = pb.opt, v.opti, ob["objective"]
+    try:
+        with _stdout_to_stderr() if v.stagewise and opt.verbose else contextlib.nullcontext():
+            sol = opti.solve()
+        stats = opti.stats()
+        status, success = stats.get("return_status", "ok"), True
+        if not isinstance(status, str):  # FATROP reports an integer code, 0 on success
+            status = f"Solve_Succeeded (fatrop code {status})"
+    except RuntimeError as exc:
+        try:  # the solver ran and failed: its statistics exist
+            stats = opti.stats()
+            sol, objective_value = opti.debug, float(opti.debug.value(objective))
+        except RuntimeError:  # it could not start (set-up error): no statistics
+            stats, objective_value = {}, float("nan")
+        status, success = stats.get("return_status", str(exc).strip().splitlines()[-1]), False
+    if success:
+        objective_value = float(sol.value(objective))
+    info = {"solver": opt.solver, "derivatives": opt.derivatives, "status": status, "success": success,
+            "iterations": int(stats.get("iter_count", -1)), "solve_time": time.perf_counter() - started - built,
+            "build_time": built, "objective": objective_value,
+            "variables": int(opti.nx), "constraints": int(opti.ng),
+            "interpolation_error": interp_error, "hold": pb.Nh * pb.duration / pb.N,
+            "timings": {k[7:]: float(v) for k, v in stats.items() if k.startswith("t_wall_")}}
+    if not success:
+        raise OcpError(f"{opt.solver} failed: {status} after {info['iterations']} iterations", info)
+    return sol, info
+
+
+def _solution(pb, sc, v, sol, info) -> OcpSolution:
+    """The optimal profile and the internal model's predictions at the interval ends."""
+    p, N, Nh, nx, rows, u1_qs_fn = pb.p, pb.N, pb.Nh, pb.nx, sc["rows"], sc["u1_qs"]
+    Tval = float(sol.value(v.T)) if pb.opt.free_time else pb.duration
+    Sv = np.asarray(sol.value(v.Sp))
+    Jv = np.atleast_1d(np.asarray(sol.value(v.Jp))).ravel()
+    Xv = np.asarray(sol.value(v.Xp))
+    hv = Tval / N
+    profile = from_jerk_segments(p.l0, [(hv, float(Sv[2, k]), float(Jv[k])) for k in range(N)], "optimized")
+    out_v = rows @ Xv
+    predicted = {"t": Tval * np.arange(N + 1) / N, "l": Sv[0], "v": Sv[1], "a": Sv[2], "jerk": np.append(Jv, 0.0),
+                 "u1": out_v[0], "theta1": out_v[1], "theta_end": out_v[2],
+                 "u1_qs": np.asarray(u1_qs_fn(np.vstack([Sv[0], Sv[2]]))).ravel()}
+    if Nh:  # the hold after arrival, at its interval ends
+        XHp = ca.diag(v.xs) @ v.XH
+        out_h = rows @ np.atleast_2d(np.asarray(sol.value(XHp))).reshape(nx, Nh)
+        predicted["hold"] = {"t": Tval + hv * np.arange(1, Nh + 1), "u1": out_h[0], "theta1": out_h[1],
+                             "theta_end": out_h[2],
+                             "u1_qs": np.asarray(u1_qs_fn(np.vstack([np.full(Nh, p.l_end), np.zeros(Nh)]))).ravel()}
+    return OcpSolution(profile=profile, predicted=predicted, stats=info, options=pb.opt, params=p)
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Send the C-level stdout (FATROP's iteration log) to stderr, where solver progress goes."""
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        libc.fflush(None)  # what the solver left in C's stdout buffer belongs to stderr too
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _declare(opti, nx, nq, d, N, Nh, stagewise):
+    """The NLP's variables (X, XC, S, Jk, XH, XCH) as blocks, and the per-stage states.
+
+    X, XH: cable states (nx = 2 nq rows); XC[j], XCH[j]: coordinates at collocation point j (nq rows).
+
+    Declared as whole matrices for IPOPT; stage by stage for FATROP (whose structure detection
+    reads the declaration order): stage k < N has the state (X_k, S_k) and the controls (its d
+    collocation states, its jerk); stage N the arrival state; the hold stages N + m their cable
+    state and collocation states. Returns (per-stage states, per-stage controls) as the last item
+    (None for the block declaration).
+    """
+    if not stagewise:
+        return (opti.variable(nx, N + 1), [opti.variable(nq, N) for _ in range(d)], opti.variable(3, N + 1),
+                opti.variable(1, N), opti.variable(nx, Nh), [opti.variable(nq, Nh) for _ in range(d)], None)
+    states, controls = [], []
+    for k in range(N + Nh + 1):
+        states.append(opti.variable(nx + 3 if k <= N else nx))
+        if k < N + Nh:
+            controls.append(opti.variable(nq * d + (1 if k < N else 0)))
+    X = ca.horzcat(*[states[k][:nx] for k in range(N + 1)])
+    S = ca.horzcat(*[states[k][nx:] for k in range(N + 1)])
+    XC = [ca.horzcat(*[controls[k][j * nq:(j + 1) * nq] for k in range(N)]) for j in range(d)]
+    Jk = ca.horzcat(*[controls[k][nq * d] for k in range(N)])
+    XH = ca.horzcat(*[states[k] for k in range(N + 1, N + Nh + 1)]) if Nh else ca.MX(nx, 0)
+    XCH = [ca.horzcat(*[controls[k][j * nq:(j + 1) * nq] for k in range(N, N + Nh)]) if Nh else ca.MX(nq, 0)
+           for j in range(d)]
+    return X, XC, S, Jk, XH, XCH, (states, controls)
+
+
+def _collocation_states(start, coords, C, h):
+    """Full states (q, qd) at the collocation points from the interval-start states and the points'
+    coordinates: qd_j = (C[0, j] q_start + sum_r C[r, j] q_r) / h, the collocation polynomial's
+    derivative (what the kinematic equation qd = dq/dt at the points would impose)."""
+    nq = coords[0].shape[0]
+    zq = [start[:nq, :]] + coords
+    return [ca.vertcat(coords[j], sum(float(C[r, j]) * zq[r] for r in range(len(zq))) / h) for j in range(len(coords))]
+
+
+def _warm_start_interp(res, model, t):
+    """xi = (q_i, qd_i) of a simulation result, linearly interpolated at the times ``t``: (n_x, len(t))."""
+    ind = list(model.layout.independent)
+    x = np.column_stack([res.q[:, ind], res.qd[:, ind]])
+    return np.column_stack([np.interp(t, res.t, x[:, k]) for k in range(x.shape[1])]).T
+
+
+def _solver_options(opt: OcpOptions):
+    """(plugin options, solver options) for ``Opti.solver``; progress is printed by a callback."""
+    if opt.solver == "fatrop":
+        # structure_detection "auto": FATROP finds the stages from the declaration order (see
+        # _declare); expand=False as for IPOPT (the spline tables do not fit in SX)
+        return ({"expand": False, "print_time": False, "structure_detection": "auto", "debug": False},
+                {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0})
+    # expand=False: the mapped spline dynamics keep the derivative graphs small; expanding the
+    # NLP to SX was 2x slower to set up here (measured, 60 intervals)
+    return ({"expand": False, "print_time": False},
+            # adaptive mu solved the default problem where monotone failed (Error_In_Step_Computation
+            # after 115 iterations); "acceptable" stops it where it would leave a near-optimal point
+            # and wander off (the small test problem, measured). METIS ordering: 4-5x faster MUMPS
+            # factorisations than the default here (measured). MUMPS's own scalings off: with them
+            # the degree-5 KKT matrix of the free-spinning swivel was reported singular at every
+            # regularisation (INFO(1) = -10, restoration failure at iteration 1); without them it
+            # solves, and lam = 0.5 takes 130 s instead of 150 s (measured, 225 intervals).
+            {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0, "sb": "yes", "mu_strategy": opt.mu_strategy,
+             "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": 5,
+             "mumps_permuting_scaling": 0, "mumps_scaling": 0})
+
+
+#: Metrics of :func:`profile_metrics`: name -> (unit, meaning).

@@ -14,7 +14,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -122,11 +124,23 @@ def commit(outputs):
         os.replace(tmp, path)
 
 
-def replace_directory_files(outdir, source_dir):
-    """Move every file of ``source_dir`` into ``outdir`` (created if missing), replacing files of the
-    same name, then remove ``source_dir``. The caller has validated ``outdir`` (:func:`check_directory`)."""
-    outdir, source_dir = Path(outdir), Path(source_dir)
+@contextlib.contextmanager
+def staged_directory(outdir, prefix: str):
+    """Write an output directory validated by :func:`check_directory`: yields a temporary directory
+    inside ``outdir`` (created if missing) to write the files into; when the block succeeds they
+    replace the files of the same name in ``outdir``. On any failure the temporary directory is
+    removed, and ``outdir`` too if this call created it: nothing is left behind."""
+    outdir = Path(outdir)
+    created = not outdir.exists()
     outdir.mkdir(exist_ok=True)
-    for f in sorted(source_dir.iterdir()):
-        os.replace(f, outdir / f.name)
-    source_dir.rmdir()
+    stage = Path(tempfile.mkdtemp(prefix=prefix, dir=outdir))
+    try:
+        yield stage
+        for f in sorted(stage.iterdir()):
+            os.replace(f, outdir / f.name)
+        stage.rmdir()
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        if created:
+            shutil.rmtree(outdir, ignore_errors=True)
+        raise

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import json
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from .analysis import resonance_time
-from .outputs import atomic_write, check_directory, replace_directory_files
+from .outputs import atomic_write, check_directory, staged_directory
 from .params import load_model
 from .plots import plot_lines, plot_profiles_of_guides
 from .profiles import trapezoid_profile
@@ -49,18 +47,8 @@ def reproduce(out: Path, quiet: bool = False, force: bool = False):
     A non-empty ``out`` is used only with ``force``, and only if it holds nothing but these files
     (:func:`hoist_ocp.outputs.check_directory`). The files are written to a temporary directory
     inside ``out`` and moved into place at the end, so a failed run leaves no figure behind."""
-    final = check_directory(out, REPRODUCE_FILES, force=force)
-    created = not final.exists()
-    final.mkdir(exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".hoist-reproduce-", dir=final))
-    try:
+    with staged_directory(check_directory(out, REPRODUCE_FILES, force=force), ".hoist-reproduce-") as stage:
         _reproduce_into(stage, quiet)
-        replace_directory_files(final, stage)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        if created:
-            shutil.rmtree(final, ignore_errors=True)
-        raise
 
 
 def _reproduce_into(out: Path, quiet: bool):

@@ -39,15 +39,13 @@ Generation is deterministic: the same model and options give byte-identical file
 from __future__ import annotations
 
 import math
-import shutil
-import tempfile
 from pathlib import Path
 
 import casadi as ca
 
 from ..model.lagrange import index1_residual
 from ..model.hoist import PHYSICAL_PARAMETERS, HoistModel, model_for, split_drive
-from ..outputs import OutputError, check_directory, replace_directory_files
+from ..outputs import OutputError, check_directory, staged_directory
 from ..params import HoistParams
 from ..simulation.cstep import (c_source, step_header_lines, step_system_functions, work_sizes, work_struct,
                                wrapper_source)
@@ -158,10 +156,7 @@ def export_c(p: HoistParams, outdir, force: bool = False) -> list:
         raise ExportError(str(exc), exc.needs_force) from None
     model = model_for(p)
     functions = export_functions(model)
-    created = not outdir.exists()
-    outdir.mkdir(exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".hoist-export-", dir=outdir))
-    try:
+    with staged_directory(outdir, ".hoist-export-") as tmp:
         cg = ca.CodeGenerator("hoist_model.c", {"with_header": True, "verbose": False})
         for f in functions:
             cg.add(f)
@@ -172,12 +167,6 @@ def export_c(p: HoistParams, outdir, force: bool = False) -> list:
         (tmp / "example_main.c").write_text(_example(p, model))
         (tmp / "Makefile").write_text((C_DIR / "Makefile").read_text())
         files = sorted(x.name for x in tmp.iterdir())
-        replace_directory_files(outdir, tmp)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if created:
-            shutil.rmtree(outdir, ignore_errors=True)
-        raise
     return files
 
 

@@ -154,7 +154,7 @@ class SweepSpec:
         if self.method not in METHODS:
             raise SweepError(f"method = {self.method!r}: allowed values are {', '.join(map(repr, METHODS))}")
         if not self.axes:
-            raise SweepError("a sweep needs at least one varied field (--vary NAME=...)")
+            raise SweepError("a sweep needs at least one varied field (axes)")
         names = [a.name for a in self.axes]
         if len(set(names)) != len(names):
             raise SweepError(f"vary: a field is varied twice ({', '.join(names)})")
@@ -441,7 +441,7 @@ def _dask(tasks, spec, scheduler):
     try:
         from distributed import Client, as_completed
     except ImportError:  # pragma: no cover - depends on the installation
-        raise SweepError("--scheduler needs dask.distributed: pip install 'hoist_ocp[distributed]'") from None
+        raise SweepError("scheduler: needs dask.distributed: pip install 'hoist_ocp[distributed]'") from None
     own = not isinstance(scheduler, Client)
     try:
         client = Client(scheduler, set_as_default=False, timeout=SCHEDULER_TIMEOUT) if own else scheduler
@@ -507,7 +507,7 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
             raise SweepError(f"out = {str(path)!r}: directory {str(path.parent)!r} does not exist")
         exists = path.exists() and path.stat().st_size > 0
         if exists and not (resume or force):
-            raise SweepError(f"{path} exists: resume=True (--resume) continues it, force=True (--force) starts it anew")
+            raise SweepError(f"{path} exists: resume=True continues it, force=True starts it anew")
         if resume and exists:
             done_rows = read_sweep(path, spec)
     elif resume:

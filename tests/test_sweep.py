@@ -136,7 +136,7 @@ def test_dask_local_cluster_identical(serial_run, tmp_path):
 
 def test_existing_output_refused_and_wrong_resume(serial_run, tmp_path):
     _, out = serial_run
-    with pytest.raises(SweepError, match="--resume"):
+    with pytest.raises(SweepError, match="resume=True continues it"):
         sweep(six_points(), out)
     other = SweepSpec(axes=(parse_vary("lam=0,0.5,1.5"), parse_vary("m=1000:2500:2")), overrides=SMALL)
     with pytest.raises(SweepError, match="another sweep"):

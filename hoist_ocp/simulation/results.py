@@ -154,7 +154,7 @@ class SimResult:
     def _write_npz(self, fh):
         arrays = {name: self.series(name) for name, _, _ in SERIES}
         arrays.update(q=self.q, qd=self.qd, multipliers=self.multipliers, meta=np.array(self._meta()))
-        np.savez_compressed(fh, **arrays)
+        np.savez(fh, **arrays)  # uncompressed: floats compress by ~15 % only, at 40x the time
 
     def _write_csv(self, fh):
         names = [name for name, _, _ in SERIES]

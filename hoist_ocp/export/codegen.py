@@ -28,8 +28,8 @@ Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s
   ``hoist_step_factor`` forms and factorises the stage systems of a block of steps (from the
   generated ``hoist_step_matrices``: the null-space MG, CG, KG) once, into a ``hoist_factor``;
   ``hoist_step_apply`` advances one step of the block with it (generated ``hoist_step_forces``, hand-written products and two
-  triangular solves); LU with partial pivoting (7x faster than CasADi's generated QR at n = 10,
-  measured); :func:`step_reference` is its numpy twin, equal to rounding;
+  triangular solves); LU with partial pivoting (much faster than CasADi's generated QR);
+  :func:`hoist_ocp.simulation.cstep.step_reference` is its numpy twin, equal to rounding;
 * ``hoist_outputs(xi, drive, phys) -> u1, theta1, theta_end`` — bucket displacement (m),
   bucket rotation (rad), torsion of the cable at the bucket (rad).
 

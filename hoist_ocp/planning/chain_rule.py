@@ -104,10 +104,7 @@ def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX
     if objective_points is None:
         f_rest = f
     else:
-        # the point part of the objective joins the constraints' blocks: one product with P. (Two
-        # products once looked round-off-robust: the default problem took 30 iterations with them and 64
-        # with one; the cause was the spline tables vanishing past l_end, ocp.clamped; with the tables
-        # clamped, 32 with one product; measured.)
+        # the point part of the objective joins the constraints' blocks: one product with P
         f_rest, phi_hessian, coeffs = objective_points
         hess_blocks = hess_blocks + lam_f * ca.sparsity_cast(phi_hessian.map(M)(U, ca.DM(coeffs)),
                                                              _block_diagonal(phi_hessian.sparsity_out(0), M))

@@ -83,11 +83,9 @@ def collocation_check(solution: OcpSolution, dt: float = 0.0025) -> dict:
     """The optimizer's own internal model re-simulated along the optimum (``fixed``, step ``dt``).
 
     The NLP's prediction differs from this only by the collocation error of the grid, so the two
-    side by side say whether ``intervals`` and ``degree`` resolve the dynamics: on the default
-    grid (225 intervals of 0.2 s, Radau 3) the guide and torsion modes of 0.5-2.7 Hz are
-    under-resolved, and the re-simulated max|theta1| is ~2.6x the predicted one (measured), while
-    the converged model agrees with this re-simulation to ~2 %: the grid, not the mode count,
-    limits the prediction.  Returns the metrics of :data:`METRICS` over [0, T].
+    side by side say whether ``intervals`` and ``degree`` resolve the dynamics (a grid too coarse
+    for the internal model's guide and torsion modes under-predicts the torsion).  Returns the
+    metrics of :data:`METRICS` over [0, T].
     """
     p_int = internal_model_params(solution.params, solution.options)
     T = float(solution.profile.arrival)

@@ -42,14 +42,13 @@ class OcpOptions:
     ocp_guide_modes: int = 4        # sine modes per guiding cable of the internal model
     intervals: int = 225
     # 3 s of hold weighted 10x: the residual vibration in the objective, not only the energy at
-    # arrival (T = 45 s: residual_u1 7.9 % of the trapezoid's with it, 14.6 % without, at about
-    # the same cost per iteration; measured, README)
+    # arrival (docs/planner.md: without it residual_u1 doubles)
     hold: float = 3.0               # s, time after arrival kept in the NLP (l held at l_end, the
                                     # excitation continuing), so the objective sees the residual vibration;
                                     # rounded to whole intervals of T / intervals; 0: none
     w_hold: float = 10.0            # -, factor on the torsion and bounce integrands over the hold
-    # Degree 5: degree 3 on 225 intervals of 0.2 s under-resolved the 0.5-2.7 Hz guide/torsion
-    # modes and predicted max|theta1| 2.6x too small (collocation_check; measured, README).
+    # Degree 5: degree 3 on 225 intervals of 0.2 s under-resolves the 0.5-2.7 Hz guide/torsion
+    # modes of the internal model (collocation_check shows it).
     degree: int = 5
     scheme: str = "radau"
     solver: str = "ipopt"
@@ -59,16 +58,15 @@ class OcpOptions:
     derivatives: str | None = None   # None: "chain_rule" where it applies, else "ad"
     max_iter: int = 500
     tol: float = 1e-6
-    mu_strategy: str = "adaptive"   # IPOPT barrier update: adaptive solved the default problem, monotone
-                                    # the small test problems more directly (both measured)
+    mu_strategy: str = "adaptive"   # IPOPT barrier update: adaptive solves the default problem, monotone
+                                    # the small test problems more directly
     w_theta: float = 1.0
     w_u: float = 2.5                # 2.5 with 3 modes met the lam = 0.5 bounce targets where 1.0 did not
     w_energy: float = 1.0
     w_jerk: float = 1e-3
     # rad, bound on the torsion the objective penalises (|theta1|, or |theta(l)| for the
     # free-spinning swivel) at every collocation point of the trip and the hold; None: unbounded.
-    # The objective is an integral; a bound caps the peak (lam = 0, T = 45 s: theta_max = 7.5 rad
-    # brought the verified peak from 24.3 % to 18.5 % of the trapezoid's; measured, README)
+    # The objective is an integral; a bound caps the peak (docs/planner.md, lam = 0)
     theta_max: float | None = None
     verbose: bool = True
 

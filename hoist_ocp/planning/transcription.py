@@ -57,6 +57,7 @@ from ..model.hoist import model_for, physical_vector
 from ..model.modal import quasi_static_u1
 from ..params import HoistParams
 from ..profiles import ProfileError, from_jerk_segments, scurve_profile
+from ..simulation.common import excitation_terms
 from ..simulation.core import simulate
 from .chain_rule import chain_rule_derivatives
 from .problem import (STAGEWISE_SOLVERS, OcpError, OcpOptions, internal_model_params, minimum_duration)
@@ -106,10 +107,10 @@ def table_span(lo: float, hi: float) -> tuple[float, float]:
 def clamped(spline: ca.Function, lower, upper, name: str) -> ca.Function:
     """``spline`` with its argument clamped to [lower, upper] (elementwise).
 
-    CasADi's B-spline interpolant is zero outside its knots: an l of l_end + 1e-13 made every matrix of
-    the collocation residual vanish, and IPOPT saw a jump of 2 in the constraints after a full step
-    (T = 50 s did not converge; measured).  Clamped, the table is continuous everywhere and exact
-    inside; the span (:func:`table_span`) is wide enough that a converged iterate never reaches the clamp.
+    CasADi's B-spline interpolant is zero outside its knots: an l of l_end + 1e-13 would make every
+    matrix of the collocation residual vanish, a jump in the constraints that stalls the solver.
+    Clamped, the table is continuous everywhere and exact inside; the span (:func:`table_span`) is
+    wide enough that a converged iterate never reaches the clamp.
     """
     x = ca.MX.sym("x", spline.size1_in(0))
     return ca.Function(name, [x], [spline(ca.fmin(ca.fmax(x, ca.DM(lower)), ca.DM(upper)))])
@@ -511,8 +512,7 @@ def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
         vj = v_k + a_k * th + v.Jp * th**2 / 2
         aj = a_k + v.Jp * th
         tj = (ca.DM(np.arange(N)).T + tau[1 + j]) * h
-        ed = e_amp * w * ca.cos(w * tj)
-        edd = -e_amp * w**2 * ca.sin(w * tj)
+        _, ed, edd = excitation_terms(e_amp, w, ca.sin(w * tj), ca.cos(w * tj))
         cols_x.append(XCp[j])
         cols_xd.append(xdot)
         cols_drive.append(ca.vertcat(lj, vj, aj, ed, edd))
@@ -522,8 +522,8 @@ def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
             th_hold = v.T + (ca.DM(np.arange(Nh)).T + tau[1 + j]) * h
             cols_x.append(XCHp[j])
             cols_xd.append(sum(float(Cc[r, j]) * ZH[r] for r in range(d + 1)) / h)
-            cols_drive.append(ca.vertcat(p.l_end * ca.DM.ones(1, Nh), ca.DM.zeros(2, Nh),
-                                         e_amp * w * ca.cos(w * th_hold), -e_amp * w**2 * ca.sin(w * th_hold)))
+            _, ed_h, edd_h = excitation_terms(e_amp, w, ca.sin(w * th_hold), ca.cos(w * th_hold))
+            cols_drive.append(ca.vertcat(p.l_end * ca.DM.ones(1, Nh), ca.DM.zeros(2, Nh), ed_h, edd_h))
     return cols_x, cols_xd, cols_drive, v_points
 
 
@@ -800,16 +800,14 @@ def _solver_options(opt: OcpOptions):
         # _declare); expand=False as for IPOPT (the spline tables do not fit in SX)
         return ({"expand": False, "print_time": False, "structure_detection": "auto", "debug": False},
                 {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0})
-    # expand=False: the mapped spline dynamics keep the derivative graphs small; expanding the
-    # NLP to SX was 2x slower to set up here (measured, 60 intervals)
+    # expand=False: the mapped spline dynamics keep the derivative graphs small (expanding the NLP
+    # to SX is slower to set up)
     return ({"expand": False, "print_time": False},
-            # adaptive mu solved the default problem where monotone failed (Error_In_Step_Computation
-            # after 115 iterations); "acceptable" stops it where it would leave a near-optimal point
-            # and wander off (the small test problem, measured). METIS ordering: 4-5x faster MUMPS
-            # factorisations than the default here (measured). MUMPS's own scalings off: with them
-            # the degree-5 KKT matrix of the free-spinning swivel was reported singular at every
-            # regularisation (INFO(1) = -10, restoration failure at iteration 1); without them it
-            # solves, and lam = 0.5 takes 130 s instead of 150 s (measured, 225 intervals).
+            # adaptive mu solves the default problem where monotone fails; "acceptable" stops it where
+            # it would leave a near-optimal point and wander off. METIS ordering: several times
+            # faster MUMPS factorisations than the default here. MUMPS's own scalings off: with them
+            # the degree-5 KKT matrix of the free-spinning swivel is reported singular at every
+            # regularisation (INFO(1) = -10); without them it solves.
             {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0, "sb": "yes", "mu_strategy": opt.mu_strategy,
              "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": 5,
              "mumps_permuting_scaling": 0, "mumps_scaling": 0})

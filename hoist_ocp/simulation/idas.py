@@ -75,8 +75,8 @@ def state_jacobian(fn: ca.Function) -> ca.Function:
     d(ode, alg)/d(x, z); the blocks in t, p and u are left structurally zero.
 
     For the compiled forward simulation only (:func:`hoist_ocp.simulation.compiled.compiled_dae`, no
-    parametric sensitivities): the full Jacobian's p and u blocks are 90 % of its instructions
-    (109k against 12k at n = 10, paper basis) and of its compile time (9.6 against 2.3 s, measured).
+    parametric sensitivities): the full Jacobian's p and u blocks are most of its instructions and
+    of its compile time.
     """
     ins = fn.sx_in()
     outs = fn.call(ins)
@@ -99,7 +99,7 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
 
     ``compiled_dae``: the DAE Function of :func:`dae_function` compiled to C with its Jacobian
     (:func:`hoist_ocp.simulation.compiled.compiled_dae`), given to IDAS in place of the symbolic DAE: the
-    same steps and numbers (bit for bit, measured), each residual and Jacobian evaluation in C.
+    same steps and numbers (bit for bit), each residual and Jacobian evaluation in C.
     """
     dae, kkt_fn = build_dae(model)
     N = model.n_q

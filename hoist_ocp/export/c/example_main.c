@@ -133,8 +133,8 @@ static long take_block(pipeline *pl, long c) {
 }
 
 /* Wait until every thread has arrived. Waiting sleeps on a condition variable rather than spins:
-   spinning threads that Linux started on one processor share it until its load balancer moves one
-   (measured with OpenMP's spinning barriers: 52-60 ms for the paper case, against 41 ms). */
+   spinning threads that Linux started on one processor would share it until its load balancer
+   moves one. */
 static void barrier(pipeline *pl) {
 #ifdef HOIST_THREADS
     int generation;

@@ -3,7 +3,9 @@
 (:mod:`hoist_ocp.simulation.analysis`)."""
 
 from .model.modal import modal_analysis, natural_frequencies, quasi_static_state, quasi_static_u1, rayleigh_damping
-from .simulation.analysis import CONVERGENCE_OUTPUTS, ConvergenceWarning, check_convergence, resonance_time
+from .simulation.analysis import (CONVERGENCE_OUTPUTS, ROPE_QUANTITIES, ConvergenceWarning, SlackRopeWarning,
+                                  check_convergence, resonance_time, rope_design)
 
 __all__ = ["modal_analysis", "natural_frequencies", "quasi_static_state", "quasi_static_u1", "rayleigh_damping",
-           "CONVERGENCE_OUTPUTS", "ConvergenceWarning", "check_convergence", "resonance_time"]
+           "CONVERGENCE_OUTPUTS", "ConvergenceWarning", "check_convergence", "resonance_time", "ROPE_QUANTITIES",
+           "SlackRopeWarning", "rope_design"]

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import check_convergence, modal_analysis, rayleigh_damping
+from .analysis import check_convergence, modal_analysis, rayleigh_damping, rope_design
 from .export import export_c
 from .outputs import check_file, commit
 
@@ -122,6 +122,7 @@ def cmd_simulate(args):
                        compiled=args.compiled, max_order=args.max_order, atol_velocity=args.atol_velocity)
     finally:
         progress.done()
+    res.stats["rope"] = rope_design(res)  # a SlackRopeWarning on stderr when the force goes below zero
     if args.check_convergence:
         report = check_convergence(p, prof, method=args.method, base=res, warn=False, t_end=args.t_end,
                                    dt_out=args.dt)
@@ -137,7 +138,24 @@ def cmd_simulate(args):
         print(f"{args.out}: {res.t.size} samples, max|u1| = {abs(res.u1).max():.4g} m, "
               f"max|theta1| = {abs(res.theta1).max():.4g} rad, max|theta(l)| = {abs(res.theta_end).max():.4g} rad, "
               f"{res.stats['wall_time']:.2f} s", file=sys.stderr)
+        print(rope_table(res.stats["rope"], p), file=sys.stderr)
     return 0
+
+
+def rope_table(q: dict, p) -> str:
+    """The rope's design quantities (:func:`hoist_ocp.analysis.rope_design`) as a short table."""
+    slack = "  <- below zero: the rope goes slack, outside the model's validity" if q["min_rope_force"] < 0 else ""
+    safety = f"{q['safety_factor']:.2f}" if q["safety_factor"] == q["safety_factor"] else "- (no rope_breaking_force)"
+    lines = ["rope:",
+             f"  peak sheave force      {q['peak_sheave_force']:10.4g} N    (dynamic load factor {q['dynamic_load_factor']:.3f})",
+             f"  smallest rope force    {q['min_rope_force']:10.4g} N    at t = {q['min_rope_force_t']:.2f} s, "
+             f"x = {q['min_rope_force_x']:.1f} m{slack}",
+             f"  peak rope torque       {q['peak_rope_torque']:10.4g} N*m",
+             f"  peak guide-sleeve force {q['peak_guide_force']:9.4g} N",
+             f"  safety factor          {safety}"]
+    if p.basis == "paper":
+        lines.append("  (paper basis: the force at the bucket is m g by construction; use the default basis)")
+    return "\n".join(lines)
 
 
 def parse_lengths(text, p):

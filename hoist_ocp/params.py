@@ -97,6 +97,8 @@ class HoistParams:
                                "(sine for basis='paper', sine+static for 'enriched')", "guide_basis")
     rayleigh_alpha: float = _f("1/s", "mass-proportional Rayleigh damping coefficient", "nonnegative")
     rayleigh_beta: float = _f("s", "stiffness-proportional Rayleigh damping coefficient", "nonnegative")
+    rope_breaking_force: float = _f("N", "minimum breaking force of the hoisting rope, for the safety factor "
+                                         "(0: not given)", "nonnegative")
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -147,7 +149,7 @@ FIELDS = {f.name: f for f in dataclasses.fields(HoistParams)}
 
 #: Defaults for the optional fields; every other field must be given in the TOML file.
 OPTIONAL_DEFAULTS = {"basis": "enriched", "guide_basis": "auto", "n_guide": 0,
-                     "rayleigh_alpha": 0.0, "rayleigh_beta": 0.0}
+                     "rayleigh_alpha": 0.0, "rayleigh_beta": 0.0, "rope_breaking_force": 0.0}
 
 
 def _unknown_message(key):

@@ -28,8 +28,9 @@ def _save(fig, target):
 
 
 def plot_simulation(res, path):
-    """l(t) and v(t), u1, theta1 and theta(l, t) of one run, stacked over time."""
-    fig, axes = _figure(4, 1, figsize=(8, 9), sharex=True)
+    """l(t) and v(t), u1, theta1, theta(l, t) and the rope force at the sheave and the bucket of one
+    run, stacked over time (zero force marked: below it the real rope is slack)."""
+    fig, axes = _figure(5, 1, figsize=(8, 11), sharex=True)
     ax = axes[0]
     ax.plot(res.t, res.l, color="C0")
     ax.set_ylabel("cable length l (m)", color="C0")
@@ -41,6 +42,13 @@ def plot_simulation(res, path):
         ax.plot(res.t, y, lw=0.7)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    ax = axes[4]
+    ax.plot(res.t, res.sheave_force / 1e3, lw=0.7, label="at the head sheave, N(0, t)")
+    ax.plot(res.t, res.bucket_force / 1e3, lw=0.7, label="at the bucket, N(l, t)")
+    ax.axhline(0.0, color="k", lw=0.8, ls=":")
+    ax.set_ylabel("rope force (kN)")
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time t (s)")
     p = res.params
     axes[0].set_title(f"λ = {p.lam:g}, n = {p.n}, basis = {p.basis}, method = {res.method}")

@@ -10,6 +10,7 @@ import numpy as np
 from ..model.modal import quasi_static_u1
 from ..params import HoistParams
 from ..simulation.core import simulate
+from ..simulation.analysis import rope_design
 from .problem import internal_model_params
 from .solution import OcpSolution
 
@@ -21,6 +22,10 @@ METRICS = {
     "residual_u1": ("m", "max |u1 - u1_qs| over [T, T + after]"),
     "residual_theta1": ("rad", "max |theta1| over [T, T + after]"),
     "peak_guide_force": ("N", "max |guide-sleeve force| (either guide)"),
+    "peak_sheave_force": ("N", "max rope force at the head sheave, N(0, t)"),
+    "dynamic_load_factor": ("-", "max_t N(0, t) / [(m + rho1 l(t)) g]"),
+    "min_rope_force": ("N", "smallest rope force anywhere (below 0: slack, outside the model)"),
+    "peak_rope_torque": ("N*m", "max |rope torque| anywhere"),
     "transit_time": ("s", "trip time T"),
 }
 
@@ -35,12 +40,14 @@ def profile_metrics(p: HoistParams, result, arrival: float) -> dict:
     dyn = np.abs(result.u1 - u1_qs)
     after = result.t >= arrival - 1e-9
     guide = np.abs(result.multipliers[:, 2:4]).max()
+    rope = rope_design(result, warn=False)
     return {"peak_theta1": float(np.abs(result.theta1).max()),
             "peak_theta_end": float(np.abs(result.theta_end).max()),
             "peak_u1_dyn": float(dyn.max()),
             "residual_u1": float(dyn[after].max()),
             "residual_theta1": float(np.abs(result.theta1[after]).max()),
             "peak_guide_force": float(guide),
+            **{k: rope[k] for k in ("peak_sheave_force", "dynamic_load_factor", "min_rope_force", "peak_rope_torque")},
             "transit_time": float(arrival)}
 
 

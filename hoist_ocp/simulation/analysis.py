@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 
+from ..model.forces import BucketEndWarning, static_sheave_force
 from ..params import HoistParams
 from .core import simulate
 
@@ -95,3 +96,54 @@ def check_convergence(p: HoistParams, profile, factors=(1.5, 2.0), tol: float = 
         for msg in messages:
             warnings.warn(msg, ConvergenceWarning, stacklevel=2)
     return {"n": counts, "peaks": peaks, "change": change, "warnings": messages}
+
+
+class SlackRopeWarning(UserWarning):
+    """The rope force went below zero somewhere: a real rope would go slack there, and the linear
+    model is no longer valid from that moment on."""
+
+
+#: The rope's design quantities of :func:`rope_design`: (unit, meaning).
+ROPE_QUANTITIES = {
+    "peak_sheave_force": ("N", "largest axial force at the head sheave, max_t N(0, t)"),
+    "dynamic_load_factor": ("-", "max_t N(0, t) / [(m + rho1 l(t)) g]: the peak over the static sheave force "
+                                 "at the same length"),
+    "min_rope_force": ("N", "smallest axial force anywhere on the rope (the slack-rope margin)"),
+    "min_rope_force_t": ("s", "when it occurs"),
+    "min_rope_force_x": ("m", "where, measured down from the head sheave"),
+    "peak_rope_torque": ("N*m", "largest |torque| anywhere on the rope"),
+    "peak_guide_force": ("N", "largest guide-sleeve force |mu_3|, |mu_4|"),
+    "safety_factor": ("-", "rope_breaking_force / peak_sheave_force (NaN when the model gives no breaking force)"),
+}
+
+
+def rope_design(res, points: int = 41, warn: bool = True) -> dict:
+    """The quantities a hoist engineer sizes and inspects a rope by (:data:`ROPE_QUANTITIES`), from a
+    simulation result: the force and torque fields sampled at ``points`` equally spaced xi in
+    [0, 1] at every output time. The peak sheave force is the rope's largest (its own weight adds
+    to the bucket's there). A negative smallest force gives a :class:`SlackRopeWarning` (with
+    ``warn``): the linear model cannot go slack, so the answer is outside its validity from then on.
+    """
+    p = res.params
+    xi = np.linspace(0.0, 1.0, points)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BucketEndWarning)  # the paper basis's bucket end: m g, not an error
+        N, M = res.field("axial_force", xi), res.field("torque", xi)
+    k, j = np.unravel_index(int(np.argmin(N)), N.shape)
+    sheave = N[:, 0]
+    out = {"peak_sheave_force": float(sheave.max()),
+           "dynamic_load_factor": float(np.max(sheave / static_sheave_force(p, res.l))),
+           "min_rope_force": float(N[k, j]), "min_rope_force_t": float(res.t[k]),
+           "min_rope_force_x": float(xi[j] * res.l[k]), "peak_rope_torque": float(np.abs(M).max()),
+           "peak_guide_force": float(np.abs(res.multipliers[:, 2:]).max()),
+           "safety_factor": p.rope_breaking_force / float(sheave.max()) if p.rope_breaking_force > 0 else math.nan}
+    if warn and out["min_rope_force"] < 0:
+        warnings.warn(slack_message(out), SlackRopeWarning, stacklevel=2)
+    return out
+
+
+def slack_message(quantities: dict) -> str:
+    """The slack-rope warning, saying where and when."""
+    return (f"the rope force falls to {quantities['min_rope_force']:.4g} N at t = {quantities['min_rope_force_t']:.3f} s, "
+            f"x = {quantities['min_rope_force_x']:.1f} m below the sheave: a real rope goes slack there; the answer is "
+            "outside the model's validity from then on")

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import csv
 import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..model.hoist import MULTIPLIERS, CoordinateLayout, discretisation_for
+from ..model.forces import BUCKET_END_WARNING, FORCE_FIELDS, BucketEndWarning, rope_fields
 from ..model.modes import Basis, SleeveShape
 from ..outputs import atomic_write
 from ..params import HoistParams
@@ -24,6 +26,9 @@ SERIES = (
     ("theta1", "rad", "bucket rotation"),
     ("theta_end", "rad", "torsion of the lower end of the hoisting cable, theta(l, t)"),
     ("constraint_residual", "m or rad", "largest violation of the four constraints of Eq. (10)"),
+    ("sheave_force", "N", "axial force of the hoisting cable at the head sheave, N(0, t)"),
+    ("bucket_force", "N", "axial force of the hoisting cable at the bucket, N(l, t) (m g in the paper basis)"),
+    ("sheave_torque", "N*m", "torque of the hoisting cable at the head sheave, M(0, t)"),
 ) + tuple((name, unit, meaning) for name, unit, meaning in MULTIPLIERS)
 
 
@@ -90,6 +95,23 @@ class SimResult:
     def theta_end(self) -> np.ndarray:
         return self.field("theta", 1.0)[:, 0]
 
+    @property
+    def sheave_force(self) -> np.ndarray:
+        """The rope's axial force at the head sheave, N(0, t) (N)."""
+        return self.field("axial_force", 0.0)[:, 0]
+
+    @property
+    def bucket_force(self) -> np.ndarray:
+        """The rope's axial force at the bucket, N(l, t) (N); m g in the paper basis, silently here."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", BucketEndWarning)
+            return self.field("axial_force", 1.0)[:, 0]
+
+    @property
+    def sheave_torque(self) -> np.ndarray:
+        """The rope's torque at the head sheave, M(0, t) (N*m)."""
+        return self.field("torque", 0.0)[:, 0]
+
     def series(self, name) -> np.ndarray:
         """A named time series of :data:`SERIES`."""
         for i, (mname, _, _) in enumerate(MULTIPLIERS):
@@ -100,19 +122,26 @@ class SimResult:
         raise KeyError(f"unknown series {name!r}; known: {', '.join(s[0] for s in SERIES)}")
 
     def field(self, name: str, x) -> np.ndarray:
-        """A displacement field at points x in [0, 1]: array (len(t), len(x)).
+        """A field at points x in [0, 1]: array (len(t), len(x)).
 
-        ``"u"`` (m) and ``"theta"`` (rad) of the hoisting cable at xi = x/l(t);
-        ``"y1"``, ``"y2"`` (m) of the guiding cables at eta = x/L, including the static-correction
-        shape (:class:`~hoist_ocp.model.modes.SleeveShape`) where the model has one.
+        ``"u"`` (m) and ``"theta"`` (rad) of the hoisting cable at xi = x/l(t); ``"axial_force"``
+        (N) and ``"torque"`` (N*m) of the hoisting cable at xi (:func:`hoist_ocp.model.forces.rope_fields`;
+        a :class:`~hoist_ocp.model.forces.BucketEndWarning` when asked at xi = 1 of the paper
+        basis, which cannot represent the strain there); ``"y1"``, ``"y2"`` (m) of the guiding
+        cables at eta = x/L, including the static-correction shape
+        (:class:`~hoist_ocp.model.modes.SleeveShape`) where the model has one.
         """
         x = np.atleast_1d(np.asarray(x, dtype=float))
         if np.any((x < 0) | (x > 1)):
             raise ValueError("field: points must lie in [0, 1]")
         if name in ("u", "theta"):
             return self._block(name) @ self.cable_basis.values(x).T
+        if name in FORCE_FIELDS:
+            if self.params.basis == "paper" and np.any(x > 1 - 1e-9):
+                warnings.warn(BUCKET_END_WARNING, BucketEndWarning, stacklevel=2)
+            return rope_fields(self.params, self.cable_basis, self._block("u"), self._block("theta"), self.l, x)[name]
         if name not in ("y1", "y2"):
-            raise ValueError(f"field {name!r}: allowed values are 'u', 'theta', 'y1', 'y2'")
+            raise ValueError(f"field {name!r}: allowed values are 'u', 'theta', 'axial_force', 'torque', 'y1', 'y2'")
         out = self._block(name) @ self.guide_basis.values(x).T
         if self.layout.n_static:  # plus the tent of amplitude s1 / s2, its kink at the sleeve l/L
             p = self.params

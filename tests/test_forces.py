@@ -1,0 +1,127 @@
+"""Rope force and torque: statics in closed form, consistency with the constraint multipliers, a
+suddenly applied load on a tip-mass bar, and the slack-rope warning."""
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+import hoist_ocp as ho
+from hoist_ocp.analysis import SlackRopeWarning, rope_design
+from hoist_ocp.cli import main
+from hoist_ocp.model import model_for
+from hoist_ocp.model.forces import BucketEndWarning, rope_fields
+from hoist_ocp.model.modal import quasi_static_state
+from hoist_ocp.profiles import from_jerk_segments
+
+
+def quasi_static_force(p, length, a, xi):
+    model = model_for(p)
+    q = quasi_static_state(p, length, a)
+    blocks = model.layout.blocks
+    return rope_fields(p, model.cable_basis, q[None, blocks["u"]], q[None, blocks["theta"]], [length], xi)
+
+
+@pytest.mark.parametrize("length", [20.0, 100.0, 240.0])
+def test_statics_at_rest_and_under_constant_acceleration(length):
+    """At rest N(x) = [m + rho1 (l - x)] g exactly; under a constant acceleration a (lowering: a > 0
+    downward) the quasi-static N(x) = [m + rho1 (l - x)] (g - a). The Ritz strain carries the rope
+    weight's linear variation as a cosine series, so the error is O(1/n): it halves from n = 10 to 20."""
+    xi = np.linspace(0.0, 1.0, 21)
+    errors = []
+    for n in (10, 20):
+        p = ho.load_model("paper", n=n)
+        rest = quasi_static_force(p, length, 0.0, xi)["axial_force"][0]
+        exact_rest = (p.m + p.rho1 * length * (1 - xi)) * p.g
+        assert np.abs(rest - exact_rest).max() <= 1e-12 * exact_rest.max()
+        for a in (1.5, -2.0):
+            got = quasi_static_force(p, length, a, xi)["axial_force"][0]
+            exact = (p.m + p.rho1 * length * (1 - xi)) * (p.g - a)
+            errors.append(np.abs(got - exact).max() / exact.max())
+    assert max(errors) < 2e-4
+    assert max(errors[2:]) < 0.6 * max(errors[:2])  # n = 20 against n = 10
+
+
+@pytest.fixture(scope="module")
+def paper_case():
+    p = ho.load_model("paper", n=6)
+    return p, ho.simulate(p, ho.trapezoid_profile(p), t_end=30.0)
+
+
+def test_bucket_end_force_and_torque_equal_the_multipliers(paper_case):
+    """N(l, t) is the axial force the cable exerts on the bucket (multiplier 0), M(l, t) lam times
+    the swivel torque (multiplier 1): two independent computations of the same force."""
+    p, res = paper_case
+    dynamic = res.multipliers[:, 0] - p.m * p.g
+    assert np.abs(res.bucket_force - res.multipliers[:, 0]).max() <= 0.02 * np.abs(dynamic).max()
+    torque = res.field("torque", 1.0)[:, 0]
+    assert np.abs(torque - p.lam * res.multipliers[:, 1]).max() <= 0.02 * np.abs(torque).max()
+
+
+def test_suddenly_applied_load_on_a_tip_mass_bar():
+    """The bucket at rest on l = 100 m, then a constant lowering acceleration a = 0.5 m/s^2 for 1 s,
+    no excitation. Quasi-statically the sheave force drops by (m + rho1 l) a. Suddenly applied, a
+    single degree of freedom departs by twice that; the rope's own mass (rho1 l / m = 0.02) puts a
+    share of order rho1 l / m of the load into the higher modes, so the ratio lies within 0.02 of 2.
+    The force oscillates at the tip-mass bar's frequency, beta tan beta = rho1 l / m,
+    omega = beta sqrt(Q1 / rho1) / l (within 0.5 %: l grows by 0.25 m in the second)."""
+    p = ho.load_model("paper", l0=100.0, l_end=150.0, e_amp=0.0, n=10)
+    res = ho.simulate(p, from_jerk_segments(100.0, [(1.0, 0.5, 0.0)], "step"), t_end=1.0, dt_out=0.001)
+    static = (p.m + p.rho1 * 100.0) * p.g
+    change = (p.m + p.rho1 * 100.0) * 0.5
+    departure = static - res.sheave_force
+    mass_ratio = p.rho1 * 100.0 / p.m
+    assert abs(departure.max() / change - 2.0) < mass_ratio
+    around = departure - change
+    crossings = res.t[np.nonzero(np.sign(around[:-1]) != np.sign(around[1:]))[0]]
+    assert crossings.size >= 4
+    frequency = 1.0 / (2.0 * np.mean(np.diff(crossings)))
+    beta = brentq(lambda b: b * np.tan(b) - mass_ratio, 1e-9, 1.5)
+    expected = beta * np.sqrt(p.Q1 / p.rho1) / 100.0 / (2 * np.pi)
+    assert abs(frequency / expected - 1.0) < 5e-3
+
+
+def test_design_quantities(paper_case):
+    p, res = paper_case
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SlackRopeWarning)
+        q = rope_design(res)
+    sheave = res.sheave_force
+    assert q["peak_sheave_force"] == pytest.approx(sheave.max(), rel=1e-12)
+    np.testing.assert_allclose(q["dynamic_load_factor"], np.max(sheave / ((p.m + p.rho1 * res.l) * p.g)))
+    assert q["min_rope_force"] <= res.bucket_force.min() and q["min_rope_force"] <= sheave.min()
+    assert q["peak_guide_force"] == np.abs(res.multipliers[:, 2:]).max()
+    assert np.isnan(q["safety_factor"])
+    rated = p.replace(rope_breaking_force=8e5)
+    res.params = rated
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", SlackRopeWarning)
+            assert rope_design(res)["safety_factor"] == pytest.approx(8e5 / sheave.max())
+    finally:
+        res.params = p
+
+
+def test_slack_rope_is_reported_loudly(tmp_path, capsys):
+    """Lowering at nearly g: the rope force goes below zero; the Python call warns, the CLI exits 0
+    and says so on stderr."""
+    p = ho.load_model("paper", n=4, a_max=9.0)
+    res = ho.simulate(p, ho.trapezoid_profile(p), t_end=5.0)
+    with pytest.warns(SlackRopeWarning, match="slack"):
+        q = rope_design(res)
+    assert q["min_rope_force"] < 0
+    code = main(["simulate", "--modes", "4", "--set", "a_max=9", "--t-end", "5", "--out", str(tmp_path / "r.npz")])
+    err = capsys.readouterr().err
+    assert code == 0 and "slack" in err and "outside the model's validity" in err
+
+
+def test_paper_basis_warns_at_the_bucket():
+    p = ho.load_model("paper", n=4, basis="paper")
+    res = ho.simulate(p, ho.trapezoid_profile(p), t_end=2.0)
+    with pytest.warns(BucketEndWarning):
+        end = res.field("axial_force", [0.5, 1.0])[:, 1]
+    np.testing.assert_allclose(end, p.m * p.g)  # zero slope at xi = 1: m g whatever happens
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BucketEndWarning)
+        res.field("axial_force", [0.0, 0.5])  # away from the bucket: no warning

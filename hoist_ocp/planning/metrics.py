@@ -10,11 +10,13 @@ import numpy as np
 from ..model.modal import quasi_static_u1
 from ..params import HoistParams
 from ..simulation.core import simulate
-from ..simulation.analysis import rope_design
+from ..simulation.analysis import ROPE_QUANTITIES, rope_design
 from .problem import internal_model_params
 from .solution import OcpSolution
 
 
+#: The rope's design quantities among the metrics (:func:`hoist_ocp.analysis.rope_design`).
+ROPE_METRICS = ("peak_sheave_force", "dynamic_load_factor", "min_rope_force", "peak_rope_torque")
 METRICS = {
     "peak_theta1": ("rad", "max |theta1| (bucket torsion)"),
     "peak_theta_end": ("rad", "max |theta(l, t)| (cable torsion at the bucket)"),
@@ -22,10 +24,7 @@ METRICS = {
     "residual_u1": ("m", "max |u1 - u1_qs| over [T, T + after]"),
     "residual_theta1": ("rad", "max |theta1| over [T, T + after]"),
     "peak_guide_force": ("N", "max |guide-sleeve force| (either guide)"),
-    "peak_sheave_force": ("N", "max rope force at the head sheave, N(0, t)"),
-    "dynamic_load_factor": ("-", "max_t N(0, t) / [(m + rho1 l(t)) g]"),
-    "min_rope_force": ("N", "smallest rope force anywhere (below 0: slack, outside the model)"),
-    "peak_rope_torque": ("N*m", "max |rope torque| anywhere"),
+    **{name: ROPE_QUANTITIES[name] for name in ROPE_METRICS},
     "transit_time": ("s", "trip time T"),
 }
 
@@ -47,7 +46,7 @@ def profile_metrics(p: HoistParams, result, arrival: float) -> dict:
             "residual_u1": float(dyn[after].max()),
             "residual_theta1": float(np.abs(result.theta1[after]).max()),
             "peak_guide_force": float(guide),
-            **{k: rope[k] for k in ("peak_sheave_force", "dynamic_load_factor", "min_rope_force", "peak_rope_torque")},
+            **{name: rope[name] for name in ROPE_METRICS},
             "transit_time": float(arrival)}
 
 

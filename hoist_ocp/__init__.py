@@ -2,10 +2,11 @@
 
 The package follows the pipeline, each layer importing only those below it:
 
-* ``params``, ``profiles``, ``outputs`` — the model's parameters, hoisting profiles, the output-file rule;
+* ``params``, ``profiles``, ``scenarios``, ``outputs``, ``parallel`` — the model's parameters, hoisting
+  profiles, scenarios (model-field overrides), the output-file rule, running tasks in parallel;
 * ``model`` — trial functions, Lagrange's equations, the hoist and the rigid-rail model, modal analysis;
 * ``simulation`` — the three integration paths behind :func:`simulate`, the compiled paths, results;
-* ``planning`` — the optimizer of the hoisting profile;
+* ``planning`` — the optimizer of the hoisting profile, nominal and robust, and its evaluation over scenarios;
 * ``export`` — the C export;
 * on top: ``cli``, ``sweeps``, ``plots``, ``reproduce`` and ``analysis`` (the analysis functions in one place).
 """
@@ -15,8 +16,9 @@ from .analysis import (ConvergenceWarning, check_convergence, natural_frequencie
 from .export import export_c
 from .model import MULTIPLIERS, PHYSICAL_PARAMETERS, build_model, model_for
 from .params import HoistParams, ParameterError, describe, load_model
-from .planning import OcpError, optimize_profile, profile_metrics
+from .planning import OcpError, evaluate_profile, optimize_profile, optimize_robust, profile_metrics
 from .profiles import Profile, ProfileError, profile_from_csv, scurve_profile, trapezoid_profile
+from .scenarios import Scenario, ScenarioError, load_scenarios, parse_scenario
 from .simulation import SimResult, SimulationError, simulate
 from .sweeps import SweepSpec, sweep
 
@@ -27,5 +29,6 @@ __all__ = [
     "MULTIPLIERS", "PHYSICAL_PARAMETERS", "build_model", "model_for",
     "ConvergenceWarning", "check_convergence", "natural_frequencies", "quasi_static_u1", "rayleigh_damping",
     "resonance_time", "export_c", "OcpError", "optimize_profile", "profile_metrics",
+    "evaluate_profile", "optimize_robust", "Scenario", "ScenarioError", "load_scenarios", "parse_scenario",
     "SweepSpec", "sweep",
 ]

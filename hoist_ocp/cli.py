@@ -20,10 +20,11 @@ from .export import export_c
 from .outputs import check_file, commit
 
 from .params import FIELD_NAMES, load_model
+from .scenarios import check_scenarios, load_scenarios, parse_scenario
 from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
 from . import planning
 from .planning import SOLVERS as OCP_SOLVERS
-from .planning import OcpError, OcpOptions
+from .planning import ROBUST_MODES, OcpError, OcpOptions
 from .simulation import METHODS, SimulationError, simulate
 from .sweeps import METRIC_NAMES as SWEEP_METRICS
 from .sweeps import SWEEP_PROFILES, SweepProgress, SweepSpec, check_points, metric_unit, parse_vary, sweep
@@ -70,6 +71,27 @@ def _profile_from_args(args, p):
     if args.profile == "scurve":
         return scurve_profile(p, jerk_max=args.jerk_max)
     return profile_from_csv(args.profile, p)
+
+
+def _scenarios_from_args(args):
+    """The scenarios of --scenarios FILE then of each --scenario KEY=VALUE,..., or None for neither."""
+    scenarios = load_scenarios(args.scenarios) if args.scenarios else []
+    scenarios += [parse_scenario(text) for text in args.scenario or ()]
+    return check_scenarios(scenarios) if scenarios else None
+
+
+def _add_scenario_options(sp):
+    sp.add_argument("--scenario", action="append", metavar="KEY=VALUE[,KEY=VALUE...]",
+                    help="a scenario: model fields changed from --model (repeatable), e.g. m=3000,lam=0.25")
+    sp.add_argument("--scenarios", default=None, metavar="NAME|FILE.toml",
+                    help="a scenario set: a name in models/ (paper_scenarios) or a .toml file of [[scenario]] tables")
+
+
+def _scenario_progress(quiet):
+    def progress(done, total, name, seconds):
+        if not quiet:
+            print(f"[{done}/{total}] scenario {name!r} ({seconds:.1f} s)", file=sys.stderr, flush=True)
+    return progress
 
 
 class Progress:
@@ -260,7 +282,11 @@ def cmd_optimize(args):
     options = dict(free_time=args.free_time, time_weight=args.time_weight,
                    jerk_max=args.jerk_max if args.jerk_max > 0 else None, ocp_modes=args.ocp_modes,
                    degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
-                   intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max)
+                   intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max,
+                   force_max=args.force_max, force_min=args.force_min)
+    scenarios = _scenarios_from_args(args)
+    if scenarios is not None:
+        return _optimize_robust(args, p, scenarios, options, (out, report, plot))
     ocp.OcpOptions(duration=args.duration, **options)  # every option checked before the solve
     sol = ocp.optimize_profile(p, args.duration, **options)
     T = float(sol.profile.arrival)
@@ -273,7 +299,7 @@ def cmd_optimize(args):
     verified = ocp.verify(p, profiles)
     predicted = ocp.predicted_metrics(sol)
     internal = ocp.collocation_check(sol)
-    text = ocp.report_markdown(verified, predicted, sol.stats, internal)
+    text = ocp.report_markdown(verified, predicted, sol.stats, internal) + force_check(args, verified["optimized"])
     key = "peak_theta1" if p.lam > 0 else "peak_theta_end"
     if abs(predicted[key] - internal[key]) > 0.25 * internal[key]:
         print(f"hoist-ocp: warning: the collocation grid under-resolves the dynamics: {key} predicted "
@@ -291,6 +317,81 @@ def cmd_optimize(args):
     if not args.quiet:
         print(text, file=sys.stderr)
     return 0
+
+
+def force_check(args, verified) -> str:
+    """The sheave-force bounds (--force-max, --force-min) against the verified run: a line for the
+    report, and a warning when the converged model leaves a bound the internal model kept."""
+    if args.force_max is None and args.force_min is None:
+        return ""
+    sheave = verified["result"].sheave_force
+    line = (f"\nSheave force on the verified run: {sheave.min():.5g} to {sheave.max():.5g} N (bounds: "
+            f"{args.force_min if args.force_min is not None else '-inf'} to "
+            f"{args.force_max if args.force_max is not None else 'inf'} N, imposed on the internal model).\n")
+    over = (args.force_max is not None and sheave.max() > args.force_max) or (
+        args.force_min is not None and sheave.min() < args.force_min)
+    if over:
+        print("hoist-ocp: warning: the verified sheave force leaves the bounds the optimizer's internal model "
+              f"kept ({sheave.min():.5g} to {sheave.max():.5g} N): tighten the bounds by the difference or raise "
+              "--ocp-modes", file=sys.stderr)
+    return line
+
+
+def _optimize_robust(args, p, scenarios, options, paths):
+    """optimize --scenario/--scenarios: one profile for all, verified by evaluating it in every scenario."""
+    out, report, plot = paths
+    options = dict(options, robust=args.robust)
+    ocp = planning.ocp
+    ocp.OcpOptions(duration=args.duration, **options)
+    for s in scenarios:  # every scenario's values checked before the build
+        s.apply(p)
+    sol = planning.optimize_robust(p, scenarios, args.duration, **options)
+    if not args.quiet:
+        print(f"verifying in {len(scenarios)} scenarios with the {p.basis} model, n = {p.n} (fixed step)",
+              file=sys.stderr)
+    evaluation = planning.evaluate_profile(p, sol.profile, scenarios, progress=_scenario_progress(args.quiet))
+    st = sol.stats
+    text = (f"Robust profile ({st['robust']} case over {len(scenarios)} scenarios), T = {sol.profile.arrival:g} s, "
+            "verified by simulation; % of each scenario's trapezoid:\n\n" + evaluation.markdown()
+            + f"\nSolver {st['solver']}: {st['status']}, {st['iterations']} iterations, {st['solve_time']:.1f} s "
+            f"(+ {st['build_time']:.1f} s to build); {st['variables']} variables, {st['constraints']} constraints.\n")
+    return _write_evaluated(args, (out, ocp.profile_csv_writer(sol.profile)), report, plot, text, evaluation)
+
+
+def _write_evaluated(args, main_output, report, plot, text, evaluation):
+    """The main output (path, writer), the report's ``text`` and the evaluation's plot, written together."""
+    outputs = [(*main_output, "w")]
+    if report:
+        outputs.append((report, lambda fh: fh.write(text), "w"))
+    if plot:
+        from .plots import plot_evaluation
+
+        outputs.append((plot, lambda fh: plot_evaluation(fh, evaluation), "wb"))
+    commit(outputs)
+    if not args.quiet:
+        print(text, file=sys.stderr)
+    return 0
+
+
+def cmd_evaluate(args):
+    p = _model_from_args(args)
+    out, report, plot = (_check_out(args, (".csv",)), _check_out(args, (".md",), "--report"),
+                         _check_out(args, (".png",), "--plot"))
+    _check_distinct(out, report, plot)
+    if args.workers < 1:
+        raise InputError(f"--workers {args.workers}: must be >= 1")
+    scenarios = _scenarios_from_args(args) or [parse_scenario("")]
+    for s in scenarios:  # every scenario's values checked before any work
+        s.apply(p)
+    profile = _profile_from_args(args, p)
+    if not args.quiet:
+        print(f"evaluate: {len(scenarios)} scenario(s), the profile against the trapezoid and the S-curve "
+              f"(jerk {args.jerk_max:g} m/s^3), {p.basis} model, n = {p.n}", file=sys.stderr)
+    evaluation = planning.evaluate_profile(p, profile, scenarios, after=args.after, jerk_max=args.jerk_max,
+                                           workers=args.workers, scheduler=args.scheduler,
+                                           progress=_scenario_progress(args.quiet))
+    text = evaluation.markdown()
+    return _write_evaluated(args, (out, evaluation.csv_writer()), report, plot, text, evaluation)
 
 
 def _sweep_spec(args):
@@ -382,6 +483,7 @@ def build_parser():
     _add_simulate(sub)
     _add_frequencies(sub)
     _add_optimize(sub)
+    _add_evaluate(sub)
     _add_codegen(sub)
     _add_sweep(sub)
     _add_reproduce(sub)
@@ -450,10 +552,34 @@ def _add_optimize(sub):
     op.add_argument("--intervals", type=int, default=225, help="collocation intervals")
     op.add_argument("--solver", choices=OCP_SOLVERS, default="ipopt",
                     help="NLP solver: ipopt, or fatrop (the stage structure declared; fixed duration only)")
+    op.add_argument("--force-max", type=float, default=None,
+                    help="bound on the sheave force of the internal model at every collocation point (N); default: none")
+    op.add_argument("--force-min", type=float, default=None,
+                    help="lower bound on the sheave force (N), e.g. > 0 against a slack rope; default: none")
+    _add_scenario_options(op)
+    op.add_argument("--robust", choices=ROBUST_MODES, default="worst",
+                    help="with scenarios: minimise the worst scenario's objective, or the mean")
     op.add_argument("--out", required=True, help="profile .csv: t, l, v, a, jerk every 0.01 s")
     op.add_argument("--report", default=None, help="metrics table .md (trapezoid, S-curve, optimized)")
-    op.add_argument("--plot", default=None, help=".png: profiles and u1, theta1 side by side")
+    op.add_argument("--plot", default=None, help=".png: profiles and u1, theta1 side by side "
+                                                 "(with scenarios: the metrics per scenario)")
     op.set_defaults(func=cmd_optimize)
+
+
+def _add_evaluate(sub):
+    ev = sub.add_parser("evaluate", help="a profile's metrics in several scenarios, each against its own trapezoid",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    _common(ev)
+    _add_scenario_options(ev)
+    ev.add_argument("--after", type=float, default=7.0, help="time simulated after arrival (s)")
+    ev.add_argument("--out", required=True, help="table .csv: every metric per scenario and profile, absolute and "
+                                                 "as %% of the scenario's trapezoid; worst-case rows last")
+    ev.add_argument("--report", default=None, help="markdown table .md (the profile's targets per scenario)")
+    ev.add_argument("--plot", default=None, help=".png: the target metrics per scenario, %% of the trapezoid")
+    where = ev.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=1, help="local worker processes")
+    where.add_argument("--scheduler", default=None, help="address of a running dask.distributed scheduler")
+    ev.set_defaults(func=cmd_evaluate)
 
 
 def _add_codegen(sub):

@@ -219,10 +219,21 @@ def model_path(name_or_path) -> Path:
             raise ParameterError(f"model file {str(p)!r} does not exist")
         return p
     candidate = MODELS_DIR / f"{name_or_path}.toml"
+    if str(name_or_path).endswith("_scenarios") and candidate.is_file():
+        raise ParameterError(f"{str(name_or_path)!r} is a scenario set, not a model: give it to --scenarios")
     if candidate.is_file():
         return candidate
-    known = sorted(x.stem for x in MODELS_DIR.glob("*.toml"))
+    known = sorted(x.stem for x in MODELS_DIR.glob("*.toml") if not x.stem.endswith("_scenarios"))
     raise ParameterError(f"unknown model {str(name_or_path)!r}; known models: {', '.join(known)} (or a path to a .toml file)")
+
+
+def read_toml(path, what: str, error=ParameterError) -> dict:
+    """The TOML file ``path`` as a dict; ``error`` (naming ``what`` and the file) if it is not valid TOML."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise error(f"{what} {str(path)!r} is not valid TOML (UTF-8): {exc}") from None
 
 
 def load_model(name_or_path="paper", **overrides) -> HoistParams:
@@ -242,11 +253,7 @@ def load_model(name_or_path="paper", **overrides) -> HoistParams:
         message names the field, the value and the allowed range.
     """
     path = model_path(name_or_path)
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ParameterError(f"model file {str(path)!r} is not valid TOML (UTF-8): {exc}") from None
+    data = read_toml(path, "model file")
     for key in list(data) + list(overrides):
         if key not in FIELDS:
             raise ParameterError(_unknown_message(key))

@@ -136,6 +136,32 @@ def plot_profile_comparison(path, runs):
     _save(fig, path)
 
 
+def plot_evaluation(path, evaluation):
+    """The evaluated profile's target metrics per scenario as % of each scenario's trapezoid (bars),
+    with 100 % (the trapezoid) and 50 % / 20 % marked."""
+    import numpy as np
+
+    from .planning.evaluation import TARGET_METRICS
+
+    names = [s.name for s in evaluation.scenarios]
+    fig, ax = _figure(figsize=(max(7.0, 1.1 * len(names) + 2), 4.5))
+    width = 0.8 / len(TARGET_METRICS)
+    x = np.arange(len(names))
+    for k, metric in enumerate(TARGET_METRICS):
+        values = [evaluation.percent(s.name, "profile", metric) if metric in evaluation.target_metrics(s)
+                  else np.nan for s in evaluation.scenarios]
+        ax.bar(x + (k - (len(TARGET_METRICS) - 1) / 2) * width, values, width, label=metric)
+    for level, style in ((100, "-"), (50, "--"), (20, ":")):
+        ax.axhline(level, color="k", lw=0.8, ls=style)
+    ax.set_xticks(x, names, rotation=20, ha="right")
+    ax.set_ylabel("% of the scenario's trapezoid (-)")
+    value, metric, name = evaluation.worst_target()
+    ax.set_title(f"profile of T = {evaluation.options['arrival']:g} s: worst {value:.1f} % ({metric}, {name})")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, path)
+
+
 def plot_sweep(rows, names, metric, path):
     """A sweep metric: lines over the one varied field, or a heat map over the first two (the
     maximum over any further varied fields, said in the title).  Failed points are left blank."""

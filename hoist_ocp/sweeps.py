@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .outputs import atomic_write
+from .parallel import ParallelError, SchedulerConnectionError, check_workers, run_tasks
 from .params import FIELD_NAMES, FIELDS, ParameterError, coerce, load_model
 from .planning import METRICS, optimize_profile, profile_metrics
 from .profiles import scurve_profile, trapezoid_profile
@@ -49,12 +50,8 @@ class SweepError(ValueError):
     output that holds another sweep)."""
 
 
-class SweepConnectionError(RuntimeError):
-    """The dask scheduler could not be reached."""
-
-
-#: Seconds to wait for a dask scheduler.
-SCHEDULER_TIMEOUT = 10
+#: The dask scheduler could not be reached (:class:`hoist_ocp.parallel.SchedulerConnectionError`).
+SweepConnectionError = SchedulerConnectionError
 
 
 @dataclass(frozen=True)
@@ -414,54 +411,6 @@ class SweepResult:
         return np.array([r[name] for r in self.rows])
 
 
-def _serial(tasks, spec):
-    for index, values in tasks:
-        yield evaluate_point(spec, index, values)
-
-
-def _process_pool(tasks, spec, workers):
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    # spawn, not fork: a forked CasADi/BLAS state is not safe to reuse, and spawn behaves the same
-    # on every platform
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(evaluate_point, spec, i, v) for i, v in tasks]
-        try:
-            for fut in as_completed(futures):
-                yield fut.result()
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
-
-
-def _dask(tasks, spec, scheduler):
-    try:
-        from distributed import Client, as_completed
-    except ImportError:  # pragma: no cover - depends on the installation
-        raise SweepError("scheduler: needs dask.distributed: pip install 'hoist_ocp[distributed]'") from None
-    own = not isinstance(scheduler, Client)
-    try:
-        client = Client(scheduler, set_as_default=False, timeout=SCHEDULER_TIMEOUT) if own else scheduler
-    except (OSError, TimeoutError) as exc:
-        raise SweepConnectionError(f"cannot reach the dask scheduler {scheduler!r} within {SCHEDULER_TIMEOUT} s "
-                                   f"({type(exc).__name__})") from None
-    try:
-        # pure=False: every point is computed once even where two specs hash alike
-        futures = [client.submit(evaluate_point, spec, i, v, pure=False) for i, v in tasks]
-        try:
-            for fut in as_completed(futures, loop=client.loop):
-                yield fut.result()
-        except BaseException:
-            client.cancel(futures)
-            raise
-    finally:
-        if own:
-            client.close()
-
-
 def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume: bool = False,
           progress=None, force: bool = False) -> SweepResult:
     """Run a design sweep.
@@ -494,10 +443,10 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
     """
     if not isinstance(spec, SweepSpec):
         raise TypeError("spec must be a SweepSpec")
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise SweepError(f"workers = {workers!r}: must be an integer >= 1")
-    if scheduler is not None and workers > 1:
-        raise SweepError("workers and scheduler exclude each other: the scheduler's cluster sets the workers")
+    try:
+        check_workers(workers, scheduler)
+    except ParallelError as exc:
+        raise SweepError(str(exc)) from None
     started = time.perf_counter()
     points = spec.points()
     done_rows = []
@@ -515,12 +464,10 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
     have = {r["point"] for r in done_rows}
     tasks = [(i, v) for i, v in points if i not in have]
     appender = _Appender(path, spec.columns, spec.definition(), done_rows) if path is not None else None
-    if scheduler is not None:
-        stream, where = _dask(tasks, spec, scheduler), f"dask scheduler {scheduler}"
-    elif workers > 1 and len(tasks) > 1:
-        stream, where = _process_pool(tasks, spec, workers), f"{workers} local processes"
-    else:
-        stream, where = _serial(tasks, spec), "in-process"
+    try:
+        stream, where = run_tasks(evaluate_point, [(spec, i, v) for i, v in tasks], workers, scheduler)
+    except ParallelError as exc:
+        raise SweepError(str(exc)) from None
     new_rows = []
     try:
         for row in stream:

@@ -125,3 +125,22 @@ def test_paper_basis_warns_at_the_bucket():
     with warnings.catch_warnings():
         warnings.simplefilter("error", BucketEndWarning)
         res.field("axial_force", [0.0, 0.5])  # away from the bucket: no warning
+
+
+@pytest.mark.slow
+def test_optimizer_bounds_the_sheave_force():
+    """force_max on the internal model's sheave force: the unbounded optimum of a short trip exceeds
+    the bound, the bounded one keeps it at every collocation point, and re-simulating the internal
+    model along the bounded profile keeps it too (to the collocation error, 1 %)."""
+    from hoist_ocp.planning import ocp
+
+    p = ho.load_model("paper", l_end=40.0, e_amp=0.0, n=4)
+    kw = dict(intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone", ocp_modes=2, degree=3, w_u=1.0)
+    free = ocp.collocation_check(ocp.optimize_profile(p, 12.0, **kw))["peak_sheave_force"]
+    static = (p.m + p.rho1 * p.l_end) * p.g
+    bound = static + 0.85 * (free - static)  # decelerating at <= ~0.9 m/s^2: feasible in 12 s
+    sol = ocp.optimize_profile(p, 12.0, force_max=bound, **kw)
+    bounded = ocp.collocation_check(sol)["peak_sheave_force"]
+    assert free > bound * 1.01 and bounded <= bound * 1.01
+    with pytest.raises(ValueError, match="force_min"):
+        ocp.OcpOptions(force_max=1e4, force_min=2e4)

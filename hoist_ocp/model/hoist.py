@@ -253,13 +253,22 @@ class HoistModel:
         u1 = u(1) and theta1 = lam theta(1) (the first two constraints, Eq. 10) involve the cable
         coordinates only, which are all independent: no null-space basis is needed.
         """
+        return self.cable_rows(self.cable_basis.values([1.0])[0])
+
+    def cable_slope_rows(self, xi: float) -> np.ndarray:
+        """Rows (2, 2 n_i) giving du/dxi and dtheta/dxi at ``xi`` from the independent state xi = (q_i, qd_i)
+        (the strains times l: du/dx = (1 / l) du/dxi)."""
+        return self.cable_rows(self.cable_basis.slopes([float(xi)])[0])
+
+    def cable_rows(self, weights) -> np.ndarray:
+        """Rows (2, 2 n_i) applying ``weights`` (one per cable trial function) to the u and theta
+        coordinates of the independent state (the cable's coordinates are all independent)."""
         ind = list(self.layout.independent)
         blk = self.layout.blocks
-        end = self.cable_basis.values([1.0])[0]
         rows = np.zeros((2, 2 * len(ind)))
         for r, block in enumerate(("u", "theta")):
             for k, i in enumerate(range(blk[block].start, blk[block].stop)):
-                rows[r, ind.index(i)] = end[k]
+                rows[r, ind.index(i)] = weights[k]
         return rows
 
     @property

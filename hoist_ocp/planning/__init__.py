@@ -1,9 +1,15 @@
 """The planning layer: the problem (:mod:`.problem`), its transcription by direct collocation
 (:mod:`.transcription`, with the chain-rule derivatives of :mod:`.chain_rule`), the solution
-(:mod:`.solution`) and the metrics and verification (:mod:`.metrics`); :mod:`.ocp` gathers the API."""
+(:mod:`.solution`) and the metrics and verification (:mod:`.metrics`); :mod:`.ocp` gathers the API.
+Robustness: a profile evaluated over scenarios (:mod:`.evaluation`) and planned for several at once
+(:mod:`.robust`)."""
 
+from .evaluation import Evaluation, evaluate_profile, read_evaluation
 from .ocp import (METRICS, SOLVERS, OcpError, OcpOptions, OcpSolution, minimum_duration, optimize_profile,
                   profile_metrics, verify, write_profile_csv)
+from .problem import ROBUST_MODES
+from .robust import optimize_robust
 
 __all__ = ["METRICS", "SOLVERS", "OcpError", "OcpOptions", "OcpSolution", "minimum_duration", "optimize_profile",
-           "profile_metrics", "verify", "write_profile_csv"]
+           "profile_metrics", "verify", "write_profile_csv", "Evaluation", "evaluate_profile", "read_evaluation",
+           "ROBUST_MODES", "optimize_robust"]

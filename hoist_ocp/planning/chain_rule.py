@@ -1,4 +1,4 @@
-"""Exact NLP derivatives by the chain rule through one mapped point function.
+"""Exact NLP derivatives by the chain rule through mapped point functions.
 
 The collocation NLP of :mod:`hoist_ocp.planning.ocp` has all its nonlinearity in one mapped call
 r_m = R(u_m), m = 1..M (the dynamics at the collocation points), whose inputs are affine in the
@@ -15,9 +15,15 @@ CasADi's own AD reaches the same numbers by sweeping the whole NLP graph once pe
 Jacobian (several hundred here); these products cost one small Jacobian (or Hessian) per point
 and two sparse matrix products.  :func:`chain_rule_derivatives` checks both affinities (it
 raises ``ValueError`` otherwise), so it cannot silently return a wrong derivative.
+
+Several mapped calls (:class:`PointGroup`, e.g. one per scenario of a robust problem, and the
+objective integrands when they enter constraints) add their terms: J_g = A + sum_k B_k · blkdiag_k · P_k,
+and likewise for the Hessian (:func:`chain_rule_groups`).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -41,6 +47,18 @@ def _constant_jacobian(expr: ca.MX, wrt: ca.MX, symbols: list, what: str) -> ca.
         raise ValueError(f"{what} is not affine in the decision variables: no chain-rule derivatives")
     fn = ca.Function("constant_jacobian", symbols, [jac])
     return ca.sparsify(fn(*[ca.DM.zeros(s.sparsity()) for s in symbols]))
+
+
+@dataclass(frozen=True)
+class PointGroup:
+    """One mapped call r_m = R(u_m), m = 1..M, of an NLP: ``inputs`` (n_in, M), affine in the decision
+    vector; ``outputs`` the call's outputs as they occur in g (each (n_k, M); stacked per column, r_m);
+    ``jacobian``: u -> dR/du (n_r x n_in); ``hessian``: (u, mu) -> d2 (mu^T R) / du2."""
+
+    inputs: ca.MX
+    outputs: tuple
+    jacobian: ca.Function
+    hessian: ca.Function
 
 
 def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX, outputs: list,
@@ -75,41 +93,56 @@ def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX
         ``{"jac_g": (x, p) -> (g, jac_g_x), "hess_lag": (x, p, lam_f, lam_g) -> triu_hess_gamma_x_x}``,
         the signatures CasADi's IPOPT interface calls.
     """
-    n_in, M = inputs.shape
+    group = PointGroup(inputs, tuple(outputs), point_jacobian, point_hessian)
+    return chain_rule_groups(x, p, f, g, [group], objective_points)
+
+
+def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list,
+                      objective_points: tuple | None = None) -> dict:
+    """:func:`chain_rule_derivatives` for several mapped calls (:class:`PointGroup`): g affine in x
+    and in all their outputs; ``objective_points`` refers to the first group's inputs."""
     symbols = [x, p]
-    r = ca.MX.sym("r", sum(o.shape[0] for o in outputs), M)
-    pieces, row = [], 0
-    for o in outputs:
-        pieces.append(r[row:row + o.shape[0], :])
-        row += o.shape[0]
-    g_lin = ca.graph_substitute(g, outputs, pieces)
-    f_lin = ca.graph_substitute(f, outputs, pieces)
-    if ca.depends_on(f_lin, ca.vec(r)):
+    rs, targets, pieces = [], [], []
+    for group in groups:
+        r = ca.MX.sym("r", sum(o.shape[0] for o in group.outputs), group.inputs.shape[1])
+        row = 0
+        for o in group.outputs:
+            targets.append(o)
+            pieces.append(r[row:row + o.shape[0], :])
+            row += o.shape[0]
+        rs.append(r)
+    g_lin = ca.graph_substitute(g, targets, pieces)
+    f_lin = ca.graph_substitute(f, targets, pieces)
+    if ca.depends_on(f_lin, ca.veccat(*[ca.vec(r) for r in rs])):
         raise ValueError("the objective depends on the mapped call's outputs: not supported by the chain rule")
-    P = _constant_jacobian(ca.vec(inputs), x, symbols, "the point inputs")
-    b = ca.Function("point_inputs", symbols, [ca.vec(inputs)])(ca.DM.zeros(x.sparsity()), ca.DM.zeros(p.sparsity()))
-    A = _constant_jacobian(g_lin, x, symbols + [r], "the constraints")
-    B = _constant_jacobian(g_lin, ca.vec(r), symbols + [r], "the constraints (in the mapped outputs)")
-
+    A = _constant_jacobian(g_lin, x, symbols + rs, "the constraints")
     xs, ps = ca.MX.sym("x", x.sparsity()), ca.MX.sym("p", p.sparsity())
-    U = ca.reshape(ca.mtimes(P, xs) + b, n_in, M)
-    jac_blocks = ca.sparsity_cast(point_jacobian.map(M)(U), _block_diagonal(point_jacobian.sparsity_out(0), M))
-    g_fn = ca.Function("nlp_constraints", symbols, [g])
-    jac = A + ca.mtimes(B, ca.mtimes(jac_blocks, P))
-    jac_g = ca.Function("nlp_jac_g", [xs, ps], [g_fn(xs, ps), jac], ["x", "p"], ["g", "jac_g_x"])
-
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
-    mu = ca.reshape(ca.mtimes(B.T, lam_g), r.shape[0], M)
-    hess_blocks = ca.sparsity_cast(point_hessian.map(M)(U, mu), _block_diagonal(point_hessian.sparsity_out(0), M))
-    if objective_points is None:
-        f_rest = f
-    else:
-        # the point part of the objective joins the constraints' blocks: one product with P
-        f_rest, phi_hessian, coeffs = objective_points
-        hess_blocks = hess_blocks + lam_f * ca.sparsity_cast(phi_hessian.map(M)(U, ca.DM(coeffs)),
-                                                             _block_diagonal(phi_hessian.sparsity_out(0), M))
+    jac, hess_points, first_U = A, 0, None
+    for group, r in zip(groups, rs):
+        n_in, M = group.inputs.shape
+        P = _constant_jacobian(ca.vec(group.inputs), x, symbols, "the point inputs")
+        b = ca.Function("point_inputs", symbols, [ca.vec(group.inputs)])(ca.DM.zeros(x.sparsity()),
+                                                                          ca.DM.zeros(p.sparsity()))
+        B = _constant_jacobian(g_lin, ca.vec(r), symbols + rs, "the constraints (in the mapped outputs)")
+        U = ca.reshape(ca.mtimes(P, xs) + b, n_in, M)
+        jac_blocks = ca.sparsity_cast(group.jacobian.map(M)(U), _block_diagonal(group.jacobian.sparsity_out(0), M))
+        jac = jac + ca.mtimes(B, ca.mtimes(jac_blocks, P))
+        mu = ca.reshape(ca.mtimes(B.T, lam_g), r.shape[0], M)
+        hess_blocks = ca.sparsity_cast(group.hessian.map(M)(U, mu), _block_diagonal(group.hessian.sparsity_out(0), M))
+        if first_U is None:
+            first_U = U
+            if objective_points is not None:
+                # the point part of the objective joins the constraints' blocks: one product with P
+                _, phi_hessian, coeffs = objective_points
+                hess_blocks = hess_blocks + lam_f * ca.sparsity_cast(
+                    phi_hessian.map(M)(U, ca.DM(coeffs)), _block_diagonal(phi_hessian.sparsity_out(0), M))
+        hess_points = hess_points + ca.mtimes([P.T, hess_blocks, P])
+    g_fn = ca.Function("nlp_constraints", symbols, [g])
+    jac_g = ca.Function("nlp_jac_g", [xs, ps], [g_fn(xs, ps), jac], ["x", "p"], ["g", "jac_g_x"])
+    f_rest = f if objective_points is None else objective_points[0]
     hess_rest = ca.Function("objective_hessian", symbols, [ca.hessian(f_rest, x)[0]])(xs, ps)
-    hess = lam_f * hess_rest + ca.mtimes([P.T, hess_blocks, P])
+    hess = lam_f * hess_rest + hess_points
     hess_lag = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [ca.triu(hess)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     return {"jac_g": jac_g, "hess_lag": hess_lag}

@@ -20,6 +20,9 @@ SOLVERS = ("ipopt", "fatrop")
 MIN_INTERVALS = 2
 STAGEWISE_SOLVERS = ("fatrop",)  # solvers that get the stage-by-stage declaration
 DERIVATIVES = ("chain_rule", "ad")
+#: How a robust problem combines its scenarios' objectives: the worst case (epigraph: minimise t
+#: subject to every scenario's normalised objective <= t) or their mean.
+ROBUST_MODES = ("worst", "mean")
 
 
 class OcpError(RuntimeError):
@@ -68,11 +71,18 @@ class OcpOptions:
     # free-spinning swivel) at every collocation point of the trip and the hold; None: unbounded.
     # The objective is an integral; a bound caps the peak (docs/planner.md, lam = 0)
     theta_max: float | None = None
+    robust: str = "worst"           # with several scenarios: "worst" or "mean" (ROBUST_MODES)
+    # N, bounds on the internal model's axial force at the head sheave at every collocation point of
+    # the trip and the hold (None: unbounded); force_min > 0 keeps the rope from going slack there
+    force_max: float | None = None
+    force_min: float | None = None
     verbose: bool = True
 
     def __post_init__(self):
         if self.scheme not in SCHEMES:
             raise ValueError(f"scheme = {self.scheme!r}: allowed values are {', '.join(map(repr, SCHEMES))}")
+        if self.robust not in ROBUST_MODES:
+            raise ValueError(f"robust = {self.robust!r}: allowed values are {', '.join(map(repr, ROBUST_MODES))}")
         if self.mu_strategy not in MU_STRATEGIES:
             raise ValueError(f"mu_strategy = {self.mu_strategy!r}: allowed values are "
                              f"{', '.join(map(repr, MU_STRATEGIES))}")
@@ -96,7 +106,7 @@ class OcpOptions:
             if not isinstance(value, int) or isinstance(value, bool) or value < lo:
                 raise ValueError(f"{name} = {value!r}: must be an integer >= {lo}")
         for name in ("duration", "time_weight", "hold", "w_hold", "w_theta", "w_u", "w_energy", "w_jerk", "tol",
-                     "jerk_max", "theta_max"):
+                     "jerk_max", "theta_max", "force_max", "force_min"):
             value = getattr(self, name)
             if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
                                       or not math.isfinite(value)):
@@ -112,6 +122,12 @@ class OcpOptions:
             raise ValueError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0 (or None for no limit)")
         if self.theta_max is not None and not self.theta_max > 0:
             raise ValueError(f"theta_max = {self.theta_max!r} rad: must be > 0 (or None for no bound)")
+        if self.force_max is not None and not self.force_max > 0:
+            raise ValueError(f"force_max = {self.force_max!r} N: must be > 0 (or None for no bound)")
+        if self.force_max is not None and self.force_min is not None and not self.force_min < self.force_max:
+            raise ValueError(f"force_min = {self.force_min!r} N: must be below force_max = {self.force_max!r} N")
+        if self.solver != "ipopt" and (self.force_max is not None or self.force_min is not None):
+            raise ValueError(f"force_max, force_min: only with solver = 'ipopt' (not {self.solver!r})")
         for name in ("w_theta", "w_u", "w_energy", "w_jerk", "time_weight", "w_hold"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must be >= 0")

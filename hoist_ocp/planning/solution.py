@@ -19,7 +19,9 @@ class OcpSolution:
 
     ``profile`` is usable by :func:`hoist_ocp.simulate`; ``predicted`` holds the internal model's
     time series at the interval boundaries (t, l, v, a, jerk, u1, theta1, theta_end, u1_qs);
-    ``stats`` the solver's status, iterations and wall time.
+    ``stats`` the solver's status, iterations and wall time. A robust solution
+    (:func:`hoist_ocp.planning.robust.optimize_robust`) has ``predicted`` for its first scenario and
+    ``scenarios`` {name: predicted} for all; ``params`` is then the model the scenarios modify.
     """
 
     profile: Profile
@@ -27,6 +29,7 @@ class OcpSolution:
     stats: dict
     options: OcpOptions
     params: HoistParams = field(repr=False)
+    scenarios: dict | None = None
 
 
 def profile_table(profile: Profile, dt: float = 0.01) -> np.ndarray:

@@ -59,7 +59,7 @@ from ..params import HoistParams
 from ..profiles import ProfileError, from_jerk_segments, scurve_profile
 from ..simulation.common import excitation_terms
 from ..simulation.core import simulate
-from .chain_rule import chain_rule_derivatives
+from .chain_rule import PointGroup, chain_rule_groups
 from .problem import (STAGEWISE_SOLVERS, OcpError, OcpOptions, internal_model_params, minimum_duration)
 from .solution import OcpSolution
 
@@ -298,28 +298,35 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         The solver failed (the message gives its status; ``.stats`` its statistics).
     """
     opt = OcpOptions(duration=duration, **options)
-    t_min = minimum_duration(p, opt.jerk_max)
-    if duration < t_min * (1 - 1e-9):
-        limit = f", jerk {opt.jerk_max:g} m/s^3" if opt.jerk_max else ""
-        raise ProfileError(f"duration = {duration!r} s: below the minimum {t_min:.3f} s for v_max = {p.v_max:g} m/s, "
-                           f"a_max = {p.a_max:g} m/s^2{limit}")
+    t_min = check_duration(p, opt)
     started = time.perf_counter()
-    pb = _problem(p, opt, duration, t_min)
-    guess = _guess(pb)
-    sc = _scales(pb, guess)
-    v = _variables(pb, sc)
-    dy = _dynamics(pb, sc, v)
+    pb = setup_problem(p, opt, duration, t_min)
+    guess = initial_guess(pb)
+    sc = scaling(pb, guess)
+    v = declare_variables(pb, sc)
+    dy = collocate_dynamics(pb, sc, v)
     (_constrain_stagewise if v.stagewise else _constrain_flat)(pb, sc, v, dy)
+    groups = sheave_force_bounds(pb, v, dy)
     ob = _objective(pb, sc, v, dy)
-    _set_initial(pb, guess, sc, v)
-    _configure_solver(pb, v, dy, ob)
+    set_initial_values(pb, guess, sc, v)
+    _configure_solver(pb, v, dy, ob, groups)
     built = time.perf_counter() - started
-    sol, info = _solve(pb, v, ob, built, started, dy.point.error)
-    return _solution(pb, sc, v, sol, info)
+    sol, info = solve_nlp(pb, v, ob, built, started, dy.point.error)
+    return extract_solution(pb, sc, v, sol, info)
+
+
+def check_duration(p: HoistParams, opt: OcpOptions) -> float:
+    """The shortest trip for the limits; ProfileError if ``opt.duration`` is below it."""
+    t_min = minimum_duration(p, opt.jerk_max)
+    if opt.duration < t_min * (1 - 1e-9):
+        limit = f", jerk {opt.jerk_max:g} m/s^3" if opt.jerk_max else ""
+        raise ProfileError(f"duration = {opt.duration!r} s: below the minimum {t_min:.3f} s for v_max = "
+                           f"{p.v_max:g} m/s, a_max = {p.a_max:g} m/s^2{limit}")
+    return t_min
 
 
 @dataclass
-class _Problem:
+class ProblemData:
     """The problem's fixed data: the hoist, the options, the internal model and the collocation."""
 
     p: HoistParams
@@ -344,19 +351,19 @@ class _Problem:
     Nh: int
 
 
-def _problem(p, opt, duration, t_min) -> _Problem:
+def setup_problem(p, opt, duration, t_min) -> ProblemData:
     p_int = internal_model_params(p, opt)
     model = model_for(p_int)
     tau, Cc, Dc, Bc = collocation(opt.degree, opt.scheme)
     h_g = duration / opt.intervals
-    return _Problem(p=p, opt=opt, duration=duration, t_min=t_min, p_int=p_int, model=model,
+    return ProblemData(p=p, opt=opt, duration=duration, t_min=t_min, p_int=p_int, model=model,
                     phys=physical_vector(p_int), Ni=model.n_reduced, nx=2 * model.n_reduced, N=opt.intervals,
                     d=opt.degree, tau=tau, Cc=Cc, Dc=Dc, Bc=Bc, sgn=1.0 if p.l_end > p.l0 else -1.0,
                     lo=min(p.l0, p.l_end), hi=max(p.l0, p.l_end), h_g=h_g,
                     Nh=int(round(opt.hold / h_g)))  # hold intervals after arrival, of the same length h
 
 
-def _guess(pb: _Problem) -> dict:
+def initial_guess(pb: ProblemData) -> dict:
     """The warm start: the S-curve of the same duration, jerk min(limit, 2 m/s^3) (or the limit if
     that is too gentle for the duration), and the internal model simulated along it."""
     p, opt, duration, N, d, tau, h_g, Nh = pb.p, pb.opt, pb.duration, pb.N, pb.d, pb.tau, pb.h_g, pb.Nh
@@ -378,7 +385,7 @@ def _guess(pb: _Problem) -> dict:
             "l": l_g, "v": v_g, "a": a_g, "j": np.diff(a_g) / (duration / N)}
 
 
-def _scales(pb: _Problem, guess: dict) -> dict:
+def scaling(pb: ProblemData, guess: dict) -> dict:
     """Scales of the states from the warm start, and the objective terms' references along it."""
     p, model, Ni, h_g = pb.p, pb.model, pb.Ni, pb.h_g
     x_nodes = guess["x_nodes"]
@@ -398,7 +405,7 @@ def _scales(pb: _Problem, guess: dict) -> dict:
 
 
 @dataclass
-class _Variables:
+class Variables:
     """The NLP's variables and their unscaled forms. X: cable state (q_i, qd_i) at interval starts;
     XC[j]: the coordinates q_i alone at collocation point j of every interval (the velocities there
     are the collocation polynomial's derivative: the kinematic equations, linear, eliminated
@@ -425,7 +432,7 @@ class _Variables:
     Jp: object
 
 
-def _variables(pb: _Problem, sc: dict) -> _Variables:
+def declare_variables(pb: ProblemData, sc: dict) -> Variables:
     opt, p = pb.opt, pb.p
     opti = ca.Opti()
     stagewise = opt.solver in STAGEWISE_SOLVERS
@@ -434,13 +441,13 @@ def _variables(pb: _Problem, sc: dict) -> _Variables:
     xs = ca.DM(sc["x"])
     s_scale = ca.DM([max(pb.hi, 1.0), p.v_max, p.a_max])
     j_scale = opt.jerk_max if opt.jerk_max else 10.0
-    return _Variables(opti=opti, stagewise=stagewise, X=X, XC=XC, S=S, Jk=Jk, XH=XH, XCH=XCH, stage_vars=stage_vars,
+    return Variables(opti=opti, stagewise=stagewise, X=X, XC=XC, S=S, Jk=Jk, XH=XH, XCH=XCH, stage_vars=stage_vars,
                       T=T, h=T / pb.N, xs=xs, s_scale=s_scale, j_scale=j_scale, Xp=ca.diag(xs) @ X,
                       qs_scale=ca.diag(xs[:pb.Ni]), Sp=ca.diag(s_scale) @ S, Jp=j_scale * Jk)
 
 
 @dataclass
-class _Dynamics:
+class Dynamics:
     """The profile's cubic per interval (S_next), the collocated dynamics (force, its unscaled
     force_raw, the mapped point Function), the collocation states, the continuity (X_next,
     XH_next), v at the interior collocation points (v_points), and the points' inputs."""
@@ -459,7 +466,9 @@ class _Dynamics:
     Dall: object
 
 
-def _dynamics(pb: _Problem, sc: dict, v: _Variables) -> _Dynamics:
+def collocate_dynamics(pb: ProblemData, sc: dict, v: Variables, point=None) -> Dynamics:
+    """The collocated dynamics; ``point``: the :class:`CollocationPoint` of this internal model if
+    already built (it depends on the model, not on the excitation's frequency)."""
     p, N, Nh, d, h = pb.p, pb.N, pb.Nh, pb.d, v.h
     Sp, Jp, xs = v.Sp, v.Jp, v.xs
     l_k, v_k, a_k = Sp[0, :N], Sp[1, :N], Sp[2, :N]
@@ -467,8 +476,8 @@ def _dynamics(pb: _Problem, sc: dict, v: _Variables) -> _Dynamics:
     S_next = ca.vertcat(l_k + v_k * h + a_k * h**2 / 2 + Jp * h**3 / 6, v_k + a_k * h + Jp * h**2 / 2,
                         a_k + Jp * h) / ca.repmat(v.s_scale, 1, N)
     # dynamics at the collocation points, vectorised over all intervals with one mapped Function
-    point = interpolated_dynamics(pb.model, pb.phys, pb.lo, pb.hi,
-                                  (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2))
+    point = point or interpolated_dynamics(pb.model, pb.phys, pb.lo, pb.hi,
+                                           (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2))
     MG0, _, KG0 = (np.asarray(m) for m in pb.model.reduced(0.5 * (pb.lo + pb.hi), 0, 0, 0, 0, pb.phys))
     # row scaling: each force equation in units of its inertial and elastic force at the scale, times
     # h, so that every residual is O(1)
@@ -487,7 +496,7 @@ def _dynamics(pb: _Problem, sc: dict, v: _Variables) -> _Dynamics:
         / ca.repmat(xs, 1, N)
     ZH = [ZH0] + XCHp if Nh else []
     XH_next = sum(float(pb.Dc[r]) * ZH[r] for r in range(d + 1)) / ca.repmat(xs, 1, Nh) if Nh else None
-    return _Dynamics(S_next=S_next, point=point, force_raw=force_raw, force=ca.diag(ca.DM(row_dyn)) @ force_raw,
+    return Dynamics(S_next=S_next, point=point, force_raw=force_raw, force=ca.diag(ca.DM(row_dyn)) @ force_raw,
                      v_points=v_points, XCp=XCp, XCHp=XCHp, X_next=X_next, XH_next=XH_next, Xall=Xall, XDall=XDall,
                      Dall=Dall)
 
@@ -527,7 +536,7 @@ def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
     return cols_x, cols_xd, cols_drive, v_points
 
 
-def _bounds(pb, sc, v, dy):
+def constraint_builders(pb, sc, v, dy):
     """The constraint builders: the profile's bounds at the interior nodes (cols), v between the
     nodes, |torsion| <= theta_max at the collocation points, and the start and final conditions.
     Bounds are on the interior nodes only: the end values are fixed by equalities, and an equality
@@ -551,15 +560,16 @@ def _bounds(pb, sc, v, dy):
 
     start = [v.Sp[:, 0] == ca.DM([p.l0, 0.0, 0.0]), v.X[:, 0] == 0]  # at rest in static equilibrium (q = 0)
     final = [v.Sp[:, pb.N] == ca.DM([p.l_end, 0.0, 0.0])]
-    if opt.free_time:
-        opti.subject_to(opti.bounded(pb.t_min, v.T, 3 * pb.duration))
-    return stage, speed, torsion, start, final
+    timing = [opti.bounded(pb.t_min, v.T, 3 * pb.duration)] if opt.free_time else []
+    return stage, speed, torsion, start, final, timing
 
 
 def _constrain_flat(pb, sc, v, dy):
     """All constraints as whole blocks (IPOPT)."""
-    stage, speed, torsion, start, final = _bounds(pb, sc, v, dy)
+    stage, speed, torsion, start, final, timing = constraint_builders(pb, sc, v, dy)
     opti, N, Nh = v.opti, pb.N, pb.Nh
+    for c in timing:
+        opti.subject_to(c)
     for c in start + final + stage(slice(1, N)):
         opti.subject_to(c)
     opti.subject_to(v.S[:, 1:] == dy.S_next)
@@ -577,8 +587,10 @@ def _constrain_stagewise(pb, sc, v, dy):
     """The constraints stage by stage (FATROP's structure detection reads the order): stage k's
     gap-closing constraint (the next state alone on the left), then its own constraints; the
     columns of the mapped dynamics of stage k are j (N + Nh) + k."""
-    stage, speed, torsion, start, final = _bounds(pb, sc, v, dy)
+    stage, speed, torsion, start, final, timing = constraint_builders(pb, sc, v, dy)
     opti, N, Nh, d, stages = v.opti, pb.N, pb.Nh, pb.d, v.stage_vars[0]
+    for c in timing:  # (FATROP has no free time: empty)
+        opti.subject_to(c)
     for k in range(N + Nh):
         nxt = ca.vertcat(dy.X_next[:, k], dy.S_next[:, k]) if k < N else dy.XH_next[:, k - N]
         opti.subject_to(stages[k + 1] == nxt)
@@ -600,25 +612,68 @@ def _constrain_stagewise(pb, sc, v, dy):
             opti.subject_to(c)
 
 
+def sheave_force_bounds(pb, v, dy) -> list:
+    """force_min <= N(0) <= force_max at every collocation point of the trip and the hold, N(0) the
+    internal model's axial force at the head sheave, (m + rho1 l) g + (Q1 u_xi(0) + Q23 theta_xi(0)) / l
+    (:mod:`hoist_ocp.model.forces`); the constraints are added, the returned list holds their
+    :class:`PointGroup` for the chain rule (empty without bounds)."""
+    opt = pb.opt
+    if opt.force_max is None and opt.force_min is None:
+        return []
+    p, nx = pb.p_int, pb.nx
+    U = ca.vertcat(dy.Xall, dy.XDall, dy.Dall)
+    u, mu = ca.SX.sym("u", U.shape[0]), ca.SX.sym("mu", 1)
+    strain = ca.DM(pb.model.cable_slope_rows(0.0)) @ u[:nx]
+    scale = (p.m + p.rho1 * pb.hi) * p.g  # the largest static sheave force: the constraints O(1)
+    force = ((p.m + p.rho1 * u[2 * nx]) * p.g + (p.Q1 * strain[0] + p.Q23 * strain[1]) / u[2 * nx]) / scale
+    fn = ca.Function("sheave_force", [u], [force])
+    jac = ca.Function("sheave_force_jacobian", [u], [ca.jacobian(force, u)])
+    hess = ca.Function("sheave_force_hessian", [u, mu], [ca.hessian(mu * force, u)[0]])
+    out = fn.map(U.shape[1])(U)
+    lo = -ca.inf if opt.force_min is None else opt.force_min / scale
+    hi = ca.inf if opt.force_max is None else opt.force_max / scale
+    v.opti.subject_to(v.opti.bounded(lo, out, hi))
+    return [PointGroup(U, (out,), jac, hess)]
+
+
+def quadrature_weights(pb, v):
+    """(1, points): the collocation quadrature weight of every point of the mapped call (trip, then
+    hold per collocation point, as :func:`_collocation_columns` orders them), times w_hold over the hold."""
+    opt, N, Nh, d = pb.opt, pb.N, pb.Nh, pb.d
+    return ca.horzcat(*[float(pb.Bc[j]) * factor * ca.DM.ones(1, n_cols) for j in range(d) for n_cols, factor in
+                        (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * v.h
+
+
+def objective_integrands(pb, sc, u_pt):
+    """The objective's integrands at one point u = (x, xd, drive): (theta row . x)^2 (the penalised
+    torsion) and (u1 row . x - u1_qs(l, a))^2 (the dynamic bounce)."""
+    nx = pb.nx
+    out_pt = ca.DM(sc["rows"]) @ u_pt[:nx]
+    return out_pt[sc["torsion_row"]] ** 2, (out_pt[0] - sc["u1_qs"](ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))) ** 2
+
+
+def arrival_energy(pb, sc, xe):
+    """The internal model's vibration energy 1/2 qd^T MG qd + 1/2 q^T KG q (J) in the state ``xe`` at l_end."""
+    Ni = pb.Ni
+    return 0.5 * ca.mtimes([xe[Ni:].T, sc["MG_end"], xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, sc["KG_end"], xe[:Ni]])
+
+
 def _objective(pb, sc, v, dy) -> dict:
     """The torsion and bounce integrals by the collocation quadrature, as one mapped point Function
     (its Hessian enters the chain rule), phi(u, c) = c_t (theta row . x)^2 + c_u (u1 row . x -
     u1_qs(l, a))^2, c = quadrature weight x term weight / its reference; plus the energy at
     arrival, the jerk and (free time) the duration."""
-    opt, N, Nh, d, nx, Ni = pb.opt, pb.N, pb.Nh, pb.d, pb.nx, pb.Ni
+    opt, N = pb.opt, pb.N
     U_all = ca.vertcat(dy.Xall, dy.XDall, dy.Dall)
-    weights = ca.horzcat(*[float(pb.Bc[j]) * factor * ca.DM.ones(1, n_cols) for j in range(d) for n_cols, factor in
-                           (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * v.h
+    weights = quadrature_weights(pb, v)
     u_pt, c_pt = ca.MX.sym("u", U_all.shape[0]), ca.MX.sym("c", 2)
-    out_pt = ca.DM(sc["rows"]) @ u_pt[:nx]
-    integrand = (c_pt[0] * out_pt[sc["torsion_row"]] ** 2
-                 + c_pt[1] * (out_pt[0] - sc["u1_qs"](ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))) ** 2)
+    torsion_sq, bounce_sq = objective_integrands(pb, sc, u_pt)
+    integrand = c_pt[0] * torsion_sq + c_pt[1] * bounce_sq
     objective_point = ca.Function("objective_point", [u_pt, c_pt], [integrand])
     point_hessian = ca.Function("objective_point_hessian", [u_pt, c_pt], [ca.hessian(integrand, u_pt)[0]])
     coeffs = ca.vertcat(opt.w_theta / sc["theta"] * weights, opt.w_u / sc["u"] * weights)
     integrals = ca.sum2(objective_point.map(U_all.shape[1])(U_all, coeffs))
-    xe = v.Xp[:, N]
-    energy = 0.5 * ca.mtimes([xe[Ni:].T, sc["MG_end"], xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, sc["KG_end"], xe[:Ni]])
+    energy = arrival_energy(pb, sc, v.Xp[:, N])
     jerk = ca.sum2(v.Jp**2) * v.h
     rest = opt.w_energy * energy / sc["energy"] + opt.w_jerk * jerk / sc["jerk"]
     objective = integrals + rest
@@ -628,7 +683,7 @@ def _objective(pb, sc, v, dy) -> dict:
     return {"objective": objective, "rest": rest, "point_hessian": point_hessian, "coeffs": coeffs, "U_all": U_all}
 
 
-def _set_initial(pb, guess, sc, v):
+def set_initial_values(pb, guess, sc, v):
     """The warm start as the initial values (scaled)."""
     d, N, Nh, Ni, x_scale, opti = pb.d, pb.N, pb.Nh, pb.Ni, sc["x"], v.opti
     X0 = guess["x_nodes"] / x_scale[:, None]
@@ -659,14 +714,16 @@ def _set_initial(pb, guess, sc, v):
         opti.set_initial(v.T, pb.duration)
 
 
-def _configure_solver(pb, v, dy, ob):
+def _configure_solver(pb, v, dy, ob, groups=()):
     """The solver and its options; the exact derivatives by the chain rule through the mapped point
-    Functions (:mod:`.chain_rule`); a progress line per iteration when verbose."""
+    Functions (:mod:`.chain_rule`: the dynamics, and ``groups``, e.g. the bounded sheave force); a
+    progress line per iteration when verbose."""
     opt, opti = pb.opt, v.opti
-    plugin_opts, solver_opts = _solver_options(opt)
+    plugin_opts, solver_opts = solver_options(opt)
     if opt.derivatives == "chain_rule":
-        plugin_opts = dict(plugin_opts, **chain_rule_derivatives(
-            opti.x, opti.p, opti.f, opti.g, ob["U_all"], [dy.force_raw], dy.point.jacobian, dy.point.hessian,
+        dynamics = PointGroup(ob["U_all"], (dy.force_raw,), dy.point.jacobian, dy.point.hessian)
+        plugin_opts = dict(plugin_opts, **chain_rule_groups(
+            opti.x, opti.p, opti.f, opti.g, [dynamics, *groups],
             objective_points=(ob["rest"], ob["point_hessian"], ob["coeffs"])))
     if v.stagewise and opt.verbose:
         solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
@@ -680,7 +737,7 @@ def _configure_solver(pb, v, dy, ob):
         opti.callback(report)
 
 
-def _solve(pb, v, ob, built, started, interp_error):
+def solve_nlp(pb, v, ob, built, started, interp_error):
     """Solve; (the solution or the last iterate, the statistics). Raises OcpError on failure."""
     opt, opti, objective = pb.opt, v.opti, ob["objective"]
     try:
@@ -710,7 +767,7 @@ def _solve(pb, v, ob, built, started, interp_error):
     return sol, info
 
 
-def _solution(pb, sc, v, sol, info) -> OcpSolution:
+def extract_solution(pb, sc, v, sol, info) -> OcpSolution:
     """The optimal profile and the internal model's predictions at the interval ends."""
     p, N, Nh, nx, rows, u1_qs_fn = pb.p, pb.N, pb.Nh, pb.nx, sc["rows"], sc["u1_qs"]
     Tval = float(sol.value(v.T)) if pb.opt.free_time else pb.duration
@@ -793,7 +850,7 @@ def _warm_start_interp(res, model, t):
     return np.column_stack([np.interp(t, res.t, x[:, k]) for k in range(x.shape[1])]).T
 
 
-def _solver_options(opt: OcpOptions):
+def solver_options(opt: OcpOptions):
     """(plugin options, solver options) for ``Opti.solver``; progress is printed by a callback."""
     if opt.solver == "fatrop":
         # structure_detection "auto": FATROP finds the stages from the declaration order (see

@@ -1,0 +1,231 @@
+"""How fragile is a profile? Its metrics over scenarios, each against that scenario's own trapezoid.
+
+For every scenario (:mod:`hoist_ocp.scenarios`: model-field overrides) the profile, the trapezoid and
+the S-curve of the same trip are simulated on the scenario's model (the converged default model
+unless told otherwise) and measured by one function (:func:`.metrics.profile_metrics`). Each metric
+is given absolute and as a percentage of the same scenario's trapezoid; the worst case over the
+scenarios is the largest percentage (the smallest value for :data:`HIGHER_IS_BETTER` metrics).
+The scenarios run in this process, on local processes or on a dask cluster
+(:func:`hoist_ocp.parallel.run_tasks`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from dataclasses import dataclass
+
+from ..parallel import run_tasks
+from ..profiles import scurve_profile, trapezoid_profile
+from ..scenarios import Scenario, check_scenarios, make_scenario
+from .metrics import METRICS, profile_metrics
+from .problem import minimum_duration
+from ..simulation.core import simulate
+
+#: The profiles simulated in every scenario: the one evaluated and the two references.
+LABELS = ("profile", "trapezoid", "scurve")
+#: Metrics for which larger is better (their worst case is the smallest value).
+HIGHER_IS_BETTER = ("min_rope_force",)
+#: The metrics a robust profile is judged by (as % of the trapezoid): torsion, bounce, residuals.
+TARGET_METRICS = ("peak_theta1", "peak_theta_end", "peak_u1_dyn", "residual_u1", "residual_theta1")
+#: Metrics that are the same for every profile of one trip, or carry no comparison.
+NOT_COMPARED = ("transit_time",)
+#: First line of an evaluation CSV: ``# hoist-ocp evaluation {json}`` (the scenarios and options).
+HEADER_PREFIX = "# hoist-ocp evaluation "
+
+
+def reference_profiles(p, profile, jerk_max: float = 1.0) -> dict:
+    """{label: Profile} of :data:`LABELS` for the trip of ``profile`` on the model ``p``: the
+    trapezoid (time-optimal for v_max, a_max) and the S-curve of jerk ``jerk_max`` (m/s^3) lasting as
+    long as ``profile``, or its shortest if that is longer."""
+    arrival = float(profile.arrival)
+    s_time = max(arrival, minimum_duration(p, jerk_max))
+    return {"profile": profile, "trapezoid": trapezoid_profile(p),
+            "scurve": scurve_profile(p, jerk_max, duration=s_time)}
+
+
+def evaluate_scenario(p, scenario: Scenario, profile, after: float, jerk_max: float, method: str) -> dict:
+    """{label: metrics} of the three profiles on ``scenario.apply(p)``, each simulated to its arrival +
+    ``after`` s. Module-level so that process pools and dask can run it."""
+    ps = scenario.apply(p)
+    started = time.perf_counter()
+    out = {}
+    for label, prof in reference_profiles(ps, profile, jerk_max).items():
+        arrival = float(prof.arrival)
+        res = simulate(ps, prof, t_end=arrival + after, method=method)
+        out[label] = profile_metrics(ps, res, arrival)
+    return {"scenario": scenario.name, "metrics": out, "wall_time": time.perf_counter() - started}
+
+
+def percent(value: float, reference: float) -> float:
+    """100 value / reference (NaN when the reference is 0)."""
+    return 100.0 * value / reference if reference else math.nan
+
+
+@dataclass
+class Evaluation:
+    """The metrics of every profile in every scenario (``metrics[scenario name][label][metric]``)."""
+
+    scenarios: list
+    metrics: dict
+    options: dict
+    wall_time: float = math.nan
+
+    def percent(self, scenario: str, label: str, metric: str) -> float:
+        """``metric`` of ``label`` in ``scenario`` as % of that scenario's trapezoid."""
+        m = self.metrics[scenario]
+        return percent(m[label][metric], m["trapezoid"][metric])
+
+    def worst(self, label: str = "profile") -> dict:
+        """{metric: (value, scenario)}: the largest % of the trapezoid over the scenarios (for
+        :data:`HIGHER_IS_BETTER` metrics the smallest absolute value)."""
+        out = {}
+        for metric in METRICS:
+            if metric in NOT_COMPARED:
+                continue
+            if metric in HIGHER_IS_BETTER:
+                pairs = [(self.metrics[s.name][label][metric], s.name) for s in self.scenarios]
+                out[metric] = min(pairs)
+            else:
+                pairs = [(self.percent(s.name, label, metric), s.name) for s in self.scenarios]
+                finite = [x for x in pairs if math.isfinite(x[0])]
+                out[metric] = max(finite) if finite else (math.nan, "")
+        return out
+
+    def worst_target(self, label: str = "profile") -> tuple:
+        """(largest % of the trapezoid over :data:`TARGET_METRICS` and the scenarios, metric, scenario);
+        the torsion metric that does not apply to a scenario's swivel (theta1 for lam = 0) is left out."""
+        best = (-math.inf, "", "")
+        for s in self.scenarios:
+            for metric in self.target_metrics(s):
+                value = self.percent(s.name, label, metric)
+                if math.isfinite(value) and value > best[0]:
+                    best = (value, metric, s.name)
+        return best
+
+    def target_metrics(self, scenario: Scenario) -> tuple:
+        """:data:`TARGET_METRICS` that apply to the scenario's swivel: the free-spinning one (lam = 0)
+        is judged by theta(l), the others by theta1."""
+        lam = dict(scenario.overrides).get("lam", self.options.get("lam"))
+        skip = ("peak_theta1", "residual_theta1") if lam == 0 else ("peak_theta_end",)
+        return tuple(m for m in TARGET_METRICS if m not in skip)
+
+    def columns(self) -> list:
+        compared = [m for m in METRICS if m not in NOT_COMPARED]
+        return ["scenario", "overrides", "profile"] + list(METRICS) + [f"{m}_pct" for m in compared]
+
+    def rows(self) -> list:
+        """One row per scenario and profile, then one ``worst case`` row per profile."""
+        rows = []
+        compared = [m for m in METRICS if m not in NOT_COMPARED]
+        for s in self.scenarios:
+            for label in LABELS:
+                row = {"scenario": s.name, "overrides": s.label, "profile": label, **self.metrics[s.name][label]}
+                row.update({f"{m}_pct": self.percent(s.name, label, m) for m in compared})
+                rows.append(row)
+        for label in LABELS:
+            worst = self.worst(label)
+            row = {"scenario": "worst case", "overrides": "", "profile": label}
+            for m in METRICS:
+                values = [self.metrics[s.name][label][m] for s in self.scenarios]
+                row[m] = min(values) if m in HIGHER_IS_BETTER else max(values)
+            row.update({f"{m}_pct": (worst[m][0] if m not in HIGHER_IS_BETTER
+                                     else max(self.percent(s.name, label, m) for s in self.scenarios))
+                        for m in compared})
+            rows.append(row)
+        return rows
+
+    def csv_writer(self):
+        """A writer of the table as CSV (first line :data:`HEADER_PREFIX` + the definition)."""
+        def write(fh):
+            definition = {"scenarios": [{"name": s.name, "overrides": dict(s.overrides)} for s in self.scenarios],
+                          "options": self.options}
+            fh.write(HEADER_PREFIX + json.dumps(definition) + "\n")
+            writer = csv.DictWriter(fh, fieldnames=self.columns(), lineterminator="\n")
+            writer.writeheader()
+            for row in self.rows():
+                writer.writerow({k: (f"{v:.10g}" if isinstance(v, float) else v) for k, v in row.items()})
+        return write
+
+    def markdown(self) -> str:
+        """Per scenario, the profile's target metrics as % of the trapezoid (and the S-curve's), the worst case."""
+        names = [m for m in TARGET_METRICS] + ["peak_sheave_force", "min_rope_force"]
+        lines = ["| scenario | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        for s in self.scenarios:
+            cells = []
+            for m in names:
+                value = self.metrics[s.name]["profile"][m]
+                if m in HIGHER_IS_BETTER or m == "peak_sheave_force":
+                    cells.append(f"{value:.4g} N")
+                elif m in self.target_metrics(s):
+                    cells.append(f"{self.percent(s.name, 'profile', m):.1f} % "
+                                 f"(S-curve {self.percent(s.name, 'scurve', m):.0f} %)")
+                else:
+                    cells.append("—")
+            lines.append(f"| {s.name} | " + " | ".join(cells) + " |")
+        value, metric, name = self.worst_target()
+        lines += ["", f"Worst case of the profile: {value:.1f} % of the trapezoid ({metric}, scenario {name!r}); "
+                  "percentages are of each scenario's own trapezoid (the S-curve's in brackets). "
+                  f"Worst smallest rope force: {self.worst()['min_rope_force'][0]:.4g} N "
+                  f"({self.worst()['min_rope_force'][1]!r})."]
+        return "\n".join(lines) + "\n"
+
+
+def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, jerk_max: float = 1.0,
+                     method: str = "fixed", workers: int = 1, scheduler=None, progress=None) -> Evaluation:
+    """Simulate ``profile``, the trapezoid and the S-curve in every scenario and measure them.
+
+    Parameters
+    ----------
+    p : HoistParams
+        The model the scenarios modify (the converged default model for a fair judgement).
+    profile : Profile
+        The profile evaluated (its trip must be ``p``'s: l0 to l_end).
+    scenarios : list of Scenario, optional
+        Default: the nominal model alone.
+    after : float
+        Seconds simulated after each profile's arrival (the residual vibration), the excitation continuing.
+    jerk_max : float
+        Jerk of the comparison S-curve (m/s^3).
+    workers, scheduler
+        As for sweeps: local processes, or a dask scheduler's address.
+    progress : callable, optional
+        ``progress(done, total, scenario_name, seconds)`` after each scenario.
+    """
+    scenarios = check_scenarios(scenarios if scenarios is not None else [make_scenario({}, "nominal")])
+    if not (isinstance(after, (int, float)) and math.isfinite(after) and after >= 0):
+        raise ValueError(f"after = {after!r} s: must be a finite number >= 0")
+    if not (isinstance(jerk_max, (int, float)) and math.isfinite(jerk_max) and jerk_max > 0):
+        raise ValueError(f"jerk_max = {jerk_max!r} m/s^3: must be > 0")
+    for s in scenarios:  # every scenario's values, and the profile within its limits, before any simulation
+        profile.check_within(s.apply(p))
+    started = time.perf_counter()
+    stream, _ = run_tasks(evaluate_scenario, [(p, s, profile, float(after), float(jerk_max), method)
+                                              for s in scenarios], workers, scheduler)
+    metrics = {}
+    for k, record in enumerate(stream, 1):
+        metrics[record["scenario"]] = record["metrics"]
+        if progress is not None:
+            progress(k, len(scenarios), record["scenario"], record["wall_time"])
+    options = {"after": float(after), "jerk_max": float(jerk_max), "method": method, "lam": p.lam,
+               "arrival": float(profile.arrival)}
+    return Evaluation(scenarios=scenarios, metrics=metrics, options=options, wall_time=time.perf_counter() - started)
+
+
+def read_evaluation(path) -> Evaluation:
+    """An evaluation CSV written by :meth:`Evaluation.csv_writer`, back as an :class:`Evaluation`."""
+    with open(path, encoding="utf-8") as fh:
+        first = fh.readline()
+        if not first.startswith(HEADER_PREFIX):
+            raise ValueError(f"{path}: not a hoist-ocp evaluation (its first line is not {HEADER_PREFIX.strip()!r})")
+        definition = json.loads(first[len(HEADER_PREFIX):])
+        rows = list(csv.DictReader(io.StringIO(fh.read())))
+    scenarios = [make_scenario(s["overrides"], s["name"]) for s in definition["scenarios"]]
+    metrics = {s.name: {} for s in scenarios}
+    for row in rows:
+        if row["scenario"] in metrics:
+            metrics[row["scenario"]][row["profile"]] = {m: float(row[m]) for m in METRICS}
+    return Evaluation(scenarios=scenarios, metrics=metrics, options=definition["options"])

@@ -1,0 +1,191 @@
+"""Robustness: scenarios parsed and checked, a profile evaluated over scenarios (against direct
+simulations), and the robust NLP (worst case no worse than either single-scenario optimum)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import hoist_ocp as ho
+from hoist_ocp.cli import main
+from hoist_ocp.planning import ocp
+from hoist_ocp.planning.evaluation import evaluate_profile, read_evaluation
+from hoist_ocp.planning.robust import optimize_robust, scenario_objectives
+from hoist_ocp.scenarios import (FIXED_FIELDS, ScenarioError, check_scenarios, load_scenarios, make_scenario,
+                                 parse_scenario)
+
+
+def test_parse_scenario_and_the_default_set():
+    s = parse_scenario(" m=1500 , lam=0.25")
+    assert s.overrides == (("lam", 0.25), ("m", 1500.0)) and s.name == "lam=0.25,m=1500"
+    assert parse_scenario("").overrides == () and parse_scenario("").name == "nominal"
+    paper = load_scenarios("paper_scenarios")
+    assert len(paper) == 7 and paper[0].overrides == ()
+    p = ho.load_model("paper")
+    omegas = sorted(s.apply(p).e_omega for s in paper)
+    assert omegas[0] == pytest.approx(0.9 * p.e_omega) and omegas[-1] == pytest.approx(1.1 * p.e_omega)
+
+
+@pytest.mark.parametrize("text, match", [("m", "not KEY=VALUE"), ("m=", "not KEY=VALUE"), ("foo=1", "unknown"),
+                                         ("m=1,m=2", "twice"), ("m=abc", "must be a number"),
+                                         ("l_end=100", "cannot vary"), ("n=4", "cannot vary")])
+def test_bad_scenarios_are_refused(text, match):
+    with pytest.raises(ScenarioError, match=match):
+        parse_scenario(text)
+
+
+def test_out_of_range_value_names_the_scenario():
+    with pytest.raises(ScenarioError, match="scenario 'lam=2'.*lam"):
+        parse_scenario("lam=2").apply(ho.load_model("paper"))
+    with pytest.raises(ScenarioError, match="twice"):
+        check_scenarios([make_scenario({}, "a"), make_scenario({"m": 3.0}, "a")])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.dictionaries(st.sampled_from(["m", "lam", "e_omega", "Tb1", "J", "Q23"]),
+                       st.floats(allow_nan=True, allow_infinity=True, width=32), max_size=3))
+def test_any_scenario_is_applied_or_refused_by_name(values):
+    """Whatever the numbers, a scenario either gives a valid model or a ScenarioError naming a field."""
+    p = ho.load_model("paper", n=2)
+    text = ",".join(f"{k}={v!r}" for k, v in values.items())
+    try:
+        q = parse_scenario(text).apply(p)
+    except ScenarioError as exc:
+        assert any(k in str(exc) for k in values)
+    else:
+        for k, v in values.items():
+            assert getattr(q, k) == pytest.approx(float(v))
+
+
+@pytest.mark.parametrize("content, match", [("[[scenario]]\nname = 'x'\nm = -3.0\n", "scenario 'x'.*m = -3"),
+                                            ("[[scenario]]\nfoo = 1\n", "unknown model field 'foo'"),
+                                            ("[[scenario]]\nl0 = 5.0\n", "cannot vary"),
+                                            ("title = 'x'\n", "unknown top-level key"),
+                                            ("description = 'x'\n", r"needs one or more \[\[scenario\]\]"),
+                                            ("[[scenario\n", "not valid TOML")])
+def test_bad_scenario_file_is_one_line_exit_2(tmp_path, capsys, content, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(content)
+    code = main(["evaluate", "--modes", "2", "--scenarios", str(path), "--out", str(tmp_path / "t.csv")])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    import re
+    assert re.search(match, err)
+    assert not (tmp_path / "t.csv").exists()
+
+
+def test_scenario_files_are_not_models():
+    with pytest.raises(ho.ParameterError, match="scenario set"):
+        ho.load_model("paper_scenarios")
+    with pytest.raises(ho.ParameterError) as exc:
+        ho.load_model("no_such_model")
+    assert "paper_scenarios" not in str(exc.value)
+    assert set(FIXED_FIELDS) >= {"l0", "l_end"}
+
+
+def test_evaluation_equals_direct_simulations(tmp_path):
+    """Every number of the table is profile_metrics of a direct simulation of that scenario's model,
+    and the percentages and the worst case follow from them; the CSV reads back the same."""
+    p = ho.load_model("paper", n=3, n_guide=2)
+    profile = ho.scurve_profile(p, 1.0, duration=46.0)
+    scenarios = [make_scenario({}, "nominal"), parse_scenario("m=3000,lam=0.25")]
+    ev = evaluate_profile(p, profile, scenarios, after=2.0, jerk_max=0.8)
+    for s in scenarios:
+        ps = s.apply(p)
+        refs = {"profile": profile, "trapezoid": ho.trapezoid_profile(ps),
+                "scurve": ho.scurve_profile(ps, 0.8, duration=float(profile.arrival))}
+        for label, prof in refs.items():
+            T = float(prof.arrival)
+            direct = ocp.profile_metrics(ps, ho.simulate(ps, prof, t_end=T + 2.0), T)
+            assert ev.metrics[s.name][label] == direct
+        assert ev.percent(s.name, "profile", "peak_u1_dyn") == pytest.approx(
+            100 * ev.metrics[s.name]["profile"]["peak_u1_dyn"] / ev.metrics[s.name]["trapezoid"]["peak_u1_dyn"])
+    worst, scenario = ev.worst()["peak_theta1"]
+    assert worst == max(ev.percent(s.name, "profile", "peak_theta1") for s in scenarios)
+    path = tmp_path / "t.csv"
+    path.write_text("")
+    with open(path, "w") as fh:
+        ev.csv_writer()(fh)
+    back = read_evaluation(path)
+    assert [s.overrides for s in back.scenarios] == [s.overrides for s in scenarios]
+    for s in scenarios:
+        for label in ("profile", "trapezoid"):
+            for name, value in ev.metrics[s.name][label].items():
+                assert back.metrics[s.name][label][name] == pytest.approx(value, rel=1e-9)
+
+
+SMALL = dict(intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone", ocp_modes=2, degree=3, w_u=1.0)
+
+
+@pytest.fixture(scope="module")
+def two_scenarios():
+    p = ho.load_model("paper", l_end=40.0, n=4)
+    a, b = make_scenario({}, "a"), make_scenario({"m": 3000.0, "e_omega": 11.3}, "b")
+    robust = optimize_robust(p, [a, b], 12.0, theta_max=0.03, **SMALL)
+    singles = {s.name: optimize_robust(p, [s], 12.0, theta_max=0.03, **SMALL) for s in (a, b)}
+    return p, (a, b), robust, singles
+
+
+@pytest.mark.slow
+def test_robust_worst_case_no_worse_than_either_single_optimum(two_scenarios):
+    """min_P max_s J_s(P) <= max_s J_s(P_a) and <= max_s J_s(P_b), each single optimum evaluated
+    on both scenarios by the same NLP (its jerk pinned); the robust J_s are what the NLP reports."""
+    p, scenarios, robust, singles = two_scenarios
+    assert robust.stats["success"]
+    worst = max(robust.stats["scenario_objectives"])
+    assert robust.stats["objective"] == pytest.approx(worst + 0.0, rel=0.05)  # plus the small jerk term
+    pinned = scenario_objectives(p, list(scenarios), robust.profile, theta_max=0.03, **SMALL)
+    np.testing.assert_allclose(list(pinned.values()), robust.stats["scenario_objectives"], rtol=1e-4)
+    for name, single in singles.items():
+        other = scenario_objectives(p, list(scenarios), single.profile, **SMALL)
+        assert other[name] == pytest.approx(single.stats["scenario_objectives"][0], rel=1e-4)
+        assert worst <= max(other.values()) * (1 + 1e-6)
+    # the robust optimum trades: each scenario is worse than its own optimum, never better
+    for k, (name, single) in enumerate(singles.items()):
+        assert robust.stats["scenario_objectives"][k] >= single.stats["scenario_objectives"][0] * (1 - 1e-6)
+
+
+@pytest.mark.slow
+def test_robust_constraints_hold_in_both_scenarios(two_scenarios):
+    p, scenarios, robust, _ = two_scenarios
+    table = ocp.profile_table(robust.profile, 0.01)
+    t, l, v, a, jerk = table.T
+    assert l[0] == pytest.approx(p.l0) and l[-1] == pytest.approx(p.l_end, abs=1e-6)
+    assert v.min() >= -1e-6 and v.max() <= p.v_max + 1e-6
+    assert np.abs(a).max() <= p.a_max + 1e-6 and np.abs(jerk).max() <= 5.0 + 1e-6
+    assert set(robust.scenarios) == {"a", "b"}
+    for name, predicted in robust.scenarios.items():
+        assert np.abs(predicted["theta1"]).max() <= 0.03 * (1 + 1e-6)
+        assert np.abs(predicted["hold"]["theta1"]).max() <= 0.03 * (1 + 1e-6)
+    # the two scenarios' predictions differ (their models do), the profile is one
+    assert np.abs(robust.scenarios["a"]["u1"] - robust.scenarios["b"]["u1"]).max() > 1e-4
+
+
+def test_robust_options_are_checked():
+    p = ho.load_model("paper", l_end=40.0, n=4)
+    with pytest.raises(ValueError, match="robust = 'best'"):
+        optimize_robust(p, [make_scenario({}, "a")], 12.0, robust="best", **SMALL)
+    with pytest.raises(ValueError, match="solver = 'fatrop'"):
+        optimize_robust(p, [make_scenario({}, "a")], 12.0, **dict(SMALL, solver="fatrop"))
+    with pytest.raises(ScenarioError, match="v_max cannot vary"):
+        optimize_robust(p, [make_scenario({}, "a"), make_scenario({"v_max": 5.0}, "b")], 12.0, **SMALL)
+
+
+@pytest.mark.slow
+def test_cli_robust_optimize_and_evaluate(tmp_path, capsys):
+    """optimize --scenario ... writes the profile and the per-scenario report; evaluate reads the
+    profile back and gives the same table (the same simulations)."""
+    common = ["--set", "l_end=40", "--modes", "4", "--quiet"]
+    out, report = tmp_path / "r.csv", tmp_path / "r.md"
+    code = main(["optimize", *common, "--duration", "12", "--intervals", "40", "--ocp-modes", "2", "--degree", "3",
+                 "--jerk-max", "5", "--scenario", "m=3000", "--scenario", "e_omega=11.3", "--out", str(out),
+                 "--report", str(report)])
+    assert code == 0, capsys.readouterr().err
+    text = report.read_text()
+    assert "m=3000" in text and "e_omega=11.3" in text and "Worst case" in text
+    table = tmp_path / "t.csv"
+    assert main(["evaluate", *common, "--profile", str(out), "--scenario", "m=3000", "--scenario", "e_omega=11.3",
+                 "--out", str(table), "--workers", "2"]) == 0
+    ev = read_evaluation(table)
+    assert [s.name for s in ev.scenarios] == ["m=3000", "e_omega=11.3"]
+    assert ev.worst_target()[0] < 100.0  # the robust profile beats the trapezoid in both scenarios

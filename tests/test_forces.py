@@ -16,31 +16,50 @@ from hoist_ocp.model.modal import quasi_static_state
 from hoist_ocp.profiles import from_jerk_segments
 
 
-def quasi_static_force(p, length, a, xi):
+def quasi_static_force(p, length, a, xi, corrected=True):
     model = model_for(p)
     q = quasi_static_state(p, length, a)
     blocks = model.layout.blocks
-    return rope_fields(p, model.cable_basis, q[None, blocks["u"]], q[None, blocks["theta"]], [length], xi)
+    return rope_fields(p, model.cable_basis, q[None, blocks["u"]], q[None, blocks["theta"]], [length], xi,
+                       acceleration=[a] if corrected else None)
 
 
 @pytest.mark.parametrize("length", [20.0, 100.0, 240.0])
 def test_statics_at_rest_and_under_constant_acceleration(length):
     """At rest N(x) = [m + rho1 (l - x)] g exactly; under a constant acceleration a (lowering: a > 0
-    downward) the quasi-static N(x) = [m + rho1 (l - x)] (g - a). The Ritz strain carries the rope
-    weight's linear variation as a cosine series, so the error is O(1/n): it halves from n = 10 to 20."""
+    downward) the quasi-static N(x) = [m + rho1 (l - x)] (g - a), to 1e-6 relative on the default
+    model with the static correction. Without it the Ritz strain carries the rope weight's linear
+    variation as a truncated series: an error of order 1e-4 that falls with n (n = 10 against 20)."""
     xi = np.linspace(0.0, 1.0, 21)
-    errors = []
+    raw = []
     for n in (10, 20):
         p = ho.load_model("paper", n=n)
         rest = quasi_static_force(p, length, 0.0, xi)["axial_force"][0]
         exact_rest = (p.m + p.rho1 * length * (1 - xi)) * p.g
         assert np.abs(rest - exact_rest).max() <= 1e-12 * exact_rest.max()
         for a in (1.5, -2.0):
-            got = quasi_static_force(p, length, a, xi)["axial_force"][0]
             exact = (p.m + p.rho1 * length * (1 - xi)) * (p.g - a)
-            errors.append(np.abs(got - exact).max() / exact.max())
-    assert max(errors) < 2e-4
-    assert max(errors[2:]) < 0.6 * max(errors[:2])  # n = 20 against n = 10
+            got = quasi_static_force(p, length, a, xi)["axial_force"][0]
+            assert np.abs(got - exact).max() <= 1e-6 * exact.max()
+            ritz = quasi_static_force(p, length, a, xi, corrected=False)["axial_force"][0]
+            raw.append(np.abs(ritz - exact).max() / exact.max())
+    assert max(raw[2:]) < 0.6 * max(raw[:2]) and max(raw) < 2e-4
+
+
+def test_static_correction_at_other_lengths_is_interpolated_exactly():
+    """The correction tabulated on Chebyshev points in l and interpolated: at lengths between the
+    points it equals the correction computed there directly (to 1e-9 of the bucket weight)."""
+    from hoist_ocp.model.forces import static_correction
+
+    p = ho.load_model("paper", n=6)
+    basis = model_for(p).cable_basis
+    lengths = np.array([4.0, 37.3, 121.0, 244.0])
+    xi = np.array([0.0, 0.5, 1.0])
+    table = static_correction(p, basis, np.linspace(4.0, 244.0, 50), xi)
+    direct = np.vstack([static_correction(p, basis, [x], xi) for x in lengths])
+    between = static_correction(p, basis, np.concatenate([[4.0, 244.0], lengths]), xi)[2:]
+    assert np.abs(between - direct).max() <= 1e-9 * p.m * p.g
+    assert table.shape == (50, 3)
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +140,8 @@ def test_paper_basis_warns_at_the_bucket():
     res = ho.simulate(p, ho.trapezoid_profile(p), t_end=2.0)
     with pytest.warns(BucketEndWarning):
         end = res.field("axial_force", [0.5, 1.0])[:, 1]
-    np.testing.assert_allclose(end, p.m * p.g)  # zero slope at xi = 1: m g whatever happens
+    rigid = res.a + p.e_amp * -p.e_omega**2 * np.sin(p.e_omega * res.t)
+    np.testing.assert_allclose(end, p.m * (p.g - rigid))  # zero slope at xi = 1: the static correction alone
     with warnings.catch_warnings():
         warnings.simplefilter("error", BucketEndWarning)
         res.field("axial_force", [0.0, 0.5])  # away from the bucket: no warning

@@ -224,16 +224,22 @@ def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip, 
 
 
 
-def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch):
+@pytest.mark.parametrize("case", ["nominal", "force bounds", "robust"])
+def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch, case):
     """The Jacobian and Hessian IPOPT gets by default (the chain rule through the collocation
     points) against CasADi's AD of the same NLP, on a small problem with the sheave excitation and
-    a hold after arrival (every part of the NLP), at random points: equal to round-off.  (The
-    solver's path is not compared: on this problem it is sensitive to round-off, measured: equal
-    to 8 digits for 4 iterations, then apart.)"""
+    a hold after arrival (every part of the NLP), at random points: equal to round-off; also with
+    the sheave-force bounds, and for the robust NLP over two scenarios (epigraph, interval sums,
+    arrival energy as point functions).  (The solver's path is not compared: on this problem it is
+    sensitive to round-off, measured: equal to 8 digits for 4 iterations, then apart.)"""
     import casadi as ca
 
+    from hoist_ocp.planning import robust
+    from hoist_ocp.scenarios import make_scenario
+
+    module = robust if case == "robust" else transcription
     captured = {}
-    build = transcription.chain_rule_derivatives
+    build = module.chain_rule_groups
 
     def capture(x, p_, f, g, *args, **kwargs):
         captured.update(x=x, p=p_, f=f, g=g, derivatives=build(x, p_, f, g, *args, **kwargs))
@@ -242,11 +248,16 @@ def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch):
     def no_solve(self):
         raise RuntimeError("not solved: the test compares derivatives")
 
-    monkeypatch.setattr(transcription, "chain_rule_derivatives", capture)
+    monkeypatch.setattr(module, "chain_rule_groups", capture)
     monkeypatch.setattr(ca.Opti, "solve", no_solve)
     p = ho.load_model("paper", l_end=40.0, n=4)
+    kw = dict(intervals=12, jerk_max=5.0, verbose=False, ocp_modes=2, degree=3, hold=1.0)
     with pytest.raises(ocp.OcpError):
-        ocp.optimize_profile(p, 12.0, intervals=12, jerk_max=5.0, verbose=False, ocp_modes=2, degree=3, hold=1.0)
+        if case == "robust":
+            robust.optimize_robust(p, [make_scenario({}, "a"), make_scenario({"m": 3000.0, "e_omega": 11.0}, "b")],
+                                   12.0, **kw)
+        else:
+            ocp.optimize_profile(p, 12.0, **kw, **({"force_max": 2.1e4, "force_min": 1e4} if case != "nominal" else {}))
     x, g = captured["x"], captured["g"]
     ad = ca.nlpsol("ad", "ipopt", {"x": x, "p": captured["p"], "f": captured["f"], "g": g}, {"expand": False})
     chain = captured["derivatives"]

@@ -15,6 +15,7 @@ from ..model.forces import BUCKET_END_WARNING, FORCE_FIELDS, BucketEndWarning, r
 from ..model.modes import Basis, SleeveShape
 from ..outputs import atomic_write
 from ..params import HoistParams
+from .common import excitation_at
 
 #: Time series written to .npz and .csv files, with units.
 SERIES = (
@@ -27,7 +28,7 @@ SERIES = (
     ("theta_end", "rad", "torsion of the lower end of the hoisting cable, theta(l, t)"),
     ("constraint_residual", "m or rad", "largest violation of the four constraints of Eq. (10)"),
     ("sheave_force", "N", "axial force of the hoisting cable at the head sheave, N(0, t)"),
-    ("bucket_force", "N", "axial force of the hoisting cable at the bucket, N(l, t) (m g in the paper basis)"),
+    ("bucket_force", "N", "axial force of the hoisting cable at the bucket, N(l, t) (quasi-static only in the paper basis)"),
     ("sheave_torque", "N*m", "torque of the hoisting cable at the head sheave, M(0, t)"),
 ) + tuple((name, unit, meaning) for name, unit, meaning in MULTIPLIERS)
 
@@ -102,7 +103,7 @@ class SimResult:
 
     @property
     def bucket_force(self) -> np.ndarray:
-        """The rope's axial force at the bucket, N(l, t) (N); m g in the paper basis, silently here."""
+        """The rope's axial force at the bucket, N(l, t) (N); quasi-static only in the paper basis, silently here."""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", BucketEndWarning)
             return self.field("axial_force", 1.0)[:, 0]
@@ -125,7 +126,8 @@ class SimResult:
         """A field at points x in [0, 1]: array (len(t), len(x)).
 
         ``"u"`` (m) and ``"theta"`` (rad) of the hoisting cable at xi = x/l(t); ``"axial_force"``
-        (N) and ``"torque"`` (N*m) of the hoisting cable at xi (:func:`hoist_ocp.model.forces.rope_fields`;
+        (N, with the static correction) and ``"torque"`` (N*m) of the hoisting cable at xi
+        (:func:`hoist_ocp.model.forces.rope_fields`;
         a :class:`~hoist_ocp.model.forces.BucketEndWarning` when asked at xi = 1 of the paper
         basis, which cannot represent the strain there); ``"y1"``, ``"y2"`` (m) of the guiding
         cables at eta = x/L, including the static-correction shape
@@ -139,7 +141,9 @@ class SimResult:
         if name in FORCE_FIELDS:
             if self.params.basis == "paper" and np.any(x > 1 - 1e-9):
                 warnings.warn(BUCKET_END_WARNING, BucketEndWarning, stacklevel=2)
-            return rope_fields(self.params, self.cable_basis, self._block("u"), self._block("theta"), self.l, x)[name]
+            rigid = self.a + excitation_at(self.params, self.t)[2]  # the static correction's load
+            return rope_fields(self.params, self.cable_basis, self._block("u"), self._block("theta"), self.l, x,
+                               acceleration=rigid)[name]
         if name not in ("y1", "y2"):
             raise ValueError(f"field {name!r}: allowed values are 'u', 'theta', 'axial_force', 'torque', 'y1', 'y2'")
         out = self._block(name) @ self.guide_basis.values(x).T

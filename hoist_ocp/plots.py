@@ -91,14 +91,20 @@ def plot_campbell(lengths, freqs, families, f_exc, crossings, path):
 
 def plot_lines(path, x, series, xlabel, ylabel, title):
     """Generic line plot: ``series`` is a list of (y, label)."""
-    fig, ax = _figure(figsize=(8, 4))
-    for y, label in series:
-        ax.plot(x, y, lw=0.8, label=label)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    plot_panels(path, x, [(series, title)], xlabel, ylabel)
+
+
+def plot_panels(path, x, panels, xlabel, ylabel):
+    """Line plots stacked over a shared x: ``panels`` is a list of (series, title), series (y, label)."""
+    fig, axes = _figure(len(panels), 1, figsize=(8, 4 * len(panels)), sharex=True, squeeze=False)
+    for ax, (series, title) in zip(axes[:, 0], panels):
+        for y, label in series:
+            ax.plot(x, y, lw=0.8, label=label)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1, 0].set_xlabel(xlabel)
     _save(fig, path)
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from .analysis import resonance_time
 from .outputs import atomic_write, check_directory, staged_directory
 from .params import load_model
-from .plots import plot_lines, plot_profiles_of_guides
+from .plots import plot_lines, plot_panels, plot_profiles_of_guides
 from .profiles import trapezoid_profile
 from .simulation import simulate
 from .simulation.rigid_rail import simulate_rigid_rail
@@ -37,8 +37,19 @@ def _peaks(res, eta):
 
 
 #: The files :func:`reproduce` writes.
-REPRODUCE_FILES = ("fig2.png", "fig3.png", "fig4.png", "fig5.png", "fig6.png", "fig7.png", "summary.md",
+REPRODUCE_FILES = ("fig2.png", "fig3.png", "fig4.png", "fig5.png", "fig6.png", "fig7.png", "fig7.csv", "summary.md",
                    "summary.json")
+#: Fig. 7's curves, theta(l/2, t): column name -> (model, label). The converged pair (the default model
+#: with stiff guides against the rigid-rail model, both with xi in their bases, n = FIG7_CONVERGED_MODES)
+#: and the printed pair (the paper's bases, n = 30).
+FIG7_CURVES = {
+    "cable_guided_default": "cable-guided model, Tb = 1e8 N, default basis, n = 12 (converged)",
+    "rigid_rail_enriched": "rigid-rail model, quarter sines + ξ, n = 12 (converged)",
+    "cable_guided_paper": "cable-guided model, Tb = 1e8 N, paper basis, n = 30 (as printed)",
+    "rigid_rail_paper": "rigid-rail model, quarter sines, n = 30 (as printed)",
+}
+FIG7_CONVERGED_MODES = 12
+FIG7_CURVES_CONVERGED = ("cable_guided_default", "rigid_rail_enriched")
 
 
 def reproduce(out: Path, quiet: bool = False, force: bool = False):
@@ -64,12 +75,12 @@ def _reproduce_into(out: Path, quiet: bool):
     lines = _summary_lines(numbers) + ["", f"Run time: {time.perf_counter() - started:.0f} s."]
     atomic_write(out / "summary.md", lambda fh: fh.write("\n".join(lines) + "\n"), mode="w")
     atomic_write(out / "summary.json", lambda fh: json.dump(numbers, fh, indent=1), mode="w")
-    say("wrote fig2.png ... fig7.png, summary.md and summary.json")
+    say("wrote fig2.png ... fig7.png, fig7.csv, summary.md and summary.json")
 
 
 def _runs(say):
     """The paper basis at every swivel of :data:`SWIVELS`, the converged model at 0, 0.5, 1, and
-    Fig. 7's pair: (runs, conv, (t, theta(l/2) of the cable-guided model, of the rigid-rail model))."""
+    Fig. 7's curves: (runs, conv, (t, {:data:`FIG7_CURVES` name: theta(l/2, t)}))."""
     runs, conv = {}, {}
     for lam in SWIVELS:
         p = load_model("paper", lam=lam, basis="paper")
@@ -79,15 +90,24 @@ def _runs(say):
         p = load_model("paper", lam=lam, basis="enriched", guide_basis="auto")
         say(f"converged model (enriched basis), lam = {lam:g}")
         conv[lam] = simulate(p, trapezoid_profile(p), method="fixed")
-    # Fig. 7: the cable-guided model with stiff guides (Tb = 1e8 N, n = 30) against a rigid-rail model
-    p7 = load_model("rigid_rail")
-    say("rigid-rail limit of the cable-guided model (n = 30)")
-    r7 = simulate(p7, trapezoid_profile(p7), method="fixed")
-    say("separate rigid-rail model")
-    t7, q7, m7 = simulate_rigid_rail(p7, trapezoid_profile(p7))
-    mid_cable = r7.field("theta", [0.5])[:, 0]
-    mid_rigid = q7[:, m7.n:2 * m7.n] @ m7.theta_basis.values([0.5])[0]
-    return runs, conv, (t7, mid_cable, mid_rigid)
+    return runs, conv, _fig7_curves(say)
+
+
+def _fig7_curves(say):
+    """Fig. 7: the cable-guided model with stiff guides (Tb = 1e8 N) against the separate rigid-rail
+    model, converged (default bases) and as printed (the paper's bases, n = 30)."""
+    curves = {}
+    for name, basis, n in (("cable_guided_default", "enriched", FIG7_CONVERGED_MODES), ("cable_guided_paper", "paper", 30)):
+        p7 = load_model("rigid_rail", basis=basis, n=n, guide_basis="auto")
+        say(f"rigid-rail limit of the cable-guided model ({basis} basis, n = {n})")
+        r7 = simulate(p7, trapezoid_profile(p7), method="fixed")
+        curves[name], t7 = r7.field("theta", [0.5])[:, 0], r7.t
+    for name, basis, n in (("rigid_rail_enriched", "enriched", FIG7_CONVERGED_MODES), ("rigid_rail_paper", "paper", 30)):
+        p7 = load_model("rigid_rail", n=n)
+        say(f"separate rigid-rail model ({basis} basis, n = {n})")
+        t_r, q7, m7 = simulate_rigid_rail(p7, trapezoid_profile(p7), basis=basis)
+        curves[name] = q7[:, m7.theta_slice] @ m7.theta_basis.values([0.5])[0]
+    return t7, {name: curves[name] for name in FIG7_CURVES}
 
 
 def _figures(out, runs, fig7):
@@ -107,10 +127,15 @@ def _figures(out, runs, fig7):
         guide_fig(guides, r, lam)
     plot_lines(out / "fig6.png", runs[0.5].t, [(runs[lam].u1, f"λ = {lam:g}") for lam in (1e-5, 0.5, 1.0)],
                "time t (s)", "bucket displacement u1 (m)", "Fig. 6: longitudinal displacement u1")
-    t7, mid_cable, mid_rigid = fig7
-    plot_lines(out / "fig7.png", t7, [(mid_cable, "cable-guided model, Tb = 1e8 N, n = 30"),
-                                      (mid_rigid, "rigid-rail model (θ1 ≡ 0)")],
-               "time t (s)", "θ(l/2, t) (rad)", "Fig. 7: torsion at the middle of the hoisting cable")
+    t7, curves = fig7
+    pairs = (("Fig. 7, converged: torsion at the middle of the hoisting cable", FIG7_CURVES_CONVERGED),
+             ("Fig. 7 as printed (the paper's bases)", [n for n in FIG7_CURVES if n not in FIG7_CURVES_CONVERGED]))
+    plot_panels(out / "fig7.png", t7, [([(curves[n], FIG7_CURVES[n]) for n in names], title) for title, names in pairs],
+                "time t (s)", "θ(l/2, t) (rad)")
+    columns = ["t"] + list(FIG7_CURVES)
+    table = np.column_stack([t7] + [curves[name] for name in FIG7_CURVES])
+    atomic_write(out / "fig7.csv", lambda fh: np.savetxt(fh, table, delimiter=",", header=",".join(columns),
+                                                          comments="", fmt="%.10g"), mode="w")
 
 
 def reproduction_numbers(runs, conv, fig7) -> dict:
@@ -123,7 +148,14 @@ def reproduction_numbers(runs, conv, fig7) -> dict:
     pk = {lam: _peaks(runs[lam], eta) for lam in SWIVELS}
     du = np.abs(runs[0.5].u1 - runs[1.0].u1)
     through = runs[0.5].t <= 25.0
-    _, mid_cable, mid_rigid = fig7
+    _, curves = fig7
+
+    def compare(cable, rigid):
+        a, b = curves[cable], curves[rigid]
+        return float(np.abs(a - b).max() / np.abs(b).max()), float(np.abs(a).max() / np.abs(b).max())
+
+    converged, printed = compare("cable_guided_default", "rigid_rail_enriched"), compare("cable_guided_paper",
+                                                                                         "rigid_rail_paper")
     return {
         "paper_basis": {f"{lam:g}": pk[lam] for lam in SWIVELS},
         "converged": {f"{lam:g}": _peaks(conv[lam], eta) for lam in conv},
@@ -131,8 +163,9 @@ def reproduction_numbers(runs, conv, fig7) -> dict:
         "u1_lam05_vs_lam1_through_resonance_pct": float(100 * du[through].max() / pk[0.5]["u1"]),
         "u1_lam05_vs_lam1_50s_pct": float(100 * du.max() / pk[0.5]["u1"]),
         "u1_lam1e-5_vs_lam0_relative": abs(pk[1e-5]["u1"] - pk[0.0]["u1"]) / pk[0.0]["u1"],
-        "fig7_largest_difference_of_peak": float(np.abs(mid_cable - mid_rigid).max() / np.abs(mid_rigid).max()),
-        "fig7_peak_ratio": float(np.abs(mid_cable).max() / np.abs(mid_rigid).max()),
+        "fig7_largest_difference_of_peak": converged[0], "fig7_peak_ratio": converged[1],
+        "fig7_printed_largest_difference_of_peak": printed[0], "fig7_printed_peak_ratio": printed[1],
+        "fig7_peaks": {name: float(np.abs(c).max()) for name, c in curves.items()},
     }
 
 
@@ -172,9 +205,14 @@ def _summary_lines(k: dict) -> list:
         lines.append(f"| {lam:g} | {c['resonance']:.2f} | {c['u1']:.4f} | {c['theta1']:.4g} | {c['theta_end']:.4g} | "
                      f"{change(c['u1'], r['u1'])} | {change(c['theta1'], r['theta1'])} | "
                      f"{change(c['theta_end'], r['theta_end'])} |")
+    pk7 = k["fig7_peaks"]
     lines += ["", "## Fig. 7: rigid-rail limit", "",
-              "θ(l/2, t), cable-guided model with Tb = 1e8 N and n = 30 (paper basis) against a separate rigid-rail "
-              "model (θ1 ≡ 0; quarter sines for u, full sines for θ, n = 30): largest difference "
-              f"{100 * k['fig7_largest_difference_of_peak']:.0f} % of the rigid-rail peak; peak ratio "
-              f"{k['fig7_peak_ratio']:.3f}. (Both use the paper's quarter sines for u, which converge slowly.)"]
+              f"θ(l/2, t), the cable-guided model with Tb = 1e8 N against the separate rigid-rail model (θ1 ≡ 0), "
+              f"both converged (ξ in the u basis, n = {FIG7_CONVERGED_MODES}): largest difference over the 50 s "
+              f"{100 * k['fig7_largest_difference_of_peak']:.2f} % of the rigid-rail peak, peak ratio "
+              f"{k['fig7_peak_ratio']:.4f} (peaks {pk7['cable_guided_default']:.4f} and {pk7['rigid_rail_enriched']:.4f} "
+              "rad). As printed (the paper's quarter sines for u, whose zero slope at the bucket leaves out the end "
+              f"strain, n = 30): {100 * k['fig7_printed_largest_difference_of_peak']:.0f} % apart, peak ratio "
+              f"{k['fig7_printed_peak_ratio']:.3f} (peaks {pk7['cable_guided_paper']:.4f} and "
+              f"{pk7['rigid_rail_paper']:.4f} rad). Every curve is in fig7.csv."]
     return lines

@@ -143,6 +143,23 @@ def test_reproduce_writes_figures_and_summary(reproduced):
 
 
 @pytest.mark.slow
+def test_reproduce_fig7_converged_pair_agrees_and_the_csv_has_every_curve(reproduced):
+    """Fig. 7 converged: the default model with stiff guides and the rigid-rail model, both with xi in
+    the u basis, agree within 1 % of the peak over the whole 50 s; fig7.csv has t and one named column
+    per curve, equal to what the summary reports."""
+    from hoist_ocp.reproduce import FIG7_CURVES
+
+    numbers = json.loads((reproduced / "summary.json").read_text())
+    assert numbers["fig7_largest_difference_of_peak"] < 0.01
+    with open(reproduced / "fig7.csv") as fh:
+        header = fh.readline().strip().split(",")
+    table = np.loadtxt(reproduced / "fig7.csv", delimiter=",", skiprows=1)
+    assert header == ["t", *FIG7_CURVES] and table.shape[1] == len(header) and table[-1, 0] == pytest.approx(50.0)
+    for k, name in enumerate(FIG7_CURVES, 1):
+        assert np.abs(table[:, k]).max() == pytest.approx(numbers["fig7_peaks"][name], rel=1e-8)
+
+
+@pytest.mark.slow
 def test_reproduce_agrees_with_the_papers_statements(reproduced):
     """Section 3's statements, with the tolerance of how they are printed: the u1 resonance at
     "10 s" (λ = 0, 1e-5) and "23 s" (λ = 0.5, 1), to half a second; θ(l,t) of the free swivel "much

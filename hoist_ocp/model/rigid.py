@@ -1,10 +1,18 @@
 """A separate rigid-rail model: the bucket cannot rotate (theta1 = 0), no guiding cables.
 
 The paper's Fig. 7 checks its cable-guided model in the limit Tb -> infinity against a rigid-rail
-model. Here that model is built from the same hoisting-cable energy, with trial functions that suit
-it: quarter sines for u (fixed at the sheave, bucket at the end) and, for a swivel that transmits
-torque (lam > 0), full sines sqrt(2) sin(i pi xi) for theta, which vanish at both ends because
-theta(l) = theta1 / lam = 0. For lam = 0 the cable end twists freely and theta keeps quarter sines.
+model. Here that model is built from the same hoisting-cable energy. Its trial functions
+(:data:`RIGID_BASES`):
+
+* ``"enriched"`` (default): for u the quarter sines plus the static shape xi (fixed at the sheave,
+  the bucket at the end). The bucket's inertia is carried by the strain at the bucket end,
+  Q1 du/dx + Q23 dtheta/dx = N(l), which every quarter sine has zero there: without xi that end force
+  is missing and the answer converges slowly (as the paper basis does). For theta, with a swivel that
+  transmits torque (lam > 0), full sines sqrt(2) sin(i pi xi), which vanish at both ends because
+  theta(l) = theta1 / lam = 0 (their slopes at the bucket are free); for lam = 0 the cable end twists
+  freely (its torque Q23 du/dx + Q4 dtheta/dx = 0 there) and theta gets the quarter sines plus xi too.
+* ``"paper"``: quarter sines for u (and for theta with lam = 0), the reproduction of the printed Fig. 7.
+
 The one constraint u(1) = u1 is eliminated with u1 as the dependent coordinate.
 """
 
@@ -22,7 +30,7 @@ from .modes import Basis
 
 @dataclass(frozen=True)
 class RigidRailModel:
-    """Coordinates q = (q_u [n], q_theta [n], u1); reduced coordinates drop u1."""
+    """Coordinates q = (q_u, q_theta, u1) (``u_basis.size``, ``theta_basis.size``, 1); reduced ones drop u1."""
 
     n: int
     u_basis: Basis
@@ -35,22 +43,35 @@ class RigidRailModel:
 
     @property
     def n_q(self) -> int:
-        return 2 * self.n + 1
+        return self.u_basis.size + self.theta_basis.size + 1
 
     @property
     def n_reduced(self) -> int:
-        return 2 * self.n
+        return self.n_q - 1
+
+    @property
+    def theta_slice(self) -> slice:
+        """Where theta's coordinates are in q."""
+        return slice(self.u_basis.size, self.u_basis.size + self.theta_basis.size)
 
     def evaluate(self, name, *columns, chunk: int = 256):
         """As :meth:`hoist_ocp.model.hoist.HoistModel.evaluate`."""
         return evaluate_batch(self, name, columns, chunk)
 
 
-def build_rigid_rail_model(n: int, torque_transmitting: bool = True) -> RigidRailModel:
-    """Build the rigid-rail model with ``n`` trial functions per field."""
-    ub = Basis("quarter_sine", n)
-    tb = Basis("sine" if torque_transmitting else "quarter_sine", n)
-    N = 2 * n + 1
+#: The rigid-rail model's trial-function sets (module docstring).
+RIGID_BASES = ("enriched", "paper")
+
+
+def build_rigid_rail_model(n: int, torque_transmitting: bool = True, basis: str = "enriched") -> RigidRailModel:
+    """Build the rigid-rail model with ``n`` sines per field (plus xi in the ``"enriched"`` basis)."""
+    if basis not in RIGID_BASES:
+        raise ValueError(f"basis = {basis!r}: allowed values are {', '.join(map(repr, RIGID_BASES))}")
+    end_kind = "quarter_sine+linear" if basis == "enriched" else "quarter_sine"
+    ub = Basis(end_kind, n)
+    tb = Basis("sine" if torque_transmitting else end_kind, n)
+    nu, nt = ub.size, tb.size
+    N = nu + nt + 1
     q, qd = ca.SX.sym("q", N), ca.SX.sym("qd", N)
     z = ca.vertcat(q, qd)
     phys = ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))
@@ -59,20 +80,21 @@ def build_rigid_rail_model(n: int, torque_transmitting: bool = True) -> RigidRai
     acc, ed, edd = ca.SX.sym("a"), ca.SX.sym("ed"), ca.SX.sym("edd")
     sd, sdd = ca.SX.sym("sd", 3), ca.SX.sym("sdd", 3)
 
-    def rows(start, shape_fn, velocity=False):
+    def rows(start, size, shape_fn, velocity=False):
         def fn(nodes):
             out = np.zeros((len(nodes), 2 * N))
             off = (N if velocity else 0) + start
-            out[:, off:off + n] = shape_fn(nodes)
+            out[:, off:off + size] = shape_fn(nodes)
             return out
         return fn
 
-    T, V = hoisting_cable_energy(ub, tb, rows(0, ub.values, True), rows(0, ub.values), rows(0, ub.slopes),
-                                 rows(n, tb.values, True), rows(n, tb.slopes), z, P, l, v, w)
+    T, V = hoisting_cable_energy(ub, tb, rows(0, nu, ub.values, True), rows(0, nu, ub.values),
+                                 rows(0, nu, ub.slopes), rows(nu, nt, tb.values, True), rows(nu, nt, tb.slopes),
+                                 z, P, l, v, w)
     T += 0.5 * P["m"] * (w + qd[N - 1]) ** 2
     V += -P["m"] * P["g"] * q[N - 1]
     U1 = ca.DM(ub.values([1.0]))
-    constraint = ca.mtimes(U1, q[:n]) - q[N - 1]
+    constraint = ca.mtimes(U1, q[:nu]) - q[N - 1]
     eom = derive_equations(LagrangianSystem(q=q, qd=qd, s=ca.vertcat(l, v, w), sd=sd, sdd=sdd,
                                             kinetic=T, potential=V, constraints=constraint))
     subs = ca.substitute([eom.M, eom.f], [w, sd, sdd],
@@ -80,11 +102,11 @@ def build_rigid_rail_model(n: int, torque_transmitting: bool = True) -> RigidRai
     M, f = subs
     C, K = -ca.jacobian(f, qd), -ca.jacobian(f, q)
     F = ca.substitute(f, z, ca.DM.zeros(2 * N))
-    Phi = np.zeros((N, 2 * n))
-    Phi[:2 * n, :] = np.eye(2 * n)
-    Phi[N - 1, :n] = ub.values([1.0])[0]        # u1 = u(1)
+    Phi = np.zeros((N, N - 1))
+    Phi[:N - 1, :] = np.eye(N - 1)
+    Phi[N - 1, :nu] = ub.values([1.0])[0]        # u1 = u(1)
     Pm = ca.DM(Phi)
-    zero = ca.DM.zeros(N, 2 * n)
+    zero = ca.DM.zeros(N, N - 1)
     drive = [l, v, acc, ed, edd, phys]
     names = ["l", "v", "a", "ed", "edd", "phys"]
     MG, CG, KG, FG = ca.mtimes([Pm.T, M, Pm]), ca.mtimes([Pm.T, C, Pm]), ca.mtimes([Pm.T, K, Pm]), ca.mtimes(Pm.T, F)

@@ -64,3 +64,21 @@ def test_describe_has_unit_for_every_field():
     rows = ho.describe()
     assert {r[0] for r in rows} == set(ho.HoistParams.__dataclass_fields__)
     assert all(r[1] and r[2] for r in rows)
+
+
+def test_deep_shaft_model_resolves_its_guides_like_the_paper():
+    """models/deep_shaft.toml: 4 -> 1000 m on guides of 1010 m, the paper's rope, bucket and winder; its
+    guide modes reach as far above the excitation as the paper's n_guide = 10 on 250 m do."""
+    import math
+
+    paper, deep = ho.load_model("paper"), ho.load_model("deep_shaft")
+    assert (deep.l0, deep.l_end, deep.L) == (4.0, 1000.0, 1010.0)
+    for name in ("rho1", "Q1", "Q23", "Q4", "m", "J", "lam", "v_max", "a_max", "Tb1", "rho2", "e_amp", "e_omega"):
+        assert getattr(deep, name) == getattr(paper, name)
+
+    def top_guide_mode(p):  # Hz: the highest sine mode of a guide under its lower-end preload
+        return p.guide_modes * math.sqrt(p.Tb1 / p.rho2) / (2 * p.L)
+
+    f_exc = paper.e_omega / (2 * math.pi)
+    assert top_guide_mode(deep) >= 0.95 * top_guide_mode(paper) >= 2.5 * f_exc
+    assert ho.trapezoid_profile(deep).arrival < deep.t_end

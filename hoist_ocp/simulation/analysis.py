@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 
 from ..model.forces import BucketEndWarning, static_sheave_force
-from ..params import HoistParams
+from ..params import MAX_MODES, HoistParams
 from .core import simulate
 
 
@@ -49,7 +49,7 @@ def check_convergence(p: HoistParams, profile, factors=(1.5, 2.0), tol: float = 
     """Rerun with more modes and report how much each peak moved.
 
     The model is simulated with n, ceil(1.5 n) and 2 n trial functions (guide modes scaled alike
-    when set separately). For each output of :data:`CONVERGENCE_OUTPUTS` the relative change of its
+    when set separately; both capped at :data:`hoist_ocp.params.MAX_MODES`). For each output of :data:`CONVERGENCE_OUTPUTS` the relative change of its
     peak from n to the largest n is reported; when it exceeds ``tol`` a :class:`ConvergenceWarning`
     names the output and the n at which it settles (the smallest n whose peak is within ``tol`` of
     the next one's), or says that it had not settled by 2 n.
@@ -70,7 +70,8 @@ def check_convergence(p: HoistParams, profile, factors=(1.5, 2.0), tol: float = 
         if k == 0 and base is not None:
             res = base
         else:
-            q = p.replace(n=n, n_guide=int(math.ceil(p.n_guide * n / p.n)) if p.n_guide else 0)
+            guides = min(int(math.ceil(p.n_guide * n / p.n)), MAX_MODES) if p.n_guide else 0
+            q = p.replace(n=min(n, MAX_MODES), n_guide=guides)
             res = simulate(q, profile, method=method, **simulate_options)
         for name in CONVERGENCE_OUTPUTS:
             peaks[name].append(float(np.max(np.abs(getattr(res, name)))))

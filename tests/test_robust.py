@@ -167,6 +167,8 @@ def test_robust_options_are_checked():
         optimize_robust(p, [make_scenario({}, "a")], 12.0, robust="best", **SMALL)
     with pytest.raises(ValueError, match="solver = 'fatrop'"):
         optimize_robust(p, [make_scenario({}, "a")], 12.0, **dict(SMALL, solver="fatrop"))
+    with pytest.raises(ValueError, match="at least 4"):
+        scenario_objectives(p, [make_scenario({}, "a")], ho.scurve_profile(p, 5.0, duration=12.0), **dict(SMALL, intervals=3))
     with pytest.raises(ScenarioError, match="v_max cannot vary"):
         optimize_robust(p, [make_scenario({}, "a"), make_scenario({"v_max": 5.0}, "b")], 12.0, **SMALL)
 

@@ -112,6 +112,8 @@ def _pinned_jerk(profile, opt, duration):
     profile of constant jerk on that grid."""
     if profile is None:
         return None
+    if opt.intervals < 4:
+        raise ValueError(f"intervals = {opt.intervals}: a pinned profile needs at least 4 (the last three stay free)")
     if abs(float(profile.arrival) - duration) > 1e-9 * duration:
         raise ValueError(f"pinned profile arrives at {float(profile.arrival):g} s: the problem's duration is {duration:g} s")
     t = duration * np.arange(opt.intervals + 1) / opt.intervals

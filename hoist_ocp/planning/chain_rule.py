@@ -118,8 +118,8 @@ def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list,
     A = _constant_jacobian(g_lin, x, symbols + rs, "the constraints")
     xs, ps = ca.MX.sym("x", x.sparsity()), ca.MX.sym("p", p.sparsity())
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
-    jac, hess_points, first_U = A, 0, None
-    for group, r in zip(groups, rs):
+    jac, hess_points = A, 0
+    for k, (group, r) in enumerate(zip(groups, rs)):
         n_in, M = group.inputs.shape
         P = _constant_jacobian(ca.vec(group.inputs), x, symbols, "the point inputs")
         b = ca.Function("point_inputs", symbols, [ca.vec(group.inputs)])(ca.DM.zeros(x.sparsity()),
@@ -130,13 +130,11 @@ def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list,
         jac = jac + ca.mtimes(B, ca.mtimes(jac_blocks, P))
         mu = ca.reshape(ca.mtimes(B.T, lam_g), r.shape[0], M)
         hess_blocks = ca.sparsity_cast(group.hessian.map(M)(U, mu), _block_diagonal(group.hessian.sparsity_out(0), M))
-        if first_U is None:
-            first_U = U
-            if objective_points is not None:
-                # the point part of the objective joins the constraints' blocks: one product with P
-                _, phi_hessian, coeffs = objective_points
-                hess_blocks = hess_blocks + lam_f * ca.sparsity_cast(
-                    phi_hessian.map(M)(U, ca.DM(coeffs)), _block_diagonal(phi_hessian.sparsity_out(0), M))
+        if k == 0 and objective_points is not None:
+            # the point part of the objective joins the first group's blocks: one product with P
+            _, phi_hessian, coeffs = objective_points
+            hess_blocks = hess_blocks + lam_f * ca.sparsity_cast(
+                phi_hessian.map(M)(U, ca.DM(coeffs)), _block_diagonal(phi_hessian.sparsity_out(0), M))
         hess_points = hess_points + ca.mtimes([P.T, hess_blocks, P])
     g_fn = ca.Function("nlp_constraints", symbols, [g])
     jac_g = ca.Function("nlp_jac_g", [xs, ps], [g_fn(xs, ps), jac], ["x", "p"], ["g", "jac_g_x"])

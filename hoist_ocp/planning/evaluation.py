@@ -167,10 +167,10 @@ class Evaluation:
                     cells.append("—")
             lines.append(f"| {s.name} | " + " | ".join(cells) + " |")
         value, metric, name = self.worst_target()
+        force, where = self.worst()["min_rope_force"]
         lines += ["", f"Worst case of the profile: {value:.1f} % of the trapezoid ({metric}, scenario {name!r}); "
                   "percentages are of each scenario's own trapezoid (the S-curve's in brackets). "
-                  f"Worst smallest rope force: {self.worst()['min_rope_force'][0]:.4g} N "
-                  f"({self.worst()['min_rope_force'][1]!r})."]
+                  f"Worst smallest rope force: {force:.4g} N ({where!r})."]
         return "\n".join(lines) + "\n"
 
 

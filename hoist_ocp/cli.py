@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from .analysis import check_convergence, modal_analysis, rayleigh_damping, rope_design
+from .excitation import frequency_along
 from .export import export_c
 from .outputs import check_file, commit
 
-from .params import FIELD_NAMES, load_model
+from .params import FIELD_NAMES, ParameterError, load_model
 from .scenarios import check_scenarios, load_scenarios, parse_scenario
 from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
 from . import planning
@@ -225,21 +226,24 @@ def family_frequencies(p, lengths):
 
 
 def excitation_crossings(lengths, freqs, f_exc, profile):
-    """(length, mode index, time) where a natural frequency crosses ``f_exc``; the time is the first
-    at which ``profile`` reaches that length (None if it never does)."""
+    """(length, mode index, time, frequency) where a natural frequency crosses the excitation's
+    ``f_exc`` (Hz: one value, or one per length, e.g. a turning sheave's along the profile); the
+    time is the first at which ``profile`` reaches that length (None if it never does)."""
     t = np.linspace(profile.breaks[0], profile.arrival, 20001)
     lt = profile.evaluate(t)[0]
+    f_exc = np.broadcast_to(np.asarray(f_exc, dtype=float), np.shape(lengths))
     out = []
     for k in range(freqs.shape[1]):
         d = freqs[:, k] - f_exc
         for i in np.nonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0)[0]:
-            lc = lengths[i] - d[i] * (lengths[i + 1] - lengths[i]) / (d[i + 1] - d[i])
+            w = d[i] / (d[i] - d[i + 1])
+            lc = lengths[i] + w * (lengths[i + 1] - lengths[i])
             hit = np.nonzero(np.sign(lt[:-1] - lc) != np.sign(lt[1:] - lc))[0]
             tc = None
             if hit.size:
                 j = hit[0]
                 tc = float(t[j] + (lc - lt[j]) * (t[j + 1] - t[j]) / (lt[j + 1] - lt[j]))
-            out.append((float(lc), k, tc))
+            out.append((float(lc), k, tc, float(f_exc[i] + w * (f_exc[i + 1] - f_exc[i]))))
     return out
 
 
@@ -253,7 +257,8 @@ def cmd_frequencies(args):
     header = ["l"] + [f"f{k + 1}" for k in range(freqs.shape[1])]
     outputs = [(out, lambda fh: np.savetxt(fh, np.column_stack([lengths, freqs]), delimiter=",",
                                            header=",".join(header), comments="", fmt="%.10g"), "w")]
-    f_exc = p.e_omega / (2 * np.pi)
+    # the fixed excitation's frequency, or a turning sheave's |v| / (pi D) where the profile reaches l
+    f_exc = frequency_along(p, prof, lengths)
     # Marked: the longitudinal family (bucket bounce, the paper's u1 resonance). Torsion-dominated
     # modes veer with the bucket-guide modes, so their family changes identity along l; they are
     # drawn, not marked.
@@ -261,13 +266,15 @@ def cmd_frequencies(args):
     if plot:
         from .plots import plot_campbell
 
-        outputs.append((plot, lambda fh: plot_campbell(lengths, freqs, families, f_exc, crossings, fh), "wb"))
+        label = (f"turning head sheave |v|/(\u03c0D), D = {p.sheave_diameter:g} m, {prof.name} profile"
+                 if p.excitation == "sheave" else None)
+        outputs.append((plot, lambda fh: plot_campbell(lengths, freqs, families, f_exc, crossings, fh, label), "wb"))
     commit(outputs)
     if not args.quiet:
         for name, rows in crossings.items():
-            for lc, k, tc in rows:
+            for lc, k, tc, fc in rows:
                 when = f", reached by the {prof.name} profile at t = {tc:.2f} s" if tc is not None else ""
-                print(f"{name} mode {k + 1} crosses {f_exc:g} Hz at l = {lc:.1f} m{when}", file=sys.stderr)
+                print(f"{name} mode {k + 1} crosses {fc:.3g} Hz at l = {lc:.1f} m{when}", file=sys.stderr)
     return 0
 
 
@@ -404,7 +411,10 @@ def _sweep_spec(args):
 
 def cmd_sweep(args):
     spec = _sweep_spec(args)
-    load_model(args.model, **dict(spec.overrides))  # the fixed part must be valid before any point runs
+    try:  # the fixed part must be valid before any point runs ...
+        load_model(args.model, **dict(spec.overrides))
+    except ParameterError:
+        check_points(spec)  # ... unless every point completes it (a varied sheave_diameter, say)
     if args.resume and args.force:
         raise InputError("--resume and --force exclude each other: continue the file, or start it anew")
     out = _check_out(args, (".csv",)) if not args.resume else _check_sweep_out(args)

@@ -35,7 +35,10 @@ MIN_STEP = 1e-6
 BASES = ("paper", "enriched")
 #: Guiding-cable trial functions; "auto" follows ``basis`` (paper -> sine, enriched -> sine+static).
 GUIDE_BASES = ("auto", "sine", "sine+static")
-CHOICES = {"basis": BASES, "guide_basis": GUIDE_BASES}
+#: Head-sheave excitation models (:mod:`hoist_ocp.excitation`): the paper's sinusoid in time, or a
+#: turning sheave whose angle is the rope paid out over it.
+EXCITATIONS = ("fixed", "sheave")
+CHOICES = {"basis": BASES, "guide_basis": GUIDE_BASES, "excitation": EXCITATIONS}
 
 
 class ParameterError(ValueError):
@@ -80,9 +83,15 @@ class HoistParams:
     Tb2: float = _f("N", "preload of guiding cable 2 at its lower end")
     a: float = _f("m", "distance from the hoisting cable to guiding cable 1 (not given in the paper)")
     b: float = _f("m", "distance from the hoisting cable to guiding cable 2 (not given in the paper)")
-    e_amp: float = _f("m", "head-sheave excitation amplitude, e(t) = e_amp*sin(e_omega*t)", "nonnegative",
+    e_amp: float = _f("m", "head-sheave excitation amplitude (both excitation models)", "nonnegative",
                       upper=(0.1, "an out-of-round sheave's millimetres; the model is linear in small displacements"))
-    e_omega: float = _f("rad/s", "head-sheave excitation angular frequency", "nonnegative")
+    e_omega: float = _f("rad/s", "head-sheave excitation angular frequency, e(t) = e_amp*sin(e_omega*t) "
+                                 "(excitation = 'fixed')", "nonnegative")
+    excitation: str = _f("-", "excitation model: 'fixed' (the paper's e = e_amp*sin(e_omega*t), at all times) or "
+                              "'sheave' (a turning head sheave, e = e_amp*sin(2*(l(t) - l0)/sheave_diameter + "
+                              "sheave_phase): frequency |v|/(pi*sheave_diameter), none at rest)", "excitation")
+    sheave_diameter: float = _f("m", "head-sheave diameter D (excitation = 'sheave'; 0: not given)", "nonnegative")
+    sheave_phase: float = _f("rad", "head-sheave angle at l = l0 (excitation = 'sheave')", "finite")
     g: float = _f("m/s^2", "gravitational acceleration")
     n: int = _f("-", "number of trial functions per hoisting-cable field", "count",
                 upper=(MAX_MODES, "the symbolic model's size grows as n^2"))
@@ -111,6 +120,9 @@ class HoistParams:
         if self.a_max >= self.g:
             raise ParameterError(f"a_max = {self.a_max!r} m/s^2: must be below g = {self.g!r} m/s^2 (lowering at g "
                                  "or faster is free fall: the rope goes slack, outside the model)")
+        if self.excitation == "sheave" and not self.sheave_diameter > 0:
+            raise ParameterError(f"sheave_diameter = {self.sheave_diameter!r} m: must be > 0 for excitation = "
+                                 "'sheave' (the head sheave's diameter; 0.955 m turns at 2 Hz at 6 m/s)")
         if self.dt_out < MIN_STEP:
             raise ParameterError(f"dt_out = {self.dt_out!r} s: must be >= {MIN_STEP:g} s")
         for name in ("l0", "l_end"):
@@ -149,7 +161,14 @@ FIELDS = {f.name: f for f in dataclasses.fields(HoistParams)}
 
 #: Defaults for the optional fields; every other field must be given in the TOML file.
 OPTIONAL_DEFAULTS = {"basis": "enriched", "guide_basis": "auto", "n_guide": 0,
+                     "excitation": "fixed", "sheave_diameter": 0.0, "sheave_phase": 0.0,
                      "rayleigh_alpha": 0.0, "rayleigh_beta": 0.0, "rope_breaking_force": 0.0}
+
+
+def params_from_dict(values: dict) -> HoistParams:
+    """The parameters stored as a dict (:meth:`HoistParams.as_dict`), the optional fields a file
+    written before they existed lacks taking their defaults (:data:`OPTIONAL_DEFAULTS`)."""
+    return HoistParams(**{**OPTIONAL_DEFAULTS, **values})
 
 
 def _unknown_message(key):

@@ -4,6 +4,7 @@ Every ``path`` argument is a file name or an open binary file."""
 
 from __future__ import annotations
 
+import numpy as np
 from matplotlib.figure import Figure  # no pyplot: no global figure state, no display needed
 
 from .outputs import atomic_write
@@ -55,11 +56,13 @@ def plot_simulation(res, path):
     _save(fig, path)
 
 
-def plot_campbell(lengths, freqs, families, f_exc, crossings, path):
+def plot_campbell(lengths, freqs, families, f_exc, crossings, path, label=None):
     """Natural frequencies against cable length with the excitation frequency across.
 
     All modes in light grey; the longitudinal (bucket bounce) and torsional families highlighted;
-    ``crossings``: {family: [(length m, mode index, time s or None)]}, marked and labelled.
+    ``f_exc`` (Hz): the excitation, one value (a line) or one per length (a curve: a turning
+    sheave along the profile, labelled ``label``); ``crossings``: {family: [(length m, mode index,
+    time s or None, frequency Hz)]}, marked and labelled.
     """
     fig, ax = _figure(figsize=(8, 5))
     for k in range(freqs.shape[1]):
@@ -72,17 +75,23 @@ def plot_campbell(lengths, freqs, families, f_exc, crossings, path):
         for k in range(min(3, fam.shape[1])):
             ax.plot(lengths, fam[:, k], color=color, lw=1.5 - 0.4 * k,
                     label=f"{name} mode {k + 1}" if k < 2 else None, zorder=2)
-    ax.axhline(f_exc, color="k", ls="--", lw=1, label=f"head-sheave excitation {f_exc:g} Hz", zorder=3)
+    f_exc = np.broadcast_to(np.asarray(f_exc, dtype=float), np.shape(lengths))
+    f_top = float(np.nanmax(f_exc)) if np.any(f_exc > 0) else 2.0
+    if np.all(f_exc == f_exc[0]):
+        ax.axhline(f_exc[0], color="k", ls="--", lw=1, label=label or f"head-sheave excitation {f_exc[0]:g} Hz",
+                   zorder=3)
+    else:
+        ax.plot(lengths, f_exc, color="k", ls="--", lw=1, label=label or "head-sheave excitation", zorder=3)
     for name, rows in crossings.items():
-        for lc, k, tc in rows:
+        for lc, k, tc, fc in rows:
             if k > 2:
                 continue
-            ax.plot([lc], [f_exc], "o", color=styles.get(name, "r"), zorder=4)
+            ax.plot([lc], [fc], "o", color=styles.get(name, "r"), zorder=4)
             text = f"{lc:.0f} m" + (f"\nt = {tc:.1f} s" if tc is not None else "")
-            ax.annotate(text, (lc, f_exc), textcoords="offset points", xytext=(4, 6), fontsize=8)
+            ax.annotate(text, (lc, fc), textcoords="offset points", xytext=(4, 6), fontsize=8)
     ax.set_xlabel("cable length l (m)")
     ax.set_ylabel("natural frequency (Hz)")
-    ax.set_ylim(0, 3 * f_exc)
+    ax.set_ylim(0, 3 * f_top)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper right")
     ax.set_title("Campbell diagram (grey: guiding-cable modes and the rest)")

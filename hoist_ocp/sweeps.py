@@ -199,11 +199,24 @@ class SweepSpec:
         fields (the model file with the overrides applied), the varied fields and their values,
         the profile and its options, the method and the time after arrival. Stored in the output
         file, so that a resume of a different sweep is refused."""
-        fixed = load_model(self.model, **dict(self.overrides)).as_dict()
-        for name in self.names:
-            fixed.pop(name)
+        fixed = self._fixed_fields()
         return {"model": fixed, "vary": {a.name: list(a.values) for a in self.axes}, "profile": self.profile,
                 "method": self.method, "jerk_max": self.jerk_max, "duration": self.duration, "after": self.after}
+
+    def _fixed_fields(self) -> dict:
+        """The model's fields but the varied ones, from the first valid point (a varied field may be
+        what makes the fixed part valid: a sheave's diameter), else from the fixed part alone."""
+        for _, values in self.points():
+            try:
+                fixed = load_model(self.model, **dict(self.overrides), **values).as_dict()
+                break
+            except ParameterError:
+                continue
+        else:
+            fixed = load_model(self.model, **dict(self.overrides)).as_dict()
+        for name in self.names:
+            fixed.pop(name)
+        return fixed
 
     def points(self) -> list:
         """``[(index, {name: value})]`` in row-major order (at most :data:`MAX_POINTS`)."""

@@ -130,6 +130,35 @@ def test_example_program_matches_python_fixed_path(exported):
             assert np.abs(data[:, col] - series).max() <= 1e-9 * np.abs(series).max(), (freeze, col)
 
 
+def test_example_program_runs_the_turning_sheave(exported, tmp_path):
+    """The excitation is a runtime parameter of the export (hoist_excitation_eval): the example's
+    fifth argument, a sheave diameter, runs the turning sheave, as ho.simulate does; 0 is the
+    fixed excitation again; a model exported with the sheave runs it by default."""
+    p, out, _ = exported
+    ps = p.replace(excitation="sheave", sheave_diameter=0.6)
+    case = [str(p.t_end), str(p.dt_out), "4", "1"]
+
+    def run(program, extra):
+        lines = subprocess.run([str(program), *case, *extra], capture_output=True, text=True, check=True).stdout
+        return np.array([[float(x) for x in line.split(",")] for line in lines.splitlines()[1:]])
+
+    r = ho.simulate(ps, ho.trapezoid_profile(ps), method="fixed")
+    data = run(out / "example", ["0.6"])
+    for col, series in ((1, r.u1), (2, r.theta1)):
+        assert np.abs(data[:, col] - series).max() <= 1e-9 * np.abs(series).max(), col
+    fixed = ho.simulate(p, ho.trapezoid_profile(p), method="fixed")
+    assert np.abs(run(out / "example", ["0"])[:, 1] - fixed.u1).max() <= 1e-9 * np.abs(fixed.u1).max()
+    bad = subprocess.run([str(out / "example"), *case, "-1"], capture_output=True, text=True)
+    assert bad.returncode == 1 and "sheave_diameter" in bad.stderr
+    header = (out / "hoist.h").read_text()
+    assert "#define HOIST_DEFAULT_EXCITATION HOIST_EXCITATION_FIXED" in header
+    assert "int hoist_excitation_eval(const hoist_excitation *exc, double t, double *drive);" in header
+    export_c(ps, tmp_path / "sheave")
+    header = (tmp_path / "sheave" / "hoist.h").read_text()
+    assert "#define HOIST_DEFAULT_EXCITATION HOIST_EXCITATION_SHEAVE" in header
+    assert "#define HOIST_DEFAULT_SHEAVE_DIAMETER 0.6" in header
+
+
 def test_threaded_example_factorises_ahead_and_prints_the_serial_csv(exported, tmp_path):
     """The example as the Makefile builds it (POSIX threads: the blocks factorised ahead, in chunks,
     by whichever thread is free, while thread 0 steps and the last thread prints) prints the CSV of

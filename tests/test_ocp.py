@@ -82,6 +82,30 @@ def test_small_ocp_beats_the_scurve_on_the_converged_model(short_trip):
 
 
 @pytest.mark.slow
+def test_turning_sheave_optimum_is_predicted_and_beats_the_trapezoid():
+    """A turning sheave (D = 0.955 m: 2 Hz at 6 m/s) on the short trip: the NLP's excitation is the
+    profile's own (phase 2 (l - l0) / D), so its prediction agrees with the internal model
+    re-simulated with the sheave (measured 1.6 % of the peak bounce on this grid, 120 intervals),
+    not with the fixed excitation (67 %); the optimum beats the trapezoid on the converged model."""
+    p = ho.load_model("paper", l_end=40.0, n=4, excitation="sheave", sheave_diameter=0.955)
+    sol = ocp.optimize_profile(p, 12.0, intervals=120, jerk_max=5.0, verbose=False, mu_strategy="monotone",
+                               ocp_modes=2, degree=3, w_u=1.0)
+    assert sol.stats["success"]
+    p_int = ocp.internal_model_params(p, sol.options)
+    pr = sol.predicted
+    errors = {}
+    for excitation in ("sheave", "fixed"):
+        res = ho.simulate(p_int.replace(excitation=excitation), sol.profile, t_end=12.0, method="fixed", dt=0.002)
+        sim = np.interp(pr["t"], res.t, res.u1)
+        errors[excitation] = np.abs(sim - pr["u1"]).max() / np.abs(sim).max()
+    assert errors["sheave"] < 0.05 and errors["fixed"] > 0.2, errors
+    runs = ocp.verify(p, {"trapezoid": ho.trapezoid_profile(p), "optimized": sol.profile}, after=3.0)
+    t, o = runs["trapezoid"]["metrics"], runs["optimized"]["metrics"]
+    for name in ("peak_theta1", "peak_u1_dyn", "residual_u1", "residual_theta1"):
+        assert o[name] < t[name], name
+
+
+@pytest.mark.slow
 def test_torsion_bound_holds_at_the_solution(short_trip):
     """theta_max bounds |theta1| at the collocation points: at the solution the predicted torsion
     at the nodes stays within it (the bound active: the unbounded optimum's peak is above it), the
@@ -224,20 +248,21 @@ def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip, 
 
 
 
-@pytest.mark.parametrize("case", ["nominal", "force bounds", "robust"])
+@pytest.mark.parametrize("case", ["nominal", "force bounds", "robust", "turning sheave", "robust sheave"])
 def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch, case):
     """The Jacobian and Hessian IPOPT gets by default (the chain rule through the collocation
     points) against CasADi's AD of the same NLP, on a small problem with the sheave excitation and
     a hold after arrival (every part of the NLP), at random points: equal to round-off; also with
-    the sheave-force bounds, and for the robust NLP over two scenarios (epigraph, interval sums,
-    arrival energy as point functions).  (The solver's path is not compared: on this problem it is
+    the sheave-force bounds, for the robust NLP over two scenarios (epigraph, interval sums,
+    arrival energy as point functions), and with a turning sheave (its excitation a function of the
+    profile inside the points), alone and in a robust pair with a fixed-excitation scenario.  (The solver's path is not compared: on this problem it is
     sensitive to round-off, measured: equal to 8 digits for 4 iterations, then apart.)"""
     import casadi as ca
 
     from hoist_ocp.planning import robust
     from hoist_ocp.scenarios import make_scenario
 
-    module = robust if case == "robust" else transcription
+    module = robust if case.startswith("robust") else transcription
     captured = {}
     build = module.chain_rule_groups
 
@@ -251,10 +276,15 @@ def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch, case):
     monkeypatch.setattr(module, "chain_rule_groups", capture)
     monkeypatch.setattr(ca.Opti, "solve", no_solve)
     p = ho.load_model("paper", l_end=40.0, n=4)
+    if "sheave" in case:
+        p = p.replace(excitation="sheave", sheave_diameter=0.5, sheave_phase=0.3)
     kw = dict(intervals=12, jerk_max=5.0, verbose=False, ocp_modes=2, degree=3, hold=1.0)
     with pytest.raises(ocp.OcpError):
         if case == "robust":
             robust.optimize_robust(p, [make_scenario({}, "a"), make_scenario({"m": 3000.0, "e_omega": 11.0}, "b")],
+                                   12.0, **kw)
+        elif case == "robust sheave":
+            robust.optimize_robust(p, [make_scenario({}, "a"), make_scenario({"excitation": "fixed"}, "b")],
                                    12.0, **kw)
         else:
             ocp.optimize_profile(p, 12.0, **kw, **({"force_max": 2.1e4, "force_min": 1e4} if case != "nominal" else {}))

@@ -9,7 +9,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "hoist_ocp"
 #: The pipeline's layers, lowest first; a module may import its own layer and the ones below.
 LAYERS = (
-    ("hoist_ocp.outputs", "hoist_ocp.params", "hoist_ocp.profiles", "hoist_ocp.scenarios", "hoist_ocp.parallel"),
+    ("hoist_ocp.outputs", "hoist_ocp.params", "hoist_ocp.profiles", "hoist_ocp.excitation", "hoist_ocp.scenarios", "hoist_ocp.parallel"),
     ("hoist_ocp.model",),
     ("hoist_ocp.simulation",),
     ("hoist_ocp.planning",),

@@ -13,8 +13,8 @@ import pytest
 
 import hoist_ocp as ho
 from hoist_ocp.cli import main
-from hoist_ocp.sweeps import (METRIC_NAMES, SweepError, SweepSpec, evaluate_point, parse_vary, read_sweep,
-                             sweep)
+from hoist_ocp.sweeps import (METRIC_NAMES, SweepError, SweepSpec, check_points, evaluate_point, parse_vary,
+                             read_sweep, sweep)
 
 # small and quick: 2 modes, a 36 m trip (9 s) and 7 s after it
 SMALL = (("l_end", 40.0), ("n", 2))
@@ -238,3 +238,34 @@ def test_model_built_once_per_discretisation():
     assert all(r["status"] == "ok" for r in res.rows) and res.computed == 6
     assert after.misses - before.misses <= 1
     assert after.hits - before.hits >= 6
+
+
+def test_sweep_over_the_excitation_model_and_sheave_diameter(tmp_path):
+    """The excitation is a model field like any other: a sweep over excitation x sheave_diameter, each
+    point equal to its direct simulation (a fixed point is the same whatever the diameter); a sheave
+    point without a diameter fails with the field named, and check_points (the CLI's check before
+    anything runs) refuses it, naming the point."""
+    spec = SweepSpec(axes=(parse_vary("excitation=fixed,sheave"), parse_vary("sheave_diameter=0.5,0.955")),
+                     overrides=SMALL)
+    res = sweep(spec, tmp_path / "exc.csv")
+    assert [r["status"] for r in res.rows] == ["ok"] * 4
+    for row in res.rows:
+        p = ho.load_model("paper", n=2, l_end=40.0, excitation=row["excitation"],
+                          sheave_diameter=row["sheave_diameter"])
+        prof = ho.trapezoid_profile(p)
+        direct = ho.profile_metrics(p, ho.simulate(p, prof, t_end=prof.arrival + 7.0, method="fixed"), prof.arrival)
+        assert all(row[m] == direct[m] for m in METRIC_NAMES), row
+    fixed = [r for r in res.rows if r["excitation"] == "fixed"]
+    turning = [r for r in res.rows if r["excitation"] == "sheave"]
+    assert all(fixed[0][m] == fixed[1][m] for m in METRIC_NAMES)
+    assert turning[0]["residual_u1"] != turning[1]["residual_u1"]
+    bad = SweepSpec(axes=(parse_vary("excitation=sheave"), parse_vary("sheave_diameter=0,0.5")), overrides=SMALL)
+    rows = sweep(bad).rows
+    assert [r["status"] for r in rows] == ["failed", "ok"] and "sheave_diameter = 0.0 m" in rows[0]["message"]
+    with pytest.raises(SweepError, match=r"point \d+ \(excitation=sheave, sheave_diameter=0.0\): sheave_diameter"):
+        check_points(bad)
+    # the command line: the fixed part (excitation=sheave) is completed by the varied diameter
+    out = tmp_path / "cli.csv"
+    assert main(["sweep", *SMALL_SET, "--set", "excitation=sheave", "--vary", "sheave_diameter=0.5,0.955",
+                 "--quiet", "--out", str(out)]) == 0
+    assert [r["residual_u1"] for r in read_sweep(out)] == [r["residual_u1"] for r in turning]

@@ -176,6 +176,21 @@ def _dims(f, io, i):
     return f"{sp.size1()} x {sp.size2()} {dense}"
 
 
+#: hoist.h's declaration of the hand-written excitation (``export/c/hoist_excitation.c``).
+EXCITATION_LINES = (
+    "/* The head-sheave excitation (hoist_ocp.excitation), its parameters at run time: kind",
+    " * HOIST_EXCITATION_FIXED, e = amp sin(omega t) (amp m, omega rad/s); HOIST_EXCITATION_SHEAVE, a turning",
+    " * sheave of diameter D (m), e = amp sin(2 (l - l0) / D + phase) (phase rad, l0 m): frequency |v| / (pi D),",
+    " * none at rest. hoist_excitation_eval sets drive[3], drive[4] (ed, edd) from t (s) and",
+    " * drive[0..2] = (l, v, a); returns 0, or 1 (drive unchanged) for an unknown kind or D <= 0. */",
+    "#define HOIST_EXCITATION_FIXED 0",
+    "#define HOIST_EXCITATION_SHEAVE 1",
+    "typedef struct { int kind; double amp, omega, diameter, phase, l0; } hoist_excitation;",
+    "int hoist_excitation_eval(const hoist_excitation *exc, double t, double *drive);",
+    "",
+)
+
+
 def _header(p, model, functions, sizes):
     lay = model.layout
     blocks = ", ".join(f"{k} [{s.start}, {s.stop})" for k, s in lay.blocks.items() if s.stop > s.start)
@@ -240,6 +255,7 @@ def _header(p, model, functions, sizes):
         "int hoist_step_eval(const double *xi, const double *h, const double *drive4, const double *phys,",
         "                    double *xi_next, hoist_factor *factor, hoist_work *work);",
         "",
+        *EXCITATION_LINES,
         "/* sizeof(hoist_work) and sizeof(hoist_factor), for callers through a foreign-function interface. */",
         "size_t hoist_work_size(void);",
         "size_t hoist_factor_size(void);",
@@ -259,8 +275,9 @@ def _header(p, model, functions, sizes):
 def _wrappers(functions, model):
     """``hoist.c``: the generated wrappers, then the hand-written step (``hoist_step.c``)."""
     return "\n".join(["/* hoist.c - plain wrappers around the CasADi-generated functions (generated), then the",
-                      " * hand-written fixed-step integrator step (hoist_step.c). Do not edit. */",
-                      '#include "hoist.h"', ""]) + "\n" + wrapper_source(functions) + c_source("hoist_step.c")
+                      " * hand-written fixed-step integrator step (hoist_step.c) and excitation (hoist_excitation.c).",
+                      " * Do not edit. */", '#include "hoist.h"', ""]) + "\n" + wrapper_source(functions) \
+        + c_source("hoist_step.c") + (C_DIR / "hoist_excitation.c").read_text()
 
 
 #: The hand-written C and the Makefile of the export (package data).
@@ -280,10 +297,12 @@ def _defaults_lines(p) -> list:
     phys = ", ".join(f"{getattr(p, name)!r}" for name in PHYSICAL_PARAMETERS)
     values = {"HOIST_DEFAULT_L0": p.l0, "HOIST_DEFAULT_L_END": p.l_end, "HOIST_DEFAULT_V_MAX": p.v_max,
               "HOIST_DEFAULT_A_MAX": p.a_max, "HOIST_DEFAULT_E_AMP": p.e_amp, "HOIST_DEFAULT_E_OMEGA": p.e_omega,
+              "HOIST_DEFAULT_SHEAVE_DIAMETER": p.sheave_diameter, "HOIST_DEFAULT_SHEAVE_PHASE": p.sheave_phase,
               "HOIST_DEFAULT_T_END": p.t_end, "HOIST_DEFAULT_DT": p.dt_out,
               "HOIST_BLOCK_RATE_MARGIN": BLOCK_RATE_MARGIN, "HOIST_TWO_PI": 2.0 * math.pi}
     return ["/* The exported model's values: the defaults of the example program (example_main.c). */",
             f"#define HOIST_DEFAULT_PHYS {{{phys}}}",
             *(f"#define {name} {value!r}" for name, value in values.items()),
             f"#define HOIST_FREEZE_STEPS {FREEZE_STEPS}",
+            f"#define HOIST_DEFAULT_EXCITATION HOIST_EXCITATION_{p.excitation.upper()}",
             *(f"#define HOIST_PHYS_{name.upper()} {k}" for name, k in index.items()), ""]

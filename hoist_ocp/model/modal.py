@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..excitation import peak_angular_frequency
 from ..params import HoistParams
 from .hoist import model_for, physical_vector
 
@@ -83,11 +84,12 @@ def rayleigh_damping(p: HoistParams, zeta: float, f1: float | None = None, f2: f
 
     ``alpha = 2 zeta w1 w2 / (w1 + w2)``, ``beta = 2 zeta / (w1 + w2)`` (w = 2 pi f). Between f1
     and f2 the ratio is a little below ``zeta``; above f2 it grows like f, which damps the stiff
-    rope modes. Defaults: f1 = the head-sheave excitation frequency, f2 = 10 f1.
+    rope modes. Defaults: f1 = the head-sheave excitation frequency (a turning sheave's at v_max,
+    :func:`hoist_ocp.excitation.peak_angular_frequency`), f2 = 10 f1.
     """
     if not zeta >= 0:
         raise ValueError(f"zeta = {zeta!r}: must be >= 0")
-    f1 = p.e_omega / (2 * np.pi) if f1 is None else f1
+    f1 = peak_angular_frequency(p) / (2 * np.pi) if f1 is None else f1
     f1 = 2.0 if not f1 > 0 else f1
     f2 = 10 * f1 if f2 is None else f2
     if not f2 > f1 > 0:

@@ -36,7 +36,7 @@ from .chain_rule import PointGroup, chain_rule_groups
 from .problem import OcpOptions
 from .solution import OcpSolution
 from .transcription import (arrival_energy, check_duration, collocate_dynamics, constraint_builders,
-                            declare_variables, extract_solution, initial_guess, interpolated_dynamics,
+                            declare_variables, extract_solution, initial_guess, collocation_point,
                             objective_integrands, quadrature_weights, scaling, set_initial_values, setup_problem,
                             sheave_force_bounds, solve_nlp, solver_options)
 
@@ -137,12 +137,10 @@ def _blocks(p, scenarios, opt, duration, t_min) -> list:
             v = declare_variables(pb, sc)
         else:
             v = _scenario_variables(blocks[0].v, pb, sc)
-        key = pb.p_int.replace(e_amp=0.0, e_omega=0.0)
+        # the fixed excitation is not in the point (its drive carries it), a turning sheave's is
+        key = pb.p_int.replace(e_amp=0.0, e_omega=0.0) if pb.p_int.excitation == "fixed" else pb.p_int
         if key not in points:
-            p_int = pb.p_int
-            points[key] = interpolated_dynamics(pb.model, pb.phys, pb.lo, pb.hi,
-                                                (p_int.v_max, p_int.a_max, p_int.e_amp * p_int.e_omega,
-                                                 p_int.e_amp * p_int.e_omega**2))
+            points[key] = collocation_point(pb.p_int, pb.model, pb.phys, pb.lo, pb.hi)
         dy = collocate_dynamics(pb, sc, v, points[key])
         blocks.append(ScenarioBlock(s, pb, guess, sc, v, dy))
     return blocks

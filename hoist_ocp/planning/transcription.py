@@ -57,7 +57,7 @@ from ..model.hoist import model_for, physical_vector
 from ..model.modal import quasi_static_u1
 from ..params import HoistParams
 from ..profiles import ProfileError, from_jerk_segments, scurve_profile
-from ..simulation.common import excitation_terms
+from ..excitation import fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .chain_rule import PointGroup, chain_rule_groups
 from .problem import (STAGEWISE_SOLVERS, OcpError, OcpOptions, internal_model_params, minimum_duration)
@@ -170,7 +170,7 @@ def drive_polynomial(model, phys, degree: int = 2):
     return alphas, coeff_fn
 
 
-def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_grid: int = 241):
+def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_grid: int = 241, sheave=None):
     """The collocation residual with the l-dependence of MG, CG, KG, FG tabulated as cubic B-splines.
 
     The reduced matrices are exact polynomials in (v, a, ed, edd) (:func:`drive_polynomial`); their
@@ -182,6 +182,11 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     residual Function (x, xd, drive) -> MG xd_p + CG qd + KG q - FG, its exact Jacobian and
     Lagrangian Hessian, and the worst interpolation error at the midpoints of the table relative to the
     largest term of the same matrix at the ``typical_drive`` magnitudes (v, a, ed, edd).
+
+    ``sheave`` = (e_amp, D, phi0, l0) of a turning sheave (:func:`hoist_ocp.excitation.sheave_terms`):
+    the point adds the sheave's (ed, edd) of its own (l, v, a) to the drive's (then zero), so that the
+    mapped inputs stay affine in the decision variables (:mod:`.chain_rule`) and the derivatives
+    include the excitation's dependence on the profile.
     """
     alphas, coeff_fn = drive_polynomial(model, phys)
     Ni = model.n_reduced
@@ -229,9 +234,9 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     # collocation polynomial's derivative)
     residual = ca.Function("collocation_residual", [x, xd, z, c], [force])
     xm, xdm, drive = ca.MX.sym("x", 2 * Ni), ca.MX.sym("xd", 2 * Ni), ca.MX.sym("drive", 5)
-    fn = ca.Function("collocation_point", [xm, xdm, drive], [residual(xm, xdm, drive[1:], spline(drive[0]))],
-                     ["x", "xd", "drive"], ["force"])
-    jacobian, hessian = _point_derivatives(residual, spline, Ni, len(rows))
+    fn = ca.Function("collocation_point", [xm, xdm, drive],
+                     [residual(xm, xdm, drive_terms(drive, sheave), spline(drive[0]))], ["x", "xd", "drive"], ["force"])
+    jacobian, hessian = _point_derivatives(residual, spline, Ni, len(rows), sheave)
     return CollocationPoint(fn, jacobian, hessian, error)
 
 
@@ -250,7 +255,32 @@ class CollocationPoint:
     error: float
 
 
-def _point_derivatives(residual, spline, Ni, n_coeff):
+def drive_terms(drive, sheave=None):
+    """(v, a, ed, edd) of the residual from a point's drive (l, v, a, ed, edd): as given, or with a
+    turning sheave's excitation at (l, v, a) added (``sheave`` = (e_amp, D, phi0, l0))."""
+    if sheave is None:
+        return drive[1:]
+    _, ed, edd = sheave_terms(*sheave, drive[0], drive[1], drive[2], sin=ca.sin, cos=ca.cos)
+    return ca.vertcat(drive[1], drive[2], drive[3] + ed, drive[4] + edd)
+
+
+def sheave_constants(p: HoistParams):
+    """(e_amp, D, phi0, l0) of ``p``'s turning sheave, or None for the fixed excitation."""
+    return (p.e_amp, p.sheave_diameter, p.sheave_phase, p.l0) if p.excitation == "sheave" else None
+
+
+def typical_drive(p: HoistParams):
+    """The magnitudes (v, a, ed, edd) the spline table's error is weighed at (:func:`interpolated_dynamics`)."""
+    w = peak_angular_frequency(p)
+    return (p.v_max, p.a_max, p.e_amp * w, p.e_amp * w**2)
+
+
+def collocation_point(p_int: HoistParams, model, phys, lo, hi):
+    """The :class:`CollocationPoint` of the internal model ``p_int`` over lengths [lo, hi]."""
+    return interpolated_dynamics(model, phys, lo, hi, typical_drive(p_int), sheave=sheave_constants(p_int))
+
+
+def _point_derivatives(residual, spline, Ni, n_coeff, sheave=None):
     """The residual's Jacobian and Lagrangian Hessian at one point, in SX but for the spline.
 
     The spline c(l) enters through its local Taylor polynomial c0 + c1 (l - l0) + c2 (l - l0)^2 / 2,
@@ -263,7 +293,7 @@ def _point_derivatives(residual, spline, Ni, n_coeff):
     c0, c1, c2 = (ca.SX.sym(name, n_coeff) for name in ("c0", "c1", "c2"))
     mu = ca.SX.sym("mu", Ni)
     dl = u[4 * Ni] - l0
-    R = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], u[4 * Ni + 1:], c0 + c1 * dl + 0.5 * c2 * dl**2)
+    R = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], drive_terms(u[4 * Ni:], sheave), c0 + c1 * dl + 0.5 * c2 * dl**2)
     jac_sx = ca.Function("collocation_jacobian_sx", [u, l0, c0, c1, c2], [ca.jacobian(R, u)])
     hess_sx = ca.Function("collocation_hessian_sx", [u, l0, c0, c1, c2, mu], [ca.hessian(ca.dot(mu, R), u)[0]])
     lm = ca.MX.sym("l")
@@ -468,16 +498,15 @@ class Dynamics:
 
 def collocate_dynamics(pb: ProblemData, sc: dict, v: Variables, point=None) -> Dynamics:
     """The collocated dynamics; ``point``: the :class:`CollocationPoint` of this internal model if
-    already built (it depends on the model, not on the excitation's frequency)."""
-    p, N, Nh, d, h = pb.p, pb.N, pb.Nh, pb.d, v.h
+    already built (it depends on the model and a turning sheave, not on the fixed excitation)."""
+    N, Nh, d, h = pb.N, pb.Nh, pb.d, v.h
     Sp, Jp, xs = v.Sp, v.Jp, v.xs
     l_k, v_k, a_k = Sp[0, :N], Sp[1, :N], Sp[2, :N]
     # profile: exact cubic per interval (scaled next state)
     S_next = ca.vertcat(l_k + v_k * h + a_k * h**2 / 2 + Jp * h**3 / 6, v_k + a_k * h + Jp * h**2 / 2,
                         a_k + Jp * h) / ca.repmat(v.s_scale, 1, N)
     # dynamics at the collocation points, vectorised over all intervals with one mapped Function
-    point = point or interpolated_dynamics(pb.model, pb.phys, pb.lo, pb.hi,
-                                           (p.v_max, p.a_max, p.e_amp * p.e_omega, p.e_amp * p.e_omega**2))
+    point = point or collocation_point(pb.p_int, pb.model, pb.phys, pb.lo, pb.hi)
     MG0, _, KG0 = (np.asarray(m) for m in pb.model.reduced(0.5 * (pb.lo + pb.hi), 0, 0, 0, 0, pb.phys))
     # row scaling: each force equation in units of its inertial and elastic force at the scale, times
     # h, so that every residual is O(1)
@@ -511,6 +540,7 @@ def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
     p, N, Nh, d, h, tau, Cc = pb.p, pb.N, pb.Nh, pb.d, v.h, pb.tau, pb.Cc
     l_k, v_k, a_k = node_profile
     e_amp, w = p.e_amp, p.e_omega
+    sheave = pb.p_int.excitation == "sheave"  # then the point adds the excitation (drive_terms)
     Z = [v.Xp[:, :N]] + XCp
     ZH = [ZH0] + XCHp if Nh else []
     cols_x, cols_xd, cols_drive, v_points = [], [], [], []
@@ -521,7 +551,8 @@ def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
         vj = v_k + a_k * th + v.Jp * th**2 / 2
         aj = a_k + v.Jp * th
         tj = (ca.DM(np.arange(N)).T + tau[1 + j]) * h
-        _, ed, edd = excitation_terms(e_amp, w, ca.sin(w * tj), ca.cos(w * tj))
+        _, ed, edd = (0, ca.DM.zeros(1, N), ca.DM.zeros(1, N)) if sheave else \
+            fixed_terms(e_amp, w, ca.sin(w * tj), ca.cos(w * tj))
         cols_x.append(XCp[j])
         cols_xd.append(xdot)
         cols_drive.append(ca.vertcat(lj, vj, aj, ed, edd))
@@ -531,7 +562,8 @@ def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
             th_hold = v.T + (ca.DM(np.arange(Nh)).T + tau[1 + j]) * h
             cols_x.append(XCHp[j])
             cols_xd.append(sum(float(Cc[r, j]) * ZH[r] for r in range(d + 1)) / h)
-            _, ed_h, edd_h = excitation_terms(e_amp, w, ca.sin(w * th_hold), ca.cos(w * th_hold))
+            _, ed_h, edd_h = (0, ca.DM.zeros(1, Nh), ca.DM.zeros(1, Nh)) if sheave else \
+                fixed_terms(e_amp, w, ca.sin(w * th_hold), ca.cos(w * th_hold))
             cols_drive.append(ca.vertcat(p.l_end * ca.DM.ones(1, Nh), ca.DM.zeros(2, Nh), ed_h, edd_h))
     return cols_x, cols_xd, cols_drive, v_points
 

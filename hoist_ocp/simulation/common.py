@@ -1,7 +1,7 @@
 """What the simulation methods share: the time grid, the drive and the excitation along it, the
 solver-message capture, the error and warning types, and the checks of option values.
 
-A leaf of the simulation layer: it imports only the model layer's parameters and profiles.
+A leaf of the simulation layer: it imports only the base layer's parameters, profiles and excitation.
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..params import MIN_STEP, HoistParams
+from ..excitation import excitation_at
+from ..params import MIN_STEP
 from ..profiles import DEGREE, Profile
 
 #: The most output samples and ``fixed`` steps of one simulation: each sample stores the full
@@ -86,7 +87,7 @@ def grid_drive(p, grid, idx):
     t = grid.t[idx]
     interval = np.clip(idx - 1, 0, grid.seg_start.size - 1)
     lv, vv, av = drive_at(grid.seg_coeffs[interval], grid.seg_start[interval], t)
-    _, ed, edd = excitation_at(p, t)
+    _, ed, edd = excitation_at(p, t, lv, vv, av)
     return lv, vv, av, ed, edd
 
 
@@ -199,19 +200,6 @@ def drive_at(coeffs, start, t):
         vv = vv * tau + lv
         lv = lv * tau + c[..., j]
     return lv, vv, av
-
-
-def excitation_terms(amp, omega, sin_wt, cos_wt):
-    """Head-sheave excitation e = amp sin(omega t) and its first two derivatives, from sin(omega t)
-    and cos(omega t): numbers, arrays or CasADi expressions alike (the one source of the formula)."""
-    return amp * sin_wt, amp * omega * cos_wt, -amp * omega**2 * sin_wt
-
-
-def excitation_at(p: HoistParams, t):
-    """Head-sheave excitation e(t) = e_amp sin(e_omega t) and its first two derivatives."""
-    t = np.asarray(t, dtype=float)
-    w = p.e_omega
-    return excitation_terms(p.e_amp, w, np.sin(w * t), np.cos(w * t))
 
 
 def drive_polynomial(t, u):

@@ -234,19 +234,20 @@ def _remember(directory: Path, name: str, model, target: Path) -> Path:
     return target
 
 
-def compiled_dae(model, functions, directory: Path | None = None) -> ca.Function | None:
+def compiled_dae(model, functions, directory: Path | None = None, kind: str = "dae") -> ca.Function | None:
     """The ``idas`` path's DAE compiled to C together with its Jacobian in the states:
     ``functions()`` gives the two (:func:`hoist_ocp.simulation.idas.dae_function` and
     :func:`~hoist_ocp.simulation.idas.state_jacobian`, named ``jac_hoist_dae``, which
     ``casadi.external`` finds in the same library and IDAS uses for its Newton matrix). None with a
     :class:`CompileWarning` when it cannot be compiled. For forward simulation only: the Jacobian's
-    blocks in t, p and u are structurally zero."""
+    blocks in t, p and u are structurally zero. ``kind`` keeps apart the DAEs of one model (one per
+    excitation model) in the process's cache."""
     def build(directory):
         fn, jac = functions()
         path = compile_source(fn.name(), [(_generated(fn, jac), True)], directory)
         return ca.external(fn.name(), str(path))
 
-    return _load_once("dae", model, directory, build, None)
+    return _load_once(kind, model, directory, build, None)
 
 
 def compiled_model(model, directory: Path | None = None):

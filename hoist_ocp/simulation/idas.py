@@ -20,7 +20,8 @@ import numpy as np
 
 from ..profiles import DEGREE
 from ..model.lagrange import index1_residual
-from .common import (Method, check_compiled, check_tolerances, drive_polynomial, excitation_terms, is_int, positive,
+from ..excitation import VECTOR_SIZE, excitation_vector, symbolic_terms
+from .common import (Method, check_compiled, check_tolerances, drive_polynomial, is_int, positive,
                      run_capturing_solver_messages)
 from .compiled import CompileWarning, compiled_dae
 
@@ -32,23 +33,24 @@ BAUMGARTE_ALPHA = 20.0
 IDAS_LINEAR_SOLVER = "csparse"
 
 
-def build_dae(model, alpha=BAUMGARTE_ALPHA):
-    """The DAE dictionary for ``casadi.integrator`` (built once per model and cached on it)."""
-    return model.cached(("idas_dae", alpha), lambda: _dae(model, alpha))
+def build_dae(model, alpha=BAUMGARTE_ALPHA, excitation="fixed"):
+    """The DAE dictionary for ``casadi.integrator`` (built once per model and excitation model and
+    cached on the model); its parameters p = (phys, :func:`hoist_ocp.excitation.excitation_vector`)."""
+    return model.cached(("idas_dae", alpha, excitation), lambda: _dae(model, alpha, excitation))
 
 
-def _dae(model, alpha):
+def _dae(model, alpha, excitation):
     N = model.n_q
     t = ca.SX.sym("t")
     x = ca.SX.sym("x", 2 * N)
     z = ca.SX.sym("z", N + 4)
     phys = ca.SX.sym("phys", model.kkt.size1_in("phys"))
-    exc = ca.SX.sym("exc", 2)        # e_amp (m), e_omega (rad/s)
+    exc = ca.SX.sym("exc", VECTOR_SIZE[excitation])  # excitation_vector: (e_amp, e_omega) or (e_amp, D, phi0, l0)
     u = ca.SX.sym("u", DEGREE + 2)   # piece start time, then its polynomial coefficients
     q, qd = x[:N], x[N:]
     qdd, mu = z[:N], z[N:]
     l, v, acc = drive_polynomial(t, u)
-    _, ed, edd = excitation_terms(exc[0], exc[1], ca.sin(exc[1] * t), ca.cos(exc[1] * t))
+    _, ed, edd = symbolic_terms(excitation, exc, t, l, v, acc)
     M, f, G, gamma, g, gdot = model.kkt(l, v, acc, ed, edd, q, qd, phys)
     alg = ca.vertcat(*index1_residual(M, f, G, gamma, g, gdot, qdd, mu, alpha))
     dae = {"t": t, "x": x, "z": z, "p": ca.vertcat(phys, exc), "u": u,
@@ -57,13 +59,12 @@ def _dae(model, alpha):
     kkt_fn = ca.Function("kkt_init", [t, x, dae["p"], u],
                          [ca.jacobian(alg, z), ca.substitute(alg, z, ca.DM.zeros(z.shape))])
     return dae, kkt_fn
-    return dae, kkt_fn
 
 
-def dae_function(model, alpha=BAUMGARTE_ALPHA) -> ca.Function:
+def dae_function(model, alpha=BAUMGARTE_ALPHA, excitation="fixed") -> ca.Function:
     """The DAE of :func:`build_dae` as a Function with CasADi's DAE signature (``ca.dyn_in()`` ->
     ``ca.dyn_out()``), the form an integrator takes compiled (:func:`hoist_ocp.simulation.compiled.compiled_dae`)."""
-    dae, _ = build_dae(model, alpha)
+    dae, _ = build_dae(model, alpha, excitation)
     empty = ca.SX(0, 1)
     return ca.Function("hoist_dae", [dae[k] for k in ca.dyn_in()], [dae["ode"], dae["alg"], empty, empty],
                        ca.dyn_in(), ca.dyn_out())
@@ -101,9 +102,9 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
     (:func:`hoist_ocp.simulation.compiled.compiled_dae`), given to IDAS in place of the symbolic DAE: the
     same steps and numbers (bit for bit), each residual and Jacobian evaluation in C.
     """
-    dae, kkt_fn = build_dae(model)
+    dae, kkt_fn = build_dae(model, excitation=p.excitation)
     N = model.n_q
-    p_vec = np.concatenate([phys, [p.e_amp, p.e_omega]])
+    p_vec = np.concatenate([phys, excitation_vector(p)])
     controls = np.column_stack([grid.seg_start, grid.seg_coeffs]).T  # (DEGREE + 2, K)
     x0 = np.concatenate([q0, qd0])
     z0 = consistent_z0(kkt_fn, x0, p_vec, controls[:, 0], grid.t[0])
@@ -146,12 +147,12 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
 IDAS_ORDER3_BETA = 1.5e-5
 
 
-def compiled_dae_of(model):
-    """The DAE of ``model`` compiled to C (:func:`.compiled.compiled_dae`), or None."""
+def compiled_dae_of(model, excitation="fixed"):
+    """The DAE of ``model`` and the excitation model compiled to C (:func:`.compiled.compiled_dae`), or None."""
     def functions():
-        fn = dae_function(model)
+        fn = dae_function(model, excitation=excitation)
         return fn, state_jacobian(fn)
-    return compiled_dae(model, functions)
+    return compiled_dae(model, functions, kind=f"dae:{excitation}")
 
 
 class IdasMethod(Method):
@@ -181,7 +182,7 @@ class IdasMethod(Method):
             with warnings.catch_warnings():
                 if self.compiled is None:  # automatic: fall back silently
                     warnings.simplefilter("ignore", CompileWarning)
-                self.dae = compiled_dae_of(symbolic)
+                self.dae = compiled_dae_of(symbolic, p.excitation)
         return symbolic
 
     def integrate(self, p, phys, grid, q0, qd0, progress):

@@ -12,24 +12,26 @@ import casadi as ca
 import numpy as np
 
 from ..profiles import DEGREE
-from .common import (Method, check_compiled, check_tolerances, drive_polynomial, excitation_terms, reduced_to_full,
+from ..excitation import VECTOR_SIZE, excitation_vector, symbolic_terms
+from .common import (Method, check_compiled, check_tolerances, drive_polynomial, reduced_to_full,
                      run_capturing_solver_messages)
 
 
-def build_ode(model):
-    """The ODE dictionary for ``casadi.integrator`` (built once per model and cached on it)."""
-    return model.cached(("nullspace_ode",), lambda: _ode(model))
+def build_ode(model, excitation="fixed"):
+    """The ODE dictionary for ``casadi.integrator`` (built once per model and excitation model and
+    cached on the model); its parameters p = (phys, :func:`hoist_ocp.excitation.excitation_vector`)."""
+    return model.cached(("nullspace_ode", excitation), lambda: _ode(model, excitation))
 
 
-def _ode(model):
+def _ode(model, excitation):
     Ni = model.n_reduced
     t = ca.MX.sym("t")
     x = ca.MX.sym("x", 2 * Ni)
     phys = ca.MX.sym("phys", model.nullspace.size1_in("phys"))
-    exc = ca.MX.sym("exc", 2)
+    exc = ca.MX.sym("exc", VECTOR_SIZE[excitation])
     u = ca.MX.sym("u", DEGREE + 2)
     l, v, acc = drive_polynomial(t, u)
-    _, ed, edd = excitation_terms(exc[0], exc[1], ca.sin(exc[1] * t), ca.cos(exc[1] * t))
+    _, ed, edd = symbolic_terms(excitation, exc, t, l, v, acc)
     out = model.nullspace(l, v, acc, ed, edd, phys)
     MG, CG, KG, FG = out[3], out[4], out[5], out[6]
     qi, qid = x[:Ni], x[Ni:]
@@ -40,9 +42,9 @@ def _ode(model):
 
 def integrate_nullspace(model, p, phys, grid, qi0, qid0, rtol, atol, max_steps, progress=None):
     """Integrate the reduced ODE on ``grid``; returns q_i, qd_i at the output times and statistics."""
-    ode = build_ode(model)
+    ode = build_ode(model, p.excitation)
     Ni = model.n_reduced
-    p_vec = np.concatenate([phys, [p.e_amp, p.e_omega]])
+    p_vec = np.concatenate([phys, excitation_vector(p)])
     controls = np.column_stack([grid.seg_start, grid.seg_coeffs]).T
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps, "print_stats": False}
     intg = ca.integrator("cvodes_hoist", "cvodes", ode, float(grid.t[0]), grid.t[1:].tolist(), opts)

@@ -18,8 +18,9 @@ import warnings
 
 import numpy as np
 
+from ..excitation import excitation_at, peak_angular_frequency
 from .common import (MAX_FIXED_STEPS, AccuracyWarning, Method, SimulationError, check_compiled, drive_at,
-                     excitation_at, is_int, positive, reduced_to_full)
+                     is_int, positive, reduced_to_full)
 from .compiled import CompileWarning, compiled_fixed_path
 from .tableau import (RADAU_A, RADAU_A2, RADAU_C, RADAU_COMB, RADAU_LAM_C, RADAU_LAM_R, RADAU_TC0, RADAU_TC1,
                       RADAU_TINV, RADAU_TS0, RADAU_TS1)
@@ -83,8 +84,9 @@ STEPS_PER_PERIOD = 8
 
 def default_step(p, shortest_length, dt_out):
     """The ``fixed`` path's default step (s): the output step, at most 1 / (STEPS_PER_PERIOD f_max)
-    with f_max = max(f_b(l_min), e_omega / 2 pi) (:func:`bounce_frequency`)."""
-    f_max = max(float(bounce_frequency(p, shortest_length)), p.e_omega / (2.0 * math.pi))
+    with f_max = max(f_b(l_min), the fastest excitation) (:func:`bounce_frequency`; the excitation's
+    :func:`hoist_ocp.excitation.peak_angular_frequency` / 2 pi: a turning sheave's at v_max)."""
+    f_max = max(float(bounce_frequency(p, shortest_length)), peak_angular_frequency(p) / (2.0 * math.pi))
     return min(float(dt_out), 1.0 / (STEPS_PER_PERIOD * f_max))
 
 
@@ -148,11 +150,10 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
         nb, ns = b1 - b0, s1 - s0
         hb = h[starts]
         tm = 0.5 * (t_start[starts] + t_start[lasts] + h[lasts])
-        mid = (*drive_at(grid.seg_coeffs[interval[starts]], grid.seg_start[interval[starts]], tm),
-               *excitation_at(p, tm)[1:])
+        mid = _with_excitation(p, tm, drive_at(grid.seg_coeffs[interval[starts]], grid.seg_start[interval[starts]], tm))
         ts = (t_start[s0:s1, None] + RADAU_C[None, :] * h[s0:s1, None]).ravel()
         iv = np.repeat(interval[s0:s1], 3)
-        stage = (*drive_at(grid.seg_coeffs[iv], grid.seg_start[iv], ts), *excitation_at(p, ts)[1:])
+        stage = _with_excitation(p, ts, drive_at(grid.seg_coeffs[iv], grid.seg_start[iv], ts))
         ends = grid_of_step_end[s0:s1]
         if loop is not None:
             status = loop.run(first[b0:b1 + 1] - s0, hb, np.stack(mid, axis=1), np.stack(stage, axis=1).reshape(ns, 3, 5),
@@ -173,6 +174,11 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
     stats = {"steps": int(nsteps), "factorizations": int(2 * (first.size - 1)), "dt_max": float(h.max()),
              "freeze_steps": int(freeze_steps), "step_loop": "C" if loop is not None else "numpy"}
     return Q[grid.output], Pv[grid.output], stats
+
+
+def _with_excitation(p, t, drive):
+    """The drive (l, v, a) at times ``t`` with the excitation's (ed, edd) there appended."""
+    return (*drive, *excitation_at(p, t, *drive)[1:])
 
 
 def _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, hs, local, ends, y, Q, Pv):
@@ -260,7 +266,7 @@ def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_st
         ts = (t_start[c0:c1, None] + RADAU_C[None, :] * h[c0:c1, None]).ravel()
         iv = np.repeat(interval[c0:c1], 3)
         lv, vv, av = drive_at(grid.seg_coeffs[iv], grid.seg_start[iv], ts)
-        _, ed, edd = excitation_at(p, ts)
+        _, ed, edd = excitation_at(p, ts, lv, vv, av)
         _, _, _, MG, CG, KG, FG = model.evaluate("nullspace", lv, vv, av, ed, edd, phys[:, None])
         nk = c1 - c0
         MG, CG, KG = (m.reshape(nk, 3, Ni, Ni) for m in (MG, CG, KG))

@@ -13,9 +13,9 @@ import numpy as np
 from ..model.hoist import MULTIPLIERS, CoordinateLayout, discretisation_for
 from ..model.forces import BUCKET_END_WARNING, FORCE_FIELDS, BucketEndWarning, rope_fields
 from ..model.modes import Basis, SleeveShape
+from ..excitation import excitation_at
 from ..outputs import atomic_write
-from ..params import HoistParams
-from .common import excitation_at
+from ..params import HoistParams, params_from_dict
 
 #: Time series written to .npz and .csv files, with units.
 SERIES = (
@@ -141,7 +141,7 @@ class SimResult:
         if name in FORCE_FIELDS:
             if self.params.basis == "paper" and np.any(x > 1 - 1e-9):
                 warnings.warn(BUCKET_END_WARNING, BucketEndWarning, stacklevel=2)
-            rigid = self.a + excitation_at(self.params, self.t)[2]  # the static correction's load
+            rigid = self.a + excitation_at(self.params, self.t, self.l, self.v, self.a)[2]  # the static correction's load
             return rope_fields(self.params, self.cable_basis, self._block("u"), self._block("theta"), self.l, x,
                                acceleration=rigid)[name]
         if name not in ("y1", "y2"):
@@ -214,7 +214,7 @@ class SimResult:
                 meta = json.loads(str(data["meta"]))
                 return cls(t=data["t"], l=data["l"], v=data["v"], a=data["a"], q=data["q"], qd=data["qd"],
                            multipliers=data["multipliers"], constraint_residual=data["constraint_residual"],
-                           params=HoistParams(**meta["params"]), method=meta["method"], stats=meta["stats"])
+                           params=params_from_dict(meta["params"]), method=meta["method"], stats=meta["stats"])
         except (ValueError, KeyError, OSError, TypeError, EOFError, AttributeError) as exc:
             raise ValueError(f"result file {str(path)!r} is not a result saved by hoist_ocp (.npz): "
                              f"{type(exc).__name__}") from None
@@ -235,7 +235,7 @@ class SimResult:
             qd = np.column_stack([col[f"qd{i}"] for i in range(nq)])
             mult = np.column_stack([col[name] for name, _, _ in MULTIPLIERS])
             return cls(t=col["t"], l=col["l"], v=col["v"], a=col["a"], q=q, qd=qd, multipliers=mult,
-                       constraint_residual=col["constraint_residual"], params=HoistParams(**meta["params"]),
+                       constraint_residual=col["constraint_residual"], params=params_from_dict(meta["params"]),
                        method=meta["method"], stats=meta["stats"])
         except (ValueError, KeyError, IndexError, TypeError, UnicodeDecodeError) as exc:
             raise ValueError(f"{bad}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None

@@ -2,6 +2,7 @@
  * fixed-step Radau IIA (hoist_step_factor / hoist_step_apply), from rest in static equilibrium.
  * Writes CSV to stdout: t (s), u1 (m), theta1 (rad), theta_end (rad).
  * Usage: ./example [t_end (s)] [dt (s)] [freeze (steps sharing one factorisation)] [threads]
+ *                  [sheave_diameter (m): > 0 a turning head sheave of that diameter, 0 the fixed excitation]
  * Built with -DHOIST_THREADS -pthread (the Makefile's default, THREADS=1), `threads` (default 2)
  * POSIX threads share the work: the others factorise the next blocks while the first steps the
  * state. Without HOIST_THREADS it is plain C99 and runs serially. The CSV is the same bit for bit
@@ -27,7 +28,9 @@
 /* model values of the export (same order as HOIST_N_PHYS in hoist.h) */
 static const double PHYS[HOIST_N_PHYS] = HOIST_DEFAULT_PHYS;
 static const double L0 = HOIST_DEFAULT_L0, L_END = HOIST_DEFAULT_L_END, V_MAX = HOIST_DEFAULT_V_MAX, A_MAX = HOIST_DEFAULT_A_MAX;
-static const double E_AMP = HOIST_DEFAULT_E_AMP, E_OMEGA = HOIST_DEFAULT_E_OMEGA;
+/* the excitation (hoist_excitation_eval); the fifth argument may change it before any thread starts */
+static hoist_excitation EXC = {HOIST_DEFAULT_EXCITATION, HOIST_DEFAULT_E_AMP, HOIST_DEFAULT_E_OMEGA,
+                               HOIST_DEFAULT_SHEAVE_DIAMETER, HOIST_DEFAULT_SHEAVE_PHASE, HOIST_DEFAULT_L0};
 
 /* trapezoid: accelerate at A_MAX, cruise at V_MAX, decelerate; a triangle when the trip is short */
 static double T1, T2, T3, DIR;
@@ -53,8 +56,7 @@ static void profile(double t, int piece, double *drive) {
     drive[0] = L0 + DIR * l;
     drive[1] = DIR * v;
     drive[2] = DIR * a;
-    drive[3] = E_AMP * E_OMEGA * cos(E_OMEGA * t);
-    drive[4] = -E_AMP * E_OMEGA * E_OMEGA * sin(E_OMEGA * t);
+    hoist_excitation_eval(&EXC, t, drive);  /* checked in main */
 }
 
 static int piece_of(double tmid) {
@@ -268,14 +270,18 @@ int main(int argc, char **argv) {
     double dt = argc > 2 ? atof(argv[2]) : HOIST_DEFAULT_DT;
     int freeze = argc > 3 ? atoi(argv[3]) : HOIST_FREEZE_STEPS;
     int threads = argc > 4 ? atoi(argv[4]) : HOIST_DEFAULT_THREADS;
+    double diameter = argc > 5 ? atof(argv[5]) : EXC.kind == HOIST_EXCITATION_SHEAVE ? EXC.diameter : 0.0;
     double xi[HOIST_N_XI] = {0}, drive[5], cuts[3], *ts, *hs;
     long k, n_out, nsteps = 0, s, nb, run_start = 0, run_end = 0, run_k = 1, *out_of, *first;
     int j, c, *ps, status;
     pipeline pl;
-    if (freeze < 1 || threads < 1 || !(dt > 0.0) || !(t_end >= dt)) {
-        fprintf(stderr, "usage: %s [t_end >= dt (s)] [dt > 0 (s)] [freeze >= 1] [threads >= 1]\n", argv[0]);
+    if (freeze < 1 || threads < 1 || !(dt > 0.0) || !(t_end >= dt) || !(diameter >= 0.0)) {
+        fprintf(stderr, "usage: %s [t_end >= dt (s)] [dt > 0 (s)] [freeze >= 1] [threads >= 1] "
+                "[sheave_diameter >= 0 (m), 0: the fixed excitation]\n", argv[0]);
         return 1;
     }
+    EXC.kind = diameter > 0.0 ? HOIST_EXCITATION_SHEAVE : HOIST_EXCITATION_FIXED;
+    EXC.diameter = diameter;
     trapezoid_setup();
     cuts[0] = T1; cuts[1] = T2; cuts[2] = T3;
     n_out = (long)floor(t_end / dt + 0.5);

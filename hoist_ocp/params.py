@@ -110,6 +110,10 @@ class HoistParams:
                                          "(0: not given)", "nonnegative")
 
     def __post_init__(self):
+        if self.excitation == "sheave" and not (isinstance(self.sheave_diameter, (int, float))
+                                                and self.sheave_diameter > 0):
+            raise ParameterError(f"sheave_diameter = {self.sheave_diameter!r} m: must be > 0 for excitation = "
+                                 "'sheave' (the head sheave's diameter; 0.955 m turns at 2 Hz at 6 m/s)")
         for f in dataclasses.fields(self):
             _check_field(f, getattr(self, f.name))
         if self.Q1 * self.Q4 <= self.Q23**2:
@@ -120,9 +124,6 @@ class HoistParams:
         if self.a_max >= self.g:
             raise ParameterError(f"a_max = {self.a_max!r} m/s^2: must be below g = {self.g!r} m/s^2 (lowering at g "
                                  "or faster is free fall: the rope goes slack, outside the model)")
-        if self.excitation == "sheave" and not self.sheave_diameter > 0:
-            raise ParameterError(f"sheave_diameter = {self.sheave_diameter!r} m: must be > 0 for excitation = "
-                                 "'sheave' (the head sheave's diameter; 0.955 m turns at 2 Hz at 6 m/s)")
         if self.dt_out < MIN_STEP:
             raise ParameterError(f"dt_out = {self.dt_out!r} s: must be >= {MIN_STEP:g} s")
         for name in ("l0", "l_end"):

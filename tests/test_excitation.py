@@ -33,7 +33,7 @@ def test_defaults_and_refusals():
     assert (p.excitation, p.sheave_diameter, p.sheave_phase) == ("fixed", 0.0, 0.0)
     for bad, match in (({"excitation": "wobble"}, "excitation = 'wobble': allowed values are 'fixed', 'sheave'"),
                        ({"excitation": "sheave"}, "sheave_diameter = 0.0 m: must be > 0 for excitation = 'sheave'"),
-                       ({"excitation": "sheave", "sheave_diameter": -0.5}, "sheave_diameter = -0.5 m: must be >= 0"),
+                       ({"excitation": "sheave", "sheave_diameter": -0.5}, "sheave_diameter = -0.5 m: must be > 0 for excitation"),
                        ({"sheave_diameter": -1.0}, "sheave_diameter"),
                        ({"sheave_phase": float("nan")}, "sheave_phase = nan: must be a finite number")):
         with pytest.raises(ParameterError, match=match):

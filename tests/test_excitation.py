@@ -161,24 +161,25 @@ def passage_time(r, lengths, f_b):
     return r.t, c
 
 
-@pytest.mark.parametrize("t_cross", [12.0, 25.0])
-def test_resonance_passage_where_the_sheave_frequency_crosses_the_bounce(t_cross):
-    """Lowering at 0.25 m/s^2 from rest: the sheave's frequency a t / (pi D) rises while the bounce
-    frequency falls with l. D is chosen so that they cross at ``t_cross`` (from natural_frequencies of
-    the frozen system); the demodulated passage (:func:`passage_time`) is there to within a tenth of
-    the passage's width sqrt(2 pi / |d(w_s - w_b)/dt|) (measured: 2-3 %)."""
-    acc = 0.25
-    p = ho.load_model("paper", n=4, v_max=12.0)
-    duration = math.sqrt(2 * (p.l_end - p.l0) / acc)
+@pytest.mark.parametrize("direction, t_cross", [("lowering", 12.0), ("lowering", 25.0), ("raising", 12.0)])
+def test_resonance_passage_where_the_sheave_frequency_crosses_the_bounce(direction, t_cross):
+    """From rest at 0.25 m/s^2, lowering from 4 m or raising from 244 m: the sheave's frequency
+    |a| t / (pi D) rises, the bounce frequency falls with l (lowering) or rises (raising). D is chosen so
+    that they cross at ``t_cross`` (from natural_frequencies of the frozen system); the demodulated
+    passage (:func:`passage_time`) is there to within a tenth of the passage's width
+    sqrt(2 pi / |d(w_s - w_b)/dt|) (measured: 2.5 % and 1.7 % lowering, 8.1 % raising)."""
+    acc = 0.25 if direction == "lowering" else -0.25
+    p = ho.load_model("paper", n=4, v_max=12.0, **({} if direction == "lowering" else {"l0": 244.0, "l_end": 4.0}))
+    duration = math.sqrt(2 * abs(p.l_end - p.l0) / abs(acc))
     prof = ramp(p, acc, duration)
-    lengths = np.linspace(p.l0, 140.0, 60)
+    lengths = np.linspace(p.l0, 140.0, 60) if direction == "lowering" else np.linspace(100.0, p.l0, 60)
     f_b = bounce_along(p, lengths)
     l_c, v_c = prof.evaluate(t_cross)[:2]
-    ps = sheave(p, float(v_c / (np.pi * np.interp(l_c, lengths, f_b))))
+    ps = sheave(p, float(abs(v_c) / (np.pi * np.interp(l_c, lengths, f_b))))
     # the crossing from the frozen frequencies, and the passage's width there
     t = np.linspace(1.0, 35.0, 3401)
     lt, vt = prof.evaluate(t)[:2]
-    gap = 2 * np.pi * (vt / (np.pi * ps.sheave_diameter) - np.interp(lt, lengths, f_b))
+    gap = 2 * np.pi * (np.abs(vt) / (np.pi * ps.sheave_diameter) - np.interp(lt, lengths, f_b))
     k = np.nonzero((gap[:-1] < 0) != (gap[1:] < 0))[0]
     assert k.size == 1
     t_star = float(t[k[0]] - gap[k[0]] * (t[1] - t[0]) / (gap[k[0] + 1] - gap[k[0]]))

@@ -256,3 +256,14 @@ def test_frequencies_cli_marks_the_sheave_crossings(tmp_path, capsys):
     crossings = [line for line in err.splitlines() if "longitudinal mode 1 crosses" in line]
     assert any("crosses 2 Hz" in line for line in crossings)
     assert any(float(line.split("crosses ")[1].split(" Hz")[0]) < 1.9 for line in crossings)
+
+
+def test_sheave_phase_scenarios_ship_and_apply():
+    """models/sheave_phase_scenarios.toml: four phases a quarter turn apart, applied to a sheave model."""
+    from hoist_ocp.scenarios import load_scenarios
+
+    sc = load_scenarios("sheave_phase_scenarios")
+    p = sheave(ho.load_model("paper"), 0.955)
+    phases = [s.apply(p).sheave_phase for s in sc]
+    np.testing.assert_allclose(phases, np.arange(4) * np.pi / 2)
+    assert all(s.apply(p).excitation == "sheave" for s in sc)

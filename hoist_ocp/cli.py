@@ -25,7 +25,7 @@ from .scenarios import check_scenarios, load_scenarios, parse_scenario
 from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
 from . import planning
 from .planning import SOLVERS as OCP_SOLVERS
-from .planning import ROBUST_MODES, OcpError, OcpOptions
+from .planning import MU_STRATEGIES, ROBUST_MODES, OcpError, OcpOptions
 from .simulation import METHODS, SimulationError, simulate
 from .sweeps import METRIC_NAMES as SWEEP_METRICS
 from .sweeps import SWEEP_PROFILES, SweepProgress, SweepSpec, check_points, metric_unit, parse_vary, sweep
@@ -290,7 +290,7 @@ def cmd_optimize(args):
                    jerk_max=args.jerk_max if args.jerk_max > 0 else None, ocp_modes=args.ocp_modes,
                    degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
                    intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max,
-                   force_max=args.force_max, force_min=args.force_min)
+                   force_max=args.force_max, force_min=args.force_min, mu_strategy=args.mu_strategy)
     scenarios = _scenarios_from_args(args)
     if scenarios is not None:
         return _optimize_robust(args, p, scenarios, options, (out, report, plot))
@@ -562,6 +562,8 @@ def _add_optimize(sub):
     op.add_argument("--intervals", type=int, default=225, help="collocation intervals")
     op.add_argument("--solver", choices=OCP_SOLVERS, default="ipopt",
                     help="NLP solver: ipopt, or fatrop (the stage structure declared; fixed duration only)")
+    op.add_argument("--mu-strategy", choices=MU_STRATEGIES, default=OcpOptions.mu_strategy,
+                    help="IPOPT's barrier update (monotone: fewer iterations with a turning sheave, docs/planner.md)")
     op.add_argument("--force-max", type=float, default=None,
                     help="bound on the sheave force of the internal model at every collocation point (N); default: none")
     op.add_argument("--force-min", type=float, default=None,

@@ -174,7 +174,7 @@ def test_cli_optimize(tmp_path):
 
     out, report, png = tmp_path / "profile.csv", tmp_path / "report.md", tmp_path / "cmp.png"
     small = ["--set", "l_end=40", "--set", "e_amp=0", "--modes", "3", "--intervals", "30", "--jerk-max", "5",
-             "--ocp-modes", "2", "--degree", "3", "--hold", "0.8", "--w-hold", "2"]
+             "--ocp-modes", "2", "--degree", "3", "--hold", "0.8", "--w-hold", "2", "--mu-strategy", "monotone"]
     r = run("optimize", *small, "--duration", "12", "--out", str(out), "--report", str(report), "--plot", str(png))
     assert r.returncode == 0, r.stderr
     assert out.read_text().splitlines()[0] == "t,l,v,a,jerk"

@@ -15,8 +15,7 @@ Problem (:func:`optimize_profile`), on N intervals of length h = T / N:
   third of the rows and columns out of the KKT system.  The null-space ODE rather than the
   index-1 DAE: half the collocation variables (no q_dd, no multipliers), and its partition is
   regular for every swivel;
-* the head-sheave excitation: the fixed one as the known function of time it is, a turning sheave's
-  as the function of the profile's l, v, a it is, inside the collocation point (:func:`drive_terms`).
+* the head-sheave excitation as the function it is: of time (fixed), of l, v, a (a turning sheave).
 
 Constraints: l(0) = l0, l(T) = l_end, v = a = 0 at both ends, rest in static equilibrium at the
 start, 0 <= v <= v_max lowering (<= 0 raising; at the nodes and interior collocation points),

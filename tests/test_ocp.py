@@ -86,7 +86,7 @@ def test_turning_sheave_optimum_is_predicted_and_beats_the_trapezoid():
     """A turning sheave (D = 0.955 m: 2 Hz at 6 m/s) on the short trip: the NLP's excitation is the
     profile's own (phase 2 (l - l0) / D), so its prediction agrees with the internal model
     re-simulated with the sheave (measured 1.6 % of the peak bounce on this grid, 120 intervals),
-    not with the fixed excitation (67 %); the optimum beats the trapezoid on the converged model."""
+    not with the fixed excitation (33 %); the optimum beats the trapezoid on the converged model."""
     p = ho.load_model("paper", l_end=40.0, n=4, excitation="sheave", sheave_diameter=0.955)
     sol = ocp.optimize_profile(p, 12.0, intervals=120, jerk_max=5.0, verbose=False, mu_strategy="monotone",
                                ocp_modes=2, degree=3, w_u=1.0)

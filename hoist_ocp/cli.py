@@ -22,7 +22,7 @@ from .outputs import check_file, commit
 
 from .params import FIELD_NAMES, ParameterError, load_model
 from .scenarios import check_scenarios, load_scenarios, parse_scenario
-from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
+from .profiles import first_reach, profile_from_csv, scurve_profile, trapezoid_profile
 from . import planning
 from .planning import SOLVERS as OCP_SOLVERS
 from .planning import MU_STRATEGIES, ROBUST_MODES, OcpError, OcpOptions
@@ -131,6 +131,13 @@ def _check_distinct(*paths):
         raise InputError("the output files must differ from each other")
 
 
+def _table_report_plot(args):
+    """The checked, distinct outputs --out (.csv), --report (.md), --plot (.png) of a command."""
+    outputs = (_check_out(args, (".csv",)), _check_out(args, (".md",), "--report"), _check_out(args, (".png",), "--plot"))
+    _check_distinct(*outputs)
+    return outputs
+
+
 def cmd_simulate(args):
     p = _model_from_args(args)
     if args.damping_ratio is not None:
@@ -229,22 +236,16 @@ def excitation_crossings(lengths, freqs, f_exc, profile):
     """(length, mode index, time, frequency) where a natural frequency crosses the excitation's
     ``f_exc`` (Hz: one value, or one per length, e.g. a turning sheave's along the profile); the
     time is the first at which ``profile`` reaches that length (None if it never does)."""
-    t = np.linspace(profile.breaks[0], profile.arrival, 20001)
-    lt = profile.evaluate(t)[0]
     f_exc = np.broadcast_to(np.asarray(f_exc, dtype=float), np.shape(lengths))
-    out = []
+    rows = []
     for k in range(freqs.shape[1]):
         d = freqs[:, k] - f_exc
         for i in np.nonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0)[0]:
             w = d[i] / (d[i] - d[i + 1])
-            lc = lengths[i] + w * (lengths[i + 1] - lengths[i])
-            hit = np.nonzero(np.sign(lt[:-1] - lc) != np.sign(lt[1:] - lc))[0]
-            tc = None
-            if hit.size:
-                j = hit[0]
-                tc = float(t[j] + (lc - lt[j]) * (t[j + 1] - t[j]) / (lt[j + 1] - lt[j]))
-            out.append((float(lc), k, tc, float(f_exc[i] + w * (f_exc[i + 1] - f_exc[i]))))
-    return out
+            rows.append((float(lengths[i] + w * (lengths[i + 1] - lengths[i])), k,
+                         float(f_exc[i] + w * (f_exc[i + 1] - f_exc[i]))))
+    times = first_reach(profile, [lc for lc, _, _ in rows])[0]
+    return [(lc, k, None if np.isnan(tc) else float(tc), fc) for (lc, k, fc), tc in zip(rows, times)]
 
 
 def cmd_frequencies(args):
@@ -281,9 +282,7 @@ def cmd_frequencies(args):
 def cmd_optimize(args):
     ocp = planning.ocp
     p = _model_from_args(args)
-    out, report, plot = (_check_out(args, (".csv",)), _check_out(args, (".md",), "--report"),
-                         _check_out(args, (".png",), "--plot"))
-    _check_distinct(out, report, plot)
+    out, report, plot = _table_report_plot(args)
     if args.jerk_max < 0:
         raise InputError(f"--jerk-max {args.jerk_max:g}: must be > 0 (m/s^3), or 0 for no limit")
     options = dict(free_time=args.free_time, time_weight=args.time_weight,
@@ -382,9 +381,7 @@ def _write_evaluated(args, main_output, report, plot, text, evaluation):
 
 def cmd_evaluate(args):
     p = _model_from_args(args)
-    out, report, plot = (_check_out(args, (".csv",)), _check_out(args, (".md",), "--report"),
-                         _check_out(args, (".png",), "--plot"))
-    _check_distinct(out, report, plot)
+    out, report, plot = _table_report_plot(args)
     if args.workers < 1:
         raise InputError(f"--workers {args.workers}: must be >= 1")
     scenarios = _scenarios_from_args(args) or [parse_scenario("")]

@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from .params import EXCITATIONS, HoistParams
+from .profiles import first_reach
 
 __all__ = ["EXCITATIONS", "fixed_terms", "sheave_terms", "excitation_at", "excitation_vector",
            "excitation_frequency", "peak_angular_frequency", "symbolic_terms", "frequency_along"]
@@ -89,19 +90,10 @@ def peak_angular_frequency(p: HoistParams) -> float:
     return 2.0 * p.v_max / p.sheave_diameter if p.excitation == "sheave" else p.e_omega
 
 
-def frequency_along(p: HoistParams, profile, lengths, samples: int = 20001) -> np.ndarray:
+def frequency_along(p: HoistParams, profile, lengths) -> np.ndarray:
     """The excitation frequency (Hz) when ``profile`` first reaches each of ``lengths`` (m), NaN
     where it never does (the Campbell diagram's excitation curve; a constant for ``"fixed"``)."""
     lengths = np.asarray(lengths, dtype=float)
     if p.excitation != "sheave":
         return excitation_frequency(p, np.zeros(lengths.shape))
-    t = np.linspace(profile.breaks[0], profile.arrival, samples)
-    lt, vt = profile.evaluate(t)[:2]
-    out = np.full(lengths.shape, np.nan)
-    for i, lc in enumerate(lengths):
-        hit = np.nonzero((lt[:-1] - lc) * (lt[1:] - lc) <= 0)[0]
-        if hit.size:
-            j = hit[0]
-            w = 0.0 if lt[j + 1] == lt[j] else (lc - lt[j]) / (lt[j + 1] - lt[j])
-            out[i] = excitation_frequency(p, vt[j] + w * (vt[j + 1] - vt[j]))
-    return out
+    return excitation_frequency(p, first_reach(profile, lengths)[1]).reshape(lengths.shape)

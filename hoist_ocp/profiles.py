@@ -393,6 +393,22 @@ def check_columns(cols: dict, p: HoistParams, where: str = "profile"):
                            f"change of l ({np.diff(lv)[k] / h[k]:.4g} m/s over {h[k]:.4g} s)")
 
 
+def first_reach(profile: Profile, lengths, samples: int = 20001):
+    """(times, speeds): when ``profile`` first reaches each of ``lengths`` (m) and its speed then,
+    linear between ``samples`` points of [start, arrival]; NaN where it never does."""
+    t = np.linspace(profile.breaks[0], profile.arrival, samples)
+    lt, vt = profile.evaluate(t)[:2]
+    lengths = np.atleast_1d(np.asarray(lengths, dtype=float))
+    times, speeds = np.full(lengths.shape, np.nan), np.full(lengths.shape, np.nan)
+    for i, lc in enumerate(lengths):
+        hit = np.nonzero(np.sign(lt[:-1] - lc) != np.sign(lt[1:] - lc))[0]
+        if hit.size:
+            j = hit[0]
+            times[i] = t[j] + (lc - lt[j]) * (t[j + 1] - t[j]) / (lt[j + 1] - lt[j])
+            speeds[i] = vt[j] + (lc - lt[j]) * (vt[j + 1] - vt[j]) / (lt[j + 1] - lt[j])
+    return times, speeds
+
+
 def constant_profile(length: float, duration: float) -> Profile:
     """A cable held at fixed ``length`` (m) for ``duration`` (s): no hoisting motion."""
     c = np.zeros((1, DEGREE + 1))

@@ -7,7 +7,9 @@ no output file written).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
+import re
 import sys
 import time
 import warnings
@@ -18,10 +20,10 @@ import numpy as np
 from .analysis import check_convergence, modal_analysis, rayleigh_damping, rope_design
 from .excitation import frequency_along
 from .export import export_c
-from .outputs import check_file, commit
+from .outputs import check_file, check_outputs, commit
 
-from .params import FIELD_NAMES, ParameterError, load_model
-from .scenarios import check_scenarios, load_scenarios, parse_scenario
+from .params import FIELD_NAMES, ParameterError, load_model, model_path
+from .scenarios import check_scenarios, load_scenarios, parse_scenario, scenario_path
 from .profiles import first_reach, profile_from_csv, scurve_profile, trapezoid_profile
 from . import planning
 from .planning import SOLVERS as OCP_SOLVERS
@@ -66,6 +68,10 @@ def _model_from_args(args):
     return load_model(args.model, **_overrides_from_args(args))
 
 
+#: --profile values that name a built-in profile rather than a file.
+PROFILE_KEYWORDS = ("trapezoid", "scurve", "optimize")
+
+
 def _profile_from_args(args, p):
     if args.profile == "trapezoid":
         return trapezoid_profile(p)
@@ -76,7 +82,7 @@ def _profile_from_args(args, p):
 
 def _scenarios_from_args(args):
     """The scenarios of --scenarios FILE then of each --scenario KEY=VALUE,..., or None for neither."""
-    scenarios = load_scenarios(args.scenarios) if args.scenarios else []
+    scenarios = load_scenarios(args.scenarios) if args.scenarios is not None else []
     scenarios += [parse_scenario(text) for text in args.scenario or ()]
     return check_scenarios(scenarios) if scenarios else None
 
@@ -125,16 +131,30 @@ def _check_out(args, suffixes, option="--out"):
     return check_file(value, suffixes, force=args.force, what=option)
 
 
-def _check_distinct(*paths):
-    named = [Path(x).resolve() for x in paths if x is not None]
-    if len(set(named)) != len(named):
-        raise InputError("the output files must differ from each other")
+def _input_files(args) -> dict:
+    """{option: path} of the files a command reads (the model file, a profile file, a scenario
+    file); none of them may be an output."""
+    inputs = {}
+    model = getattr(args, "model", None)
+    if model is not None:
+        inputs["--model"] = model_path(model)
+    profile = getattr(args, "profile", None)
+    if profile is not None and profile not in PROFILE_KEYWORDS:
+        inputs["--profile"] = Path(profile)
+    if getattr(args, "scenarios", None) is not None:
+        inputs["--scenarios"] = scenario_path(args.scenarios)
+    return inputs
+
+
+def _check_distinct(args, **outputs):
+    """The outputs (``out=path, plot=path, ...``) differ from each other and from every input file."""
+    check_outputs({f"--{k}": v for k, v in outputs.items()}, _input_files(args))
 
 
 def _table_report_plot(args):
     """The checked, distinct outputs --out (.csv), --report (.md), --plot (.png) of a command."""
     outputs = (_check_out(args, (".csv",)), _check_out(args, (".md",), "--report"), _check_out(args, (".png",), "--plot"))
-    _check_distinct(*outputs)
+    _check_distinct(args, out=outputs[0], report=outputs[1], plot=outputs[2])
     return outputs
 
 
@@ -144,7 +164,7 @@ def cmd_simulate(args):
         p = rayleigh_damping(p, args.damping_ratio)
     prof = _profile_from_args(args, p)
     out, plot = _check_out(args, (".npz", ".csv")), _check_out(args, (".png",), "--plot")
-    _check_distinct(out, plot)
+    _check_distinct(args, out=out, plot=plot)
     progress = Progress(args.quiet)
     try:
         res = simulate(p, prof, t_end=args.t_end, dt_out=args.dt, method=args.method, rtol=args.rtol,
@@ -252,7 +272,7 @@ def cmd_frequencies(args):
     p = _model_from_args(args)
     lengths = parse_lengths(args.lengths, p)
     out, plot = _check_out(args, (".csv",)), _check_out(args, (".png",), "--plot")
-    _check_distinct(out, plot)
+    _check_distinct(args, out=out, plot=plot)
     prof = _profile_from_args(args, p)
     freqs, families = family_frequencies(p, lengths)
     header = ["l"] + [f"f{k + 1}" for k in range(freqs.shape[1])]
@@ -289,10 +309,13 @@ def cmd_optimize(args):
                    jerk_max=args.jerk_max if args.jerk_max > 0 else None, ocp_modes=args.ocp_modes,
                    degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
                    intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max,
-                   force_max=args.force_max, force_min=args.force_min, mu_strategy=args.mu_strategy)
+                   force_max=args.force_max, force_min=args.force_min, mu_strategy=args.mu_strategy,
+                   robust=args.robust)
     scenarios = _scenarios_from_args(args)
     if scenarios is not None:
         return _optimize_robust(args, p, scenarios, options, (out, report, plot))
+    if args.robust is not None:
+        raise InputError(f"--robust {args.robust}: combines scenarios' objectives; give --scenario or --scenarios")
     ocp.OcpOptions(duration=args.duration, **options)  # every option checked before the solve
     sol = ocp.optimize_profile(p, args.duration, **options)
     T = float(sol.profile.arrival)
@@ -305,12 +328,10 @@ def cmd_optimize(args):
     verified = ocp.verify(p, profiles)
     predicted = ocp.predicted_metrics(sol)
     internal = ocp.collocation_check(sol)
-    text = ocp.report_markdown(verified, predicted, sol.stats, internal) + force_check(args, verified["optimized"])
-    key = "peak_theta1" if p.lam > 0 else "peak_theta_end"
-    if abs(predicted[key] - internal[key]) > 0.25 * internal[key]:
-        print(f"hoist-ocp: warning: the collocation grid under-resolves the dynamics: {key} predicted "
-              f"{predicted[key]:.4g}, {internal[key]:.4g} when the same internal model is re-simulated; "
-              "raise --intervals", file=sys.stderr)
+    sheave = verified["optimized"]["result"].sheave_force
+    line, warned = ocp.force_bound_check(args.force_min, args.force_max, {"optimized": (sheave.min(), sheave.max())})
+    text = ocp.report_markdown(verified, predicted, sol.stats, internal) + line
+    _warn(warned + [ocp.grid_check(predicted, internal, p.lam)])
     outputs = [(out, ocp.profile_csv_writer(sol.profile), "w")]
     if report:
         outputs.append((report, lambda fh: fh.write(text), "w"))
@@ -325,42 +346,38 @@ def cmd_optimize(args):
     return 0
 
 
-def force_check(args, verified) -> str:
-    """The sheave-force bounds (--force-max, --force-min) against the verified run: a line for the
-    report, and a warning when the converged model leaves a bound the internal model kept."""
-    if args.force_max is None and args.force_min is None:
-        return ""
-    sheave = verified["result"].sheave_force
-    line = (f"\nSheave force on the verified run: {sheave.min():.5g} to {sheave.max():.5g} N (bounds: "
-            f"{args.force_min if args.force_min is not None else '-inf'} to "
-            f"{args.force_max if args.force_max is not None else 'inf'} N, imposed on the internal model).\n")
-    over = (args.force_max is not None and sheave.max() > args.force_max) or (
-        args.force_min is not None and sheave.min() < args.force_min)
-    if over:
-        print("hoist-ocp: warning: the verified sheave force leaves the bounds the optimizer's internal model "
-              f"kept ({sheave.min():.5g} to {sheave.max():.5g} N): tighten the bounds by the difference or raise "
-              "--ocp-modes", file=sys.stderr)
-    return line
+def _warn(messages):
+    """Each message (None: none) as a warning line on stderr."""
+    for message in messages:
+        if message:
+            print(f"hoist-ocp: warning: {message}", file=sys.stderr)
 
 
 def _optimize_robust(args, p, scenarios, options, paths):
-    """optimize --scenario/--scenarios: one profile for all, verified by evaluating it in every scenario."""
+    """optimize --scenario/--scenarios: one profile for all, verified by evaluating it in every scenario,
+    with every check of a single-scenario plan made in each scenario."""
     out, report, plot = paths
-    options = dict(options, robust=args.robust)
     ocp = planning.ocp
     ocp.OcpOptions(duration=args.duration, **options)
-    for s in scenarios:  # every scenario's values checked before the build
-        s.apply(p)
     sol = planning.optimize_robust(p, scenarios, args.duration, **options)
     if not args.quiet:
         print(f"verifying in {len(scenarios)} scenarios with the {p.basis} model, n = {p.n} (fixed step)",
               file=sys.stderr)
     evaluation = planning.evaluate_profile(p, sol.profile, scenarios, progress=_scenario_progress(args.quiet))
+    ranges = {s.name: (evaluation.metrics[s.name]["profile"]["min_sheave_force"],
+                       evaluation.metrics[s.name]["profile"]["peak_sheave_force"]) for s in scenarios}
+    line, warned = ocp.force_bound_check(args.force_min, args.force_max, ranges)
+    for s in scenarios:  # the collocation grid against each scenario's internal model re-simulated
+        ps = s.apply(p)
+        own = dataclasses.replace(sol, params=ps, predicted=sol.scenarios[s.name])
+        warned.append(ocp.grid_check(sol.scenarios[s.name], ocp.collocation_check(own), ps.lam, s.name))
+    _warn(warned)
     st = sol.stats
     text = (f"Robust profile ({st['robust']} case over {len(scenarios)} scenarios), T = {sol.profile.arrival:g} s, "
             "verified by simulation; % of each scenario's trapezoid:\n\n" + evaluation.markdown()
             + f"\nSolver {st['solver']}: {st['status']}, {st['iterations']} iterations, {st['solve_time']:.1f} s "
-            f"(+ {st['build_time']:.1f} s to build); {st['variables']} variables, {st['constraints']} constraints.\n")
+            f"(+ {st['build_time']:.1f} s to build); {st['variables']} variables, {st['constraints']} constraints.\n"
+            + line)
     return _write_evaluated(args, (out, ocp.profile_csv_writer(sol.profile)), report, plot, text, evaluation)
 
 
@@ -385,9 +402,8 @@ def cmd_evaluate(args):
     if args.workers < 1:
         raise InputError(f"--workers {args.workers}: must be >= 1")
     scenarios = _scenarios_from_args(args) or [parse_scenario("")]
-    for s in scenarios:  # every scenario's values checked before any work
-        s.apply(p)
     profile = _profile_from_args(args, p)
+    planning.check_evaluation(p, profile, scenarios, after=args.after, jerk_max=args.jerk_max)  # before the header
     if not args.quiet:
         print(f"evaluate: {len(scenarios)} scenario(s), the profile against the trapezoid and the S-curve "
               f"(jerk {args.jerk_max:g} m/s^3), {p.basis} model, n = {p.n}", file=sys.stderr)
@@ -409,14 +425,14 @@ def _sweep_spec(args):
 def cmd_sweep(args):
     spec = _sweep_spec(args)
     try:  # the fixed part must be valid before any point runs ...
-        load_model(args.model, **dict(spec.overrides))
+        spec.model_at({})
     except ParameterError:
         check_points(spec)  # ... unless every point completes it (a varied sheave_diameter, say)
     if args.resume and args.force:
         raise InputError("--resume and --force exclude each other: continue the file, or start it anew")
     out = _check_out(args, (".csv",)) if not args.resume else _check_sweep_out(args)
     plot = _check_out(args, (".png",), "--plot")
-    _check_distinct(out, plot)
+    _check_distinct(args, out=out, plot=plot)
     metric_unit(args.metric)
     if args.workers < 1:
         raise InputError(f"--workers {args.workers}: must be >= 1")
@@ -544,7 +560,8 @@ def _add_optimize(sub):
     _common(op, profile=False)
     op.add_argument("--duration", type=float, default=45.0, help="trip time T (s); the initial guess with --free-time")
     op.add_argument("--free-time", action="store_true", help="optimise T too, with --time-weight")
-    op.add_argument("--time-weight", type=float, default=1.0, help="weight of T / T_guess in the objective (-)")
+    op.add_argument("--time-weight", type=float, default=None,
+                    help="with --free-time: weight of T / T_guess in the objective (-); default 1")
     op.add_argument("--jerk-max", type=float, default=20.0, help="jerk limit (m/s^3); 0: none")
     op.add_argument("--ocp-modes", type=int, default=3, help="cable trial functions per field of the internal model")
     op.add_argument("--degree", type=int, default=5, help="collocation points per interval (Radau)")
@@ -559,15 +576,16 @@ def _add_optimize(sub):
     op.add_argument("--intervals", type=int, default=225, help="collocation intervals")
     op.add_argument("--solver", choices=OCP_SOLVERS, default="ipopt",
                     help="NLP solver: ipopt, or fatrop (the stage structure declared; fixed duration only)")
-    op.add_argument("--mu-strategy", choices=MU_STRATEGIES, default=OcpOptions.mu_strategy,
-                    help="IPOPT's barrier update (monotone: fewer iterations with a turning sheave, docs/planner.md)")
+    op.add_argument("--mu-strategy", choices=MU_STRATEGIES, default=None,
+                    help="IPOPT's barrier update (monotone: fewer iterations with a turning sheave, docs/planner.md); "
+                         "default adaptive")
     op.add_argument("--force-max", type=float, default=None,
                     help="bound on the sheave force of the internal model at every collocation point (N); default: none")
     op.add_argument("--force-min", type=float, default=None,
                     help="lower bound on the sheave force (N), e.g. > 0 against a slack rope; default: none")
     _add_scenario_options(op)
-    op.add_argument("--robust", choices=ROBUST_MODES, default="worst",
-                    help="with scenarios: minimise the worst scenario's objective, or the mean")
+    op.add_argument("--robust", choices=ROBUST_MODES, default=None,
+                    help="with scenarios: minimise the worst scenario's objective, or the mean; default worst")
     op.add_argument("--out", required=True, help="profile .csv: t, l, v, a, jerk every 0.01 s")
     op.add_argument("--report", default=None, help="metrics table .md (trapezoid, S-curve, optimized)")
     op.add_argument("--plot", default=None, help=".png: profiles and u1, theta1 side by side "
@@ -652,7 +670,7 @@ def main(argv=None):
     interrupted). Errors are one line on stderr; ``HOIST_OCP_DEBUG=1`` shows the traceback of an
     unexpected one."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:
@@ -680,6 +698,22 @@ def main(argv=None):
             print(f"hoist-ocp: internal error: {type(exc).__name__}: {_first_line(exc)} (HOIST_OCP_DEBUG=1 shows "
                   "the traceback; please report it)", file=sys.stderr)
             return 1
+
+
+#: A number with a minus sign (argparse takes "-1e9" for an option unless it follows "=").
+NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
+def join_negative_numbers(argv: list) -> list:
+    """``--option -1e9`` as ``--option=-1e9``: an option's value may be a negative number in any
+    notation (argparse alone accepts only ``-1`` and ``-0.5`` as values)."""
+    out = []
+    for token in argv:
+        if out and NEGATIVE_NUMBER.match(token) and out[-1].startswith("--") and "=" not in out[-1]:
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
 
 
 def _first_line(exc) -> str:

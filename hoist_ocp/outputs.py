@@ -37,6 +37,15 @@ def _check_parent(path: Path, what: str):
         raise OutputError(f"{what} {str(path)!r}: directory {str(parent)!r} does not exist")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError(f"{what} {str(path)!r}: directory {str(parent)!r} is not writable")
+    # os.access trusts the permission bits; a file system such as /sys or /proc refuses all the
+    # same, so a file is created there and removed: the output is known to be writable up front
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=parent)
+    except OSError as exc:
+        raise OutputError(f"{what} {str(path)!r}: no file can be created in directory {str(parent)!r} "
+                          f"({exc.strerror or type(exc).__name__})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def check_file(path, suffixes=None, force: bool = False, what: str = "output") -> Path:
@@ -48,11 +57,40 @@ def check_file(path, suffixes=None, force: bool = False, what: str = "output") -
     if suffixes and path.suffix not in suffixes:
         raise OutputError(f"{what} {str(path)!r}: the suffix must be {' or '.join(suffixes)}")
     _check_parent(path, what)
-    if path.exists() and not force:
+    # lexists: a symbolic link is an existing output even when what it points to is not
+    if os.path.lexists(path) and not force:
         raise OutputError(f"{what} {str(path)!r} exists; it is replaced only when forced", needs_force=True)
     if path.exists() and not os.access(path, os.W_OK):
         raise OutputError(f"{what} {str(path)!r} exists and is read-only")
     return path
+
+
+def same_file(a, b) -> bool:
+    """Whether the paths ``a`` and ``b`` name one file (through links, ``..`` and hard links)."""
+    a, b = Path(a), Path(b)
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+    except OSError:
+        pass
+    return a.resolve() == b.resolve()
+
+
+def check_outputs(outputs: dict, inputs: dict):
+    """Refuse, whatever ``force`` says, an output that is another output or one of the inputs.
+
+    ``outputs`` and ``inputs`` map a name (an option, ``"--out"``) to a path or None (not given);
+    an input is never overwritten, since the result would replace what it was computed from."""
+    given = [(name, Path(path)) for name, path in outputs.items() if path is not None]
+    for name, path in given:
+        for in_name, in_path in inputs.items():
+            if in_path is not None and same_file(path, in_path):
+                raise OutputError(f"{name} {str(path)!r} is the input {in_name}: an input is never overwritten; "
+                                  "choose another output name")
+    for i, (name, path) in enumerate(given):
+        for other, other_path in given[i + 1:]:
+            if same_file(path, other_path):
+                raise OutputError(f"{name} and {other} are the same file {str(path)!r}: the outputs must differ")
 
 
 def check_directory(path, own_files, force: bool = False, what: str = "output directory") -> Path:
@@ -84,11 +122,23 @@ def check_directory(path, own_files, force: bool = False, what: str = "output di
     return path
 
 
+def file_mode(path: Path) -> int:
+    """The permission bits an output file gets: an existing file's own (replacing it keeps them),
+    otherwise those a new file gets under the process's umask (0666 less the umask)."""
+    try:
+        return os.stat(path).st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 def _temporary_beside(path: Path, mode: str):
     directory = path.parent if str(path.parent) else Path(".")
     if not directory.is_dir():
         raise OutputError(f"output directory {str(directory)!r} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    os.fchmod(fd, file_mode(path))  # mkstemp makes 0600 files: give the output its usual mode
     return os.fdopen(fd, mode, **({"newline": ""} if "b" not in mode else {})), tmp
 
 

@@ -9,7 +9,9 @@ from __future__ import annotations
 import dataclasses
 import importlib.resources
 import math
+import os
 import sys
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,6 +47,16 @@ class ParameterError(ValueError):
     """A model parameter is missing, unknown or outside its allowed range."""
 
 
+class InertFieldWarning(UserWarning):
+    """A model field was given a value that has no effect in the model as given (a sheave's
+    diameter under the fixed excitation, say): the answer is the same as without it."""
+
+
+#: The largest static strain of the hoisting cable, (m + rho1 l) g / Q1 at the longer of l0, l_end:
+#: steel wire ropes break at 1-2 % strain, and the model is linear in small strains.
+MAX_STATIC_STRAIN = 0.05
+
+
 #: The most trial functions per field (hoisting cable, guiding cables): the symbolic model's size
 #: grows with n^2 and its construction time faster; n = 60 already takes minutes and gigabytes.
 MAX_MODES = 60
@@ -65,24 +77,29 @@ class HoistParams:
     The names follow the paper; see ``describe()`` for units and meanings.
     """
 
-    rho1: float = _f("kg/m", "mass per unit length of the hoisting cable")
+    rho1: float = _f("kg/m", "mass per unit length of the hoisting cable", upper=(1e3, "steel ropes weigh below 100 kg/m"))
     J1: float = _f("kg*m", "polar mass moment of inertia per unit length of the hoisting cable")
     Q1: float = _f("N", "axial stiffness of the hoisting cable")
     Q23: float = _f("N*m", "axial-torsional coupling stiffness (Q2 = Q3)", "nonnegative")
     Q4: float = _f("N*m^2", "torsional stiffness of the hoisting cable")
-    m: float = _f("kg", "bucket mass")
-    J: float = _f("kg*m^2", "bucket moment of inertia about the shaft axis")
+    m: float = _f("kg", "bucket mass", upper=(1e6, "a thousand tonnes, beyond any skip, bucket or cage"))
+    J: float = _f("kg*m^2", "bucket moment of inertia about the shaft axis",
+                  upper=(1e7, "a thousand tonnes at a 3 m radius, beyond any conveyance"))
     lam: float = _f("-", "swivel coefficient, theta1 = lam*theta(l): 0 free-spinning, 1 self-locking", "unit")
     l0: float = _f("m", "hoisting-cable length at t = 0")
     l_end: float = _f("m", "hoisting-cable length at arrival")
     v_max: float = _f("m/s", "maximum hoisting speed", upper=(40.0, "beyond any winder or elevator"))
     a_max: float = _f("m/s^2", "maximum hoisting acceleration")
-    L: float = _f("m", "length of each guiding cable")
-    rho2: float = _f("kg/m", "mass per unit length of a guiding cable")
-    Tb1: float = _f("N", "preload of guiding cable 1 at its lower end")
-    Tb2: float = _f("N", "preload of guiding cable 2 at its lower end")
-    a: float = _f("m", "distance from the hoisting cable to guiding cable 1 (not given in the paper)")
-    b: float = _f("m", "distance from the hoisting cable to guiding cable 2 (not given in the paper)")
+    L: float = _f("m", "length of each guiding cable", upper=(1e4, "the deepest shafts are about 4 km"))
+    rho2: float = _f("kg/m", "mass per unit length of a guiding cable", upper=(1e3, "steel ropes weigh below 100 kg/m"))
+    Tb1: float = _f("N", "preload of guiding cable 1 at its lower end",
+                    upper=(1e8, "beyond any rope's breaking force"))
+    Tb2: float = _f("N", "preload of guiding cable 2 at its lower end",
+                    upper=(1e8, "beyond any rope's breaking force"))
+    a: float = _f("m", "distance from the hoisting cable to guiding cable 1 (not given in the paper)",
+                  upper=(50.0, "a shaft is at most about 15 m across"))
+    b: float = _f("m", "distance from the hoisting cable to guiding cable 2 (not given in the paper)",
+                  upper=(50.0, "a shaft is at most about 15 m across"))
     e_amp: float = _f("m", "head-sheave excitation amplitude (both excitation models)", "nonnegative",
                       upper=(0.1, "an out-of-round sheave's millimetres; the model is linear in small displacements"))
     e_omega: float = _f("rad/s", "head-sheave excitation angular frequency, e(t) = e_amp*sin(e_omega*t) "
@@ -92,7 +109,7 @@ class HoistParams:
                               "sheave_phase): frequency |v|/(pi*sheave_diameter), none at rest)", "excitation")
     sheave_diameter: float = _f("m", "head-sheave diameter D (excitation = 'sheave'; 0: not given)", "nonnegative")
     sheave_phase: float = _f("rad", "head-sheave angle at l = l0 (excitation = 'sheave')", "finite")
-    g: float = _f("m/s^2", "gravitational acceleration")
+    g: float = _f("m/s^2", "gravitational acceleration", upper=(100.0, "ten times the Earth's"))
     n: int = _f("-", "number of trial functions per hoisting-cable field", "count",
                 upper=(MAX_MODES, "the symbolic model's size grows as n^2"))
     t_end: float = _f("s", "simulated time")
@@ -124,6 +141,8 @@ class HoistParams:
         if self.a_max >= self.g:
             raise ParameterError(f"a_max = {self.a_max!r} m/s^2: must be below g = {self.g!r} m/s^2 (lowering at g "
                                  "or faster is free fall: the rope goes slack, outside the model)")
+        if abs(self.sheave_phase) > 2 * math.pi:  # an angle: the same sheave, without the lost digits
+            object.__setattr__(self, "sheave_phase", math.fmod(self.sheave_phase, 2 * math.pi))
         if self.dt_out < MIN_STEP:
             raise ParameterError(f"dt_out = {self.dt_out!r} s: must be >= {MIN_STEP:g} s")
         for name in ("l0", "l_end"):
@@ -133,6 +152,13 @@ class HoistParams:
                     f"{name} = {value!r} m: must lie in (0, L) = (0, {self.L!r}) m, "
                     "so that the bucket stays above the guide-cable anchor"
                 )
+        strain = (self.m + self.rho1 * max(self.l0, self.l_end)) * self.g / self.Q1
+        if not strain <= MAX_STATIC_STRAIN:
+            raise ParameterError(f"m = {self.m!r} kg, rho1 = {self.rho1!r} kg/m, g = {self.g!r} m/s^2, Q1 = {self.Q1!r} N: the "
+                                 "static strain "
+                                 f"(m + rho1 l) g / Q1 of the hoisting cable is {strain:.3g}, above "
+                                 f"{MAX_STATIC_STRAIN:g} (steel ropes break at 1-2 %; the model is linear in small "
+                                 "strains)")
 
     @property
     def guide_modes(self) -> int:
@@ -164,6 +190,22 @@ FIELDS = {f.name: f for f in dataclasses.fields(HoistParams)}
 OPTIONAL_DEFAULTS = {"basis": "enriched", "guide_basis": "auto", "n_guide": 0,
                      "excitation": "fixed", "sheave_diameter": 0.0, "sheave_phase": 0.0,
                      "rayleigh_alpha": 0.0, "rayleigh_beta": 0.0, "rope_breaking_force": 0.0}
+
+
+def inert_fields(p: HoistParams) -> dict:
+    """{field: why} of the fields whose value has no effect on the model ``p`` as given."""
+    if p.excitation == "fixed":
+        why = "has no effect with excitation = 'fixed' (set excitation = 'sheave' for a turning sheave)"
+        return {"sheave_diameter": why, "sheave_phase": why}
+    return {"e_omega": "has no effect with excitation = 'sheave' (its frequency is |v|/(pi*sheave_diameter))"}
+
+
+def warn_inert(p: HoistParams, names, where: str = ""):
+    """An :class:`InertFieldWarning`, one line per field, for each of ``names`` that has no effect on ``p``."""
+    inert = inert_fields(p)
+    for name in dict.fromkeys(names):  # each field once, in the order given
+        if name in inert:
+            warnings.warn(f"{where}{name} {inert[name]}", InertFieldWarning, stacklevel=2)
 
 
 def params_from_dict(values: dict) -> HoistParams:
@@ -235,8 +277,10 @@ def model_path(name_or_path) -> Path:
     if p.is_dir():
         raise ParameterError(f"model {str(p)!r} is a directory; give a model name or a .toml file")
     if p.suffix == ".toml" or p.exists():
-        if not p.is_file():
+        if not p.exists():
             raise ParameterError(f"model file {str(p)!r} does not exist")
+        if not p.is_file():
+            raise ParameterError(f"model file {str(p)!r} is not a regular file")
         return p
     candidate = MODELS_DIR / f"{name_or_path}.toml"
     if str(name_or_path).endswith("_scenarios") and candidate.is_file():
@@ -272,6 +316,7 @@ def load_model(name_or_path="paper", **overrides) -> HoistParams:
         Unknown model or key, missing field, or a value outside its range; the
         message names the field, the value and the allowed range.
     """
+    check_type(name_or_path, (str, os.PathLike), "name_or_path", "a model name or the path of a .toml file")
     path = model_path(name_or_path)
     data = read_toml(path, "model file")
     for key in list(data) + list(overrides):
@@ -283,9 +328,29 @@ def load_model(name_or_path="paper", **overrides) -> HoistParams:
     missing = [k for k in FIELD_NAMES if k not in values]
     if missing:
         raise ParameterError(f"model file {str(path)!r} lacks field(s): {', '.join(missing)}")
-    return HoistParams(**{k: coerce(k, v) for k, v in values.items()})
+    p = HoistParams(**{k: coerce(k, v) for k, v in values.items()})
+    # the fields given on purpose: every override, and the optional fields the file sets to a value
+    given = [k for k, v in data.items() if k in OPTIONAL_DEFAULTS and v != OPTIONAL_DEFAULTS[k]] + list(overrides)
+    warn_inert(p, given)
+    return p
 
 
 def describe() -> list[tuple[str, str, str]]:
     """(name, unit, meaning) for every field, in declaration order."""
     return [(f.name, f.metadata["unit"], f.metadata["meaning"]) for f in dataclasses.fields(HoistParams)]
+
+
+def check_type(value, types, name: str, expected: str):
+    """TypeError in one line, naming the argument ``name`` and what it expects, unless ``value``
+    is an instance of ``types`` (the public functions' guard against a wrong argument)."""
+    if not isinstance(value, types) or (isinstance(value, bool) and bool not in _as_tuple(types)):
+        raise TypeError(f"{name}: expected {expected}, got {type(value).__name__} {_short(value)}")
+
+
+def _as_tuple(types):
+    return types if isinstance(types, tuple) else (types,)
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .params import HoistParams
+from .params import HoistParams, check_type
 
 DEGREE = 5  # highest polynomial degree of a segment
 #: A profile may exceed the model's v_max and a_max by this fraction (the round-off and the
@@ -173,6 +174,10 @@ def from_jerk_segments(l0: float, segments, name: str) -> Profile:
 
 
 def _travel(p: HoistParams, l0=None, l_end=None):
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    for name, value in (("l0", l0), ("l_end", l_end)):
+        if value is not None:
+            check_type(value, (int, float, np.floating, np.integer), name, "a cable length in m (a number) or None")
     l0 = p.l0 if l0 is None else float(l0)
     l_end = p.l_end if l_end is None else float(l_end)
     distance = abs(l_end - l0)
@@ -292,13 +297,16 @@ def profile_from_csv(path, p: HoistParams | None = None) -> Profile:
     within (0, L) and the model's v_max and a_max (:meth:`Profile.check_within`), and a start
     away from the model's l0 gives a :class:`ProfileWarning`.
     """
+    check_type(path, (str, os.PathLike), "path", "the path of a profile .csv file")
+    if p is not None:
+        check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model) or None")
     path = Path(path)
     cols = _read_columns(path)
     t, lv = cols["t"], cols["l"]
     where = f"profile file {str(path)!r}"
     if not np.all(np.diff(t) > 0):
         k = int(np.argmax(np.diff(t) <= 0))
-        raise ProfileError(f"{where}: time is not increasing at row {k + 2} (t = {t[k + 1]!r} s)")
+        raise ProfileError(f"{where}: time is not increasing at row {k + 2} (t = {float(t[k + 1])!r} s)")
     if p is not None:
         check_columns(cols, p, where)
     h = np.diff(t)
@@ -331,11 +339,14 @@ def _read_columns(path: Path) -> dict:
     where = f"profile file {str(path)!r}"
     if path.is_dir():
         raise ProfileError(f"{where} is a directory")
-    if not path.is_file():
+    if not path.exists():
         raise ProfileError(f"{where} does not exist")
+    if not path.is_file():
+        raise ProfileError(f"{where} is not a regular file")
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = [r for r in csv.reader(fh) if any(c.strip() for c in r)]
+            # blank lines and comment lines (``#``: a result file's metadata line) are skipped
+            rows = [r for r in csv.reader(fh) if any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
     except (UnicodeDecodeError, csv.Error) as exc:
         raise ProfileError(f"{where} is not a UTF-8 CSV text file ({type(exc).__name__})") from None
     if not rows:

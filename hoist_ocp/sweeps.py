@@ -24,6 +24,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,7 +32,7 @@ import numpy as np
 
 from .outputs import atomic_write
 from .parallel import ParallelError, SchedulerConnectionError, check_workers, run_tasks
-from .params import FIELD_NAMES, FIELDS, ParameterError, coerce, load_model
+from .params import FIELD_NAMES, FIELDS, InertFieldWarning, ParameterError, coerce, load_model, warn_inert
 from .planning import METRICS, optimize_profile, profile_metrics
 from .profiles import scurve_profile, trapezoid_profile
 from .simulation import METHODS, simulate
@@ -208,15 +209,32 @@ class SweepSpec:
         what makes the fixed part valid: a sheave's diameter), else from the fixed part alone."""
         for _, values in self.points():
             try:
-                fixed = load_model(self.model, **dict(self.overrides), **values).as_dict()
+                fixed = self.model_at(values).as_dict()
                 break
             except ParameterError:
                 continue
         else:
-            fixed = load_model(self.model, **dict(self.overrides)).as_dict()
+            fixed = self.model_at({}).as_dict()
         for name in self.names:
             fixed.pop(name)
         return fixed
+
+    def model_at(self, values: dict):
+        """The model of the point ``values`` (a field without effect there is said once, by :func:`sweep`)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", InertFieldWarning)
+            return load_model(self.model, **dict(self.overrides), **values)
+
+    def warn_inert(self):
+        """One :class:`~hoist_ocp.params.InertFieldWarning` per set or varied field that has no effect
+        at the first valid point."""
+        for _, values in self.points():
+            try:
+                p = self.model_at(values)
+            except ParameterError:
+                continue
+            warn_inert(p, [k for k, _ in self.overrides] + list(self.names), "sweep: ")
+            return
 
     def points(self) -> list:
         """``[(index, {name: value})]`` in row-major order (at most :data:`MAX_POINTS`)."""
@@ -245,7 +263,7 @@ def check_points(spec: SweepSpec):
     invalid (a value outside its field's range): bad input, refused before anything runs."""
     for index, values in spec.points():
         try:
-            load_model(spec.model, **dict(spec.overrides), **values)
+            spec.model_at(values)
         except ParameterError as exc:
             shown = ", ".join(f"{k}={v}" for k, v in values.items())
             raise SweepError(f"point {index} ({shown}): {exc}") from None
@@ -258,7 +276,7 @@ def evaluate_point(spec: SweepSpec, index: int, values: dict) -> dict:
     started = time.perf_counter()
     row = {"point": index, **values}
     try:
-        p = load_model(spec.model, **dict(spec.overrides), **values)
+        p = spec.model_at(values)
         prof = _profile_for(spec, p)
         T = float(prof.arrival)
         res = simulate(p, prof, t_end=T + spec.after, method=spec.method, compiled=spec.compiled)
@@ -462,6 +480,7 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
         raise SweepError(str(exc)) from None
     started = time.perf_counter()
     points = spec.points()
+    spec.warn_inert()
     done_rows = []
     path = Path(out) if out is not None else None
     if path is not None:

@@ -39,6 +39,7 @@ Generation is deterministic: the same model and options give byte-identical file
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import casadi as ca
@@ -46,7 +47,7 @@ import casadi as ca
 from ..model.lagrange import index1_residual
 from ..model.hoist import PHYSICAL_PARAMETERS, HoistModel, model_for, split_drive
 from ..outputs import OutputError, check_directory, staged_directory
-from ..params import HoistParams
+from ..params import HoistParams, check_type
 from ..simulation.cstep import (c_source, step_header_lines, step_system_functions, work_sizes, work_struct,
                                wrapper_source)
 from ..simulation.idas import BAUMGARTE_ALPHA
@@ -150,6 +151,8 @@ def export_c(p: HoistParams, outdir, force: bool = False) -> list:
     ExportError
         ``outdir`` cannot be used (see above).
     """
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    check_type(outdir, (str, os.PathLike), "outdir", "the path of the output directory")
     try:
         outdir = check_directory(outdir, EXPORT_FILES + BUILD_PRODUCTS, force=force)
     except OutputError as exc:

@@ -33,7 +33,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ..params import HoistParams
+from ..params import HoistParams, check_type
 from .lagrange import EquationsOfMotion, LagrangianSystem, derive_equations
 from .modes import Basis, SleeveShape, gauss_legendre, integrate_quadratic_density, quadrature_points_for
 
@@ -429,6 +429,7 @@ _BUILD_LOCK = threading.Lock()
 
 def model_for(p: HoistParams) -> HoistModel:
     """The (cached) model for the discretisation of ``p``; built once per process."""
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
     with _BUILD_LOCK:
         return build_model(p.n, p.basis, p.guide_modes, p.guide_static)
 

@@ -5,11 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from ..excitation import peak_angular_frequency
-from ..params import HoistParams
+from ..params import HoistParams, check_type
 from .hoist import model_for, physical_vector
 
 
 def _frozen(p: HoistParams, length: float, a: float = 0.0):
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    check_type(length, (int, float, np.floating, np.integer), "length", "a cable length in m (a number)")
+    check_type(a, (int, float, np.floating, np.integer), "a", "an acceleration in m/s^2 (a number)")
+    if not np.isfinite(a):
+        raise ValueError(f"a = {float(a)!r} m/s^2: must be a finite number")
     if not 0 < length < p.L:
         raise ValueError(f"length = {length!r} m: must lie in (0, L) = (0, {p.L:g}) m")
     model = model_for(p)
@@ -71,7 +76,11 @@ def quasi_static_u1(p: HoistParams, length, a) -> np.ndarray:
     Vectorised over ``length`` and ``a`` (broadcast). For Q23 = 0 it tends, as n grows, to
     ``-a (m l + rho1 l^2 / 2) / Q1``.
     """
-    length, a = np.broadcast_arrays(np.asarray(length, dtype=float), np.asarray(a, dtype=float))
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    try:
+        length, a = np.broadcast_arrays(np.asarray(length, dtype=float), np.asarray(a, dtype=float))
+    except (TypeError, ValueError):
+        raise TypeError("length, a: expected numbers or arrays of numbers that broadcast together") from None
     i_u1 = model_for(p).layout.index("u1")
     out = np.empty(length.shape)
     for idx in np.ndindex(length.shape):
@@ -87,8 +96,10 @@ def rayleigh_damping(p: HoistParams, zeta: float, f1: float | None = None, f2: f
     rope modes. Defaults: f1 = the head-sheave excitation frequency (a turning sheave's at v_max,
     :func:`hoist_ocp.excitation.peak_angular_frequency`), f2 = 10 f1.
     """
-    if not zeta >= 0:
-        raise ValueError(f"zeta = {zeta!r}: must be >= 0")
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    check_type(zeta, (int, float, np.floating), "zeta", "a damping ratio (a number >= 0)")
+    if not (zeta >= 0 and np.isfinite(zeta)):
+        raise ValueError(f"zeta = {zeta!r}: must be a finite number >= 0")
     f1 = peak_angular_frequency(p) / (2 * np.pi) if f1 is None else f1
     f1 = 2.0 if not f1 > 0 else f1
     f2 = 10 * f1 if f2 is None else f2

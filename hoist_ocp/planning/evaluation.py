@@ -18,12 +18,13 @@ import math
 import time
 from dataclasses import dataclass
 
+from ..params import HoistParams, check_type
 from ..parallel import run_tasks
-from ..profiles import scurve_profile, trapezoid_profile
-from ..scenarios import Scenario, check_scenarios, make_scenario
+from ..profiles import Profile, scurve_profile, trapezoid_profile
+from ..scenarios import Scenario, check_against, check_scenarios, make_scenario
 from .metrics import METRICS, profile_metrics
 from .problem import minimum_duration
-from ..simulation.core import simulate
+from ..simulation.core import METHODS, simulate
 
 #: The profiles simulated in every scenario: the one evaluated and the two references.
 LABELS = ("profile", "trapezoid", "scurve")
@@ -38,13 +39,17 @@ HEADER_PREFIX = "# hoist-ocp evaluation "
 
 
 def reference_profiles(p, profile, jerk_max: float = 1.0) -> dict:
-    """{label: Profile} of :data:`LABELS` for the trip of ``profile`` on the model ``p``: the
-    trapezoid (time-optimal for v_max, a_max) and the S-curve of jerk ``jerk_max`` (m/s^3) lasting as
-    long as ``profile``, or its shortest if that is longer."""
+    """{label: Profile} of :data:`LABELS` for the trip of ``profile`` (its own start and end
+    lengths, whatever the model's l0 and l_end) on the model ``p``: the trapezoid (time-optimal for
+    v_max, a_max) and the S-curve of jerk ``jerk_max`` (m/s^3) lasting as long as ``profile``, or its
+    shortest if that is longer."""
     arrival = float(profile.arrival)
-    s_time = max(arrival, minimum_duration(p, jerk_max))
-    return {"profile": profile, "trapezoid": trapezoid_profile(p),
-            "scurve": scurve_profile(p, jerk_max, duration=s_time)}
+    trip = {"l0": profile.l_start, "l_end": profile.l_final}
+    if all(abs(trip[k] - getattr(p, k)) <= 1e-9 * max(1.0, abs(getattr(p, k))) for k in trip):
+        trip = {"l0": p.l0, "l_end": p.l_end}  # the model's own trip, to the last digit
+    s_time = max(arrival, minimum_duration(p, jerk_max, **trip))
+    return {"profile": profile, "trapezoid": trapezoid_profile(p, **trip),
+            "scurve": scurve_profile(p, jerk_max, duration=s_time, **trip)}
 
 
 def evaluate_scenario(p, scenario: Scenario, profile, after: float, jerk_max: float, method: str) -> dict:
@@ -183,7 +188,8 @@ def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, jerk_max
     p : HoistParams
         The model the scenarios modify (the converged default model for a fair judgement).
     profile : Profile
-        The profile evaluated (its trip must be ``p``'s: l0 to l_end).
+        The profile evaluated; the trapezoid and the S-curve it is compared with make the same trip
+        (its own start and end lengths).
     scenarios : list of Scenario, optional
         Default: the nominal model alone.
     after : float
@@ -195,13 +201,7 @@ def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, jerk_max
     progress : callable, optional
         ``progress(done, total, scenario_name, seconds)`` after each scenario.
     """
-    scenarios = check_scenarios(scenarios if scenarios is not None else [make_scenario({}, "nominal")])
-    if not (isinstance(after, (int, float)) and math.isfinite(after) and after >= 0):
-        raise ValueError(f"after = {after!r} s: must be a finite number >= 0")
-    if not (isinstance(jerk_max, (int, float)) and math.isfinite(jerk_max) and jerk_max > 0):
-        raise ValueError(f"jerk_max = {jerk_max!r} m/s^3: must be > 0")
-    for s in scenarios:  # every scenario's values, and the profile within its limits, before any simulation
-        profile.check_within(s.apply(p))
+    scenarios = check_evaluation(p, profile, scenarios, after=after, jerk_max=jerk_max, method=method)
     started = time.perf_counter()
     stream, _ = run_tasks(evaluate_scenario, [(p, s, profile, float(after), float(jerk_max), method)
                                               for s in scenarios], workers, scheduler)
@@ -213,6 +213,30 @@ def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, jerk_max
     options = {"after": float(after), "jerk_max": float(jerk_max), "method": method, "lam": p.lam,
                "arrival": float(profile.arrival)}
     return Evaluation(scenarios=scenarios, metrics=metrics, options=options, wall_time=time.perf_counter() - started)
+
+
+def check_evaluation(p, profile, scenarios=None, *, after: float = 7.0, jerk_max: float = 1.0,
+                     method: str = "fixed") -> list:
+    """Everything :func:`evaluate_profile` refuses, checked before any simulation: the arguments'
+    types, the scenarios (each applied to ``p``; a field without effect warned once), ``after``,
+    ``jerk_max``, the method, the profile within every scenario's limits and the comparison
+    profiles of its trip. Returns the scenarios (the nominal model alone for None)."""
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    check_type(profile, Profile, "profile", "a Profile (hoist_ocp.trapezoid_profile, profile_from_csv)")
+    if scenarios is None:
+        scenarios = [make_scenario({}, "nominal")]
+    scenarios = check_scenarios(scenarios)
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r}: allowed values are {', '.join(map(repr, METHODS))}")
+    if isinstance(after, bool) or not (isinstance(after, (int, float)) and math.isfinite(after) and after >= 0):
+        raise ValueError(f"after = {after!r} s: must be a finite number >= 0")
+    if isinstance(jerk_max, bool) or not (isinstance(jerk_max, (int, float)) and math.isfinite(jerk_max)
+                                          and jerk_max > 0):
+        raise ValueError(f"jerk_max = {jerk_max!r} m/s^3: must be > 0")
+    for ps in check_against(p, scenarios):  # the profile within each scenario's limits, its references buildable
+        profile.check_within(ps)
+        reference_profiles(ps, profile, float(jerk_max))
+    return scenarios
 
 
 def read_evaluation(path) -> Evaluation:

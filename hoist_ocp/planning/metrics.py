@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.modal import quasi_static_u1
-from ..params import HoistParams
+from ..params import HoistParams, check_type
+from ..simulation.results import SimResult
 from ..simulation.core import simulate
 from ..simulation.analysis import ROPE_QUANTITIES, rope_design
 from .problem import internal_model_params
@@ -16,7 +17,7 @@ from .solution import OcpSolution
 
 
 #: The rope's design quantities among the metrics (:func:`hoist_ocp.analysis.rope_design`).
-ROPE_METRICS = ("peak_sheave_force", "dynamic_load_factor", "min_rope_force", "peak_rope_torque")
+ROPE_METRICS = ("peak_sheave_force", "min_sheave_force", "dynamic_load_factor", "min_rope_force", "peak_rope_torque")
 METRICS = {
     "peak_theta1": ("rad", "max |theta1| (bucket torsion)"),
     "peak_theta_end": ("rad", "max |theta(l, t)| (cable torsion at the bucket)"),
@@ -35,6 +36,9 @@ def profile_metrics(p: HoistParams, result, arrival: float) -> dict:
     One function for every profile, so comparisons are fair: the quasi-static bounce u1_qs(l, a)
     is the model's own (:func:`hoist_ocp.quasi_static_u1`) along the simulated l(t), a(t).
     """
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    check_type(result, SimResult, "result", "a SimResult (hoist_ocp.simulate)")
+    check_type(arrival, (int, float, np.floating), "arrival", "the arrival time in s (a number)")
     u1_qs = _quasi_static_along(p, result.l, result.a)
     dyn = np.abs(result.u1 - u1_qs)
     after = result.t >= arrival - 1e-9
@@ -121,3 +125,34 @@ def report_markdown(verified: dict, predicted: dict, stats: dict, internal: dict
         lines += ["", "Re-simulated: the optimizer's internal model along the optimum over [0, T] (fixed step "
                   "0.0025 s); its difference from the prediction is the collocation error of the grid."]
     return "\n".join(lines) + "\n"
+
+
+def force_bound_check(force_min, force_max, ranges: dict) -> tuple:
+    """The sheave-force bounds (N, None for none) imposed on the internal model against the verified
+    runs: ``ranges`` maps a run's name (a scenario's, or "optimized") to its (smallest, largest)
+    sheave force. Returns (a line for the report, [a warning per run that leaves a bound])."""
+    if force_min is None and force_max is None:
+        return "", []
+    shown = (f"{force_min if force_min is not None else '-inf'} to {force_max if force_max is not None else 'inf'} N")
+    lines, warnings_ = [], []
+    for name, (lo, hi) in ranges.items():
+        lines.append(f"{name}: {lo:.5g} to {hi:.5g} N")
+        if (force_max is not None and hi > force_max) or (force_min is not None and lo < force_min):
+            warnings_.append(f"the verified sheave force of {name!r} leaves the bounds the optimizer's internal model "
+                             f"kept ({lo:.5g} to {hi:.5g} N, bounds {shown}): tighten the bounds by the difference "
+                             "or raise ocp_modes")
+    line = (f"\nSheave force on the verified run{'s' if len(ranges) > 1 else ''} (bounds: {shown}, imposed on the "
+            f"internal model): {'; '.join(lines)}.\n")
+    return line, warnings_
+
+
+def grid_check(predicted: dict, internal: dict, lam: float, name: str = "") -> str | None:
+    """A warning when the NLP's prediction of the torsion (theta1, theta(l) for the free-spinning
+    swivel) is more than 25 % off the internal model re-simulated along the optimum
+    (:func:`collocation_check`): the collocation grid under-resolves the dynamics. None otherwise."""
+    key = "peak_theta1" if lam > 0 else "peak_theta_end"
+    if abs(predicted[key] - internal[key]) <= 0.25 * internal[key]:
+        return None
+    where = f" in scenario {name!r}" if name else ""
+    return (f"the collocation grid under-resolves the dynamics{where}: {key} predicted {predicted[key]:.4g}, "
+            f"{internal[key]:.4g} when the same internal model is re-simulated; raise intervals")

@@ -7,6 +7,8 @@ import math
 from dataclasses import dataclass
 
 
+from ..model.forces import static_sheave_force
+from ..model.hoist import discretisation_for
 from ..params import MAX_MODES, HoistParams
 from ..profiles import scurve_profile, trapezoid_profile
 
@@ -16,8 +18,12 @@ MU_STRATEGIES = ("adaptive", "monotone")
 # variables are created per interval (state, then its collocation points and jerk) and every
 # interval's constraints are added in order, the gap-closing one first.
 SOLVERS = ("ipopt", "fatrop")
-#: The fewest collocation intervals (one interval leaves the speed bounds between nodes empty).
-MIN_INTERVALS = 2
+#: The fewest collocation intervals: the end conditions l, v, a = l_end, 0, 0 take three of the
+#: intervals' jerks, so with fewer the NLP has no degree of freedom left.
+MIN_INTERVALS = 3
+#: The most NLP variables the planner builds (about 36 times the default problem's): memory and the
+#: build and solve times grow with them.
+MAX_VARIABLES = 1_000_000
 STAGEWISE_SOLVERS = ("fatrop",)  # solvers that get the stage-by-stage declaration
 DERIVATIVES = ("chain_rule", "ad")
 #: How a robust problem combines its scenarios' objectives: the worst case (epigraph: minimise t
@@ -39,7 +45,7 @@ class OcpOptions:
 
     duration: float = 45.0          # s, trip time (the initial guess when free_time)
     free_time: bool = False
-    time_weight: float = 1.0        # -, weight of T / T_ref with free time
+    time_weight: float | None = None  # -, weight of T / T_ref, free time only (None: 1.0 there)
     jerk_max: float | None = 20.0   # m/s^3, None: unlimited
     ocp_modes: int = 3              # trial functions per cable field of the internal model
     ocp_guide_modes: int = 4        # sine modes per guiding cable of the internal model
@@ -61,8 +67,8 @@ class OcpOptions:
     derivatives: str | None = None   # None: "chain_rule" where it applies, else "ad"
     max_iter: int = 500
     tol: float = 1e-6
-    mu_strategy: str = "adaptive"   # IPOPT barrier update: adaptive solves the default problem, monotone
-                                    # the small test problems more directly
+    mu_strategy: str | None = None  # IPOPT's barrier update (None: "adaptive", which solves the default
+                                    # problem; monotone the turning sheave's more directly); IPOPT only
     w_theta: float = 1.0
     w_u: float = 2.5                # 2.5 with 3 modes met the lam = 0.5 bounce targets where 1.0 did not
     w_energy: float = 1.0
@@ -71,7 +77,7 @@ class OcpOptions:
     # free-spinning swivel) at every collocation point of the trip and the hold; None: unbounded.
     # The objective is an integral; a bound caps the peak (docs/planner.md, lam = 0)
     theta_max: float | None = None
-    robust: str = "worst"           # with several scenarios: "worst" or "mean" (ROBUST_MODES)
+    robust: str | None = None       # several scenarios only: "worst" (None) or "mean" (ROBUST_MODES)
     # N, bounds on the internal model's axial force at the head sheave at every collocation point of
     # the trip and the hold (None: unbounded); force_min > 0 keeps the rope from going slack there
     force_max: float | None = None
@@ -81,11 +87,8 @@ class OcpOptions:
     def __post_init__(self):
         if self.scheme not in SCHEMES:
             raise ValueError(f"scheme = {self.scheme!r}: allowed values are {', '.join(map(repr, SCHEMES))}")
-        if self.robust not in ROBUST_MODES:
+        if self.robust is not None and self.robust not in ROBUST_MODES:
             raise ValueError(f"robust = {self.robust!r}: allowed values are {', '.join(map(repr, ROBUST_MODES))}")
-        if self.mu_strategy not in MU_STRATEGIES:
-            raise ValueError(f"mu_strategy = {self.mu_strategy!r}: allowed values are "
-                             f"{', '.join(map(repr, MU_STRATEGIES))}")
         if self.derivatives is None:
             chain = self.solver == "ipopt" and not self.free_time
             object.__setattr__(self, "derivatives", "chain_rule" if chain else "ad")
@@ -97,6 +100,7 @@ class OcpOptions:
                              "(free_time = False); use derivatives = 'ad'")
         if self.solver not in SOLVERS:
             raise ValueError(f"solver = {self.solver!r}: allowed values are {', '.join(map(repr, SOLVERS))}")
+        self._defaults_that_apply()
         if self.solver == "fatrop" and self.free_time:
             raise ValueError("free_time = True: not with solver = 'fatrop' (its stage structure has no variable "
                              "shared by all stages); use solver = 'ipopt'")
@@ -118,6 +122,10 @@ class OcpOptions:
             raise ValueError(f"duration = {self.duration!r} s: must be > 0")
         if not self.hold >= 0:
             raise ValueError(f"hold = {self.hold!r} s: must be >= 0")
+        if self.hold > 0 and hold_intervals(self) == 0:
+            raise ValueError(f"hold = {self.hold!r} s: shorter than half an interval (duration / intervals = "
+                             f"{self.duration / self.intervals:.4g} s), so no interval of it would be kept; give 0 for "
+                             "none, or more")
         if self.jerk_max is not None and not self.jerk_max > 0:
             raise ValueError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0 (or None for no limit)")
         if self.theta_max is not None and not self.theta_max > 0:
@@ -129,8 +137,24 @@ class OcpOptions:
         if self.solver != "ipopt" and (self.force_max is not None or self.force_min is not None):
             raise ValueError(f"force_max, force_min: only with solver = 'ipopt' (not {self.solver!r})")
         for name in ("w_theta", "w_u", "w_energy", "w_jerk", "time_weight", "w_hold"):
-            if not getattr(self, name) >= 0:
+            if getattr(self, name) is not None and not getattr(self, name) >= 0:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must be >= 0")
+
+    def _defaults_that_apply(self):
+        """An option that does nothing in the combination given is refused, never ignored; the
+        defaults of the others filled in (time_weight with free time, mu_strategy for IPOPT)."""
+        if self.time_weight is not None and not self.free_time:
+            raise ValueError(f"time_weight = {self.time_weight!r}: weighs the trip time, so only with free_time = True")
+        if self.free_time and self.time_weight is None:
+            object.__setattr__(self, "time_weight", 1.0)
+        if self.mu_strategy is not None and self.solver != "ipopt":
+            raise ValueError(f"mu_strategy = {self.mu_strategy!r}: IPOPT's barrier update, not with solver = "
+                             f"{self.solver!r}")
+        if self.solver == "ipopt" and self.mu_strategy is None:
+            object.__setattr__(self, "mu_strategy", "adaptive")
+        if self.mu_strategy is not None and self.mu_strategy not in MU_STRATEGIES:
+            raise ValueError(f"mu_strategy = {self.mu_strategy!r}: allowed values are "
+                             f"{', '.join(map(repr, MU_STRATEGIES))}")
 
 
 
@@ -144,3 +168,39 @@ def minimum_duration(p: HoistParams, jerk_max: float | None, l0=None, l_end=None
 def internal_model_params(p: HoistParams, options: OcpOptions) -> HoistParams:
     """The optimizer's small model: enriched basis (static shapes in cable and guides)."""
     return p.replace(n=options.ocp_modes, n_guide=options.ocp_guide_modes, basis="enriched", guide_basis="auto")
+
+
+def hold_intervals(opt: OcpOptions) -> int:
+    """The hold after arrival in whole intervals of the trip's length duration / intervals."""
+    return int(round(opt.hold / (opt.duration / opt.intervals)))
+
+
+def nlp_size(p: HoistParams, opt: OcpOptions, scenarios: int = 1) -> int:
+    """The NLP's variable count, estimated before anything is built: per scenario the internal model's
+    n_r reduced coordinates at (degree + 2) points of each interval of the trip and the hold (the
+    node's positions and velocities, the collocation points' accelerations), and the shared profile's
+    l, v, a and jerk per interval of the trip."""
+    n_r = discretisation_for(internal_model_params(p, opt))[2].size - 4  # less the four constraints
+    return scenarios * (opt.intervals + hold_intervals(opt)) * n_r * (opt.degree + 2) + 4 * opt.intervals
+
+
+def check_problem(p: HoistParams, opt: OcpOptions, models=None):
+    """Refuse before anything is built: an NLP larger than :data:`MAX_VARIABLES` (with the estimate),
+    and sheave-force bounds that the start and the end at rest already break in any of ``models``
+    (default ``[p]``; the scenarios' models of a robust problem): there the rope carries its static
+    force (m + rho1 l) g whatever the profile."""
+    models = [p] if models is None else list(models)
+    size = nlp_size(p, opt, len(models))
+    if size > MAX_VARIABLES:
+        raise ValueError(f"the NLP would have about {size:,} variables ({len(models)} scenario(s) x "
+                         f"{opt.intervals + hold_intervals(opt)} intervals of trip and hold x degree {opt.degree}), "
+                         f"more than the {MAX_VARIABLES:,} allowed: use fewer intervals, a lower degree, a shorter "
+                         "hold or fewer scenarios")
+    for q in models:
+        rest = static_sheave_force(q, [q.l0, q.l_end])
+        if opt.force_max is not None and rest.max() > opt.force_max:
+            raise ValueError(f"force_max = {opt.force_max!r} N: at rest the rope already carries {rest.max():.6g} N "
+                             f"at the sheave (m = {q.m:g} kg, l = {max(q.l0, q.l_end):g} m), so no profile keeps it")
+        if opt.force_min is not None and rest.min() < opt.force_min:
+            raise ValueError(f"force_min = {opt.force_min!r} N: at rest the rope carries only {rest.min():.6g} N at "
+                             f"the sheave (m = {q.m:g} kg, l = {min(q.l0, q.l_end):g} m), so no profile keeps it")

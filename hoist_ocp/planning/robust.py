@@ -30,10 +30,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..params import HoistParams
-from ..scenarios import Scenario, ScenarioError, check_scenarios
+from ..params import HoistParams, check_type
+from ..scenarios import Scenario, ScenarioError, check_against, check_scenarios
 from .chain_rule import PointGroup, chain_rule_groups
-from .problem import OcpOptions
+from .problem import OcpOptions, check_problem
 from .solution import OcpSolution
 from .transcription import (arrival_energy, check_duration, collocate_dynamics, constraint_builders,
                             declare_variables, extract_solution, initial_guess, collocation_point,
@@ -71,16 +71,20 @@ def optimize_robust(p: HoistParams, scenarios: list, duration: float = 45.0, *, 
     intervals, whose jerks the end conditions then determine, so the NLP evaluates that profile
     (see :func:`scenario_objectives`).
     """
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    scenarios = check_scenarios(scenarios)
     opt = OcpOptions(duration=duration, **options)
     if opt.solver != "ipopt":
         raise ValueError(f"solver = {opt.solver!r}: robust planning over scenarios needs solver = 'ipopt'")
-    scenarios = check_scenarios(scenarios)
     for s in scenarios:
         for name, _ in s.overrides:
             if name in SHARED_FIELDS:
                 raise ScenarioError(f"scenario {s.name!r}: {name} cannot vary in a robust problem (the winder's "
                                     "limits bound the one profile every scenario shares)")
+    if opt.robust is None:
+        opt = dataclasses.replace(opt, robust="worst")
     t_min = check_duration(p, opt)
+    check_problem(p, opt, check_against(p, scenarios))
     started = time.perf_counter()
     blocks = _blocks(p, scenarios, opt, duration, t_min)
     _constrain(blocks, _pinned_jerk(pinned, opt, duration))

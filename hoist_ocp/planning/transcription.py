@@ -46,7 +46,9 @@ import contextlib
 import ctypes
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
@@ -55,12 +57,13 @@ import numpy as np
 
 from ..model.hoist import model_for, physical_vector
 from ..model.modal import quasi_static_u1
-from ..params import HoistParams
+from ..params import HoistParams, check_type
 from ..profiles import ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .chain_rule import PointGroup, chain_rule_groups
-from .problem import (STAGEWISE_SOLVERS, OcpError, OcpOptions, internal_model_params, minimum_duration)
+from .problem import (STAGEWISE_SOLVERS, OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params,
+                      minimum_duration)
 from .solution import OcpSolution
 
 
@@ -327,8 +330,13 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     OcpError
         The solver failed (the message gives its status; ``.stats`` its statistics).
     """
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
     opt = OcpOptions(duration=duration, **options)
+    if opt.robust is not None:
+        raise ValueError(f"robust = {opt.robust!r}: combines several scenarios' objectives; plan over scenarios "
+                         "with optimize_robust")
     t_min = check_duration(p, opt)
+    check_problem(p, opt)
     started = time.perf_counter()
     pb = setup_problem(p, opt, duration, t_min)
     guess = initial_guess(pb)
@@ -390,7 +398,7 @@ def setup_problem(p, opt, duration, t_min) -> ProblemData:
                     phys=physical_vector(p_int), Ni=model.n_reduced, nx=2 * model.n_reduced, N=opt.intervals,
                     d=opt.degree, tau=tau, Cc=Cc, Dc=Dc, Bc=Bc, sgn=1.0 if p.l_end > p.l0 else -1.0,
                     lo=min(p.l0, p.l_end), hi=max(p.l0, p.l_end), h_g=h_g,
-                    Nh=int(round(opt.hold / h_g)))  # hold intervals after arrival, of the same length h
+                    Nh=hold_intervals(opt))  # hold intervals after arrival, of the same length h
 
 
 def initial_guess(pb: ProblemData) -> dict:
@@ -773,8 +781,13 @@ def solve_nlp(pb, v, ob, built, started, interp_error):
     """Solve; (the solution or the last iterate, the statistics). Raises OcpError on failure."""
     opt, opti, objective = pb.opt, v.opti, ob["objective"]
     try:
-        with _stdout_to_stderr() if v.stagewise and opt.verbose else contextlib.nullcontext():
-            sol = opti.solve()
+        with _stdout_to_stderr() if v.stagewise and opt.verbose else contextlib.nullcontext(), \
+                interrupt_noted() as interrupted:
+            try:
+                sol = opti.solve()
+            finally:
+                if interrupted:  # Ctrl-C reached CasADi, which ended the solve: it is an interrupt, not a failure
+                    raise KeyboardInterrupt
         stats = opti.stats()
         status, success = stats.get("return_status", "ok"), True
         if not isinstance(status, str):  # FATROP reports an integer code, 0 on success
@@ -819,6 +832,58 @@ def extract_solution(pb, sc, v, sol, info) -> OcpSolution:
                              "theta_end": out_h[2],
                              "u1_qs": np.asarray(u1_qs_fn(np.vstack([np.full(Nh, p.l_end), np.zeros(Nh)]))).ravel()}
     return OcpSolution(profile=profile, predicted=predicted, stats=info, options=pb.opt, params=p)
+
+
+def interrupt_noted():
+    """A context in which a SIGINT (Ctrl-C) is noted in the list it yields (then raised as usual): the
+    solver's C++ catches the KeyboardInterrupt and reports a failure, so the caller re-raises it from
+    the note. The warning line CasADi writes for it is left out of stderr."""
+    return _InterruptNote()
+
+
+class _InterruptNote:
+    def __enter__(self):
+        self.seen, self.previous, self.stderr = [], None, sys.stderr
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.getsignal(signal.SIGINT)
+            signal.signal(signal.SIGINT, self._handler)
+            sys.stderr = _WithoutInterruptWarning(self.stderr)
+        return self.seen
+
+    def _handler(self, signum, frame):
+        self.seen.append(signum)
+        raise KeyboardInterrupt
+
+    def __exit__(self, *exc):
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+            if isinstance(sys.stderr, _WithoutInterruptWarning):
+                sys.stderr.close_lines()
+                sys.stderr = self.stderr
+        return False
+
+
+class _WithoutInterruptWarning:
+    """A text stream passing every line on but CasADi's warning about the interrupt it caught (which
+    CasADi writes in pieces: lines are kept until complete)."""
+
+    def __init__(self, stream):
+        self.stream, self.pending = stream, ""
+
+    def write(self, text):
+        *lines, self.pending = (self.pending + text).split("\n")
+        for line in lines:
+            if "KeyboardInterruptException" not in line:
+                self.stream.write(line + "\n")
+        return len(text)
+
+    def close_lines(self):
+        if self.pending and "KeyboardInterruptException" not in self.pending:
+            self.stream.write(self.pending)
+        self.pending = ""
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
 
 
 @contextlib.contextmanager

@@ -9,8 +9,9 @@ import warnings
 import numpy as np
 
 from ..model.forces import BucketEndWarning, static_sheave_force
-from ..params import MAX_MODES, HoistParams
+from ..params import MAX_MODES, HoistParams, check_type
 from .core import simulate
+from .results import SimResult
 
 
 def resonance_time(t, y, frequency_hz: float, window: float | None = None) -> float:
@@ -64,6 +65,9 @@ def check_convergence(p: HoistParams, profile, factors=(1.5, 2.0), tol: float = 
     dict with ``"n"`` (the mode counts), ``"peaks"`` {output: [peak per n]}, ``"change"``
     {output: relative change from n to the largest n}, ``"warnings"`` (list of str).
     """
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    if base is not None:
+        check_type(base, SimResult, "base", "the SimResult of the run at n, or None")
     counts = [p.n] + [int(math.ceil(f * p.n)) for f in factors]
     peaks = {name: [] for name in CONVERGENCE_OUTPUTS}
     for k, n in enumerate(counts):
@@ -109,6 +113,7 @@ ROPE_QUANTITIES = {
     "peak_sheave_force": ("N", "largest axial force at the head sheave, max_t N(0, t)"),
     "dynamic_load_factor": ("-", "max_t N(0, t) / [(m + rho1 l(t)) g]: the peak over the static sheave force "
                                  "at the same length"),
+    "min_sheave_force": ("N", "smallest axial force at the head sheave, min_t N(0, t)"),
     "min_rope_force": ("N", "smallest axial force anywhere on the rope (the slack-rope margin)"),
     "min_rope_force_t": ("s", "when it occurs"),
     "min_rope_force_x": ("m", "where, measured down from the head sheave"),
@@ -125,6 +130,7 @@ def rope_design(res, points: int = 41, warn: bool = True) -> dict:
     to the bucket's there). A negative smallest force gives a :class:`SlackRopeWarning` (with
     ``warn``): the linear model cannot go slack, so the answer is outside its validity from then on.
     """
+    check_type(res, SimResult, "res", "a SimResult (hoist_ocp.simulate, SimResult.load)")
     p = res.params
     xi = np.linspace(0.0, 1.0, points)
     with warnings.catch_warnings():
@@ -132,7 +138,7 @@ def rope_design(res, points: int = 41, warn: bool = True) -> dict:
         N, M = res.field("axial_force", xi), res.field("torque", xi)
     k, j = np.unravel_index(int(np.argmin(N)), N.shape)
     sheave = N[:, 0]
-    out = {"peak_sheave_force": float(sheave.max()),
+    out = {"peak_sheave_force": float(sheave.max()), "min_sheave_force": float(sheave.min()),
            "dynamic_load_factor": float(np.max(sheave / static_sheave_force(p, res.l))),
            "min_rope_force": float(N[k, j]), "min_rope_force_t": float(res.t[k]),
            "min_rope_force_x": float(xi[j] * res.l[k]), "peak_rope_torque": float(np.abs(M).max()),

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from ..model.hoist import model_for, physical_vector
-from ..params import HoistParams
+from ..params import HoistParams, check_type
 from ..profiles import Profile
 from .common import AUTO_COMPILE_MAX_MODES, TimeGrid, finite, grid_drive
 from .idas import IDAS_ORDER3_BETA, IdasMethod
@@ -71,6 +71,10 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     Returns a :class:`SimResult`; raises ValueError for a bad option (naming it and its range),
     ProfileError for a profile outside the model's limits, SimulationError when the solver fails.
     """
+    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    check_type(profile, Profile, "profile", "a Profile (hoist_ocp.trapezoid_profile, profile_from_csv)")
+    if progress is not None and not callable(progress):
+        raise TypeError(f"progress: expected a callable progress(t_reached, t_end) or None, got {type(progress).__name__}")
     cls = METHODS.get(method) if isinstance(method, str) else None
     if cls is None:
         raise ValueError(f"method = {method!r}: allowed values are {', '.join(map(repr, METHODS))}")

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import warnings
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,7 +18,7 @@ from ..model.forces import BUCKET_END_WARNING, FORCE_FIELDS, BucketEndWarning, r
 from ..model.modes import Basis, SleeveShape
 from ..excitation import excitation_at
 from ..outputs import atomic_write
-from ..params import HoistParams, params_from_dict
+from ..params import HoistParams, ParameterError, check_type, params_from_dict
 
 #: Time series written to .npz and .csv files, with units.
 SERIES = (
@@ -133,9 +136,12 @@ class SimResult:
         cables at eta = x/L, including the static-correction shape
         (:class:`~hoist_ocp.model.modes.SleeveShape`) where the model has one.
         """
-        x = np.atleast_1d(np.asarray(x, dtype=float))
-        if np.any((x < 0) | (x > 1)):
-            raise ValueError("field: points must lie in [0, 1]")
+        try:
+            x = np.atleast_1d(np.asarray(x, dtype=float))
+        except (TypeError, ValueError):
+            raise ValueError(f"field: x = {x!r}: expected numbers in [0, 1]") from None
+        if x.ndim != 1 or not np.all((x >= 0) & (x <= 1)):  # NaN fails the test too
+            raise ValueError(f"field: x = {np.array2string(x, threshold=6)}: points must be numbers in [0, 1]")
         if name in ("u", "theta"):
             return self._block(name) @ self.cable_basis.values(x).T
         if name in FORCE_FIELDS:
@@ -203,46 +209,158 @@ class SimResult:
     def load(cls, path) -> "SimResult":
         """Load a result saved by :meth:`save` (``.npz`` or ``.csv``).
 
-        Raises ValueError, naming the file, when it is not such a result."""
+        Raises ValueError in one line, naming the file, when it is not such a result: not an
+        archive or a truncated one, members missing, of another type, or of shapes that contradict
+        each other or the model in the metadata. The members' declared shapes are checked before
+        anything is read, so a file never makes this allocate more than its own size allows."""
+        check_type(path, (str, os.PathLike), "path", "the path of a result .npz or .csv file")
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"result file {str(path)!r} does not exist or is not a file")
-        if path.suffix == ".csv":
-            return cls._load_csv(path)
+        kind = ".csv" if path.suffix == ".csv" else ".npz"
         try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                return cls(t=data["t"], l=data["l"], v=data["v"], a=data["a"], q=data["q"], qd=data["qd"],
-                           multipliers=data["multipliers"], constraint_residual=data["constraint_residual"],
-                           params=params_from_dict(meta["params"]), method=meta["method"], stats=meta["stats"])
-        except (ValueError, KeyError, OSError, TypeError, EOFError, AttributeError) as exc:
-            raise ValueError(f"result file {str(path)!r} is not a result saved by hoist_ocp (.npz): "
-                             f"{type(exc).__name__}") from None
+            arrays, meta = read_csv_result(path) if kind == ".csv" else read_npz_result(path)
+            return cls.from_arrays(arrays, meta)
+        except ResultFileError as exc:
+            raise ValueError(f"result file {str(path)!r} is not a result saved by hoist_ocp ({kind}): {exc}") from None
+        except (ValueError, KeyError, IndexError, OSError, TypeError, EOFError, AttributeError, UnicodeDecodeError,
+                zipfile.BadZipFile, zlib.error) as exc:
+            text = str(exc).strip().splitlines()
+            detail = f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+            raise ValueError(f"result file {str(path)!r} is not a result saved by hoist_ocp ({kind}): {detail}") from None
 
     @classmethod
-    def _load_csv(cls, path: Path) -> "SimResult":
-        bad = f"result file {str(path)!r} is not a result saved by hoist_ocp (.csv)"
-        try:
-            lines = path.read_text(encoding="utf-8").splitlines()
-            meta = json.loads(lines[-1][len(CSV_META_PREFIX):]) if lines[-1].startswith(CSV_META_PREFIX) else None
-            header = lines[0].split(",")
-            if meta is None:
-                raise ValueError("no metadata line")
-            table = np.loadtxt(lines[1:-1], delimiter=",", ndmin=2)
-            col = {name: table[:, i] for i, name in enumerate(header)}
-            nq = sum(1 for h in header if h.startswith("q") and not h.startswith("qd"))
-            q = np.column_stack([col[f"q{i}"] for i in range(nq)])
-            qd = np.column_stack([col[f"qd{i}"] for i in range(nq)])
-            mult = np.column_stack([col[name] for name, _, _ in MULTIPLIERS])
-            return cls(t=col["t"], l=col["l"], v=col["v"], a=col["a"], q=q, qd=qd, multipliers=mult,
-                       constraint_residual=col["constraint_residual"], params=params_from_dict(meta["params"]),
-                       method=meta["method"], stats=meta["stats"])
-        except (ValueError, KeyError, IndexError, TypeError, UnicodeDecodeError) as exc:
-            raise ValueError(f"{bad}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+    def from_arrays(cls, arrays: dict, meta: dict) -> "SimResult":
+        """A result from its arrays (:data:`ARRAY_NAMES`) and metadata (``params``, ``method``,
+        ``stats``), every shape checked against the others and against the model's coordinates."""
+        params = params_from_meta(meta)
+        if not all(k in meta for k in ("method", "stats")):
+            raise ResultFileError("the metadata lacks method or stats")
+        check_shapes({name: np.shape(a) for name, a in arrays.items()}, params)
+        if meta["method"] not in RESULT_METHODS:
+            raise ResultFileError(f"method {meta['method']!r} is not one of {', '.join(RESULT_METHODS)}")
+        return cls(**{name: np.asarray(arrays[name], dtype=float) for name in ARRAY_NAMES}, params=params,
+                   method=meta["method"], stats=meta["stats"] if isinstance(meta["stats"], dict) else {})
 
 
 #: The start of the last line of a result .csv, followed by the JSON metadata.
 CSV_META_PREFIX = "# hoist-ocp result "
+#: The arrays of a result, as saved (``.npz`` members; the ``.csv`` columns make them up).
+ARRAY_NAMES = ("t", "l", "v", "a", "q", "qd", "multipliers", "constraint_residual")
+#: The integration paths a result may come from.
+RESULT_METHODS = ("idas", "nullspace", "fixed")
+#: A saved result's members may declare at most this many times the file's size (plus 1 MiB) in
+#: all: the package writes them uncompressed, and floats compress little.
+MAX_INFLATION = 20
+#: The longest metadata member (bytes).
+MAX_META_BYTES = 1 << 22
+
+
+class ResultFileError(ValueError):
+    """A result file's content contradicts itself (the message says how; :meth:`SimResult.load` adds the file)."""
+
+
+def _first_line(exc) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def check_shapes(shapes: dict, params: HoistParams):
+    """Refuse arrays whose shapes contradict each other or the model: ``t`` of N samples, ``l``, ``v``,
+    ``a`` and ``constraint_residual`` of N, ``q`` and ``qd`` (N, n_q) with n_q the coordinates of
+    ``params``' discretisation, ``multipliers`` (N, 4)."""
+    missing = [name for name in ARRAY_NAMES if name not in shapes]
+    if missing:
+        raise ResultFileError(f"missing array(s) {', '.join(missing)}")
+    t = shapes["t"]
+    if len(t) != 1 or t[0] < 1:
+        raise ResultFileError(f"t has shape {t}: expected (N,) with N >= 1")
+    N, n_q = t[0], discretisation_for(params)[2].size
+    expected = {"l": (N,), "v": (N,), "a": (N,), "constraint_residual": (N,), "q": (N, n_q), "qd": (N, n_q),
+                "multipliers": (N, len(MULTIPLIERS))}
+    for name, shape in expected.items():
+        if tuple(shapes[name]) != shape:
+            raise ResultFileError(f"{name} has shape {tuple(shapes[name])}, expected {shape} (N = {N} samples, "
+                                  f"n_q = {n_q} coordinates of the model n = {params.n}, basis {params.basis!r})")
+
+
+def read_npz_result(path: Path):
+    """({name: array}, metadata) of a result ``.npz``: every member's declared shape and type read
+    from its header and checked (:func:`check_shapes`, the sizes against the file's) before any
+    array is read."""
+    budget = MAX_INFLATION * path.stat().st_size + (1 << 20)
+    with zipfile.ZipFile(path) as zf:
+        infos = {info.filename: info for info in zf.infolist()}
+        if sum(info.file_size for info in infos.values()) > budget:
+            raise ResultFileError(f"its members declare {sum(i.file_size for i in infos.values())} bytes, far more "
+                                  "than the file holds")
+        headers = {}
+        for name in ARRAY_NAMES + ("meta",):
+            info = infos.get(name + ".npy")
+            if info is None:
+                raise ResultFileError(f"missing array {name}")
+            with zf.open(info) as fh:
+                shape, dtype = _npy_header(fh)
+            size = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+            if size > info.file_size:
+                raise ResultFileError(f"{name} declares shape {shape}, more than its {info.file_size} bytes")
+            headers[name] = (shape, dtype)
+        if headers["meta"][0] != () or headers["meta"][1].kind != "U" or infos["meta.npy"].file_size > MAX_META_BYTES:
+            raise ResultFileError("its metadata is not one text")
+        for name in ARRAY_NAMES:
+            if headers[name][1] != np.float64:
+                raise ResultFileError(f"{name} is of type {headers[name][1]}, expected float64")
+        meta = json.loads(str(np.load(zf.open(infos["meta.npy"]), allow_pickle=False)))
+        check_shapes({name: headers[name][0] for name in ARRAY_NAMES}, params_from_meta(meta))
+        arrays = {name: np.load(zf.open(infos[name + ".npy"]), allow_pickle=False) for name in ARRAY_NAMES}
+    return arrays, meta
+
+
+def params_from_meta(meta) -> HoistParams:
+    if not isinstance(meta, dict) or "params" not in meta:
+        raise ResultFileError("the metadata lacks params")
+    try:
+        return params_from_dict(meta["params"])
+    except (ParameterError, TypeError) as exc:
+        raise ResultFileError(f"its model is not valid: {_first_line(exc)}") from None
+
+
+def _npy_header(fh):
+    """(shape, dtype) of the ``.npy`` stream ``fh``, its header alone read."""
+    version = np.lib.format.read_magic(fh)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(fh)
+    elif version in ((2, 0), (3, 0)):
+        shape, _, dtype = np.lib.format.read_array_header_2_0(fh)
+    else:
+        raise ResultFileError(f"unknown .npy version {version}")
+    return tuple(shape), np.dtype(dtype)
+
+
+def read_csv_result(path: Path):
+    """({name: array}, metadata) of a result ``.csv`` (:meth:`SimResult.save`)."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    if len(lines) < 3 or not lines[-1].startswith(CSV_META_PREFIX):
+        raise ResultFileError("no header, rows and metadata line")
+    meta = json.loads(lines[-1][len(CSV_META_PREFIX):])
+    params = params_from_meta(meta)
+    header = lines[0].split(",")
+    n_q = discretisation_for(params)[2].size
+    names = [name for name, _, _ in SERIES]
+    wanted = names + [f"q{i}" for i in range(n_q)] + [f"qd{i}" for i in range(n_q)]
+    if header != wanted:
+        raise ResultFileError(f"its {len(header)} columns are not the {len(wanted)} of the model in its metadata "
+                              f"(n = {params.n}, basis {params.basis!r}: {n_q} coordinates)")
+    table = np.loadtxt(lines[1:-1], delimiter=",", ndmin=2)
+    if table.shape[1] != len(header):
+        raise ResultFileError(f"rows of {table.shape[1]} values under {len(header)} columns")
+    col = {name: table[:, i] for i, name in enumerate(header)}
+    q = table[:, len(names):len(names) + n_q]
+    qd = table[:, len(names) + n_q:]
+    mult = np.column_stack([col[name] for name, _, _ in MULTIPLIERS])
+    arrays = dict(t=col["t"], l=col["l"], v=col["v"], a=col["a"], q=q, qd=qd, multipliers=mult,
+                  constraint_residual=col["constraint_residual"])
+    return arrays, meta
 
 
 def _jsonable(obj):

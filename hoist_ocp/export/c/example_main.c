@@ -3,6 +3,8 @@
  * Writes CSV to stdout: t (s), u1 (m), theta1 (rad), theta_end (rad).
  * Usage: ./example [t_end (s)] [dt (s)] [freeze (steps sharing one factorisation)] [threads]
  *                  [sheave_diameter (m): > 0 a turning head sheave of that diameter, 0 the fixed excitation]
+ * Every argument is one whole number token (strtod / strtol), finite and in its range; anything
+ * else, or more than five arguments, prints the usage line and exits with status 1 (nothing on stdout).
  * Built with -DHOIST_THREADS -pthread (the Makefile's default, THREADS=1), `threads` (default 2)
  * POSIX threads share the work: the others factorise the next blocks while the first steps the
  * state. Without HOIST_THREADS it is plain C99 and runs serially. The CSV is the same bit for bit
@@ -11,6 +13,7 @@
 #ifdef HOIST_THREADS
 #define _POSIX_C_SOURCE 200112L  /* before any header: pthreads under -std=c99 */
 #endif
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -24,6 +27,9 @@
 
 #define CHUNK 8  /* blocks per stage of the factorise-ahead pipeline */
 #define MAX_THREADS 64
+#define MAX_ROWS 1000000L   /* output rows, as hoist_ocp's output-sample limit */
+#define MIN_DT 1e-6         /* s, the shortest output step (hoist_ocp.params.MIN_STEP) */
+#define STEPS_PER_TURN 8.0  /* a turning sheave's period resolved by this many steps (the fixed path's rule) */
 
 /* model values of the export (same order as HOIST_N_PHYS in hoist.h) */
 static const double PHYS[HOIST_N_PHYS] = HOIST_DEFAULT_PHYS;
@@ -265,21 +271,69 @@ static int run_pipeline(pipeline *pl) {
     return status;
 }
 
+/* a whole token as a finite double / an int in [lo, hi]: 1 on success, 0 otherwise */
+static int parse_double(const char *text, double *out) {
+    char *end;
+    double v;
+    errno = 0;
+    v = strtod(text, &end);
+    if (end == text || *end != '\0' || errno == ERANGE || !isfinite(v)) return 0;
+    *out = v;
+    return 1;
+}
+
+static int parse_int(const char *text, long lo, long hi, int *out) {
+    char *end;
+    long v;
+    errno = 0;
+    v = strtol(text, &end, 10);
+    if (end == text || *end != '\0' || errno == ERANGE || v < lo || v > hi) return 0;
+    *out = (int)v;
+    return 1;
+}
+
+static int usage(const char *program, const char *why) {
+    fprintf(stderr, "%s: %s; usage: %s [t_end >= dt (s), at most %ld rows of dt] [dt >= %g (s)] [freeze >= 1] "
+            "[threads >= 1] [sheave_diameter >= 0 (m), 0: the fixed excitation]\n", program, why, program, MAX_ROWS,
+            MIN_DT);
+    return 1;
+}
+
+/* the arguments into *t_end, *dt, *freeze, *threads, *diameter (defaults where not given); 0 when
+   every one is a whole number in its range, else the usage line on stderr and 1 */
+static int parse_arguments(int argc, char **argv, double *t_end, double *dt, int *freeze, int *threads,
+                           double *diameter) {
+    double rows, f_sheave;
+    if (argc > 6) return usage(argv[0], "at most five arguments");
+    if (argc > 1 && !parse_double(argv[1], t_end)) return usage(argv[0], "t_end is not a finite number");
+    if (argc > 2 && !parse_double(argv[2], dt)) return usage(argv[0], "dt is not a finite number");
+    if (argc > 3 && !parse_int(argv[3], 1, 1000000L, freeze)) return usage(argv[0], "freeze is not an integer >= 1");
+    if (argc > 4 && !parse_int(argv[4], 1, 1000000L, threads)) return usage(argv[0], "threads is not an integer >= 1");
+    if (argc > 5 && !parse_double(argv[5], diameter)) return usage(argv[0], "sheave_diameter is not a finite number");
+    if (!(*dt >= MIN_DT)) return usage(argv[0], "dt is below its minimum");
+    if (!(*t_end >= *dt)) return usage(argv[0], "t_end is below dt");
+    rows = floor(*t_end / *dt + 0.5);
+    if (rows > (double)MAX_ROWS) return usage(argv[0], "t_end / dt is more output rows than allowed");
+    if (!(*diameter >= 0.0)) return usage(argv[0], "sheave_diameter is negative");
+    f_sheave = *diameter > 0.0 ? V_MAX / (0.5 * HOIST_TWO_PI * *diameter) : 0.0;  /* |v|/(pi D) at v_max */
+    if (f_sheave * *dt > 1.0 / STEPS_PER_TURN) {
+        fprintf(stderr, "%s: sheave_diameter = %g m turns at up to %g Hz at v_max = %g m/s: dt = %g s does not "
+                "resolve it (at most 1/(%g f) = %g s); give a larger diameter or a shorter dt\n", argv[0], *diameter,
+                f_sheave, V_MAX, *dt, STEPS_PER_TURN, 1.0 / (STEPS_PER_TURN * f_sheave));
+        return 1;
+    }
+    return 0;
+}
+
 int main(int argc, char **argv) {
-    double t_end = argc > 1 ? atof(argv[1]) : HOIST_DEFAULT_T_END;
-    double dt = argc > 2 ? atof(argv[2]) : HOIST_DEFAULT_DT;
-    int freeze = argc > 3 ? atoi(argv[3]) : HOIST_FREEZE_STEPS;
-    int threads = argc > 4 ? atoi(argv[4]) : HOIST_DEFAULT_THREADS;
-    double diameter = argc > 5 ? atof(argv[5]) : EXC.kind == HOIST_EXCITATION_SHEAVE ? EXC.diameter : 0.0;
+    double t_end = HOIST_DEFAULT_T_END, dt = HOIST_DEFAULT_DT;
+    int freeze = HOIST_FREEZE_STEPS, threads = HOIST_DEFAULT_THREADS;
+    double diameter = EXC.kind == HOIST_EXCITATION_SHEAVE ? EXC.diameter : 0.0;
     double xi[HOIST_N_XI] = {0}, drive[5], cuts[3], *ts, *hs;
     long k, n_out, nsteps = 0, s, nb, run_start = 0, run_end = 0, run_k = 1, *out_of, *first;
     int j, c, *ps, status;
     pipeline pl;
-    if (freeze < 1 || threads < 1 || !(dt > 0.0) || !(t_end >= dt) || !(diameter >= 0.0)) {
-        fprintf(stderr, "usage: %s [t_end >= dt (s)] [dt > 0 (s)] [freeze >= 1] [threads >= 1] "
-                "[sheave_diameter >= 0 (m), 0: the fixed excitation]\n", argv[0]);
-        return 1;
-    }
+    if (parse_arguments(argc, argv, &t_end, &dt, &freeze, &threads, &diameter)) return 1;
     EXC.kind = diameter > 0.0 ? HOIST_EXCITATION_SHEAVE : HOIST_EXCITATION_FIXED;
     EXC.diameter = diameter;
     trapezoid_setup();
@@ -291,7 +345,10 @@ int main(int argc, char **argv) {
     ps = malloc(sizeof(int) * 4 * (n_out + 1));
     out_of = malloc(sizeof(long) * 4 * (n_out + 1));  /* output index a step ends on, or -1 */
     first = malloc(sizeof(long) * (4 * (n_out + 1) + 1));  /* the first step of each block */
-    if (!ts || !hs || !ps || !out_of || !first) return 1;
+    if (!ts || !hs || !ps || !out_of || !first) {
+        fprintf(stderr, "%s: out of memory for %ld output rows\n", argv[0], n_out);
+        return 1;
+    }
     for (k = 0; k < n_out; ++k) {
         double ta = k * dt, tb = (k + 1 == n_out) ? t_end : (k + 1) * dt, pts[5];
         int npts = 0;
@@ -326,7 +383,10 @@ int main(int argc, char **argv) {
     pl.xi = xi;
     pl.threads = threads < MAX_THREADS ? threads : MAX_THREADS;
     pl.works = calloc(pl.threads, sizeof(hoist_work));
-    if (!pl.slots || !pl.fstatus || !pl.cstatus || !pl.taken || !pl.chunk_row || !pl.rows || !pl.works) return 1;
+    if (!pl.slots || !pl.fstatus || !pl.cstatus || !pl.taken || !pl.chunk_row || !pl.rows || !pl.works) {
+        fprintf(stderr, "%s: out of memory for %ld output rows\n", argv[0], n_out);
+        return 1;
+    }
     printf("t,u1,theta1,theta_end\n");
     profile(0.0, 0, drive);
     pl.rows[0] = 0.0;

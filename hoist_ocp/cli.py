@@ -21,6 +21,7 @@ from .analysis import check_convergence, modal_analysis, rayleigh_damping, rope_
 from .excitation import frequency_along
 from .export import export_c
 from .outputs import check_file, check_outputs, commit
+from .parallel import check_workers
 
 from .params import FIELD_NAMES, ParameterError, load_model, model_path
 from .scenarios import check_scenarios, load_scenarios, parse_scenario, scenario_path
@@ -370,7 +371,7 @@ def _optimize_robust(args, p, scenarios, options, paths):
     for s in scenarios:  # the collocation grid against each scenario's internal model re-simulated
         ps = s.apply(p)
         own = dataclasses.replace(sol, params=ps, predicted=sol.scenarios[s.name])
-        warned.append(ocp.grid_check(sol.scenarios[s.name], ocp.collocation_check(own), ps.lam, s.name))
+        warned.append(ocp.grid_check(ocp.predicted_metrics(own), ocp.collocation_check(own), ps.lam, s.name))
     _warn(warned)
     st = sol.stats
     text = (f"Robust profile ({st['robust']} case over {len(scenarios)} scenarios), T = {sol.profile.arrival:g} s, "
@@ -403,7 +404,8 @@ def cmd_evaluate(args):
         raise InputError(f"--workers {args.workers}: must be >= 1")
     scenarios = _scenarios_from_args(args) or [parse_scenario("")]
     profile = _profile_from_args(args, p)
-    planning.check_evaluation(p, profile, scenarios, after=args.after, jerk_max=args.jerk_max)  # before the header
+    planning.check_evaluation(p, profile, scenarios, after=args.after, jerk_max=args.jerk_max,  # before the header
+                              workers=args.workers, scheduler=args.scheduler)
     if not args.quiet:
         print(f"evaluate: {len(scenarios)} scenario(s), the profile against the trapezoid and the S-curve "
               f"(jerk {args.jerk_max:g} m/s^3), {p.basis} model, n = {p.n}", file=sys.stderr)
@@ -436,6 +438,7 @@ def cmd_sweep(args):
     metric_unit(args.metric)
     if args.workers < 1:
         raise InputError(f"--workers {args.workers}: must be >= 1")
+    check_workers(args.workers, args.scheduler)
     check_points(spec)
     total = spec.size
     if not args.quiet:

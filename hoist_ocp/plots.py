@@ -11,6 +11,12 @@ from .outputs import atomic_write
 from .sweeps import field_label, grid_of, metric_unit
 
 
+def plain(text) -> str:
+    """User text (a scenario's or a profile's name) shown as it is: matplotlib would read ``$...$``
+    as mathematics and fail on a stray ``^``."""
+    return str(text).replace("$", r"\$")
+
+
 def _figure(nrows=1, ncols=1, **kw):
     figsize = kw.pop("figsize", (8, 4))
     fig = Figure(figsize=figsize)
@@ -78,10 +84,11 @@ def plot_campbell(lengths, freqs, families, f_exc, crossings, path, label=None):
     f_exc = np.broadcast_to(np.asarray(f_exc, dtype=float), np.shape(lengths))
     f_top = float(np.nanmax(f_exc)) if np.any(f_exc > 0) else 2.0
     if np.all(f_exc == f_exc[0]):
-        ax.axhline(f_exc[0], color="k", ls="--", lw=1, label=label or f"head-sheave excitation {f_exc[0]:g} Hz",
+        ax.axhline(f_exc[0], color="k", ls="--", lw=1, label=plain(label) if label else f"head-sheave excitation {f_exc[0]:g} Hz",
                    zorder=3)
     else:
-        ax.plot(lengths, f_exc, color="k", ls="--", lw=1, label=label or "head-sheave excitation", zorder=3)
+        ax.plot(lengths, f_exc, color="k", ls="--", lw=1, label=plain(label) if label else "head-sheave excitation",
+                zorder=3)
     for name, rows in crossings.items():
         for lc, k, tc, fc in rows:
             if k > 2:
@@ -158,7 +165,7 @@ def plot_evaluation(path, evaluation):
 
     from .planning.evaluation import TARGET_METRICS
 
-    names = [s.name for s in evaluation.scenarios]
+    names = [plain(s.name) for s in evaluation.scenarios]
     fig, ax = _figure(figsize=(max(7.0, 1.1 * len(names) + 2), 4.5))
     width = 0.8 / len(TARGET_METRICS)
     x = np.arange(len(names))
@@ -171,7 +178,7 @@ def plot_evaluation(path, evaluation):
     ax.set_xticks(x, names, rotation=20, ha="right")
     ax.set_ylabel("% of the scenario's trapezoid (-)")
     value, metric, name = evaluation.worst_target()
-    ax.set_title(f"profile of T = {evaluation.options['arrival']:g} s: worst {value:.1f} % ({metric}, {name})")
+    ax.set_title(f"profile of T = {evaluation.options['arrival']:g} s: worst {value:.1f} % ({metric}, {plain(name)})")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8)
     _save(fig, path)

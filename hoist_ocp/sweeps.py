@@ -32,7 +32,8 @@ import numpy as np
 
 from .outputs import atomic_write
 from .parallel import ParallelError, SchedulerConnectionError, check_workers, run_tasks
-from .params import FIELD_NAMES, FIELDS, InertFieldWarning, ParameterError, coerce, load_model, warn_inert
+from .params import (FIELD_NAMES, FIELDS, InertFieldWarning, ParameterError, check_type, coerce, load_model,
+                     warn_inert)
 from .planning import METRICS, optimize_profile, profile_metrics
 from .profiles import scurve_profile, trapezoid_profile
 from .simulation import METHODS, simulate
@@ -472,8 +473,7 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
     -------
     SweepResult
     """
-    if not isinstance(spec, SweepSpec):
-        raise TypeError("spec must be a SweepSpec")
+    check_type(spec, SweepSpec, "spec", "a SweepSpec (SweepSpec.build)")
     try:
         check_workers(workers, scheduler)
     except ParallelError as exc:

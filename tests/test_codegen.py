@@ -7,6 +7,8 @@ import subprocess
 import casadi as ca
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import hoist_ocp as ho
 from hoist_ocp.export.codegen import FUNCTIONS, ExportError, export_c, export_functions
@@ -260,3 +262,44 @@ def test_cli_codegen(tmp_path):
     assert r.returncode == 2 and "not empty" in r.stderr and "--force" in r.stderr
     r = run("codegen", "--modes", "2", "--out", str(out), "--force", "--quiet")
     assert r.returncode == 0 and r.stderr == ""
+
+
+JUNK = st.sampled_from(["abc", "inf", "-inf", "nan", "1e999", "0.955x", "", " 1", "0x10", "1e-9", "-1", "0", "+2",
+                        "1.5e0", "2 ", "1,5"])
+ARGUMENTS = (st.one_of(JUNK, st.floats(0.0, 2.0).map(repr)), st.one_of(JUNK, st.floats(1e-3, 0.5).map(repr)),
+             st.one_of(JUNK, st.integers(-2, 10).map(str)), st.one_of(JUNK, st.integers(-2, 4).map(str)),
+             st.one_of(JUNK, st.floats(-1.0, 3.0).map(repr)), JUNK)
+
+
+def _canonical(tokens):
+    """The arguments as Python reads them, written plainly; None if Python reads one as no number."""
+    out = []
+    for k, token in enumerate(tokens):
+        try:
+            value = int(token) if k in (2, 3) else float(token)
+        except ValueError:
+            return None
+        if not np.isfinite(value) or token != token.strip() or "x" in token.lower():
+            return None
+        out.append(repr(value) if isinstance(value, float) else str(value))
+    return out
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_example_argv_is_refused_with_the_usage_or_runs_as_its_plain_form(exported, data):
+    """Random argv: status 1 with one line on stderr and nothing on stdout, or the CSV of the same
+    arguments written plainly (so a token the program accepts is read whole, as a number)."""
+    _, out, _ = exported
+    count = data.draw(st.integers(0, 6))
+    tokens = [data.draw(ARGUMENTS[k]) for k in range(count)]
+    run = subprocess.run([str(out / "example"), *tokens], capture_output=True, text=True, timeout=60)
+    plain = _canonical(tokens) if count <= 5 else None
+    if run.returncode != 0:
+        assert run.returncode == 1 and run.stdout == "" and len(run.stderr.strip().splitlines()) == 1, run.stderr
+        if plain is not None:  # refused for its range: so is its plain form
+            assert subprocess.run([str(out / "example"), *plain], capture_output=True).returncode == 1
+        return
+    assert plain is not None, tokens
+    again = subprocess.run([str(out / "example"), *plain], capture_output=True, text=True, timeout=60)
+    assert again.returncode == 0 and again.stdout == run.stdout, (tokens, plain)

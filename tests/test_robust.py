@@ -181,10 +181,13 @@ def test_cli_robust_optimize_and_evaluate(tmp_path, capsys):
     out, report = tmp_path / "r.csv", tmp_path / "r.md"
     code = main(["optimize", *common, "--duration", "12", "--intervals", "40", "--ocp-modes", "2", "--degree", "3",
                  "--jerk-max", "5", "--scenario", "m=3000", "--scenario", "e_omega=11.3", "--out", str(out),
-                 "--report", str(report)])
+                 "--report", str(report), "--force-max", "1e6"])
     assert code == 0, capsys.readouterr().err
     text = report.read_text()
     assert "m=3000" in text and "e_omega=11.3" in text and "Worst case" in text
+    # the verified sheave force of every scenario against the bound, as a single plan reports its own
+    forces = text.split("Sheave force on the verified runs")[1]
+    assert "m=3000:" in forces and "e_omega=11.3:" in forces
     table = tmp_path / "t.csv"
     assert main(["evaluate", *common, "--profile", str(out), "--scenario", "m=3000", "--scenario", "e_omega=11.3",
                  "--out", str(table), "--workers", "2"]) == 0

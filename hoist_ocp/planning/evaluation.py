@@ -19,12 +19,12 @@ import time
 from dataclasses import dataclass
 
 from ..params import HoistParams, check_type
-from ..parallel import run_tasks
+from ..parallel import check_workers, run_tasks
 from ..profiles import Profile, scurve_profile, trapezoid_profile
 from ..scenarios import Scenario, check_against, check_scenarios, make_scenario
 from .metrics import METRICS, profile_metrics
 from .problem import minimum_duration
-from ..simulation.core import METHODS, simulate
+from ..simulation.core import METHODS, check_run, simulate
 
 #: The profiles simulated in every scenario: the one evaluated and the two references.
 LABELS = ("profile", "trapezoid", "scurve")
@@ -63,6 +63,11 @@ def evaluate_scenario(p, scenario: Scenario, profile, after: float, jerk_max: fl
         res = simulate(ps, prof, t_end=arrival + after, method=method)
         out[label] = profile_metrics(ps, res, arrival)
     return {"scenario": scenario.name, "metrics": out, "wall_time": time.perf_counter() - started}
+
+
+def table_cell(text: str) -> str:
+    """``text`` as one cell of a markdown table: its ``|`` escaped, line breaks as spaces."""
+    return " ".join(str(text).splitlines()).replace("|", "\\|")
 
 
 def percent(value: float, reference: float) -> float:
@@ -170,7 +175,7 @@ class Evaluation:
                                  f"(S-curve {self.percent(s.name, 'scurve', m):.0f} %)")
                 else:
                     cells.append("—")
-            lines.append(f"| {s.name} | " + " | ".join(cells) + " |")
+            lines.append(f"| {table_cell(s.name)} | " + " | ".join(cells) + " |")
         value, metric, name = self.worst_target()
         force, where = self.worst()["min_rope_force"]
         lines += ["", f"Worst case of the profile: {value:.1f} % of the trapezoid ({metric}, scenario {name!r}); "
@@ -201,7 +206,8 @@ def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, jerk_max
     progress : callable, optional
         ``progress(done, total, scenario_name, seconds)`` after each scenario.
     """
-    scenarios = check_evaluation(p, profile, scenarios, after=after, jerk_max=jerk_max, method=method)
+    scenarios = check_evaluation(p, profile, scenarios, after=after, jerk_max=jerk_max, method=method, workers=workers,
+                                 scheduler=scheduler)
     started = time.perf_counter()
     stream, _ = run_tasks(evaluate_scenario, [(p, s, profile, float(after), float(jerk_max), method)
                                               for s in scenarios], workers, scheduler)
@@ -216,11 +222,13 @@ def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, jerk_max
 
 
 def check_evaluation(p, profile, scenarios=None, *, after: float = 7.0, jerk_max: float = 1.0,
-                     method: str = "fixed") -> list:
+                     method: str = "fixed", workers: int = 1, scheduler=None) -> list:
     """Everything :func:`evaluate_profile` refuses, checked before any simulation: the arguments'
     types, the scenarios (each applied to ``p``; a field without effect warned once), ``after``,
     ``jerk_max``, the method, the profile within every scenario's limits and the comparison
-    profiles of its trip. Returns the scenarios (the nominal model alone for None)."""
+    profiles of its trip, the workers or the scheduler's address. Returns the scenarios (the nominal
+    model alone for None)."""
+    check_workers(workers, scheduler)
     check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
     check_type(profile, Profile, "profile", "a Profile (hoist_ocp.trapezoid_profile, profile_from_csv)")
     if scenarios is None:
@@ -233,9 +241,9 @@ def check_evaluation(p, profile, scenarios=None, *, after: float = 7.0, jerk_max
     if isinstance(jerk_max, bool) or not (isinstance(jerk_max, (int, float)) and math.isfinite(jerk_max)
                                           and jerk_max > 0):
         raise ValueError(f"jerk_max = {jerk_max!r} m/s^3: must be > 0")
-    for ps in check_against(p, scenarios):  # the profile within each scenario's limits, its references buildable
-        profile.check_within(ps)
-        reference_profiles(ps, profile, float(jerk_max))
+    for ps in check_against(p, scenarios):  # each scenario's three runs within the limits of a simulation
+        for prof in reference_profiles(ps, profile, float(jerk_max)).values():
+            check_run(ps, prof, float(prof.arrival) + after, method=method)
     return scenarios
 
 

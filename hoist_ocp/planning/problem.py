@@ -181,7 +181,8 @@ def nlp_size(p: HoistParams, opt: OcpOptions, scenarios: int = 1) -> int:
     node's positions and velocities, the collocation points' accelerations), and the shared profile's
     l, v, a and jerk per interval of the trip."""
     n_r = discretisation_for(internal_model_params(p, opt))[2].size - 4  # less the four constraints
-    return scenarios * (opt.intervals + hold_intervals(opt)) * n_r * (opt.degree + 2) + 4 * opt.intervals
+    per_scenario = (opt.intervals + hold_intervals(opt)) * n_r * (opt.degree + 2) + 2 * n_r  # and the last node
+    return scenarios * per_scenario + 4 * opt.intervals + 3
 
 
 def check_problem(p: HoistParams, opt: OcpOptions, models=None):

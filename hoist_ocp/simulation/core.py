@@ -23,10 +23,10 @@ from ..profiles import Profile
 from .common import AUTO_COMPILE_MAX_MODES, TimeGrid, finite, grid_drive
 from .idas import IDAS_ORDER3_BETA, IdasMethod
 from .nullspace import NullspaceMethod
-from .radau import FixedMethod
+from .radau import FixedMethod, fixed_step
 from .results import SimResult
 
-__all__ = ["METHODS", "METHOD_SPECIFIC", "AUTO_COMPILE_MAX_MODES", "IDAS_ORDER3_BETA", "simulate"]
+__all__ = ["METHODS", "METHOD_SPECIFIC", "AUTO_COMPILE_MAX_MODES", "IDAS_ORDER3_BETA", "check_run", "simulate"]
 
 #: The integration paths, one module each behind one interface (:class:`.common.Method`).
 METHODS = {m.name: m for m in (IdasMethod, NullspaceMethod, FixedMethod)}
@@ -96,6 +96,18 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     q, qd, mu, stats = solver.integrate(p, phys, grid, q0, qd0, progress)
     stats = dict(stats, wall_time=time.perf_counter() - started)
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
+
+
+def check_run(p: HoistParams, profile: Profile, t_end: float, dt_out: float | None = None, method: str = "fixed"):
+    """Refuse, before any model is built, a run :func:`simulate` would refuse for its size or its
+    profile: the profile within the model's limits up to ``t_end`` (s), at most
+    :data:`.common.MAX_SAMPLES` output samples of ``dt_out`` (default ``p.dt_out``) and, for the
+    ``fixed`` method, at most :data:`.common.MAX_FIXED_STEPS` steps of its default step."""
+    dt_out = p.dt_out if dt_out is None else finite("dt_out", dt_out, "s")
+    profile.check_within(p, finite("t_end", t_end, "s"))
+    grid = TimeGrid.build(profile, t_end, dt_out)
+    if method == "fixed":
+        fixed_step(p, profile, grid, dt_out, None)
 
 
 def _initial_state(model, p, phys, grid, initial):

@@ -317,7 +317,7 @@ class FixedMethod(Method):
         self.model = self.loop = None
 
     def prepare(self, p, profile, grid, dt_out, symbolic):
-        self.dt = _fixed_step(p, profile, grid, dt_out, self.dt)
+        self.dt = fixed_step(p, profile, grid, dt_out, self.dt)
         self.model = symbolic
         if self.compiled is not False:
             with warnings.catch_warnings():
@@ -336,7 +336,7 @@ class FixedMethod(Method):
         return (*reduced_to_full(self.model, p, phys, grid, qi, qid), stats)
 
 
-def _fixed_step(p, profile, grid, dt_out, dt):
+def fixed_step(p, profile, grid, dt_out, dt):
     """The step: ``dt`` if given (warned when longer than the default), else :func:`default_step`
     at the run's shortest cable length; refused when the run would take more than
     :data:`.common.MAX_FIXED_STEPS` steps."""

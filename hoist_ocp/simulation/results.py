@@ -7,7 +7,6 @@ import json
 import os
 import warnings
 import zipfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -223,8 +222,9 @@ class SimResult:
             return cls.from_arrays(arrays, meta)
         except ResultFileError as exc:
             raise ValueError(f"result file {str(path)!r} is not a result saved by hoist_ocp ({kind}): {exc}") from None
-        except (ValueError, KeyError, IndexError, OSError, TypeError, EOFError, AttributeError, UnicodeDecodeError,
-                zipfile.BadZipFile, zlib.error) as exc:
+        except MemoryError:
+            raise
+        except Exception as exc:  # whatever a damaged file makes zipfile, zlib, numpy or json raise
             text = str(exc).strip().splitlines()
             detail = f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
             raise ValueError(f"result file {str(path)!r} is not a result saved by hoist_ocp ({kind}): {detail}") from None

@@ -13,10 +13,12 @@
 #ifdef HOIST_THREADS
 #define _POSIX_C_SOURCE 200112L  /* before any header: pthreads under -std=c99 */
 #endif
+#include <ctype.h>
 #include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include "hoist.h"
 #ifdef HOIST_THREADS
 #include <pthread.h>
@@ -272,9 +274,14 @@ static int run_pipeline(pipeline *pl) {
 }
 
 /* a whole token as a finite double / an int in [lo, hi]: 1 on success, 0 otherwise */
+static int plain_number(const char *text) {  /* decimal notation only: no blanks, no hexadecimal */
+    return text[0] != '\0' && !isspace((unsigned char)text[0]) && !strpbrk(text, "xXpP");
+}
+
 static int parse_double(const char *text, double *out) {
     char *end;
     double v;
+    if (!plain_number(text)) return 0;
     errno = 0;
     v = strtod(text, &end);
     if (end == text || *end != '\0' || errno == ERANGE || !isfinite(v)) return 0;
@@ -285,6 +292,7 @@ static int parse_double(const char *text, double *out) {
 static int parse_int(const char *text, long lo, long hi, int *out) {
     char *end;
     long v;
+    if (!plain_number(text)) return 0;
     errno = 0;
     v = strtol(text, &end, 10);
     if (end == text || *end != '\0' || errno == ERANGE || v < lo || v > hi) return 0;

@@ -30,17 +30,9 @@ from hoist_ocp.planning import check_evaluation, evaluate_profile
 from hoist_ocp.planning.metrics import force_bound_check
 from hoist_ocp.planning.problem import MAX_VARIABLES, OcpOptions, check_problem, nlp_size
 from hoist_ocp.scenarios import ScenarioError, load_scenarios, parse_scenario
+from test_inputs import one_line_exit as one_line
 
 SMALL = ["--modes", "2", "--quiet"]
-
-
-def one_line(args, capsys, status=2):
-    """main(args): the exit status is ``status`` and stderr is exactly one line (returned)."""
-    code = main(args)
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == status, err
-    assert len(err) == 1 and "Traceback" not in err[0], err
-    return err[0]
 
 
 @pytest.fixture(scope="module")

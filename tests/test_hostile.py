@@ -430,11 +430,13 @@ def test_ctrl_c_during_the_solve_is_an_interrupt(tmp_path):
     for extra in ([], ["--scenario", "m=1500", "--scenario", "m=2500"]):
         out = tmp_path / "o.csv"
         cmd = [sys.executable, "-m", "hoist_ocp.cli", "optimize", "--modes", "3", "--out", str(out), *extra]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        time.sleep(15.0)  # the build takes about 5 s, the solve about a minute: IPOPT is iterating
-        assert proc.poll() is None
+        proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=env)
+        seen, deadline = "", time.time() + 120
+        while "iteration" not in seen and time.time() < deadline:  # the progress line: IPOPT is iterating
+            seen += proc.stderr.read(1)
         proc.send_signal(signal.SIGINT)
-        rest, err = proc.communicate(timeout=120)
+        err = seen + proc.stderr.read()  # (communicate would bypass the text buffer read from)
+        proc.wait(timeout=120)
         lines = err.strip().splitlines()
         assert proc.returncode == 130, err[-2000:]
         assert lines[-1] == "hoist-ocp: interrupted; no output written", lines

@@ -233,7 +233,7 @@ def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip, 
     monkeypatch.setattr(transcription, "STAGEWISE_SOLVERS", ("fatrop", "ipopt"))
     staged = ocp.optimize_profile(p, 12.0, **kw)
     monkeypatch.setattr(transcription, "STAGEWISE_SOLVERS", ("fatrop",))
-    fat = ocp.optimize_profile(p, 12.0, **dict(kw, solver="fatrop"))
+    fat = ocp.optimize_profile(p, 12.0, **dict(kw, solver="fatrop", mu_strategy=None))
     for name in ("variables", "constraints"):
         assert staged.stats[name] == fat.stats[name] == sol.stats[name]
     assert fat.stats["success"] and fat.stats["solver"] == "fatrop" and fat.stats["iterations"] > 0

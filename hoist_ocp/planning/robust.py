@@ -276,7 +276,9 @@ def _configure(blocks, ob):
         worst = ca.mmax(ca.vertcat(*ob["J"]))
 
         def report(i):
-            print(f"ipopt iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, worst scenario "
-                  f"{float(opti.debug.value(worst)):.4g}, infeasibility "
-                  f"{float(np.max(opti.debug.value(violation))):.3g}", file=sys.stderr, flush=True)
+            line = (f"ipopt iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, worst "
+                    f"scenario {float(opti.debug.value(worst)):.4g}, infeasibility "
+                    f"{float(np.max(opti.debug.value(violation))):.3g}\n")
+            sys.stderr.write(line)  # one write: an interrupt never leaves half a line
+            sys.stderr.flush()
         opti.callback(report)

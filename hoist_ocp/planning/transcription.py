@@ -772,8 +772,10 @@ def _configure_solver(pb, v, dy, ob, groups=()):
         violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))
 
         def report(i):
-            print(f"{opt.solver} iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, "
-                  f"infeasibility {float(np.max(opti.debug.value(violation))):.3g}", file=sys.stderr, flush=True)
+            line = (f"{opt.solver} iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, "
+                    f"infeasibility {float(np.max(opti.debug.value(violation))):.3g}\n")
+            sys.stderr.write(line)  # one write: an interrupt never leaves half a line
+            sys.stderr.flush()
         opti.callback(report)
 
 

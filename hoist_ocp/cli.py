@@ -144,6 +144,8 @@ def _input_files(args) -> dict:
         inputs["--profile"] = Path(profile)
     if getattr(args, "scenarios", None) is not None:
         inputs["--scenarios"] = scenario_path(args.scenarios)
+    if getattr(args, "warm_start", None) is not None:
+        inputs["--warm-start"] = Path(args.warm_start)
     return inputs
 
 
@@ -313,12 +315,15 @@ def cmd_optimize(args):
                    force_max=args.force_max, force_min=args.force_min, mu_strategy=args.mu_strategy,
                    robust=args.robust)
     scenarios = _scenarios_from_args(args)
+    if scenarios is not None and args.warm_start:
+        raise InputError("--warm-start: re-plans a single-scenario plan; not with --scenario or --scenarios")
     if scenarios is not None:
         return _optimize_robust(args, p, scenarios, options, (out, report, plot))
     if args.robust is not None:
         raise InputError(f"--robust {args.robust}: combines scenarios' objectives; give --scenario or --scenarios")
     ocp.OcpOptions(duration=args.duration, **options)  # every option checked before the solve
-    sol = ocp.optimize_profile(p, args.duration, **options)
+    warm = profile_from_csv(args.warm_start, p) if args.warm_start else None
+    sol = ocp.optimize_profile(p, args.duration, warm_start=warm, **options)
     T = float(sol.profile.arrival)
     # the comparison S-curve (1 m/s^3) of the same trip time, or its shortest if that is longer
     s_time = max(T, ocp.minimum_duration(p, 1.0))
@@ -586,6 +591,9 @@ def _add_optimize(sub):
                     help="bound on the sheave force of the internal model at every collocation point (N); default: none")
     op.add_argument("--force-min", type=float, default=None,
                     help="lower bound on the sheave force (N), e.g. > 0 against a slack rope; default: none")
+    op.add_argument("--warm-start", default=None, metavar="P.csv",
+                    help="start from this plan (an optimize --out of the same trip time, e.g. for another payload) "
+                         "instead of the S-curve")
     _add_scenario_options(op)
     op.add_argument("--robust", choices=ROBUST_MODES, default=None,
                     help="with scenarios: minimise the worst scenario's objective, or the mean; default worst")

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import hoist_ocp as ho
+from hoist_ocp.cli import main
 from hoist_ocp.planning import ocp, transcription
 
 
@@ -347,3 +348,36 @@ def test_spline_tables_are_clamped_past_their_span():
     assert at[0, 0] != 0 and np.abs(at - at[0, 0]).max() <= 1e-9 * abs(at[0, 0])
     ref = ho.quasi_static_u1(p_int, np.array([0.5 * (hi + p.l_end)]), np.array([-p.a_max]))
     assert float(u1_qs(np.array([0.5 * (hi + p.l_end), -p.a_max]))) == pytest.approx(float(ref[0]), rel=1e-6)
+
+
+@pytest.mark.slow
+def test_warm_started_replans(tmp_path, capsys):
+    """A re-solve of an unchanged problem from its own optimum (primal and multipliers) takes at most 3
+    iterations to the same objective; a re-plan for another payload reaches the cold solve's optimum
+    (objective to 1e-4, verified metrics within 2 %); the CLI re-plans from a saved profile file and
+    refuses a start of another trip time, or overwriting it."""
+    p = ho.load_model("paper", l_end=60.0, n=4)
+    kw = dict(intervals=60, degree=3, ocp_modes=2, verbose=False)
+    base = ocp.optimize_profile(p, 16.0, **kw)
+    again = ocp.optimize_profile(p, 16.0, warm_start=base, **kw)
+    assert again.stats["iterations"] <= 3
+    assert again.stats["objective"] == pytest.approx(base.stats["objective"], rel=1e-8)
+    q = p.replace(m=1500.0)
+    warm = ocp.optimize_profile(q, 16.0, warm_start=base, **kw)
+    cold = ocp.optimize_profile(q, 16.0, **kw)
+    assert warm.stats["objective"] == pytest.approx(cold.stats["objective"], rel=1e-4)
+    runs = ocp.verify(q, {"warm": warm.profile, "cold": cold.profile}, after=3.0)
+    for name in ("peak_theta1", "peak_u1_dyn", "residual_u1", "residual_theta1"):
+        w, c = runs["warm"]["metrics"][name], runs["cold"]["metrics"][name]
+        assert abs(w - c) <= 0.02 * c, (name, w, c)
+    with pytest.raises(ValueError, match="arrives at 16 s"):
+        ocp.optimize_profile(p, 17.0, warm_start=base.profile, **kw)
+    with pytest.raises(TypeError, match="warm_start"):
+        ocp.optimize_profile(p, 16.0, warm_start="plan.csv", **kw)
+    common = ["optimize", "--set", "l_end=60", "--modes", "4", "--duration", "16", "--intervals", "60", "--degree", "3",
+              "--ocp-modes", "2", "--quiet"]
+    first, second = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert main([*common, "--out", str(first)]) == 0
+    assert main([*common, "--set", "m=1500", "--warm-start", str(first), "--out", str(second)]) == 0
+    assert main([*common, "--warm-start", str(first), "--out", str(first), "--force"]) == 2
+    assert "the input --warm-start" in capsys.readouterr().err

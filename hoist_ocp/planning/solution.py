@@ -30,6 +30,8 @@ class OcpSolution:
     options: OcpOptions
     params: HoistParams = field(repr=False)
     scenarios: dict | None = None
+    #: the NLP's solution as a warm start takes it (``values`` unscaled, ``lam_g`` the multipliers)
+    iterate: dict | None = field(default=None, repr=False)
 
 
 def profile_table(profile: Profile, dt: float = 0.01) -> np.ndarray:

@@ -58,7 +58,7 @@ import numpy as np
 from ..model.hoist import model_for, physical_vector
 from ..model.modal import quasi_static_u1
 from ..params import HoistParams, check_type
-from ..profiles import ProfileError, from_jerk_segments, scurve_profile
+from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .chain_rule import PointGroup, chain_rule_groups
@@ -311,7 +311,7 @@ def _point_derivatives(residual, spline, Ni, n_coeff, sheave=None):
     return jacobian, hessian
 
 
-def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSolution:
+def optimize_profile(p: HoistParams, duration: float = 45.0, *, warm_start=None, **options) -> OcpSolution:
     """Plan l(t) from l0 to l_end minimising torsion, dynamic bounce and residual vibration.
 
     Parameters
@@ -320,6 +320,13 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
         The hoist (its l0, l_end, v_max, a_max, excitation and swivel).
     duration : float
         Trip time T (s); the initial guess with ``free_time=True``.
+    warm_start : OcpSolution or Profile, optional
+        Start from this plan instead of the S-curve (re-planning for another payload, swivel or
+        excitation): a Profile of the same trip time (a saved optimum read back with
+        :func:`hoist_ocp.profile_from_csv`) gives the primal start, the internal model simulated along
+        it; an :class:`OcpSolution` of a problem of the same size also its constraint multipliers, and
+        IPOPT then starts from that primal-dual point (``warm_start_init_point``). The objective's
+        normalisation and the scales stay the problem's own, so the optimum is the cold solve's.
     **options
         Fields of :class:`OcpOptions`.
 
@@ -346,8 +353,11 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, **options) -> OcpSo
     (_constrain_stagewise if v.stagewise else _constrain_flat)(pb, sc, v, dy)
     groups = sheave_force_bounds(pb, v, dy)
     ob = _objective(pb, sc, v, dy)
-    set_initial_values(pb, guess, sc, v)
-    _configure_solver(pb, v, dy, ob, groups)
+    start, duals = warm_start_values(pb, warm_start, guess)
+    set_initial_values(pb, start, sc, v)
+    if duals is not None:
+        v.opti.set_initial(v.opti.lam_g, duals)
+    _configure_solver(pb, v, dy, ob, groups, warm=duals is not None)
     built = time.perf_counter() - started
     sol, info = solve_nlp(pb, v, ob, built, started, dy.point.error)
     return extract_solution(pb, sc, v, sol, info)
@@ -401,15 +411,17 @@ def setup_problem(p, opt, duration, t_min) -> ProblemData:
                     Nh=hold_intervals(opt))  # hold intervals after arrival, of the same length h
 
 
-def initial_guess(pb: ProblemData) -> dict:
-    """The warm start: the S-curve of the same duration, jerk min(limit, 2 m/s^3) (or the limit if
-    that is too gentle for the duration), and the internal model simulated along it."""
+def initial_guess(pb: ProblemData, guess_profile=None) -> dict:
+    """The warm start: ``guess_profile`` (default: the S-curve of the same duration, jerk
+    min(limit, 2 m/s^3), or the limit if that is too gentle for the duration) on the problem's
+    grid, and the internal model simulated along it."""
     p, opt, duration, N, d, tau, h_g, Nh = pb.p, pb.opt, pb.duration, pb.N, pb.d, pb.tau, pb.h_g, pb.Nh
     jerk_guess = opt.jerk_max if opt.jerk_max else 1.0
-    try:
-        guess_profile = scurve_profile(p, min(jerk_guess, 2.0), duration=duration)
-    except ProfileError:
-        guess_profile = scurve_profile(p, jerk_guess, duration=duration)
+    if guess_profile is None:
+        try:
+            guess_profile = scurve_profile(p, min(jerk_guess, 2.0), duration=duration)
+        except ProfileError:
+            guess_profile = scurve_profile(p, jerk_guess, duration=duration)
     t_nodes = duration * np.arange(N + 1) / N
     t_coll = h_g * (np.arange(N)[None, :] + tau[1:, None])  # (d, N)
     res = _warm_start(pb.p_int, guess_profile, duration + Nh * h_g)
@@ -421,6 +433,30 @@ def initial_guess(pb: ProblemData) -> dict:
             "x_hold": _warm_start_interp(res, pb.model, t_hold),
             "x_coll_hold": np.stack([_warm_start_interp(res, pb.model, t_coll_hold[j]) for j in range(d)]),
             "l": l_g, "v": v_g, "a": a_g, "j": np.diff(a_g) / (duration / N)}
+
+
+def warm_start_values(pb: ProblemData, warm_start, guess: dict):
+    """(initial values in the form of :func:`initial_guess`, constraint multipliers or None) of a warm
+    start (see :func:`optimize_profile`); ``guess`` (the S-curve's) when there is none."""
+    if warm_start is None:
+        return guess, None
+    if isinstance(warm_start, OcpSolution):
+        it = warm_start.iterate or {}
+        values = it.get("values")
+        same = values is not None and values["x_nodes"].shape == guess["x_nodes"].shape \
+            and values["x_hold"].shape == guess["x_hold"].shape and values["x_coll"].shape[::2] == guess["x_coll"].shape[::2]
+        if same:
+            return values, it.get("lam_g")
+        warm_start = warm_start.profile
+    if not isinstance(warm_start, Profile):
+        raise TypeError(f"warm_start: expected an OcpSolution or a Profile, got {type(warm_start).__name__}")
+    if abs(warm_start.arrival - pb.duration) > 1e-6 * pb.duration and not pb.opt.free_time:
+        raise ValueError(f"warm_start: the profile arrives at {warm_start.arrival:g} s, the problem's duration is "
+                         f"{pb.duration:g} s")
+    for name, want, got in (("l0", pb.p.l0, warm_start.l_start), ("l_end", pb.p.l_end, warm_start.l_final)):
+        if abs(want - got) > 1e-6 * max(1.0, abs(want)):
+            raise ValueError(f"warm_start: the profile's trip has {name} = {got:g} m, the model's {want:g} m")
+    return initial_guess(pb, warm_start), None
 
 
 def scaling(pb: ProblemData, guess: dict) -> dict:
@@ -754,12 +790,12 @@ def set_initial_values(pb, guess, sc, v):
         opti.set_initial(v.T, pb.duration)
 
 
-def _configure_solver(pb, v, dy, ob, groups=()):
+def _configure_solver(pb, v, dy, ob, groups=(), warm=False):
     """The solver and its options; the exact derivatives by the chain rule through the mapped point
     Functions (:mod:`.chain_rule`: the dynamics, and ``groups``, e.g. the bounded sheave force); a
     progress line per iteration when verbose."""
     opt, opti = pb.opt, v.opti
-    plugin_opts, solver_opts = solver_options(opt)
+    plugin_opts, solver_opts = solver_options(opt, warm)
     if opt.derivatives == "chain_rule":
         dynamics = PointGroup(ob["U_all"], (dy.force_raw,), dy.point.jacobian, dy.point.hessian)
         plugin_opts = dict(plugin_opts, **chain_rule_groups(
@@ -833,7 +869,26 @@ def extract_solution(pb, sc, v, sol, info) -> OcpSolution:
         predicted["hold"] = {"t": Tval + hv * np.arange(1, Nh + 1), "u1": out_h[0], "theta1": out_h[1],
                              "theta_end": out_h[2],
                              "u1_qs": np.asarray(u1_qs_fn(np.vstack([np.full(Nh, p.l_end), np.zeros(Nh)]))).ravel()}
-    return OcpSolution(profile=profile, predicted=predicted, stats=info, options=pb.opt, params=p)
+    return OcpSolution(profile=profile, predicted=predicted, stats=info, options=pb.opt, params=p,
+                       iterate=solution_values(pb, v, sol))
+
+
+def solution_values(pb, v, sol) -> dict:
+    """The solution in the form of :func:`initial_guess` (unscaled), and its constraint multipliers:
+    what a warm start from it sets (:func:`warm_start_values`)."""
+    N, Nh, d, nx = pb.N, pb.Nh, pb.d, pb.nx
+
+    def value(expr, shape):
+        return np.asarray(sol.value(expr), dtype=float).reshape(shape, order="F")
+
+    values = {"x_nodes": value(v.Xp, (nx, N + 1)),
+              "x_coll": np.stack([value(v.qs_scale @ xc, (pb.Ni, N)) for xc in v.XC]),
+              "x_hold": value(ca.diag(v.xs) @ v.XH, (nx, Nh)) if Nh else np.zeros((nx, 0)),
+              "x_coll_hold": (np.stack([value(v.qs_scale @ xc, (pb.Ni, Nh)) for xc in v.XCH]) if Nh
+                              else np.zeros((d, pb.Ni, 0))),
+              "l": value(v.Sp[0, :], (N + 1,)), "v": value(v.Sp[1, :], (N + 1,)), "a": value(v.Sp[2, :], (N + 1,)),
+              "j": value(v.Jp, (N,))}
+    return {"values": values, "lam_g": np.asarray(sol.value(v.opti.lam_g), dtype=float).ravel()}
 
 
 def interrupt_noted():
@@ -949,8 +1004,16 @@ def _warm_start_interp(res, model, t):
     return np.column_stack([np.interp(t, res.t, x[:, k]) for k in range(x.shape[1])]).T
 
 
-def solver_options(opt: OcpOptions):
-    """(plugin options, solver options) for ``Opti.solver``; progress is printed by a callback."""
+#: IPOPT's options for a start from a primal-dual point near the optimum: the multipliers kept, the
+#: iterate pushed off its bounds by little, the barrier parameter started near its final values.
+WARM_START_OPTIONS = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
+                      "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
+                      "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9, "mu_init": 1e-7}
+
+
+def solver_options(opt: OcpOptions, warm: bool = False):
+    """(plugin options, solver options) for ``Opti.solver``; progress is printed by a callback;
+    ``warm``: IPOPT starts from the given multipliers (:data:`WARM_START_OPTIONS`)."""
     if opt.solver == "fatrop":
         # structure_detection "auto": FATROP finds the stages from the declaration order (see
         # _declare); expand=False as for IPOPT (the spline tables do not fit in SX)
@@ -966,7 +1029,7 @@ def solver_options(opt: OcpOptions):
             # regularisation (INFO(1) = -10); without them it solves.
             {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0, "sb": "yes", "mu_strategy": opt.mu_strategy,
              "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": 5,
-             "mumps_permuting_scaling": 0, "mumps_scaling": 0})
+             "mumps_permuting_scaling": 0, "mumps_scaling": 0, **(WARM_START_OPTIONS if warm else {})})
 
 
 #: Metrics of :func:`profile_metrics`: name -> (unit, meaning).

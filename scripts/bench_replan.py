@@ -1,0 +1,66 @@
+"""Re-planning benchmark: the default problem solved once, then re-planned from that optimum for other
+payloads and swivels (a warm start: primal and multipliers) against a cold solve of each, both
+verified with the converged model.
+
+Usage: python scripts/bench_replan.py [--duration 45] [--cases m=1500 m=2500 m=3000 lam=0.25]
+                                      [--intervals 225] [--degree 5] [--ocp-modes 3]
+Prints a markdown table: per case the warm and cold iterations and solve times, and the verified
+metrics of both (% of the case's trapezoid) with their largest difference.
+"""
+
+import argparse
+import platform
+import time
+
+import hoist_ocp as ho
+from hoist_ocp.planning import ocp
+from hoist_ocp.scenarios import parse_scenario
+
+TARGETS = ("peak_theta1", "peak_u1_dyn", "residual_u1", "residual_theta1")
+
+
+def verified(p, profile):
+    """The targets of ``profile`` on ``p`` as % of p's trapezoid."""
+    runs = ocp.verify(p, {"trapezoid": ho.trapezoid_profile(p), "plan": profile})
+    trap, plan = runs["trapezoid"]["metrics"], runs["plan"]["metrics"]
+    key = {"peak_theta1": "peak_theta1" if p.lam > 0 else "peak_theta_end"}
+    return {m: 100.0 * plan[key.get(m, m)] / trap[key.get(m, m)] for m in TARGETS}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=45.0)
+    ap.add_argument("--cases", nargs="*", default=["m=1500", "m=2500", "m=3000", "lam=0.25"])
+    ap.add_argument("--intervals", type=int, default=ocp.OcpOptions.intervals)
+    ap.add_argument("--degree", type=int, default=ocp.OcpOptions.degree)
+    ap.add_argument("--ocp-modes", type=int, default=ocp.OcpOptions.ocp_modes)
+    args = ap.parse_args()
+    kw = dict(intervals=args.intervals, degree=args.degree, ocp_modes=args.ocp_modes, verbose=False)
+    p = ho.load_model("paper")
+    started = time.perf_counter()
+    base = ocp.optimize_profile(p, args.duration, **kw)
+    st = base.stats
+    print(f"{platform.machine()}, Python {platform.python_version()}; T = {args.duration:g} s; the saved optimum "
+          f"(m = {p.m:g} kg, lam = {p.lam:g}): {st['iterations']} iterations, {st['solve_time']:.1f} s solve + "
+          f"{st['build_time']:.1f} s build ({time.perf_counter() - started:.1f} s wall)\n")
+    again = ocp.optimize_profile(p, args.duration, warm_start=base, **kw)
+    print(f"unchanged problem re-solved from its optimum: {again.stats['iterations']} iterations, "
+          f"{again.stats['solve_time']:.2f} s solve, objective {again.stats['objective']:.10g} "
+          f"(cold {st['objective']:.10g})\n")
+    print("| case | warm: iterations | warm: solve + build (s) | cold: iterations | cold: solve + build (s) | "
+          + " | ".join(f"{m} warm / cold (%)" for m in TARGETS) + " | largest difference (pp) |")
+    print("|---|---|---|---|---|" + "---|" * len(TARGETS) + "---|")
+    for text in args.cases:
+        q = parse_scenario(text).apply(p)
+        warm = ocp.optimize_profile(q, args.duration, warm_start=base, **kw)
+        cold = ocp.optimize_profile(q, args.duration, **kw)
+        vw, vc = verified(q, warm.profile), verified(q, cold.profile)
+        cells = [f"{vw[m]:.2f} / {vc[m]:.2f}" for m in TARGETS]
+        diff = max(abs(vw[m] - vc[m]) for m in TARGETS)
+        print(f"| {text} | {warm.stats['iterations']} | {warm.stats['solve_time']:.1f} + {warm.stats['build_time']:.1f} "
+              f"| {cold.stats['iterations']} | {cold.stats['solve_time']:.1f} + {cold.stats['build_time']:.1f} | "
+              + " | ".join(cells) + f" | {diff:.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -263,11 +263,9 @@ def _configure(blocks, ob):
     """IPOPT with the chain-rule derivatives over every scenario's groups; a progress line per iteration."""
     first = blocks[0]
     opt, opti = first.pb.opt, first.v.opti
+    # (solver_options orders by AMF: the scenario blocks share only the profile, which minimum fill
+    # orders last; METIS's nested dissection cuts through every block at once, several times the fill)
     plugin_opts, solver_opts = solver_options(opt)
-    if len(blocks) > 1:
-        # MUMPS's AMF ordering: the scenario blocks share only the profile, which minimum-fill orders
-        # last; METIS's nested dissection cuts through every block at once (several times the fill)
-        solver_opts = dict(solver_opts, mumps_pivot_order=2)
     if opt.derivatives == "chain_rule":
         plugin_opts = dict(plugin_opts, **chain_rule_groups(opti.x, opti.p, opti.f, opti.g, ob["groups"]))
     opti.solver(opt.solver, plugin_opts, solver_opts)

@@ -324,11 +324,8 @@ def cmd_optimize(args):
     ocp.OcpOptions(duration=args.duration, **options)  # every option checked before the solve
     warm = profile_from_csv(args.warm_start, p) if args.warm_start else None
     sol = ocp.optimize_profile(p, args.duration, warm_start=warm, **options)
-    T = float(sol.profile.arrival)
-    # the comparison S-curve (1 m/s^3) of the same trip time, or its shortest if that is longer
-    s_time = max(T, ocp.minimum_duration(p, 1.0))
-    profiles = {"trapezoid": trapezoid_profile(p), "scurve": scurve_profile(p, 1.0, duration=s_time),
-                "optimized": sol.profile}
+    refs = planning.reference_profiles(p, sol.profile)  # the trapezoid and the S-curve of the same trip
+    profiles = {"trapezoid": refs["trapezoid"], "scurve": refs["scurve"], "optimized": sol.profile}
     if not args.quiet:
         print(f"verifying with the {p.basis} model, n = {p.n} (fixed step)", file=sys.stderr)
     verified = ocp.verify(p, profiles)
@@ -566,14 +563,16 @@ def _add_optimize(sub):
     op = sub.add_parser("optimize", help="optimal hoisting profile by direct collocation, verified by simulation",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _common(op, profile=False)
-    op.add_argument("--duration", type=float, default=45.0, help="trip time T (s); the initial guess with --free-time")
+    op.add_argument("--duration", type=float, default=OcpOptions.duration,
+                    help="trip time T (s); the initial guess with --free-time")
     op.add_argument("--free-time", action="store_true", help="optimise T too, with --time-weight")
     op.add_argument("--time-weight", type=float, default=None,
                     help="with --free-time: weight of T / T_guess in the objective (-); default 1")
-    op.add_argument("--jerk-max", type=float, default=20.0, help="jerk limit (m/s^3); 0: none")
-    op.add_argument("--ocp-modes", type=int, default=3, help="cable trial functions per field of the internal model")
-    op.add_argument("--degree", type=int, default=5, help="collocation points per interval (Radau)")
-    op.add_argument("--w-u", type=float, default=2.5, help="weight of the dynamic-bounce term (-)")
+    op.add_argument("--jerk-max", type=float, default=OcpOptions.jerk_max, help="jerk limit (m/s^3); 0: none")
+    op.add_argument("--ocp-modes", type=int, default=OcpOptions.ocp_modes,
+                    help="cable trial functions per field of the internal model")
+    op.add_argument("--degree", type=int, default=OcpOptions.degree, help="collocation points per interval (Radau)")
+    op.add_argument("--w-u", type=float, default=OcpOptions.w_u, help="weight of the dynamic-bounce term (-)")
     op.add_argument("--theta-max", type=float, default=None,
                     help="bound on |theta1| (|theta(l)| for swivel 0) at the collocation points (rad); default: none")
     op.add_argument("--hold", type=float, default=OcpOptions.hold,
@@ -581,8 +580,8 @@ def _add_optimize(sub):
                          "vibration is optimised too (s; whole intervals; default %(default)s, 0: none)")
     op.add_argument("--w-hold", type=float, default=OcpOptions.w_hold,
                     help="factor on the torsion and bounce integrands over the hold (-; default %(default)s)")
-    op.add_argument("--intervals", type=int, default=225, help="collocation intervals")
-    op.add_argument("--solver", choices=OCP_SOLVERS, default="ipopt",
+    op.add_argument("--intervals", type=int, default=OcpOptions.intervals, help="collocation intervals")
+    op.add_argument("--solver", choices=OCP_SOLVERS, default=OcpOptions.solver,
                     help="NLP solver: ipopt, or fatrop (the stage structure declared; fixed duration only)")
     op.add_argument("--mu-strategy", choices=MU_STRATEGIES, default=None,
                     help="IPOPT's barrier update (monotone: fewer iterations with a turning sheave, docs/planner.md); "

@@ -250,13 +250,26 @@ class SweepSpec:
         return ("point",) + self.names + METRIC_NAMES + ("wall_time", "status", "message")
 
 
-def _profile_for(spec: SweepSpec, p):
+def _profile_for(spec: SweepSpec, p, warm_start=None):
+    """(the point's profile, its OcpSolution or None); ``warm_start``: a neighbour's OcpSolution."""
     if spec.profile == "trapezoid":
-        return trapezoid_profile(p)
+        return trapezoid_profile(p), None
     if spec.profile == "scurve":
-        return scurve_profile(p, spec.jerk_max, duration=spec.duration)
+        return scurve_profile(p, spec.jerk_max, duration=spec.duration), None
     duration = spec.duration if spec.duration is not None else trapezoid_profile(p).arrival + 2.0
-    return optimize_profile(p, duration, jerk_max=spec.jerk_max, verbose=False).profile
+    sol = optimize_profile(p, duration, jerk_max=spec.jerk_max, verbose=False, warm_start=warm_start)
+    return sol.profile, sol
+
+
+def nearest_solved(spec: SweepSpec, index: int, solved: dict):
+    """The solution in ``solved`` ({point: OcpSolution}) nearest to point ``index`` on the grid (the
+    fewest steps along the axes; the latest of equals), or None."""
+    if not solved:
+        return None
+    shape = tuple(len(a.values) for a in spec.axes)
+    here = np.array(np.unravel_index(index, shape))
+    return min(solved.items(), key=lambda kv: (np.abs(np.array(np.unravel_index(kv[0], shape)) - here).sum(),
+                                               -kv[0]))[1]
 
 
 def check_points(spec: SweepSpec):
@@ -270,15 +283,19 @@ def check_points(spec: SweepSpec):
             raise SweepError(f"point {index} ({shown}): {exc}") from None
 
 
-def evaluate_point(spec: SweepSpec, index: int, values: dict) -> dict:
+def evaluate_point(spec: SweepSpec, index: int, values: dict, warm_start=None, keep: bool = False) -> dict:
     """One sweep point: build the model, the profile, simulate to arrival + ``after`` and compute
     the metrics of :func:`hoist_ocp.profile_metrics`.  Never raises (but for KeyboardInterrupt):
-    a failure is a row with ``status = "failed"``, NaN metrics and the message."""
+    a failure is a row with ``status = "failed"``, NaN metrics and the message. ``warm_start``: a
+    neighbour's OcpSolution the optimizer starts from (``profile = "optimize"``); with ``keep`` the
+    row holds the point's own under the key ``"solution"`` (not a column)."""
     started = time.perf_counter()
     row = {"point": index, **values}
     try:
         p = spec.model_at(values)
-        prof = _profile_for(spec, p)
+        prof, sol = _profile_for(spec, p, warm_start)
+        if keep:
+            row["solution"] = sol
         T = float(prof.arrival)
         res = simulate(p, prof, t_end=T + spec.after, method=spec.method, compiled=spec.compiled)
         row.update(profile_metrics(p, res, T))
@@ -497,7 +514,10 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
     tasks = [(i, v) for i, v in points if i not in have]
     appender = _Appender(path, spec.columns, spec.definition(), done_rows) if path is not None else None
     try:
-        stream, where = run_tasks(evaluate_point, [(spec, i, v) for i, v in tasks], workers, scheduler)
+        if spec.profile == "optimize" and workers == 1 and scheduler is None:
+            stream, where = _warm_started(spec, tasks), "in-process, each optimum warm-started from its nearest"
+        else:
+            stream, where = run_tasks(evaluate_point, [(spec, i, v) for i, v in tasks], workers, scheduler)
     except ParallelError as exc:
         raise SweepError(str(exc)) from None
     new_rows = []
@@ -514,6 +534,18 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
     rows = sorted(done_rows + new_rows, key=lambda r: r["point"])
     return SweepResult(rows=rows, computed=len(new_rows), skipped=len(have),
                        wall_time=time.perf_counter() - started, path=path, workers=where, columns=spec.columns)
+
+
+def _warm_started(spec: SweepSpec, tasks):
+    """The optimized points in order in this process, each planned from the optimum of its nearest
+    solved point (:func:`nearest_solved`; the first from the S-curve)."""
+    solved = {}
+    for index, values in tasks:
+        row = evaluate_point(spec, index, values, nearest_solved(spec, index, solved), keep=True)
+        sol = row.pop("solution", None)
+        if sol is not None:
+            solved[index] = sol
+        yield row
 
 
 class SweepProgress:

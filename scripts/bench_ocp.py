@@ -13,19 +13,20 @@ import platform
 import time
 
 import hoist_ocp as ho
-from hoist_ocp.planning import ocp
+from hoist_ocp.planning import ocp, reference_profiles
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--swivel", type=float, default=0.5)
-    ap.add_argument("--duration", type=float, default=45.0)
-    ap.add_argument("--intervals", type=int, default=225)
-    ap.add_argument("--jerk-max", type=float, default=20.0)
-    ap.add_argument("--ocp-modes", type=int, default=3, help="cable trial functions of the internal model")
-    ap.add_argument("--degree", type=int, default=5, help="Radau collocation degree")
-    ap.add_argument("--w-u", type=float, default=2.5, help="weight of the dynamic-bounce term")
-    ap.add_argument("--w-theta", type=float, default=1.0, help="weight of the torsion term")
+    defaults = ocp.OcpOptions
+    ap.add_argument("--duration", type=float, default=defaults.duration)
+    ap.add_argument("--intervals", type=int, default=defaults.intervals)
+    ap.add_argument("--jerk-max", type=float, default=defaults.jerk_max)
+    ap.add_argument("--ocp-modes", type=int, default=defaults.ocp_modes, help="cable trial functions of the internal model")
+    ap.add_argument("--degree", type=int, default=defaults.degree, help="Radau collocation degree")
+    ap.add_argument("--w-u", type=float, default=defaults.w_u, help="weight of the dynamic-bounce term")
+    ap.add_argument("--w-theta", type=float, default=defaults.w_theta, help="weight of the torsion term")
     ap.add_argument("--theta-max", type=float, default=None, help="bound on the penalised torsion (rad)")
     ap.add_argument("--hold", type=float, default=ocp.OcpOptions.hold, help="seconds after arrival kept in the NLP")
     ap.add_argument("--w-hold", type=float, default=ocp.OcpOptions.w_hold, help="factor on the integrands over the hold")
@@ -41,9 +42,8 @@ def main():
                                jerk_max=args.jerk_max or None, solver=args.solver, derivatives=args.derivatives,
                                theta_max=args.theta_max, verbose=False)
     wall = time.perf_counter() - t0
-    s_time = max(args.duration, ocp.minimum_duration(p, 1.0))
-    verified = ocp.verify(p, {"trapezoid": ho.trapezoid_profile(p), "scurve": ho.scurve_profile(p, 1.0, duration=s_time),
-                              "optimized": sol.profile})
+    refs = reference_profiles(p, sol.profile)  # the trapezoid and the S-curve of the same trip
+    verified = ocp.verify(p, {"trapezoid": refs["trapezoid"], "scurve": refs["scurve"], "optimized": sol.profile})
     predicted = ocp.predicted_metrics(sol)
     internal = ocp.collocation_check(sol)
     st = sol.stats

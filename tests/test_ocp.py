@@ -127,7 +127,7 @@ def test_torsion_bound_holds_at_the_solution(short_trip):
 
 
 @pytest.mark.slow
-def test_torsion_bound_declared_stage_by_stage_too(monkeypatch):
+def test_torsion_bound_declared_stage_by_stage_too():
     """FATROP's stage-by-stage declaration carries the same torsion-bound rows as the block one
     (counted on a two-iteration solve of a small problem with a hold, both declarations)."""
     p = ho.load_model("paper", l_end=40.0, n=3, e_amp=0.0)
@@ -140,8 +140,7 @@ def test_torsion_bound_declared_stage_by_stage_too(monkeypatch):
             return exc.stats["constraints"]
 
     free, bounded = constraints(), constraints(theta_max=0.01)
-    monkeypatch.setattr(transcription, "STAGEWISE_SOLVERS", ("fatrop", "ipopt"))
-    staged = constraints(theta_max=0.01, derivatives="ad")
+    staged = constraints(theta_max=0.01, derivatives="ad", declaration="stages")
     points = (12 + 2) * 3  # collocation points of the trip (12 intervals of 1 s) and the hold (2)
     assert bounded - free == points and staged == bounded
 
@@ -221,7 +220,7 @@ def test_hold_phase_after_arrival_is_collocated_and_predicts_the_residual():
 
 
 @pytest.mark.slow
-def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip, monkeypatch):
+def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip):
     """FATROP needs the NLP declared stage by stage. That declaration has the block declaration's
     variables and constraints (counts equal) in another order; IPOPT on it and FATROP both solve
     it within the limits. The problem has more than one local optimum and which one a solver
@@ -231,9 +230,7 @@ def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip, 
     FATROP is refused."""
     p, sol = short_trip
     kw = dict(intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone", ocp_modes=2, degree=3, w_u=1.0)
-    monkeypatch.setattr(transcription, "STAGEWISE_SOLVERS", ("fatrop", "ipopt"))
-    staged = ocp.optimize_profile(p, 12.0, **kw)
-    monkeypatch.setattr(transcription, "STAGEWISE_SOLVERS", ("fatrop",))
+    staged = ocp.optimize_profile(p, 12.0, **kw, declaration="stages")
     fat = ocp.optimize_profile(p, 12.0, **dict(kw, solver="fatrop", mu_strategy=None))
     for name in ("variables", "constraints"):
         assert staged.stats[name] == fat.stats[name] == sol.stats[name]
@@ -246,6 +243,8 @@ def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip, 
     assert table[:, 2].min() >= -1e-6 and table[:, 2].max() <= p.v_max + 1e-6
     with pytest.raises(ValueError, match="free_time = True: not with solver = 'fatrop'"):
         ocp.OcpOptions(solver="fatrop", free_time=True)
+    with pytest.raises(ValueError, match="needs declaration = 'stages'"):
+        ocp.OcpOptions(solver="fatrop", declaration="blocks")
 
 
 

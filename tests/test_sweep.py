@@ -269,3 +269,27 @@ def test_sweep_over_the_excitation_model_and_sheave_diameter(tmp_path):
     assert main(["sweep", *SMALL_SET, "--set", "excitation=sheave", "--vary", "sheave_diameter=0.5,0.955",
                  "--quiet", "--out", str(out)]) == 0
     assert [r["residual_u1"] for r in read_sweep(out)] == [r["residual_u1"] for r in turning]
+
+
+def test_optimized_points_start_from_their_nearest_solved_neighbour(monkeypatch):
+    """In-process, a sweep with profile = "optimize" plans each point from the optimum of the nearest
+    point already solved (grid steps along the axes); the first from the S-curve."""
+    import hoist_ocp.sweeps as sweeps
+
+    spec = SweepSpec(axes=(parse_vary("m=1500,2000,2500"), parse_vary("lam=0,1")), overrides=SMALL,
+                     profile="optimize", duration=12.0)
+    starts = []
+
+    class Planned:
+        def __init__(self, p):
+            self.profile, self.m, self.lam = ho.trapezoid_profile(p), p.m, p.lam
+
+    def fake_optimize(p, duration, warm_start=None, **options):
+        starts.append(None if warm_start is None else (warm_start.m, warm_start.lam))
+        return Planned(p)
+
+    monkeypatch.setattr(sweeps, "optimize_profile", fake_optimize)
+    res = sweep(spec)
+    assert [r["status"] for r in res.rows] == ["ok"] * 6 and "solution" not in res.rows[0]
+    # points in order (m, lam): (1500, 0), (1500, 1), (2000, 0), (2000, 1), (2500, 0), (2500, 1)
+    assert starts == [None, (1500.0, 0.0), (1500.0, 0.0), (2000.0, 0.0), (2000.0, 0.0), (2500.0, 0.0)]

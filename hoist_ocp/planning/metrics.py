@@ -24,8 +24,7 @@ METRICS = {
     "peak_u1_dyn": ("m", "max |u1 - u1_qs(l, a)| (dynamic bucket bounce)"),
     "residual_u1": ("m", "max |u1 - u1_qs| over [T, T + after]"),
     "residual_theta1": ("rad", "max |theta1| over [T, T + after]"),
-    "peak_guide_force": ("N", "max |guide-sleeve force| (either guide)"),
-    **{name: ROPE_QUANTITIES[name] for name in ROPE_METRICS},
+    **{name: ROPE_QUANTITIES[name] for name in ("peak_guide_force",) + ROPE_METRICS},
     "transit_time": ("s", "trip time T"),
 }
 
@@ -42,15 +41,13 @@ def profile_metrics(p: HoistParams, result, arrival: float) -> dict:
     u1_qs = _quasi_static_along(p, result.l, result.a)
     dyn = np.abs(result.u1 - u1_qs)
     after = result.t >= arrival - 1e-9
-    guide = np.abs(result.multipliers[:, 2:4]).max()
     rope = rope_design(result, warn=False)
     return {"peak_theta1": float(np.abs(result.theta1).max()),
             "peak_theta_end": float(np.abs(result.theta_end).max()),
             "peak_u1_dyn": float(dyn.max()),
             "residual_u1": float(dyn[after].max()),
             "residual_theta1": float(np.abs(result.theta1[after]).max()),
-            "peak_guide_force": float(guide),
-            **{name: rope[name] for name in ROPE_METRICS},
+            **{name: rope[name] for name in ("peak_guide_force",) + ROPE_METRICS},
             "transit_time": float(arrival)}
 
 

@@ -24,7 +24,10 @@ MIN_INTERVALS = 3
 #: The most NLP variables the planner builds (about 36 times the default problem's): memory and the
 #: build and solve times grow with them.
 MAX_VARIABLES = 1_000_000
-STAGEWISE_SOLVERS = ("fatrop",)  # solvers that get the stage-by-stage declaration
+STAGEWISE_SOLVERS = ("fatrop",)  # solvers that need the stage-by-stage declaration
+#: How the NLP is declared: variables and constraints as whole blocks, or stage by stage (what
+#: FATROP's structure detection reads; the same NLP in another order).
+DECLARATIONS = ("blocks", "stages")
 DERIVATIVES = ("chain_rule", "ad")
 #: How a robust problem combines its scenarios' objectives: the worst case (epigraph: minimise t
 #: subject to every scenario's normalised objective <= t) or their mean.
@@ -83,6 +86,7 @@ class OcpOptions:
     force_max: float | None = None
     force_min: float | None = None
     verbose: bool = True
+    declaration: str | None = None  # DECLARATIONS; None: "stages" for FATROP, else "blocks"
 
     def __post_init__(self):
         if self.scheme not in SCHEMES:
@@ -101,6 +105,13 @@ class OcpOptions:
         if self.solver not in SOLVERS:
             raise ValueError(f"solver = {self.solver!r}: allowed values are {', '.join(map(repr, SOLVERS))}")
         self._defaults_that_apply()
+        if self.declaration is None:
+            object.__setattr__(self, "declaration", "stages" if self.solver in STAGEWISE_SOLVERS else "blocks")
+        if self.declaration not in DECLARATIONS:
+            raise ValueError(f"declaration = {self.declaration!r}: allowed values are "
+                             f"{', '.join(map(repr, DECLARATIONS))}")
+        if self.solver in STAGEWISE_SOLVERS and self.declaration != "stages":
+            raise ValueError(f"declaration = {self.declaration!r}: solver = {self.solver!r} needs declaration = 'stages'")
         if self.solver == "fatrop" and self.free_time:
             raise ValueError("free_time = True: not with solver = 'fatrop' (its stage structure has no variable "
                              "shared by all stages); use solver = 'ipopt'")

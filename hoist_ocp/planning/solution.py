@@ -38,13 +38,8 @@ def profile_table(profile: Profile, dt: float = 0.01) -> np.ndarray:
     """Samples (t, l, v, a, jerk) of a profile every ``dt`` seconds and at every breakpoint."""
     t = np.union1d(np.arange(0.0, profile.arrival, dt), profile.breaks)
     t = t[np.concatenate([[True], np.diff(t) > 1e-9])]  # a breakpoint on a sample time up to round-off
-    l, v, a = profile.evaluate(t)[:3]
-    # jerk of the piece each sample starts (the last sample: at rest)
-    k = np.clip(np.searchsorted(profile.breaks, t, side="right") - 1, 0, profile.coeffs.shape[0] - 1)
-    tau = t - profile.breaks[k]
-    c = profile.coeffs[k]
-    jerk = 6 * c[:, 3] + 24 * c[:, 4] * tau + 60 * c[:, 5] * tau**2
-    jerk[t >= profile.arrival] = 0.0
+    l, v, a, jerk = profile.evaluate(t)  # the jerk of the piece each sample starts ...
+    jerk[t >= profile.arrival] = 0.0      # ... and at arrival, at rest
     return np.column_stack([t, l, v, a, jerk])
 
 

@@ -62,8 +62,7 @@ from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .chain_rule import PointGroup, chain_rule_groups
-from .problem import (STAGEWISE_SOLVERS, OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params,
-                      minimum_duration)
+from .problem import (OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params, minimum_duration)
 from .solution import OcpSolution
 
 
@@ -509,7 +508,7 @@ class Variables:
 def declare_variables(pb: ProblemData, sc: dict) -> Variables:
     opt, p = pb.opt, pb.p
     opti = ca.Opti()
-    stagewise = opt.solver in STAGEWISE_SOLVERS
+    stagewise = opt.declaration == "stages"
     X, XC, S, Jk, XH, XCH, stage_vars = _declare(opti, pb.nx, pb.Ni, pb.d, pb.N, pb.Nh, stagewise)
     T = opti.variable() if opt.free_time else pb.duration
     xs = ca.DM(sc["x"])

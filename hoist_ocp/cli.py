@@ -7,7 +7,9 @@ no output file written).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import logging
 import os
 import re
 import sys
@@ -17,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .analysis import check_convergence, modal_analysis, rayleigh_damping, rope_design
+from .analysis import check_convergence, excitation_crossings, family_frequencies, rayleigh_damping, rope_design
 from .excitation import frequency_along
 from .export import export_c
 from .outputs import check_file, check_outputs, commit
@@ -25,7 +27,7 @@ from .parallel import check_workers
 
 from .params import FIELD_NAMES, ParameterError, load_model, model_path
 from .scenarios import check_scenarios, load_scenarios, parse_scenario, scenario_path
-from .profiles import first_reach, profile_from_csv, scurve_profile, trapezoid_profile
+from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
 from . import planning
 from .planning import SOLVERS as OCP_SOLVERS
 from .planning import MU_STRATEGIES, ROBUST_MODES, OcpError, OcpOptions
@@ -233,43 +235,6 @@ FORCE_HELP = ("replace an existing output (a directory: only the files hoist-ocp
 
 #: The most lengths of ``frequencies`` (each is one eigenvalue problem of the model).
 MAX_LENGTHS = 10_000
-
-FAMILIES = {"u": "longitudinal", "u1": "longitudinal", "theta": "torsional", "theta1": "torsional",
-            "y1": "guide", "y2": "guide"}
-
-
-def family_frequencies(p, lengths):
-    """All natural frequencies per length, and per family (longitudinal, torsional, guide) the
-    family's own frequencies in ascending order (NaN-padded), classified by the block that holds
-    most of each mode's kinetic energy."""
-    allf, fam = [], {"longitudinal": [], "torsional": [], "guide": []}
-    for length in lengths:
-        f, _, dominant = modal_analysis(p, float(length))
-        allf.append(f)
-        for name in fam:
-            fam[name].append([fi for fi, d in zip(f, dominant) if FAMILIES[d] == name])
-    out = {}
-    for name, rows in fam.items():
-        width = max((len(r) for r in rows), default=0)
-        out[name] = np.array([r + [np.nan] * (width - len(r)) for r in rows]) if width else np.zeros((len(lengths), 0))
-    return np.array(allf), out
-
-
-def excitation_crossings(lengths, freqs, f_exc, profile):
-    """(length, mode index, time, frequency) where a natural frequency crosses the excitation's
-    ``f_exc`` (Hz: one value, or one per length, e.g. a turning sheave's along the profile); the
-    time is the first at which ``profile`` reaches that length (None if it never does)."""
-    f_exc = np.broadcast_to(np.asarray(f_exc, dtype=float), np.shape(lengths))
-    rows = []
-    for k in range(freqs.shape[1]):
-        d = freqs[:, k] - f_exc
-        for i in np.nonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0)[0]:
-            w = d[i] / (d[i] - d[i + 1])
-            rows.append((float(lengths[i] + w * (lengths[i + 1] - lengths[i])), k,
-                         float(f_exc[i] + w * (f_exc[i + 1] - f_exc[i]))))
-    times = first_reach(profile, [lc for lc, _, _ in rows])[0]
-    return [(lc, k, None if np.isnan(tc) else float(tc), fc) for (lc, k, fc), tc in zip(rows, times)]
-
 
 def cmd_frequencies(args):
     p = _model_from_args(args)
@@ -671,6 +636,31 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+class StderrHandler(logging.Handler):
+    """The library's log records (its progress) as lines on the current stderr, each in one write."""
+
+    def emit(self, record):
+        sys.stderr.write(self.format(record) + "\n")
+        sys.stderr.flush()
+
+
+@contextlib.contextmanager
+def progress_on_stderr(show: bool):
+    """While a command runs, the ``hoist_ocp`` loggers' INFO records (the planner's iterations) on
+    stderr, unless ``show`` is False (``--quiet``)."""
+    logger, handler = logging.getLogger("hoist_ocp"), StderrHandler()
+    level = logger.level
+    if show:
+        logger.addHandler(handler)
+        logger.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        if show:
+            logger.removeHandler(handler)
+            logger.setLevel(level)
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     print(f"hoist-ocp: warning: {message}", file=sys.stderr)
 
@@ -681,7 +671,7 @@ def main(argv=None):
     unexpected one."""
     parser = build_parser()
     args = parser.parse_args(join_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), progress_on_stderr(not getattr(args, "quiet", False)):
         warnings.showwarning = _show_warning
         try:
             return args.func(args)

@@ -14,7 +14,8 @@ model sees its velocity and acceleration (ė, ë). Two models (the field ``excit
   a function of the profile (l, v, a), not of time alone: its frequency is |v| / (π D) (Hz),
   ė = ë = 0 whenever the hoist is at rest. D = 0.955 m gives the paper's 2 Hz at 6 m/s.
 
-A base module: numbers, numpy arrays and CasADi expressions alike; it imports the parameters only.
+A base module: numbers, numpy arrays and CasADi expressions alike; it imports only the parameters and the
+profiles (where a profile first reaches a length).
 """
 
 from __future__ import annotations

@@ -4,11 +4,14 @@ Every ``path`` argument is a file name or an open binary file."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from matplotlib.figure import Figure  # no pyplot: no global figure state, no display needed
 
 from .outputs import atomic_write
-from .sweeps import field_label, grid_of, metric_unit
+from .params import FIELDS
+from .sweeps import metric_unit
 
 
 def plain(text) -> str:
@@ -226,3 +229,30 @@ def plot_sweep(rows, names, metric, path):
     rest = f" (max over {', '.join(names[2:])})" if len(names) > 2 else ""
     ax.set_title(f"{metric}{rest}{note}")
     _save(fig, path)
+
+
+# ---- a sweep's grid -------------------------------------------------------------------------
+
+def grid_of(rows, names, metric):
+    """``(values of names[0], values of names[1], Z)`` with Z[i, j] the metric at those two values,
+    the maximum over any further varied fields (NaN where every such point failed)."""
+    xs = sorted({r[names[0]] for r in rows}, key=_order)
+    ys = sorted({r[names[1]] for r in rows}, key=_order)
+    Z = np.full((len(ys), len(xs)), np.nan)
+    for r in rows:
+        v = r[metric]
+        if r["status"] != "ok" or not math.isfinite(v):
+            continue
+        j, i = xs.index(r[names[0]]), ys.index(r[names[1]])
+        Z[i, j] = v if math.isnan(Z[i, j]) else max(Z[i, j], v)
+    return xs, ys, Z
+
+
+def _order(v):
+    return (0, v, "") if isinstance(v, (int, float)) else (1, 0, str(v))
+
+
+def field_label(name):
+    """A model field's axis label: its name and unit."""
+    unit = FIELDS[name].metadata["unit"]
+    return f"{name} ({unit})" if unit != "-" else name

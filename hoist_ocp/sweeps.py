@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from .outputs import atomic_write
-from .parallel import ParallelError, SchedulerConnectionError, check_workers, run_tasks
-from .params import (FIELD_NAMES, FIELDS, InertFieldWarning, ParameterError, check_type, coerce, load_model,
+from .parallel import ParallelError, check_workers, run_tasks
+from .params import (FIELD_NAMES, InertFieldWarning, ParameterError, check_type, coerce, load_model,
                      warn_inert)
 from .planning import METRICS, optimize_profile, profile_metrics
 from .profiles import scurve_profile, trapezoid_profile
@@ -50,10 +50,6 @@ METRIC_NAMES = tuple(METRICS)
 class SweepError(ValueError):
     """A sweep specification or its output file is not usable (a bad varied field or value, an
     output that holds another sweep)."""
-
-
-#: The dask scheduler could not be reached (:class:`hoist_ocp.parallel.SchedulerConnectionError`).
-SweepConnectionError = SchedulerConnectionError
 
 
 @dataclass(frozen=True)
@@ -572,27 +568,3 @@ def metric_unit(metric: str) -> str:
     if metric not in METRICS:
         raise SweepError(f"metric = {metric!r}: allowed values are {', '.join(map(repr, METRICS))}")
     return METRICS[metric][0]
-
-
-def grid_of(rows, names, metric):
-    """``(values of names[0], values of names[1], Z)`` with Z[i, j] the metric at those two values,
-    the maximum over any further varied fields (NaN where every such point failed)."""
-    xs = sorted({r[names[0]] for r in rows}, key=_order)
-    ys = sorted({r[names[1]] for r in rows}, key=_order)
-    Z = np.full((len(ys), len(xs)), np.nan)
-    for r in rows:
-        v = r[metric]
-        if r["status"] != "ok" or not math.isfinite(v):
-            continue
-        j, i = xs.index(r[names[0]]), ys.index(r[names[1]])
-        Z[i, j] = v if math.isnan(Z[i, j]) else max(Z[i, j], v)
-    return xs, ys, Z
-
-
-def _order(v):
-    return (0, v, "") if isinstance(v, (int, float)) else (1, 0, str(v))
-
-
-def field_label(name):
-    unit = FIELDS[name].metadata["unit"]
-    return f"{name} ({unit})" if unit != "-" else name

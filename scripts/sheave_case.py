@@ -14,7 +14,7 @@ import os
 import numpy as np
 
 import hoist_ocp as ho
-from hoist_ocp.cli import excitation_crossings, family_frequencies
+from hoist_ocp.analysis import excitation_crossings, family_frequencies
 from hoist_ocp.excitation import excitation_frequency, frequency_along
 
 

@@ -1,4 +1,4 @@
-"""Chain-rule NLP derivatives (hoist_ocp._chain_rule) against CasADi's AD of the whole NLP."""
+"""Chain-rule NLP derivatives (hoist_ocp.planning.chain_rule) against CasADi's AD of the whole NLP."""
 
 import casadi as ca
 import numpy as np

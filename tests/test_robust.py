@@ -194,3 +194,20 @@ def test_cli_robust_optimize_and_evaluate(tmp_path, capsys):
     ev = read_evaluation(table)
     assert [s.name for s in ev.scenarios] == ["m=3000", "e_omega=11.3"]
     assert ev.worst_target()[0] < 100.0  # the robust profile beats the trapezoid in both scenarios
+
+
+def test_the_worst_case_of_a_lower_bound_is_its_smallest_value():
+    """For a margin (the smallest rope force) the worst case is the scenario where it is least: the
+    worst-case row gives that value and that scenario's percentage, not the largest percentage."""
+    from hoist_ocp.planning.evaluation import LABELS, METRICS, Evaluation
+    from hoist_ocp.scenarios import Scenario
+
+    def metrics(rope, trapezoid_rope):
+        base = {m: 1.0 for m in METRICS}
+        return {label: dict(base, min_rope_force=rope if label != "trapezoid" else trapezoid_rope) for label in LABELS}
+
+    ev = Evaluation(scenarios=[Scenario("a"), Scenario("b")],
+                    metrics={"a": metrics(1000.0, 500.0), "b": metrics(2000.0, 100.0)}, options={"lam": 0.5})
+    worst = [r for r in ev.rows() if r["scenario"] == "worst case" and r["profile"] == "profile"][0]
+    assert worst["min_rope_force"] == 1000.0 and ev.worst()["min_rope_force"] == (1000.0, "a")
+    assert worst["min_rope_force_pct"] == pytest.approx(200.0)  # scenario a's, not b's 2000 %

@@ -215,7 +215,7 @@ class HoistModel:
     * ``nullspace(l, v, a, ed, edd, phys) -> (Phi, Phid, Phidd, MG, CG, KG, FG)``: Eqs. (17)-(20);
       ``reduced`` -> (MG, CG, KG) and ``forcing`` -> FG are its parts, for the fixed-step path;
     * ``lift(qi, qid, l, v, a, ed, edd, phys) -> (q, qd)``: q = Phi qi, qd = Phi qid + Phid qi;
-    * ``outputs(q, phys) -> (u1, theta1, theta_end, g)``;
+    * ``outputs(q, l, phys) -> (u1, theta1, theta_end, g)``;
     * ``energy(q, qd, l, v, ed, phys) -> (T, V)``.
     """
 
@@ -341,8 +341,8 @@ def sleeve_moments(guide, quadrature, l, v, Tb, P):
         d m_ss = 2 m_sd,                   d m_sd = m_dd + int s s'' - F'(eta_s) kappa,
         d m_dd = 2 int s' s'' + F'(eta_s)^2 [1 / F(eta_s)^2 - 1 / (F(1) - F(eta_s))^2].
 
-    Differentiating the quadrature instead (nodes moving with l, through every sine) cost twice
-    the moments themselves: the default model's ``matrices`` 36k -> 26k operations with this.
+    (Differentiating the quadrature instead, its nodes moving with l through every sine, costs
+    more operations than the moments themselves.)
     Returns (values, rates), two column vectors in the order (m_W, n_W, m_ss, m_sd, m_dd).
     """
     L = P["L"]
@@ -399,7 +399,7 @@ def sleeve_correction_energy(guide, moments, y, yd, c, cd, l, v, Tb, P):
 
 
 @lru_cache(maxsize=64)
-def discretisation(n: int, basis: str = "paper", n_guide: int | None = None,
+def discretisation(n: int, basis: str = "enriched", n_guide: int | None = None,
                    guide_static: bool | None = None):
     """Trial functions and coordinate layout of a model: (cable Basis, guide Basis, layout).
 

@@ -6,6 +6,7 @@ import numpy as np
 
 from ..excitation import peak_angular_frequency
 from ..params import HoistParams, check_type
+from ..profiles import first_reach
 from .hoist import model_for, physical_vector
 
 
@@ -107,3 +108,42 @@ def rayleigh_damping(p: HoistParams, zeta: float, f1: float | None = None, f2: f
         raise ValueError(f"f1 = {f1!r} Hz, f2 = {f2!r} Hz: need 0 < f1 < f2")
     w1, w2 = 2 * np.pi * f1, 2 * np.pi * f2
     return p.replace(rayleigh_alpha=2 * zeta * w1 * w2 / (w1 + w2), rayleigh_beta=2 * zeta / (w1 + w2))
+
+
+#: The family of each coordinate block: a mode belongs to the family of the block holding most of
+#: its kinetic energy.
+FAMILIES = {"u": "longitudinal", "u1": "longitudinal", "theta": "torsional", "theta1": "torsional",
+            "y1": "guide", "y2": "guide"}
+
+
+def family_frequencies(p, lengths):
+    """All natural frequencies per length, and per family (longitudinal, torsional, guide) the
+    family's own frequencies in ascending order (NaN-padded), classified by the block that holds
+    most of each mode's kinetic energy."""
+    allf, fam = [], {"longitudinal": [], "torsional": [], "guide": []}
+    for length in lengths:
+        f, _, dominant = modal_analysis(p, float(length))
+        allf.append(f)
+        for name in fam:
+            fam[name].append([fi for fi, d in zip(f, dominant) if FAMILIES[d] == name])
+    out = {}
+    for name, rows in fam.items():
+        width = max((len(r) for r in rows), default=0)
+        out[name] = np.array([r + [np.nan] * (width - len(r)) for r in rows]) if width else np.zeros((len(lengths), 0))
+    return np.array(allf), out
+
+
+def excitation_crossings(lengths, freqs, f_exc, profile):
+    """(length, mode index, time, frequency) where a natural frequency crosses the excitation's
+    ``f_exc`` (Hz: one value, or one per length, e.g. a turning sheave's along the profile); the
+    time is the first at which ``profile`` reaches that length (None if it never does)."""
+    f_exc = np.broadcast_to(np.asarray(f_exc, dtype=float), np.shape(lengths))
+    rows = []
+    for k in range(freqs.shape[1]):
+        d = freqs[:, k] - f_exc
+        for i in np.nonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0)[0]:
+            w = d[i] / (d[i] - d[i + 1])
+            rows.append((float(lengths[i] + w * (lengths[i + 1] - lengths[i])), k,
+                         float(f_exc[i] + w * (f_exc[i + 1] - f_exc[i]))))
+    times = first_reach(profile, [lc for lc, _, _ in rows])[0]
+    return [(lc, k, None if np.isnan(tc) else float(tc), fc) for (lc, k, fc), tc in zip(rows, times)]

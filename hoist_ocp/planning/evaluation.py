@@ -29,7 +29,7 @@ from ..simulation.core import METHODS, check_run, simulate
 #: The profiles simulated in every scenario: the one evaluated and the two references.
 LABELS = ("profile", "trapezoid", "scurve")
 #: Metrics for which larger is better (their worst case is the smallest value).
-HIGHER_IS_BETTER = ("min_rope_force",)
+HIGHER_IS_BETTER = ("min_rope_force", "min_sheave_force")
 #: The metrics a robust profile is judged by (as % of the trapezoid): torsion, bounce, residuals.
 TARGET_METRICS = ("peak_theta1", "peak_theta_end", "peak_u1_dyn", "residual_u1", "residual_theta1")
 #: Metrics that are the same for every profile of one trip, or carry no comparison.
@@ -91,7 +91,8 @@ class Evaluation:
 
     def worst(self, label: str = "profile") -> dict:
         """{metric: (value, scenario)}: the largest % of the trapezoid over the scenarios (for
-        :data:`HIGHER_IS_BETTER` metrics the smallest absolute value)."""
+        :data:`HIGHER_IS_BETTER` metrics, lower bounds such as the smallest rope force, the smallest
+        absolute value: a margin is worst where it is least, whatever the trapezoid's there)."""
         out = {}
         for metric in METRICS:
             if metric in NOT_COMPARED:
@@ -142,9 +143,9 @@ class Evaluation:
             for m in METRICS:
                 values = [self.metrics[s.name][label][m] for s in self.scenarios]
                 row[m] = min(values) if m in HIGHER_IS_BETTER else max(values)
+            # a lower bound's worst case is its smallest value: the row gives that scenario's percentage
             row.update({f"{m}_pct": (worst[m][0] if m not in HIGHER_IS_BETTER
-                                     else max(self.percent(s.name, label, m) for s in self.scenarios))
-                        for m in compared})
+                                     else self.percent(worst[m][1], label, m)) for m in compared})
             rows.append(row)
         return rows
 

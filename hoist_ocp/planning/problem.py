@@ -73,7 +73,7 @@ class OcpOptions:
     mu_strategy: str | None = None  # IPOPT's barrier update (None: "adaptive", which solves the default
                                     # problem; monotone the turning sheave's more directly); IPOPT only
     w_theta: float = 1.0
-    w_u: float = 2.5                # 2.5 with 3 modes met the lam = 0.5 bounce targets where 1.0 did not
+    w_u: float = 2.5                # -, the bounce term's weight (docs/planner.md: lam = 0.5's targets)
     w_energy: float = 1.0
     w_jerk: float = 1e-3
     # rad, bound on the torsion the objective penalises (|theta1|, or |theta(l)| for the

@@ -23,7 +23,6 @@ Jacobian and Hessian come from the chain rule (:func:`.chain_rule.chain_rule_gro
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 from dataclasses import dataclass
 
@@ -35,7 +34,7 @@ from ..scenarios import Scenario, ScenarioError, check_against, check_scenarios
 from .chain_rule import PointGroup, chain_rule_groups
 from .problem import OcpOptions, check_problem
 from .solution import OcpSolution
-from .transcription import (arrival_energy, check_duration, collocate_dynamics, constraint_builders,
+from .transcription import (LOGGER, arrival_energy, check_duration, collocate_dynamics, constraint_builders,
                             declare_variables, extract_solution, initial_guess, collocation_point,
                             objective_integrands, quadrature_weights, scaling, set_initial_values, setup_problem,
                             sheave_force_bounds, solve_nlp, solver_options)
@@ -274,9 +273,7 @@ def _configure(blocks, ob):
         worst = ca.mmax(ca.vertcat(*ob["J"]))
 
         def report(i):
-            line = (f"ipopt iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, worst "
-                    f"scenario {float(opti.debug.value(worst)):.4g}, infeasibility "
-                    f"{float(np.max(opti.debug.value(violation))):.3g}\n")
-            sys.stderr.write(line)  # one write: an interrupt never leaves half a line
-            sys.stderr.flush()
+            LOGGER.info(f"ipopt iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, worst "
+                        f"scenario {float(opti.debug.value(worst)):.4g}, infeasibility "
+                        f"{float(np.max(opti.debug.value(violation))):.3g}")
         opti.callback(report)

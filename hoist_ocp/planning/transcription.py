@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import logging
 import math
 import os
 import signal
@@ -65,6 +66,10 @@ from .chain_rule import PointGroup, chain_rule_groups
 from .problem import (OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params, minimum_duration)
 from .solution import OcpSolution
 
+
+#: Where the planner reports its progress (one INFO record per iteration, with ``verbose``): the
+#: library prints nothing itself; the command line shows these records on stderr.
+LOGGER = logging.getLogger("hoist_ocp.planning")
 
 def collocation(degree: int, scheme: str):
     """Collocation points tau (with tau_0 = 0), derivative matrix C, continuity D, quadrature B.
@@ -792,7 +797,7 @@ def set_initial_values(pb, guess, sc, v):
 def _configure_solver(pb, v, dy, ob, groups=(), warm=False):
     """The solver and its options; the exact derivatives by the chain rule through the mapped point
     Functions (:mod:`.chain_rule`: the dynamics, and ``groups``, e.g. the bounded sheave force); a
-    progress line per iteration when verbose."""
+    progress record per iteration when verbose (logger ``hoist_ocp.planning``, level INFO)."""
     opt, opti = pb.opt, v.opti
     plugin_opts, solver_opts = solver_options(opt, warm)
     if opt.derivatives == "chain_rule":
@@ -807,10 +812,8 @@ def _configure_solver(pb, v, dy, ob, groups=(), warm=False):
         violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))
 
         def report(i):
-            line = (f"{opt.solver} iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, "
-                    f"infeasibility {float(np.max(opti.debug.value(violation))):.3g}\n")
-            sys.stderr.write(line)  # one write: an interrupt never leaves half a line
-            sys.stderr.flush()
+            LOGGER.info(f"{opt.solver} iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, "
+                        f"infeasibility {float(np.max(opti.debug.value(violation))):.3g}")
         opti.callback(report)
 
 
@@ -1032,6 +1035,3 @@ def solver_options(opt: OcpOptions, warm: bool = False):
             {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0, "sb": "yes", "mu_strategy": opt.mu_strategy,
              "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": MUMPS_AMF,
              "mumps_permuting_scaling": 0, "mumps_scaling": 0, **(WARM_START_OPTIONS if warm else {})})
-
-
-#: Metrics of :func:`profile_metrics`: name -> (unit, meaning).

@@ -127,17 +127,6 @@ def _run_compiler(compiler, args, name):
         raise RuntimeError(f"{' '.join(compiler)} failed on {name}: {run.stderr.strip()[:2000]}")
 
 
-def compiled_function(fn: ca.Function, directory: Path | None = None) -> ca.Function:
-    """``fn`` generated as C, compiled (or found in the cache) and loaded with ``casadi.external``.
-
-    Raises
-    ------
-    RuntimeError
-        The compiler is missing or failed (its message included).
-    """
-    return ca.external(fn.name(), str(compile_source(fn.name(), [(_generated(fn), True)], directory)))
-
-
 def _generated(*fns: ca.Function) -> str:
     """One C source with the generated code of ``fns`` (named after the first)."""
     gen = ca.CodeGenerator(f"{fns[0].name()}.c", {"with_header": False})
@@ -251,7 +240,7 @@ def compiled_dae(model, functions, directory: Path | None = None, kind: str = "d
 
 
 def compiled_model(model, directory: Path | None = None):
-    """``model`` with the Functions of :data:`COMPILED_FUNCTIONS` compiled (:func:`compiled_function`).
+    """``model`` with the Functions of :data:`COMPILED_FUNCTIONS` compiled (:func:`compiled_fixed_path`).
 
     The result evaluates the same numbers (bit for bit) faster; it cannot be differentiated, so it
     serves the ``fixed`` path only. Falls back to ``model`` itself with a :class:`CompileWarning`

@@ -125,9 +125,10 @@ class SimResult:
         raise KeyError(f"unknown series {name!r}; known: {', '.join(s[0] for s in SERIES)}")
 
     def field(self, name: str, x) -> np.ndarray:
-        """A field at points x in [0, 1]: array (len(t), len(x)).
+        """A field at points x in [0, 1] (dimensionless): array (len(t), len(x)).
 
-        ``"u"`` (m) and ``"theta"`` (rad) of the hoisting cable at xi = x/l(t); ``"axial_force"``
+        ``"u"`` (m) and ``"theta"`` (rad) of the hoisting cable at xi = x, the position along the
+        cable as a fraction of its length l(t) (xi = 0 at the sheave); ``"axial_force"``
         (N, with the static correction) and ``"torque"`` (N*m) of the hoisting cable at xi
         (:func:`hoist_ocp.model.forces.rope_fields`;
         a :class:`~hoist_ocp.model.forces.BucketEndWarning` when asked at xi = 1 of the paper

@@ -133,6 +133,7 @@ def test_nlp_size_estimate_matches_the_built_problem():
 @pytest.mark.parametrize("args, words", [
     (["--intervals", "100000000"], "variables"),
     (["--hold", "1e9"], "variables"),
+    (["--duration", "1e5", "--intervals", "3", "--hold", "0"], "samples"),
     (["--scenario", "m=1500", "--intervals", "40000"], "variables"),
     (["--intervals", "2"], "intervals = 2"),
     (["--hold", "0.05"], "hold = 0.05"),

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from ..model.forces import static_sheave_force
 from ..model.hoist import discretisation_for
 from ..params import MAX_MODES, HoistParams
+from ..simulation.common import MAX_SAMPLES
 from ..profiles import scurve_profile, trapezoid_profile
 
 SCHEMES = ("radau", "legendre")
@@ -21,6 +22,8 @@ SOLVERS = ("ipopt", "fatrop")
 #: The fewest collocation intervals: the end conditions l, v, a = l_end, 0, 0 take three of the
 #: intervals' jerks, so with fewer the NLP has no degree of freedom left.
 MIN_INTERVALS = 3
+#: The output step (s) of the warm start: the internal model simulated along the initial profile.
+WARM_START_DT = 0.005
 #: The most NLP variables the planner builds (about 36 times the default problem's): memory and the
 #: build and solve times grow with them.
 MAX_VARIABLES = 1_000_000
@@ -208,6 +211,11 @@ def check_problem(p: HoistParams, opt: OcpOptions, models=None):
                          f"{opt.intervals + hold_intervals(opt)} intervals of trip and hold x degree {opt.degree}), "
                          f"more than the {MAX_VARIABLES:,} allowed: use fewer intervals, a lower degree, a shorter "
                          "hold or fewer scenarios")
+    samples = (opt.duration + opt.hold) / WARM_START_DT
+    if samples + 1 > MAX_SAMPLES:
+        raise ValueError(f"duration = {opt.duration!r} s, hold = {opt.hold!r} s: the warm start samples the internal "
+                         f"model every {WARM_START_DT:g} s, {samples:.3g} samples, more than the {MAX_SAMPLES} a "
+                         "simulation allows")
     for q in models:
         rest = static_sheave_force(q, [q.l0, q.l_end])
         if opt.force_max is not None and rest.max() > opt.force_max:

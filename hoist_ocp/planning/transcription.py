@@ -63,7 +63,8 @@ from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .chain_rule import PointGroup, chain_rule_groups
-from .problem import (OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params, minimum_duration)
+from .problem import (WARM_START_DT, OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params,
+                      minimum_duration)
 from .solution import OcpSolution
 
 
@@ -137,7 +138,7 @@ def quasi_static_table(p: HoistParams, lo: float, hi: float, a_max: float):
 
 def _warm_start(p_int, profile, t_end):
     """The internal model simulated along ``profile`` to ``t_end`` (output every 5 ms)."""
-    return simulate(p_int, profile, t_end=float(t_end) + 1e-9, dt_out=0.005, method="fixed")
+    return simulate(p_int, profile, t_end=float(t_end) + 1e-9, dt_out=WARM_START_DT, method="fixed")
 
 
 def drive_polynomial(model, phys, degree: int = 2):

@@ -211,3 +211,20 @@ def test_the_worst_case_of_a_lower_bound_is_its_smallest_value():
     worst = [r for r in ev.rows() if r["scenario"] == "worst case" and r["profile"] == "profile"][0]
     assert worst["min_rope_force"] == 1000.0 and ev.worst()["min_rope_force"] == (1000.0, "a")
     assert worst["min_rope_force_pct"] == pytest.approx(200.0)  # scenario a's, not b's 2000 %
+
+
+@pytest.mark.slow
+def test_one_scenario_robust_plan_is_the_nominal_plan():
+    """The robust problem over the nominal scenario alone (epigraph t >= J) has the nominal problem's
+    optimum: the same profile (to 1e-6 m and m/s^2) and the same verified metrics (to 1e-6 relative)."""
+    p = ho.load_model("paper", l_end=40.0, n=4)
+    kw = dict(intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone", ocp_modes=2, degree=3, w_u=1.0)
+    nominal = ocp.optimize_profile(p, 12.0, **kw)
+    robust = optimize_robust(p, [make_scenario({}, "nominal")], 12.0, **kw)
+    assert robust.stats["objective"] == pytest.approx(nominal.stats["objective"], rel=1e-6)
+    t = np.linspace(0.0, 12.0, 241)
+    for k in (0, 2):
+        assert np.abs(nominal.profile.evaluate(t)[k] - robust.profile.evaluate(t)[k]).max() < 1e-6
+    runs = ocp.verify(p, {"nominal": nominal.profile, "robust": robust.profile}, after=3.0)
+    for name in ("peak_theta1", "peak_u1_dyn", "residual_u1", "residual_theta1"):
+        assert runs["robust"]["metrics"][name] == pytest.approx(runs["nominal"]["metrics"][name], rel=1e-6)

@@ -16,11 +16,12 @@ from .analysis import (ConvergenceWarning, check_convergence, natural_frequencie
 from .export import export_c
 from .model import MULTIPLIERS, PHYSICAL_PARAMETERS, build_model, model_for
 from .params import HoistParams, ParameterError, describe, load_model
-from .planning import OcpError, evaluate_profile, optimize_profile, optimize_robust, profile_metrics
+from .planning import (Evaluation, OcpError, OcpSolution, evaluate_profile, optimize_profile, optimize_robust,
+                       profile_metrics)
 from .profiles import Profile, ProfileError, profile_from_csv, scurve_profile, trapezoid_profile
 from .scenarios import Scenario, ScenarioError, load_scenarios, parse_scenario
 from .simulation import SimResult, SimulationError, simulate
-from .sweeps import SweepSpec, sweep
+from .sweeps import SweepResult, SweepSpec, sweep
 
 __all__ = [
     "HoistParams", "ParameterError", "describe", "load_model",
@@ -28,7 +29,7 @@ __all__ = [
     "SimResult", "SimulationError", "simulate",
     "MULTIPLIERS", "PHYSICAL_PARAMETERS", "build_model", "model_for",
     "ConvergenceWarning", "check_convergence", "natural_frequencies", "quasi_static_u1", "rayleigh_damping",
-    "resonance_time", "export_c", "OcpError", "optimize_profile", "profile_metrics",
-    "evaluate_profile", "optimize_robust", "Scenario", "ScenarioError", "load_scenarios", "parse_scenario",
-    "SweepSpec", "sweep",
+    "resonance_time", "export_c", "OcpError", "OcpSolution", "optimize_profile", "profile_metrics",
+    "Evaluation", "evaluate_profile", "optimize_robust", "Scenario", "ScenarioError", "load_scenarios", "parse_scenario",
+    "SweepResult", "SweepSpec", "sweep",
 ]

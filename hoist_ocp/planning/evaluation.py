@@ -52,7 +52,8 @@ def reference_profiles(p, profile, jerk_max: float = 1.0) -> dict:
             "scurve": scurve_profile(p, jerk_max, duration=s_time, **trip)}
 
 
-def evaluate_scenario(p, scenario: Scenario, profile, after: float, jerk_max: float, method: str) -> dict:
+def evaluate_scenario(p, scenario: Scenario, profile, after: float, jerk_max: float, method: str,
+                      compiled=None) -> dict:
     """{label: metrics} of the three profiles on ``scenario.apply(p)``, each simulated to its arrival +
     ``after`` s. Module-level so that process pools and dask can run it."""
     ps = scenario.apply(p)
@@ -60,7 +61,7 @@ def evaluate_scenario(p, scenario: Scenario, profile, after: float, jerk_max: fl
     out = {}
     for label, prof in reference_profiles(ps, profile, jerk_max).items():
         arrival = float(prof.arrival)
-        res = simulate(ps, prof, t_end=arrival + after, method=method)
+        res = simulate(ps, prof, t_end=arrival + after, method=method, compiled=compiled)
         out[label] = profile_metrics(ps, res, arrival)
     return {"scenario": scenario.name, "metrics": out, "wall_time": time.perf_counter() - started}
 
@@ -186,7 +187,8 @@ class Evaluation:
 
 
 def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, jerk_max: float = 1.0,
-                     method: str = "fixed", workers: int = 1, scheduler=None, progress=None) -> Evaluation:
+                     method: str = "fixed", workers: int = 1, scheduler=None, progress=None,
+                     compiled: bool | None = None) -> Evaluation:
     """Simulate ``profile``, the trapezoid and the S-curve in every scenario and measure them.
 
     Parameters
@@ -206,11 +208,13 @@ def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, jerk_max
         As for sweeps: local processes, or a dask scheduler's address.
     progress : callable, optional
         ``progress(done, total, scenario_name, seconds)`` after each scenario.
+    compiled : bool, optional
+        As for :func:`hoist_ocp.simulate` (None: automatic).
     """
     scenarios = check_evaluation(p, profile, scenarios, after=after, jerk_max=jerk_max, method=method, workers=workers,
                                  scheduler=scheduler)
     started = time.perf_counter()
-    stream, _ = run_tasks(evaluate_scenario, [(p, s, profile, float(after), float(jerk_max), method)
+    stream, _ = run_tasks(evaluate_scenario, [(p, s, profile, float(after), float(jerk_max), method, compiled)
                                               for s in scenarios], workers, scheduler)
     metrics = {}
     for k, record in enumerate(stream, 1):

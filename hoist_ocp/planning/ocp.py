@@ -7,11 +7,11 @@ from .metrics import METRICS, collocation_check, force_bound_check, grid_check, 
 from .problem import (DECLARATIONS, DERIVATIVES, MIN_INTERVALS, MU_STRATEGIES, SCHEMES, SOLVERS, STAGEWISE_SOLVERS, OcpError,
                       OcpOptions, internal_model_params, minimum_duration)
 from .solution import OcpSolution, predicted_metrics, profile_csv_writer, profile_table, write_profile_csv
-from .transcription import (CollocationPoint, clamped, collocation, drive_polynomial, interpolated_dynamics,
+from .transcription import (CollocationPoint, clamped, collocation, matrix_polynomial, interpolated_dynamics,
                             optimize_profile, output_rows, quasi_static_table, table_span)
 
 __all__ = ["DECLARATIONS", "METRICS", "collocation_check", "force_bound_check", "grid_check", "profile_metrics", "report_markdown", "verify", "DERIVATIVES",
            "MIN_INTERVALS", "MU_STRATEGIES", "SCHEMES", "SOLVERS", "STAGEWISE_SOLVERS", "OcpError", "OcpOptions",
            "internal_model_params", "minimum_duration", "OcpSolution", "predicted_metrics", "profile_csv_writer",
-           "profile_table", "write_profile_csv", "CollocationPoint", "clamped", "collocation", "drive_polynomial",
+           "profile_table", "write_profile_csv", "CollocationPoint", "clamped", "collocation", "matrix_polynomial",
            "interpolated_dynamics", "optimize_profile", "output_rows", "quasi_static_table", "table_span"]

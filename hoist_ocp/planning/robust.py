@@ -158,7 +158,7 @@ def _scenario_variables(shared, pb, sc):
     XCH = [opti.variable(Ni, Nh) for _ in range(d)]
     xs = ca.DM(sc["x"])
     return dataclasses.replace(shared, X=X, XC=XC, XH=XH, XCH=XCH, xs=xs, Xp=ca.diag(xs) @ X,
-                               qs_scale=ca.diag(xs[:Ni]))
+                               q_scale=ca.diag(xs[:Ni]))
 
 
 def _constrain(blocks, pinned=None):

@@ -141,7 +141,7 @@ def _warm_start(p_int, profile, t_end):
     return simulate(p_int, profile, t_end=float(t_end) + 1e-9, dt_out=WARM_START_DT, method="fixed")
 
 
-def drive_polynomial(model, phys, degree: int = 2):
+def matrix_polynomial(model, phys, degree: int = 2):
     """MG, CG, KG, FG as polynomials in (v, a, ed, edd) with coefficients depending on l only.
 
     Returns (monomial exponents, coefficient Function l -> [c_alpha]), and checks at random
@@ -181,7 +181,7 @@ def drive_polynomial(model, phys, degree: int = 2):
 def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_grid: int = 241, sheave=None):
     """The collocation residual with the l-dependence of MG, CG, KG, FG tabulated as cubic B-splines.
 
-    The reduced matrices are exact polynomials in (v, a, ed, edd) (:func:`drive_polynomial`); their
+    The reduced matrices are exact polynomials in (v, a, ed, edd) (:func:`matrix_polynomial`); their
     coefficients depend on l alone and are smooth, so they are sampled once on Chebyshev-Lobatto
     points of [lo, hi] widened by :func:`table_span` (dense near the ends, where the stiffness ~ 1/l
     varies fastest), the lookup's argument clamped to that span (:func:`clamped`).  Each
@@ -196,7 +196,7 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     mapped inputs stay affine in the decision variables (:mod:`.chain_rule`) and the derivatives
     include the excitation's dependence on the profile.
     """
-    alphas, coeff_fn = drive_polynomial(model, phys)
+    alphas, coeff_fn = matrix_polynomial(model, phys)
     Ni = model.n_reduced
     lo, hi = table_span(lo, hi)
     grid = lo + (hi - lo) * 0.5 * (1 - np.cos(np.pi * np.arange(n_grid) / (n_grid - 1)))
@@ -506,7 +506,7 @@ class Variables:
     s_scale: object
     j_scale: float
     Xp: object
-    qs_scale: object
+    q_scale: object
     Sp: object
     Jp: object
 
@@ -522,7 +522,7 @@ def declare_variables(pb: ProblemData, sc: dict) -> Variables:
     j_scale = opt.jerk_max if opt.jerk_max else 10.0
     return Variables(opti=opti, stagewise=stagewise, X=X, XC=XC, S=S, Jk=Jk, XH=XH, XCH=XCH, stage_vars=stage_vars,
                       T=T, h=T / pb.N, xs=xs, s_scale=s_scale, j_scale=j_scale, Xp=ca.diag(xs) @ X,
-                      qs_scale=ca.diag(xs[:pb.Ni]), Sp=ca.diag(s_scale) @ S, Jp=j_scale * Jk)
+                      q_scale=ca.diag(xs[:pb.Ni]), Sp=ca.diag(s_scale) @ S, Jp=j_scale * Jk)
 
 
 @dataclass
@@ -561,11 +561,11 @@ def collocate_dynamics(pb: ProblemData, sc: dict, v: Variables, point=None) -> D
     # h, so that every residual is O(1)
     x_scale, Ni = sc["x"], pb.Ni
     row_dyn = pb.h_g / (np.abs(np.diag(MG0)) * x_scale[Ni:] + np.abs(np.diag(KG0)) * x_scale[:Ni] * pb.h_g)
-    XCp = _collocation_states(v.Xp[:, :N], [v.qs_scale @ xc for xc in v.XC], pb.Cc, h)
+    XCp = _collocation_states(v.Xp[:, :N], [v.q_scale @ xc for xc in v.XC], pb.Cc, h)
     # hold after arrival: l = l_end, v = a = 0, the excitation continuing
     XHp = ca.diag(xs) @ v.XH
     ZH0 = ca.horzcat(v.Xp[:, N], XHp[:, :Nh - 1]) if Nh else None
-    XCHp = _collocation_states(ZH0, [v.qs_scale @ xc for xc in v.XCH], pb.Cc, h) if Nh else []
+    XCHp = _collocation_states(ZH0, [v.q_scale @ xc for xc in v.XCH], pb.Cc, h) if Nh else []
     cols_x, cols_xd, cols_drive, v_points = _collocation_columns(pb, v, (l_k, v_k, a_k), XCp, ZH0, XCHp)
     Xall, XDall, Dall = ca.horzcat(*cols_x), ca.horzcat(*cols_xd), ca.horzcat(*cols_drive)
     force_raw = point.residual.map((N + Nh) * d)(Xall, XDall, Dall)  # unscaled
@@ -885,9 +885,9 @@ def solution_values(pb, v, sol) -> dict:
         return np.asarray(sol.value(expr), dtype=float).reshape(shape, order="F")
 
     values = {"x_nodes": value(v.Xp, (nx, N + 1)),
-              "x_coll": np.stack([value(v.qs_scale @ xc, (pb.Ni, N)) for xc in v.XC]),
+              "x_coll": np.stack([value(v.q_scale @ xc, (pb.Ni, N)) for xc in v.XC]),
               "x_hold": value(ca.diag(v.xs) @ v.XH, (nx, Nh)) if Nh else np.zeros((nx, 0)),
-              "x_coll_hold": (np.stack([value(v.qs_scale @ xc, (pb.Ni, Nh)) for xc in v.XCH]) if Nh
+              "x_coll_hold": (np.stack([value(v.q_scale @ xc, (pb.Ni, Nh)) for xc in v.XCH]) if Nh
                               else np.zeros((d, pb.Ni, 0))),
               "l": value(v.Sp[0, :], (N + 1,)), "v": value(v.Sp[1, :], (N + 1,)), "a": value(v.Sp[2, :], (N + 1,)),
               "j": value(v.Jp, (N,))}

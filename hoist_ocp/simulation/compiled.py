@@ -281,7 +281,7 @@ class FixedStepLoop:
         each block's matrices are frozen, ``drive_stage`` (steps, 3, 5) the drive at the stage times;
         the state after step k goes to ``xi_out[out_row[k]]`` when out_row[k] >= 0.
         Returns 0, or 1 + the block whose stage matrix is singular."""
-        Ni = 2 * self.n_reduced
+        n_state = 2 * self.n_reduced
         first = np.ascontiguousarray(first, dtype=np.int64)
         nb = first.size - 1
         nsteps = int(first[-1])
@@ -293,8 +293,8 @@ class FixedStepLoop:
         # the C side trusts the sizes: check them here
         if (first[0] != 0 or np.any(np.diff(first) < 1)
                 or h_block.shape != (nb,) or drive_mid.shape != (nb, 5) or drive_stage.shape != (nsteps, 3, 5)
-                or out_row.shape != (nsteps,) or xi.shape != (Ni,) or xi.dtype != float or not xi.flags.c_contiguous
-                or xi_out.ndim != 2 or xi_out.shape[1] != Ni or xi_out.dtype != float
+                or out_row.shape != (nsteps,) or xi.shape != (n_state,) or xi.dtype != float or not xi.flags.c_contiguous
+                or xi_out.ndim != 2 or xi_out.shape[1] != n_state or xi_out.dtype != float
                 or not xi_out.flags.c_contiguous or (nsteps and out_row.max() >= xi_out.shape[0])
                 or work.nbytes < self.work_size):
             raise ValueError("FixedStepLoop.run: inconsistent array shapes")

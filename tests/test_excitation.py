@@ -80,7 +80,14 @@ def test_formula_is_the_derivative_of_the_sheave_angle_along_a_profile():
         scale = p.e_amp * peak_angular_frequency(p)
         assert np.abs(ed - (e[2] - e[0]) / (2 * h)).max() < 1e-6 * scale
         assert np.abs(edd - (e[2] - 2 * e[1] + e[0]) / h**2).max() < 1e-4 * scale * peak_angular_frequency(p)
-        assert np.allclose(excitation_frequency(p, prof.evaluate(t)[1]), np.abs(prof.evaluate(t)[1]) / (np.pi * 0.7))
+        # the frequency, against the half periods e(t) itself counts over the cruise (its zero crossings)
+        tc = np.arange(0.0, prof.arrival, 1e-3)
+        vc = prof.evaluate(tc)[1]
+        cruise = tc[np.abs(np.abs(vc) - p.v_max) < 1e-9]
+        ec = excitation_at(p, cruise, *prof.evaluate(cruise)[:3])[0]
+        crossings = np.count_nonzero(np.sign(ec[1:]) != np.sign(ec[:-1]))
+        f = float(excitation_frequency(p, p.v_max))
+        assert abs(crossings - 2 * f * (cruise[-1] - cruise[0])) <= 1.0, (crossings, f)
     # D = 0.955 m turns at the paper's 2 Hz at 6 m/s
     assert excitation_frequency(sheave(p, 0.955), 6.0) == pytest.approx(2.0, rel=1e-3)
 

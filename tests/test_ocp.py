@@ -308,7 +308,7 @@ def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch, case):
 
 
 def test_spline_tables_are_clamped_past_their_span():
-    """CasADi's B-spline is zero outside its knots (an iterate at l_end + 1e-13 once made every matrix
+    """CasADi's B-spline is zero outside its knots (an iterate at l_end + 1e-13 would make every matrix
     of the collocation residual vanish): the tables are widened by ocp.table_span and clamped there,
     so the residual is continuous across l_end, exact inside the widened span, constant beyond it;
     u1_qs likewise in l and a."""
@@ -333,7 +333,8 @@ def test_spline_tables_are_clamped_past_their_span():
         return MG @ xd[Ni:] + CG @ x[Ni:] + KG @ x[:Ni] - FG
 
     lo, hi = ocp.table_span(p.l0, p.l_end)
-    assert p.l0 - 1.0 <= lo < p.l0 and hi == pytest.approx(p.l_end + 0.36)
+    # the contract: [l0, l_end] strictly inside, the cable length positive, margins a small part of the range
+    assert 0 < lo < p.l0 < p.l_end < hi and max(p.l0 - lo, hi - p.l_end) <= 0.02 * (p.l_end - p.l0)
     at_end = residual(p.l_end)
     scale = np.abs(at_end).max()
     assert scale > 0

@@ -134,10 +134,16 @@ def test_fixed_step_converged_over_full_trip(paper_runs):
 
 
 def test_raising(paper_runs):
+    """Raising 244 -> 4 m: while the bucket is accelerated upwards (the first 3 s, a = -2 m/s^2 in l) it
+    bounces about its quasi-static stretch, so u1's mean over those ~4 bounce periods is the mean of
+    the model's quasi-static u1(l, a) (a static solve, not the integration)."""
     p = ho.load_model("paper")
-    r = ho.simulate(p, ho.trapezoid_profile(p, l0=244.0, l_end=4.0), t_end=45.0, method="fixed")
+    prof = ho.trapezoid_profile(p, l0=244.0, l_end=4.0)
+    r = ho.simulate(p, prof, t_end=45.0, method="fixed")
     assert r.l[0] == 244.0 and r.l[-1] == pytest.approx(4.0) and r.v.min() == pytest.approx(-6.0)
-    assert np.all(np.isfinite(r.u1)) and np.abs(r.u1).max() > 1e-3
+    accelerating = (r.t > 0.0) & (r.t < prof.breaks[1])
+    qs = ho.quasi_static_u1(p, r.l[accelerating][::5], r.a[accelerating][::5])
+    assert abs(r.u1[accelerating].mean() - qs.mean()) <= 0.03 * abs(qs.mean())
 
 
 def test_save_load_and_fields(tmp_path, paper_runs):

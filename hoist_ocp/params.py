@@ -103,7 +103,8 @@ class HoistParams:
     e_amp: float = _f("m", "head-sheave excitation amplitude (both excitation models)", "nonnegative",
                       upper=(0.1, "an out-of-round sheave's millimetres; the model is linear in small displacements"))
     e_omega: float = _f("rad/s", "head-sheave excitation angular frequency, e(t) = e_amp*sin(e_omega*t) "
-                                 "(excitation = 'fixed')", "nonnegative")
+                                 "(excitation = 'fixed')", "nonnegative",
+                        upper=(1e3, "a sheave's out-of-roundness excites at its turning frequency, a few hertz"))
     excitation: str = _f("-", "excitation model: 'fixed' (the paper's e = e_amp*sin(e_omega*t), at all times) or "
                               "'sheave' (a turning head sheave, e = e_amp*sin(2*(l(t) - l0)/sheave_diameter + "
                               "sheave_phase): frequency |v|/(pi*sheave_diameter), none at rest)", "excitation")
@@ -133,7 +134,7 @@ class HoistParams:
                                  "'sheave' (the head sheave's diameter; 0.955 m turns at 2 Hz at 6 m/s)")
         for f in dataclasses.fields(self):
             _check_field(f, getattr(self, f.name))
-        if self.Q1 * self.Q4 <= self.Q23**2:
+        if not abs(self.Q23) < math.sqrt(self.Q1 * self.Q4):  # Q1 Q4 > Q23^2, without squaring a huge Q23
             raise ParameterError(
                 f"Q23 = {self.Q23!r}: the coupled stiffness is not positive definite; "
                 f"need Q1*Q4 > Q23**2, i.e. |Q23| < {math.sqrt(self.Q1 * self.Q4):.6g} N*m"

@@ -33,7 +33,7 @@ from .planning import SOLVERS as OCP_SOLVERS
 from .planning import MU_STRATEGIES, ROBUST_MODES, OcpError, OcpOptions
 from .simulation import METHODS, SimulationError, simulate
 from .sweeps import METRIC_NAMES as SWEEP_METRICS
-from .sweeps import SWEEP_PROFILES, SweepProgress, SweepSpec, check_points, metric_unit, parse_vary, sweep
+from .sweeps import SWEEP_PROFILES, SweepSpec, check_points, metric_unit, parse_vary, sweep
 
 
 class InputError(Exception):
@@ -102,6 +102,26 @@ def _scenario_progress(quiet):
         if not quiet:
             print(f"[{done}/{total}] scenario {name!r} ({seconds:.1f} s)", file=sys.stderr, flush=True)
     return progress
+
+
+class SweepProgress:
+    """``[k/N] point i ok (3.2 s), ETA`` on stderr after each point."""
+
+    def __init__(self, quiet=False, stream=None):
+        self.quiet = quiet
+        self.stream = stream or sys.stderr
+        self.start = time.perf_counter()
+        self.count = 0
+
+    def __call__(self, done, total, row):
+        self.count += 1
+        if self.quiet:
+            return
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / self.count * (total - done)
+        what = row["status"] if row["status"] == "ok" else f"FAILED: {row['message']}"
+        print(f"[{done}/{total}] point {row['point']} {what} ({row['wall_time']:.2f} s); "
+              f"elapsed {elapsed:.0f} s, about {eta:.0f} s left", file=self.stream, flush=True)
 
 
 class Progress:

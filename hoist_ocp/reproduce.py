@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import sys
+import logging
 import time
 from pathlib import Path
 
@@ -16,6 +16,9 @@ from .plots import plot_lines, plot_panels, plot_profiles_of_guides
 from .profiles import trapezoid_profile
 from .simulation import simulate
 from .simulation.rigid_rail import simulate_rigid_rail
+
+#: Where the reproduction reports its progress (INFO records).
+LOGGER = logging.getLogger("hoist_ocp.reproduce")
 
 SWIVELS = (1e-5, 0.0, 0.5, 1.0)
 PAPER_SAYS = {
@@ -65,9 +68,9 @@ def reproduce(out: Path, quiet: bool = False, force: bool = False):
 def _reproduce_into(out: Path, quiet: bool):
     started = time.perf_counter()
 
-    def say(msg):
+    def say(msg):  # progress as log records (the command line shows them on stderr)
         if not quiet:
-            print(f"[{time.perf_counter() - started:6.1f} s] {msg}", file=sys.stderr, flush=True)
+            LOGGER.info(f"[{time.perf_counter() - started:6.1f} s] {msg}")
 
     runs, conv, fig7 = _runs(say)
     _figures(out, runs, fig7)

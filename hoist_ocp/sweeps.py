@@ -22,7 +22,6 @@ import itertools
 import json
 import math
 import os
-import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -542,26 +541,6 @@ def _warm_started(spec: SweepSpec, tasks):
         if sol is not None:
             solved[index] = sol
         yield row
-
-
-class SweepProgress:
-    """``[k/N] point i ok (3.2 s), ETA`` on stderr after each point."""
-
-    def __init__(self, quiet=False, stream=None):
-        self.quiet = quiet
-        self.stream = stream or sys.stderr
-        self.start = time.perf_counter()
-        self.count = 0
-
-    def __call__(self, done, total, row):
-        self.count += 1
-        if self.quiet:
-            return
-        elapsed = time.perf_counter() - self.start
-        eta = elapsed / self.count * (total - done)
-        what = row["status"] if row["status"] == "ok" else f"FAILED: {row['message']}"
-        print(f"[{done}/{total}] point {row['point']} {what} ({row['wall_time']:.2f} s); "
-              f"elapsed {elapsed:.0f} s, about {eta:.0f} s left", file=self.stream, flush=True)
 
 
 def metric_unit(metric: str) -> str:

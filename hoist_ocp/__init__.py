@@ -13,7 +13,7 @@ The package follows the pipeline, each layer importing only those below it:
 
 from .analysis import (ConvergenceWarning, check_convergence, natural_frequencies, quasi_static_u1,
                        rayleigh_damping, resonance_time)
-from .export import export_c
+from .export import export_c, export_fmu
 from .model import MULTIPLIERS, PHYSICAL_PARAMETERS, build_model, model_for
 from .params import HoistParams, ParameterError, describe, load_model
 from .planning import (Evaluation, OcpError, OcpSolution, evaluate_profile, optimize_profile, optimize_robust,
@@ -29,7 +29,7 @@ __all__ = [
     "SimResult", "SimulationError", "simulate",
     "MULTIPLIERS", "PHYSICAL_PARAMETERS", "build_model", "model_for",
     "ConvergenceWarning", "check_convergence", "natural_frequencies", "quasi_static_u1", "rayleigh_damping",
-    "resonance_time", "export_c", "OcpError", "OcpSolution", "optimize_profile", "profile_metrics",
+    "resonance_time", "export_c", "export_fmu", "OcpError", "OcpSolution", "optimize_profile", "profile_metrics",
     "Evaluation", "evaluate_profile", "optimize_robust", "Scenario", "ScenarioError", "load_scenarios", "parse_scenario",
     "SweepResult", "SweepSpec", "sweep",
 ]

@@ -21,7 +21,7 @@ import numpy as np
 
 from .analysis import check_convergence, excitation_crossings, family_frequencies, rayleigh_damping, rope_design
 from .excitation import frequency_along
-from .export import export_c
+from .export import export_c, export_fmu
 from .outputs import check_file, check_outputs, commit
 from .parallel import check_workers
 
@@ -468,6 +468,18 @@ def cmd_codegen(args):
     return 0
 
 
+def cmd_fmu(args):
+    p = _model_from_args(args)
+    out = _check_out(args, (".fmu",))
+    _check_distinct(args, out=out)
+    done = export_fmu(p, out, force=args.force, binary=args.binary)
+    if not args.quiet:
+        what = done.binary if done.binary is not None else f"none ({done.note})"
+        print(f"{out}: FMI 2.0 Co-Simulation, n = {p.n}, basis {p.basis}, {out.stat().st_size / 1e6:.2f} MB, "
+              f"binary: {what}", file=sys.stderr)
+    return 0
+
+
 def cmd_reproduce(args):
     from .reproduce import reproduce  # matplotlib only for this command
 
@@ -498,6 +510,7 @@ def build_parser():
     _add_optimize(sub)
     _add_evaluate(sub)
     _add_codegen(sub)
+    _add_fmu(sub)
     _add_sweep(sub)
     _add_reproduce(sub)
     return parser
@@ -611,6 +624,17 @@ def _add_codegen(sub):
     cg.add_argument("--out", required=True, help="output directory (created; refused if not empty; with --force "
                                                  "its own files replaced, refused if it holds anything else)")
     cg.set_defaults(func=cmd_codegen)
+
+
+def _add_fmu(sub):
+    fm = sub.add_parser("fmu", help="export the dynamics as an FMI 2.0 Co-Simulation FMU (input: the acceleration)",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    _common(fm, profile=False)
+    fm.add_argument("--out", required=True, help="the .fmu file (refused if it exists, unless --force)")
+    fm.add_argument("--binary", action=argparse.BooleanOptionalAction, default=True,
+                    help="build binaries/<platform>/hoist.so with cc (or $CC); without a compiler, or with "
+                         "--no-binary, the FMU carries its sources only")
+    fm.set_defaults(func=cmd_fmu)
 
 
 def _add_sweep(sub):

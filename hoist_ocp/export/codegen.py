@@ -31,7 +31,11 @@ Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s
   triangular solves); LU with partial pivoting (much faster than CasADi's generated QR);
   :func:`hoist_ocp.simulation.cstep.step_reference` is its numpy twin, equal to rounding;
 * ``hoist_outputs(xi, drive, phys) -> u1, theta1, theta_end`` — bucket displacement (m),
-  bucket rotation (rad), torsion of the cable at the bucket (rad).
+  bucket rotation (rad), torsion of the cable at the bucket (rad);
+* ``hoist_signals(xi, drive, phys) -> signals`` — the :data:`SIGNALS` (those three, the guide
+  deflections at the sleeve, the four constraint forces, the rope force at the sheave and at the
+  bucket with the static correction, the torque at the sheave): what the FMU
+  (:mod:`hoist_ocp.export.fmu`) outputs.
 
 Generation is deterministic: the same model and options give byte-identical files.
 """
@@ -45,17 +49,29 @@ from pathlib import Path
 import casadi as ca
 
 from ..model.lagrange import index1_residual
-from ..model.hoist import PHYSICAL_PARAMETERS, HoistModel, model_for, split_drive
+from ..model.hoist import MULTIPLIERS, PHYSICAL_PARAMETERS, HoistModel, model_for, split_drive
 from ..outputs import OutputError, check_directory, staged_directory
 from ..params import HoistParams, check_type
 from ..simulation.cstep import (c_source, step_header_lines, step_system_functions, work_sizes, work_struct,
                                wrapper_source)
 from ..simulation.idas import BAUMGARTE_ALPHA
 from ..simulation.radau import BLOCK_RATE_MARGIN, FREEZE_STEPS
+from ..simulation.results import SERIES
 from ..simulation.tableau import RADAU_C
 
 FUNCTIONS = ("hoist_dae_residual", "hoist_dae_jac", "hoist_ode", "hoist_ode_jac", "hoist_matrices",
-             "hoist_step_matrices", "hoist_step_forces", "hoist_step", "hoist_outputs")
+             "hoist_step_matrices", "hoist_step_forces", "hoist_step", "hoist_outputs", "hoist_signals")
+
+SERIES_BY_NAME = {s[0]: s for s in SERIES}
+#: The signals of ``hoist_signals``, in order: name (as :class:`~hoist_ocp.simulation.results.SimResult`
+#: calls the series), unit, meaning.
+SIGNALS = (
+    *(SERIES_BY_NAME[name] for name in ("u1", "theta1", "theta_end")),
+    ("y1_sleeve", "m", "deflection of guiding cable 1 at the sleeve, y1(l/L, t)"),
+    ("y2_sleeve", "m", "deflection of guiding cable 2 at the sleeve, y2(l/L, t)"),
+    *MULTIPLIERS,
+    *(SERIES_BY_NAME[name] for name in ("sheave_force", "bucket_force", "sheave_torque")),
+)
 
 
 class ExportError(OutputError):
@@ -105,6 +121,46 @@ def outputs_function(model: HoistModel):
                        ["xi", "drive", "phys"], ["u1", "theta1", "theta_end"])
 
 
+def signals_function(model: HoistModel):
+    """``hoist_signals(xi, drive, phys) -> signals``: the :data:`SIGNALS` of the independent state.
+
+    q, qd from the model's ``lift``; the constraint forces from its ``multipliers`` (the saddle-point
+    system at the state); the guide deflections at the sleeve, eta = l/L, including the tent (1 at
+    its kink); the rope's axial force N = [m + rho1 l (1 - xi)] g + (Q1 u_xi + Q23 theta_xi) / l +
+    (a + e'') c(xi, l) at xi = 0 and 1 and the torque M = (Q23 u_xi + Q4 theta_xi) / l at xi = 0
+    (:mod:`hoist_ocp.model.forces`). The static correction c is computed, not tabulated:
+    c = -[m + rho1 l (1 - xi)] - (Q1 u_xi + Q23 theta_xi) / l of the quasi-static state under a unit
+    acceleration, KG q_i = FG at (l, 0, 1, 0, 0) (:func:`hoist_ocp.model.modal.quasi_static_state`),
+    by a QR solve (MX)."""
+    Ni, lay = model.n_reduced, model.layout
+    xi, drive = ca.MX.sym("xi", 2 * Ni), ca.MX.sym("drive", 5)
+    phys = ca.MX.sym("phys", len(PHYSICAL_PARAMETERS))
+    P = {name: phys[i] for i, name in enumerate(PHYSICAL_PARAMETERS)}
+    d = split_drive(drive)
+    q, qd = model.lift(xi[:Ni], xi[Ni:], *d, phys)
+    mu = model.multipliers(*d, q, qd, phys)
+    theta_end = ca.mtimes(ca.DM(model.bucket_end_rows()[1]).T, xi)
+    W = model.guide_basis.symbolic_values(d[0] / P["L"])
+    sleeve = [ca.mtimes(W, q[lay.blocks[name]]) + (q[lay.blocks[s].start] if lay.n_static else 0)
+              for name, s in (("y1", "s1"), ("y2", "s2"))]
+    unit = [d[0], 0.0, 1.0, 0.0, 0.0, phys]
+    qs = ca.solve(model.reduced(*unit)[2], model.forcing(*unit), "qr")
+    rigid = d[2] + d[4]  # the rope's rigid acceleration a + e''
+
+    def strain_terms(x, state, stiff):  # (stiff[0] u_xi + stiff[1] theta_xi) / l at xi = x
+        rows = model.cable_slope_rows(x)[:, :state.numel()]
+        return (stiff[0] * ca.mtimes(ca.DM(rows[0]).T, state) + stiff[1] * ca.mtimes(ca.DM(rows[1]).T, state)) / d[0]
+
+    def axial(x):
+        weight = P["m"] + P["rho1"] * d[0] * (1.0 - x)
+        correction = -weight - strain_terms(x, qs, (P["Q1"], P["Q23"]))
+        return weight * P["g"] + strain_terms(x, xi, (P["Q1"], P["Q23"])) + rigid * correction
+
+    out = ca.vertcat(q[lay.index("u1")], q[lay.index("theta1")], theta_end, *sleeve, mu, axial(0.0), axial(1.0),
+                     strain_terms(0.0, xi, (P["Q23"], P["Q4"])))
+    return ca.Function("hoist_signals", [xi, drive, phys], [out], ["xi", "drive", "phys"], ["signals"])
+
+
 def matrices_function(model: HoistModel):
     """M, C, K, F, G with the drive as one vector."""
     drive, phys = ca.SX.sym("drive", 5), ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))
@@ -118,7 +174,7 @@ def export_functions(model: HoistModel) -> list:
     residual, dae_jac = dae_functions(model)
     ode, ode_jac = ode_functions(model)
     return [residual, dae_jac, ode, ode_jac, matrices_function(model), *step_system_functions(model),
-            outputs_function(model)]
+            outputs_function(model), signals_function(model)]
 
 
 #: The files :func:`export_c` writes, and the products of its Makefile: the only entries an
@@ -160,17 +216,27 @@ def export_c(p: HoistParams, outdir, force: bool = False) -> list:
     model = model_for(p)
     functions = export_functions(model)
     with staged_directory(outdir, ".hoist-export-") as tmp:
-        cg = ca.CodeGenerator("hoist_model.c", {"with_header": True, "verbose": False})
-        for f in functions:
-            cg.add(f)
-        cg.generate(str(tmp) + "/")
-        sizes = work_sizes(functions)
-        (tmp / "hoist.h").write_text(_header(p, model, functions, sizes))
-        (tmp / "hoist.c").write_text(_wrappers(functions, model))
+        write_library(p, model, functions, tmp)
         (tmp / "example_main.c").write_text(_example(p, model))
         (tmp / "Makefile").write_text((C_DIR / "Makefile").read_text())
         files = sorted(x.name for x in tmp.iterdir())
     return files
+
+
+#: The files :func:`write_library` writes.
+LIBRARY_FILES = ("hoist.c", "hoist.h", "hoist_model.c", "hoist_model.h")
+
+
+def write_library(p: HoistParams, model: HoistModel, functions, directory: Path):
+    """Write the C library of ``functions`` (CasADi Functions of :func:`export_functions`, a subset
+    or all) into ``directory``: :data:`LIBRARY_FILES` — the generated ``hoist_model.c`` / ``.h``, the
+    wrappers, the hand-written step and excitation (``hoist.c``) and their header (``hoist.h``)."""
+    cg = ca.CodeGenerator("hoist_model.c", {"with_header": True, "verbose": False})
+    for f in functions:
+        cg.add(f)
+    cg.generate(str(directory) + "/")
+    (directory / "hoist.h").write_text(_header(p, model, functions, work_sizes(functions)))
+    (directory / "hoist.c").write_text(_wrappers(functions, model))
 
 
 def _dims(f, io, i):
@@ -185,11 +251,13 @@ EXCITATION_LINES = (
     " * HOIST_EXCITATION_FIXED, e = amp sin(omega t) (amp m, omega rad/s); HOIST_EXCITATION_SHEAVE, a turning",
     " * sheave of diameter D (m), e = amp sin(2 (l - l0) / D + phase) (phase rad, l0 m): frequency |v| / (pi D),",
     " * none at rest. hoist_excitation_eval sets drive[3], drive[4] (ed, edd) from t (s) and",
-    " * drive[0..2] = (l, v, a); returns 0, or 1 (drive unchanged) for an unknown kind or D <= 0. */",
+    " * drive[0..2] = (l, v, a); returns 0, or 1 (drive unchanged) for an unknown kind or D <= 0.",
+    " * hoist_excitation_displacement is e itself (m) at t and drive[0] = l (0 for an unknown kind). */",
     "#define HOIST_EXCITATION_FIXED 0",
     "#define HOIST_EXCITATION_SHEAVE 1",
     "typedef struct { int kind; double amp, omega, diameter, phase, l0; } hoist_excitation;",
     "int hoist_excitation_eval(const hoist_excitation *exc, double t, double *drive);",
+    "double hoist_excitation_displacement(const hoist_excitation *exc, double t, const double *drive);",
     "",
 )
 

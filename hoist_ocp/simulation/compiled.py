@@ -25,6 +25,7 @@ import functools
 import hashlib
 import os
 import shlex
+import shutil
 import subprocess
 import tempfile
 import threading
@@ -106,6 +107,12 @@ def compile_source(name: str, parts, directory: Path | None = None, headers: dic
 
 def _compiler() -> list:
     return shlex.split(os.environ.get("CC", "cc"))
+
+
+def compiler_found() -> str | None:
+    """The C compiler :func:`compile_source` would run (``$CC``, else ``cc``) if it is on the PATH, else None."""
+    compiler = _compiler()
+    return shutil.which(compiler[0]) if compiler else None
 
 
 @functools.lru_cache(maxsize=8)

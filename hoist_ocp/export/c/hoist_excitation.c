@@ -22,3 +22,10 @@ int hoist_excitation_eval(const hoist_excitation *exc, double t, double *drive) 
     }
     return 1;
 }
+
+double hoist_excitation_displacement(const hoist_excitation *exc, double t, const double *drive) {
+    if (exc->kind == HOIST_EXCITATION_FIXED) return exc->amp * sin(exc->omega * t);
+    if (exc->kind == HOIST_EXCITATION_SHEAVE && exc->diameter > 0.0)
+        return exc->amp * sin(2.0 * (drive[0] - exc->l0) / exc->diameter + exc->phase);
+    return 0.0;
+}

@@ -98,9 +98,10 @@ def _add_scenario_options(sp):
 
 
 def _scenario_progress(quiet):
-    def progress(done, total, name, seconds):
+    def progress(done, total, record):
         if not quiet:
-            print(f"[{done}/{total}] scenario {name!r} ({seconds:.1f} s)", file=sys.stderr, flush=True)
+            print(f"[{done}/{total}] scenario {record['scenario']!r} ({record['wall_time']:.1f} s)", file=sys.stderr,
+                  flush=True)
     return progress
 
 
@@ -134,7 +135,7 @@ class Progress:
         self.start = time.perf_counter()
         self.shown = False
 
-    def __call__(self, t_reached, t_end):
+    def __call__(self, t_reached, t_end, item=None):
         if self.quiet or time.perf_counter() - self.start < self.after:
             return
         print(f"\rsimulated {t_reached:7.2f} s of {t_end:.2f} s", end="", file=sys.stderr, flush=True)
@@ -391,12 +392,12 @@ def cmd_evaluate(args):
         raise InputError(f"--workers {args.workers}: must be >= 1")
     scenarios = _scenarios_from_args(args) or [parse_scenario("")]
     profile = _profile_from_args(args, p)
-    planning.check_evaluation(p, profile, scenarios, after=args.after, jerk_max=args.jerk_max,  # before the header
+    planning.check_evaluation(p, profile, scenarios, after=args.after, comparison_jerk=args.jerk_max,  # before the header
                               workers=args.workers, scheduler=args.scheduler)
     if not args.quiet:
         print(f"evaluate: {len(scenarios)} scenario(s), the profile against the trapezoid and the S-curve "
               f"(jerk {args.jerk_max:g} m/s^3), {p.basis} model, n = {p.n}", file=sys.stderr)
-    evaluation = planning.evaluate_profile(p, profile, scenarios, after=args.after, jerk_max=args.jerk_max,
+    evaluation = planning.evaluate_profile(p, profile, scenarios, after=args.after, comparison_jerk=args.jerk_max,
                                            workers=args.workers, scheduler=args.scheduler,
                                            progress=_scenario_progress(args.quiet))
     text = evaluation.markdown()
@@ -646,7 +647,7 @@ def _add_sweep(sub):
     sw.add_argument("--profile", choices=SWEEP_PROFILES, default="trapezoid",
                     help="the profile at each point, built for that point's limits")
     sw.add_argument("--method", choices=METHODS, default="fixed", help="integration path")
-    sw.add_argument("--jerk-max", type=float, default=1.0, help="jerk limit of the S-curve and the optimizer (m/s^3)")
+    sw.add_argument("--jerk-max", type=float, default=1.0, help="jerk limit of the S-curve (m/s^3); --profile optimize plans with optimize's own limit")
     sw.add_argument("--duration", type=float, default=None,
                     help="trip time (s) of scurve/optimize; default: shortest S-curve, trapezoid time + 2 s")
     sw.add_argument("--after", type=float, default=7.0, help="time simulated after arrival (s)")

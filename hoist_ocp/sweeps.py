@@ -121,10 +121,12 @@ class SweepSpec:
     method : {"idas", "nullspace", "fixed"}
         Integration path of the (verifying) simulation.
     jerk_max : float
-        Jerk limit (m/s^3) of the S-curve, and of the optimizer (``profile="optimize"``).
+        Jerk limit (m/s^3) of the S-curve (``profile="scurve"``). The optimizer plans as ``optimize``
+        does, with its own options (:class:`~hoist_ocp.planning.OcpOptions`: a 20 m/s^3 jerk limit).
     duration : float, optional
         Trip time (s) of the S-curve and of the optimized profile; default: the S-curve's shortest
-        for its limits, and the trapezoid's trip time + 2 s for the optimizer.
+        for its limits, and for the optimizer the trapezoid's trip time + 2 s — chosen on purpose
+        instead of ``optimize``'s 45 s, which only the paper's trip can make: the points' trips differ.
     after : float
         Time simulated after arrival (s), the excitation continuing (the metrics' window).
     compiled : bool, optional
@@ -252,7 +254,7 @@ def _profile_for(spec: SweepSpec, p, warm_start=None):
     if spec.profile == "scurve":
         return scurve_profile(p, spec.jerk_max, duration=spec.duration), None
     duration = spec.duration if spec.duration is not None else trapezoid_profile(p).arrival + 2.0
-    sol = optimize_profile(p, duration, jerk_max=spec.jerk_max, verbose=False, warm_start=warm_start)
+    sol = optimize_profile(p, duration, verbose=False, warm_start=warm_start)
     return sol.profile, sol
 
 
@@ -479,7 +481,7 @@ def sweep(spec: SweepSpec, out=None, *, workers: int = 1, scheduler=None, resume
     force : bool
         Replace an existing ``out``.
     progress : callable, optional
-        ``progress(done, total, row)`` after each point.
+        ``progress(done, total, row)`` after each point (the package's one progress signature).
 
     Returns
     -------

@@ -2,7 +2,7 @@
 verified by re-simulating the trapezoid, the S-curve and the optimum with the converged model.
 
 Usage: python scripts/bench_ocp.py [--swivel 0.5] [--duration 45] [--intervals 225]
-                                   [--jerk-max 20] [--ocp-modes 3] [--degree 5] [--w-u 2.5] [--w-theta 1] [--theta-max RAD] [--hold 3]
+                                   [--jerk-max 20] [--ocp-modes 3] [--ocp-guide-modes 4] [--degree 5] [--w-u 2.5] [--w-theta 1] [--theta-max RAD] [--hold 3]
                                    [--w-hold 10] [--solver ipopt|fatrop] [--derivatives chain_rule|ad] [--json FILE]
 Prints the solver's time and iterations and the metrics table (markdown).
 """
@@ -24,6 +24,8 @@ def main():
     ap.add_argument("--intervals", type=int, default=defaults.intervals)
     ap.add_argument("--jerk-max", type=float, default=defaults.jerk_max)
     ap.add_argument("--ocp-modes", type=int, default=defaults.ocp_modes, help="cable trial functions of the internal model")
+    ap.add_argument("--ocp-guide-modes", type=int, default=defaults.ocp_guide_modes,
+                    help="sine modes per guiding cable of the internal model")
     ap.add_argument("--degree", type=int, default=defaults.degree, help="Radau collocation degree")
     ap.add_argument("--w-u", type=float, default=defaults.w_u, help="weight of the dynamic-bounce term")
     ap.add_argument("--w-theta", type=float, default=defaults.w_theta, help="weight of the torsion term")
@@ -38,6 +40,7 @@ def main():
     p = ho.load_model("paper", lam=args.swivel)
     t0 = time.perf_counter()
     sol = ocp.optimize_profile(p, args.duration, intervals=args.intervals, ocp_modes=args.ocp_modes,
+                               ocp_guide_modes=args.ocp_guide_modes,
                                degree=args.degree, w_u=args.w_u, w_theta=args.w_theta, hold=args.hold, w_hold=args.w_hold,
                                jerk_max=args.jerk_max or None, solver=args.solver, derivatives=args.derivatives,
                                theta_max=args.theta_max, verbose=False)
@@ -48,7 +51,7 @@ def main():
     internal = ocp.collocation_check(sol)
     st = sol.stats
     print(f"{platform.machine()}, Python {platform.python_version()}; lam = {args.swivel:g}, T = {args.duration:g} s, "
-          f"{args.intervals} intervals, {args.ocp_modes} internal modes, degree {args.degree}, w_u {args.w_u:g}, "
+          f"{args.intervals} intervals, {args.ocp_modes} internal modes ({args.ocp_guide_modes} guide modes), degree {args.degree}, w_u {args.w_u:g}, "
           f"w_theta {args.w_theta:g}, theta_max {args.theta_max}, hold {args.hold:g} s (x{args.w_hold:g}), "
           f"{st['solver']}: {st['status']}, {st['iterations']} iterations, "
           f"{st['solve_time']:.1f} s solve + {st['build_time']:.1f} s build ({wall:.1f} s wall incl. warm start)\n")

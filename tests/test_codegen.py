@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 import hoist_ocp as ho
 from hoist_ocp.export.codegen import FUNCTIONS, ExportError, export_c, export_functions
-from hoist_ocp.simulation.cstep import (column_runs, elimination_order, step_function, step_reference,
-                                        step_system_functions)
+from hoist_ocp.simulation.cstep import column_runs, elimination_order, step_function, step_system_functions
+from step_twin import step_reference
 from hoist_ocp.model import physical_vector
 
 CC = shutil.which("cc") or shutil.which("gcc")

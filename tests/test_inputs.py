@@ -384,3 +384,18 @@ def test_ctrl_c_inside_the_solver_is_an_interruption_not_a_failure(tmp_path):
     assert proc.returncode == 130, rest
     assert "interrupted" in rest and "solver failed" not in rest and "Traceback" not in rest
     assert not (tmp_path / "n.npz").exists()
+
+
+def test_one_progress_signature_for_every_long_call():
+    """simulate, evaluate_profile and sweep call progress(done, total, item): the simulated time with no
+    item; the scenarios done with the scenario's record; (the sweep's rows: tests/test_sweep.py)."""
+    from hoist_ocp.planning import evaluate_profile
+
+    p = ho.load_model("paper", n=2)
+    calls = []
+    ho.simulate(p, ho.trapezoid_profile(p), t_end=1.0, progress=lambda *args: calls.append(args))
+    assert calls and all(len(c) == 3 and c[2] is None and c[1] == 1.0 for c in calls)
+    assert calls[-1][0] == pytest.approx(1.0)
+    seen = []
+    evaluate_profile(p, ho.trapezoid_profile(p), progress=lambda *args: seen.append(args), after=0.5)
+    assert len(seen) == 1 and seen[0][:2] == (1, 1) and seen[0][2]["scenario"] and seen[0][2]["wall_time"] > 0

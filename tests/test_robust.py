@@ -89,7 +89,7 @@ def test_evaluation_equals_direct_simulations(tmp_path):
     p = ho.load_model("paper", n=3, n_guide=2)
     profile = ho.scurve_profile(p, 1.0, duration=46.0)
     scenarios = [make_scenario({}, "nominal"), parse_scenario("m=3000,lam=0.25")]
-    ev = evaluate_profile(p, profile, scenarios, after=2.0, jerk_max=0.8)
+    ev = evaluate_profile(p, profile, scenarios, after=2.0, comparison_jerk=0.8)
     for s in scenarios:
         ps = s.apply(p)
         refs = {"profile": profile, "trapezoid": ho.trapezoid_profile(ps),

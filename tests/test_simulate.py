@@ -9,6 +9,7 @@ import pytest
 
 import hoist_ocp as ho
 from hoist_ocp.analysis import resonance_time
+from step_twin import integrate_radau_exact
 
 
 @pytest.fixture(scope="module")
@@ -220,7 +221,7 @@ def test_frozen_matrix_radau_matches_exact_stages():
     z = np.zeros(m.n_reduced)
     per_step = _radau.integrate_radau(m, p, phys, grid, z, z, 0.01, freeze_steps=1)
     blocks = _radau.integrate_radau(m, p, phys, grid, z, z, 0.01)
-    exact = _radau.integrate_radau(m, p, phys, grid, z, z, 0.01, exact_stages=True)
+    exact = integrate_radau_exact(m, p, phys, grid, z, z, 0.01)
     fine = _radau.integrate_radau(m, p, phys, grid, z, z, 0.001, freeze_steps=1)
     assert blocks[2]["freeze_steps"] == _radau.FREEZE_STEPS > 1
     assert blocks[2]["factorizations"] < per_step[2]["factorizations"] / 3
@@ -309,8 +310,6 @@ def test_compiled_functions_give_the_same_simulation(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="compiled = True: for the 'fixed' and 'idas' methods only"):
         ho.simulate(p, prof, method="nullspace", compiled=True)
     loop = _compiled.compiled_step_loop(ho.model_for(p))
-    with pytest.raises(ValueError, match="exact_stages"):
-        integrate_radau(ho.model_for(p), p, None, None, None, None, 0.01, exact_stages=True, loop=loop)
     xi = np.zeros(2 * ho.model_for(p).n_reduced)
     with pytest.raises(ValueError, match="inconsistent array shapes"):  # the C side trusts the sizes
         loop.run([0, 2], [0.01], np.zeros((1, 5)), np.zeros((3, 3, 5)), np.zeros(17), xi, [-1, -1],

@@ -29,7 +29,7 @@ Exported functions (``drive`` = (l, v, a, ed, edd): cable length (m), speed (m/s
   generated ``hoist_step_matrices``: the null-space MG, CG, KG) once, into a ``hoist_factor``;
   ``hoist_step_apply`` advances one step of the block with it (generated ``hoist_step_forces``, hand-written products and two
   triangular solves); LU with partial pivoting (much faster than CasADi's generated QR);
-  :func:`hoist_ocp.simulation.cstep.step_reference` is its numpy twin, equal to rounding;
+  its numpy twin, equal to rounding, is a test helper (``tests/step_twin.py``);
 * ``hoist_outputs(xi, drive, phys) -> u1, theta1, theta_end`` — bucket displacement (m),
   bucket rotation (rad), torsion of the cable at the bucket (rad);
 * ``hoist_signals(xi, drive, phys) -> signals`` — the :data:`SIGNALS` (those three, the guide
@@ -48,7 +48,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from ..model.lagrange import index1_residual
+from ..model.forces import axial_force, rope_torque
 from ..model.hoist import MULTIPLIERS, PHYSICAL_PARAMETERS, HoistModel, model_for, split_drive
 from ..outputs import OutputError, check_directory, staged_directory
 from ..params import HoistParams, check_type
@@ -79,14 +79,14 @@ class ExportError(OutputError):
 
 
 def dae_functions(model: HoistModel, alpha: float = BAUMGARTE_ALPHA):
-    """The index-1 DAE residual and its Jacobians as CasADi Functions (SX)."""
+    """The index-1 DAE residual (:meth:`HoistModel.index1_dae`, as xdot - ode and alg) and its
+    Jacobians as CasADi Functions (SX)."""
     N = model.n_q
     x, xdot = ca.SX.sym("x", 2 * N), ca.SX.sym("xdot", 2 * N)
     z = ca.SX.sym("z", N + 4)
     drive, phys = ca.SX.sym("drive", 5), ca.SX.sym("phys", len(PHYSICAL_PARAMETERS))
-    q, qd, qdd, mu = x[:N], x[N:], z[:N], z[N:]
-    M, f, G, gamma, g, gdot = model.kkt(*split_drive(drive), q, qd, phys)
-    res = ca.vertcat(xdot[:N] - qd, xdot[N:] - qdd, *index1_residual(M, f, G, gamma, g, gdot, qdd, mu, alpha))
+    ode, alg = model.index1_dae(split_drive(drive), x, z, phys, alpha)
+    res = ca.vertcat(xdot - ode, alg)
     names = ["x", "xdot", "z", "drive", "phys"]
     residual = ca.Function("hoist_dae_residual", [x, xdot, z, drive, phys], [res], names, ["res"])
     jac = ca.Function("hoist_dae_jac", [x, xdot, z, drive, phys],
@@ -96,15 +96,10 @@ def dae_functions(model: HoistModel, alpha: float = BAUMGARTE_ALPHA):
 
 
 def ode_functions(model: HoistModel):
-    """The null-space ODE right-hand side and its Jacobian (MX with a QR linear solve)."""
-    Ni = model.n_reduced
-    xi = ca.MX.sym("xi", 2 * Ni)
+    """The null-space ODE right-hand side (:meth:`HoistModel.reduced_ode`, QR) and its Jacobian (MX)."""
+    xi = ca.MX.sym("xi", 2 * model.n_reduced)
     drive, phys = ca.MX.sym("drive", 5), ca.MX.sym("phys", len(PHYSICAL_PARAMETERS))
-    MG, CG, KG = model.reduced(*split_drive(drive), phys)
-    FG = model.forcing(*split_drive(drive), phys)
-    qi, qid = xi[:Ni], xi[Ni:]
-    qidd = ca.solve(MG, FG - ca.mtimes(CG, qid) - ca.mtimes(KG, qi), "qr")
-    rhs = ca.vertcat(qid, qidd)
+    rhs = model.reduced_ode(split_drive(drive), xi, phys, "qr")
     names = ["xi", "drive", "phys"]
     ode = ca.Function("hoist_ode", [xi, drive, phys], [rhs], names, ["xi_dot"])
     jac = ca.Function("hoist_ode_jac", [xi, drive, phys], [ca.jacobian(rhs, xi)], names, ["jac_xi"])
@@ -147,17 +142,16 @@ def signals_function(model: HoistModel):
     qs = ca.solve(model.reduced(*unit)[2], model.forcing(*unit), "qr")
     rigid = d[2] + d[4]  # the rope's rigid acceleration a + e''
 
-    def strain_terms(x, state, stiff):  # (stiff[0] u_xi + stiff[1] theta_xi) / l at xi = x
+    def strains(x, state):  # (u_xi, theta_xi) at xi = x of a state (its coordinates first)
         rows = model.cable_slope_rows(x)[:, :state.numel()]
-        return (stiff[0] * ca.mtimes(ca.DM(rows[0]).T, state) + stiff[1] * ca.mtimes(ca.DM(rows[1]).T, state)) / d[0]
+        return ca.mtimes(ca.DM(rows[0]).T, state), ca.mtimes(ca.DM(rows[1]).T, state)
 
     def axial(x):
-        weight = P["m"] + P["rho1"] * d[0] * (1.0 - x)
-        correction = -weight - strain_terms(x, qs, (P["Q1"], P["Q23"]))
-        return weight * P["g"] + strain_terms(x, xi, (P["Q1"], P["Q23"])) + rigid * correction
+        correction = -axial_force(P["m"], P["rho1"], 1.0, P["Q1"], P["Q23"], d[0], *strains(x, qs), x)
+        return axial_force(P["m"], P["rho1"], P["g"], P["Q1"], P["Q23"], d[0], *strains(x, xi), x) + rigid * correction
 
     out = ca.vertcat(q[lay.index("u1")], q[lay.index("theta1")], theta_end, *sleeve, mu, axial(0.0), axial(1.0),
-                     strain_terms(0.0, xi, (P["Q23"], P["Q4"])))
+                     rope_torque(P["Q23"], P["Q4"], d[0], *strains(0.0, xi)))
     return ca.Function("hoist_signals", [xi, drive, phys], [out], ["xi", "drive", "phys"], ["signals"])
 
 

@@ -54,6 +54,19 @@ class BucketEndWarning(UserWarning):
 CORRECTION_NODES = 24
 
 
+def axial_force(m, rho1, g, Q1, Q23, l, u_xi, theta_xi, xi):
+    """N(xi) = [m + rho1 l (1 - xi)] g + (Q1 u_xi + Q23 theta_xi) / l (N), the strains u_xi = du/dxi and
+    theta_xi = dtheta/dxi: numbers, broadcasting arrays or CasADi expressions alike (the one home of the
+    formula: :func:`rope_fields`, the planner's sheave-force bound, the C export's ``hoist_signals``).
+    With g = 1 and the quasi-static state of a unit acceleration it is -c, the static correction."""
+    return (m + rho1 * l * (1.0 - xi)) * g + (Q1 * u_xi + Q23 * theta_xi) / l
+
+
+def rope_torque(Q23, Q4, l, u_xi, theta_xi):
+    """M = (Q23 u_xi + Q4 theta_xi) / l (N*m), as :func:`axial_force`."""
+    return (Q23 * u_xi + Q4 * theta_xi) / l
+
+
 def rope_fields(p, cable_basis, q_u, q_theta, l, xi, acceleration=None) -> dict:
     """N and M (:data:`FORCE_FIELDS`) at the points ``xi`` in [0, 1]: arrays (len(l), len(xi)).
 
@@ -63,14 +76,12 @@ def rope_fields(p, cable_basis, q_u, q_theta, l, xi, acceleration=None) -> dict:
     xi = np.atleast_1d(np.asarray(xi, dtype=float))
     l = np.atleast_1d(np.asarray(l, dtype=float))[:, None]
     slopes = cable_basis.slopes(xi).T
-    u_x = (np.atleast_2d(q_u) @ slopes) / l
-    theta_x = (np.atleast_2d(q_theta) @ slopes) / l
-    static = (p.m + p.rho1 * l * (1.0 - xi[None, :])) * p.g
-    axial = static + p.Q1 * u_x + p.Q23 * theta_x
+    u_xi, theta_xi = np.atleast_2d(q_u) @ slopes, np.atleast_2d(q_theta) @ slopes
+    axial = axial_force(p.m, p.rho1, p.g, p.Q1, p.Q23, l, u_xi, theta_xi, xi[None, :])
     if acceleration is not None:
         a_r = np.atleast_1d(np.asarray(acceleration, dtype=float))[:, None]
         axial = axial + a_r * static_correction(p, cable_basis, l[:, 0], xi)
-    return {"axial_force": axial, "torque": p.Q23 * u_x + p.Q4 * theta_x}
+    return {"axial_force": axial, "torque": rope_torque(p.Q23, p.Q4, l, u_xi, theta_xi)}
 
 
 def static_correction(p, cable_basis, l, xi) -> np.ndarray:
@@ -79,8 +90,7 @@ def static_correction(p, cable_basis, l, xi) -> np.ndarray:
     lo, hi = float(l.min()), float(l.max())
     nodes, q_u, q_theta = _unit_states(p, lo, hi)
     slopes = cable_basis.slopes(xi).T
-    ritz = (p.Q1 * (q_u @ slopes) + p.Q23 * (q_theta @ slopes)) / nodes[:, None]
-    c = -(p.m + p.rho1 * nodes[:, None] * (1.0 - xi[None, :])) - ritz  # (nodes, len(xi))
+    c = -axial_force(p.m, p.rho1, 1.0, p.Q1, p.Q23, nodes[:, None], q_u @ slopes, q_theta @ slopes, xi[None, :])
     if len(nodes) == 1:
         return np.repeat(c, len(l), axis=0)
     s = (2.0 * l - (lo + hi)) / (hi - lo)  # to [-1, 1]

@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from ..params import HoistParams, check_type
-from .lagrange import EquationsOfMotion, LagrangianSystem, derive_equations
+from .lagrange import EquationsOfMotion, LagrangianSystem, derive_equations, index1_residual
 from .modes import Basis, SleeveShape, gauss_legendre, integrate_quadratic_density, quadrature_points_for
 
 #: Physical parameters passed to every model Function as one runtime vector, in this order.
@@ -270,6 +270,26 @@ class HoistModel:
             for k, i in enumerate(range(blk[block].start, blk[block].stop)):
                 rows[r, ind.index(i)] = weights[k]
         return rows
+
+    def index1_dae(self, drive, x, z, phys, alpha: float):
+        """(ode, alg) of the index-1 DAE at ``drive`` = (l, v, a, ed, edd): x = (q, qd), z = (qdd, mu),
+        ode = (qd, qdd) and alg the Baumgarte-stabilised :func:`.lagrange.index1_residual` (the IDAS
+        path and the C export's ``hoist_dae_residual``)."""
+        N = self.n_q
+        q, qd, qdd, mu = x[:N], x[N:], z[:N], z[N:]
+        M, f, G, gamma, g, gdot = self.kkt(*drive, q, qd, phys)
+        return ca.vertcat(qd, qdd), ca.vertcat(*index1_residual(M, f, G, gamma, g, gdot, qdd, mu, alpha))
+
+    def reduced_ode(self, drive, xi, phys, linsol: str | None = None):
+        """The null-space ODE (Eq. 19) at ``drive``: xi = (q_i, qd_i) -> (qd_i, MG^-1 (FG - CG qd_i -
+        KG q_i)), ``linsol`` CasADi's linear solver of MG (None: ``casadi.solve``'s default); the
+        ``nullspace`` path and the C export's ``hoist_ode``."""
+        Ni = self.n_reduced
+        MG, CG, KG = self.reduced(*drive, phys)
+        FG = self.forcing(*drive, phys)
+        qi, qid = xi[:Ni], xi[Ni:]
+        rhs = FG - ca.mtimes(CG, qid) - ca.mtimes(KG, qi)
+        return ca.vertcat(qid, ca.solve(MG, rhs) if linsol is None else ca.solve(MG, rhs, linsol))
 
     @property
     def n_q(self) -> int:

@@ -38,28 +38,28 @@ NOT_COMPARED = ("transit_time",)
 HEADER_PREFIX = "# hoist-ocp evaluation "
 
 
-def reference_profiles(p, profile, jerk_max: float = 1.0) -> dict:
+def reference_profiles(p, profile, comparison_jerk: float = 1.0) -> dict:
     """{label: Profile} of :data:`LABELS` for the trip of ``profile`` (its own start and end
     lengths, whatever the model's l0 and l_end) on the model ``p``: the trapezoid (time-optimal for
-    v_max, a_max) and the S-curve of jerk ``jerk_max`` (m/s^3) lasting as long as ``profile``, or its
+    v_max, a_max) and the S-curve of jerk ``comparison_jerk`` (m/s^3) lasting as long as ``profile``, or its
     shortest if that is longer."""
     arrival = float(profile.arrival)
     trip = {"l0": profile.l_start, "l_end": profile.l_final}
     if all(abs(trip[k] - getattr(p, k)) <= 1e-9 * max(1.0, abs(getattr(p, k))) for k in trip):
         trip = {"l0": p.l0, "l_end": p.l_end}  # the model's own trip, to the last digit
-    s_time = max(arrival, minimum_duration(p, jerk_max, **trip))
+    s_time = max(arrival, minimum_duration(p, comparison_jerk, **trip))
     return {"profile": profile, "trapezoid": trapezoid_profile(p, **trip),
-            "scurve": scurve_profile(p, jerk_max, duration=s_time, **trip)}
+            "scurve": scurve_profile(p, comparison_jerk, duration=s_time, **trip)}
 
 
-def evaluate_scenario(p, scenario: Scenario, profile, after: float, jerk_max: float, method: str,
+def evaluate_scenario(p, scenario: Scenario, profile, after: float, comparison_jerk: float, method: str,
                       compiled=None) -> dict:
     """{label: metrics} of the three profiles on ``scenario.apply(p)``, each simulated to its arrival +
     ``after`` s. Module-level so that process pools and dask can run it."""
     ps = scenario.apply(p)
     started = time.perf_counter()
     out = {}
-    for label, prof in reference_profiles(ps, profile, jerk_max).items():
+    for label, prof in reference_profiles(ps, profile, comparison_jerk).items():
         arrival = float(prof.arrival)
         res = simulate(ps, prof, t_end=arrival + after, method=method, compiled=compiled)
         out[label] = profile_metrics(ps, res, arrival)
@@ -186,7 +186,7 @@ class Evaluation:
         return "\n".join(lines) + "\n"
 
 
-def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, jerk_max: float = 1.0,
+def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, comparison_jerk: float = 1.0,
                      method: str = "fixed", workers: int = 1, scheduler=None, progress=None,
                      compiled: bool | None = None) -> Evaluation:
     """Simulate ``profile``, the trapezoid and the S-curve in every scenario and measure them.
@@ -202,35 +202,36 @@ def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, jerk_max
         Default: the nominal model alone.
     after : float
         Seconds simulated after each profile's arrival (the residual vibration), the excitation continuing.
-    jerk_max : float
-        Jerk of the comparison S-curve (m/s^3).
+    comparison_jerk : float
+        Jerk of the comparison S-curve (m/s^3; the S-curve's own jerk limit, not the optimizer's).
     workers, scheduler
         As for sweeps: local processes, or a dask scheduler's address.
     progress : callable, optional
-        ``progress(done, total, scenario_name, seconds)`` after each scenario.
+        ``progress(done, total, record)`` after each scenario (the one progress signature of the
+        package: ``record`` the scenario's result, with its ``"scenario"`` name and ``"wall_time"`` in s).
     compiled : bool, optional
         As for :func:`hoist_ocp.simulate` (None: automatic).
     """
-    scenarios = check_evaluation(p, profile, scenarios, after=after, jerk_max=jerk_max, method=method, workers=workers,
+    scenarios = check_evaluation(p, profile, scenarios, after=after, comparison_jerk=comparison_jerk, method=method, workers=workers,
                                  scheduler=scheduler)
     started = time.perf_counter()
-    stream, _ = run_tasks(evaluate_scenario, [(p, s, profile, float(after), float(jerk_max), method, compiled)
+    stream, _ = run_tasks(evaluate_scenario, [(p, s, profile, float(after), float(comparison_jerk), method, compiled)
                                               for s in scenarios], workers, scheduler)
     metrics = {}
     for k, record in enumerate(stream, 1):
         metrics[record["scenario"]] = record["metrics"]
         if progress is not None:
-            progress(k, len(scenarios), record["scenario"], record["wall_time"])
-    options = {"after": float(after), "jerk_max": float(jerk_max), "method": method, "lam": p.lam,
+            progress(k, len(scenarios), record)
+    options = {"after": float(after), "comparison_jerk": float(comparison_jerk), "method": method, "lam": p.lam,
                "arrival": float(profile.arrival)}
     return Evaluation(scenarios=scenarios, metrics=metrics, options=options, wall_time=time.perf_counter() - started)
 
 
-def check_evaluation(p, profile, scenarios=None, *, after: float = 7.0, jerk_max: float = 1.0,
+def check_evaluation(p, profile, scenarios=None, *, after: float = 7.0, comparison_jerk: float = 1.0,
                      method: str = "fixed", workers: int = 1, scheduler=None) -> list:
     """Everything :func:`evaluate_profile` refuses, checked before any simulation: the arguments'
     types, the scenarios (each applied to ``p``; a field without effect warned once), ``after``,
-    ``jerk_max``, the method, the profile within every scenario's limits and the comparison
+    ``comparison_jerk``, the method, the profile within every scenario's limits and the comparison
     profiles of its trip, the workers or the scheduler's address. Returns the scenarios (the nominal
     model alone for None)."""
     check_workers(workers, scheduler)
@@ -243,11 +244,11 @@ def check_evaluation(p, profile, scenarios=None, *, after: float = 7.0, jerk_max
         raise ValueError(f"method = {method!r}: allowed values are {', '.join(map(repr, METHODS))}")
     if isinstance(after, bool) or not (isinstance(after, (int, float)) and math.isfinite(after) and after >= 0):
         raise ValueError(f"after = {after!r} s: must be a finite number >= 0")
-    if isinstance(jerk_max, bool) or not (isinstance(jerk_max, (int, float)) and math.isfinite(jerk_max)
-                                          and jerk_max > 0):
-        raise ValueError(f"jerk_max = {jerk_max!r} m/s^3: must be > 0")
+    if isinstance(comparison_jerk, bool) or not (isinstance(comparison_jerk, (int, float))
+                                                 and math.isfinite(comparison_jerk) and comparison_jerk > 0):
+        raise ValueError(f"comparison_jerk = {comparison_jerk!r} m/s^3: must be > 0")
     for ps in check_against(p, scenarios):  # each scenario's three runs within the limits of a simulation
-        for prof in reference_profiles(ps, profile, float(jerk_max)).values():
+        for prof in reference_profiles(ps, profile, float(comparison_jerk)).values():
             check_run(ps, prof, float(prof.arrival) + after, method=method)
     return scenarios
 

@@ -11,7 +11,7 @@ from ..model.modal import quasi_static_u1
 from ..params import HoistParams, check_type
 from ..simulation.results import SimResult
 from ..simulation.core import simulate
-from ..simulation.analysis import ROPE_QUANTITIES, rope_design
+from ..simulation.diagnostics import ROPE_QUANTITIES, rope_design
 from .problem import internal_model_params
 from .solution import OcpSolution
 

@@ -56,11 +56,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..model.forces import axial_force
 from ..model.hoist import model_for, physical_vector
 from ..model.modal import quasi_static_u1
 from ..params import HoistParams, check_type
 from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
-from ..excitation import fixed_terms, peak_angular_frequency, sheave_terms
+from ..excitation import excitation_vector, fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .chain_rule import PointGroup, chain_rule_groups
 from .problem import (WARM_START_DT, OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params,
@@ -273,8 +274,9 @@ def drive_terms(drive, sheave=None):
 
 
 def sheave_constants(p: HoistParams):
-    """(e_amp, D, phi0, l0) of ``p``'s turning sheave, or None for the fixed excitation."""
-    return (p.e_amp, p.sheave_diameter, p.sheave_phase, p.l0) if p.excitation == "sheave" else None
+    """(e_amp, D, phi0, l0) of ``p``'s turning sheave (:func:`hoist_ocp.excitation.excitation_vector`), or
+    None for the fixed excitation."""
+    return tuple(float(x) for x in excitation_vector(p)) if p.excitation == "sheave" else None
 
 
 def typical_drive(p: HoistParams):
@@ -635,7 +637,7 @@ def constraint_builders(pb, sc, v, dy):
     def torsion(trip, held):
         if opt.theta_max is None:
             return []
-        row = ca.DM(sc["rows"][sc["torsion_row"]]).T / opt.theta_max  # scaled: the bound is +-1
+        row = ca.sparsify(ca.DM(sc["rows"][sc["torsion_row"]])).T / opt.theta_max  # scaled: the bound is +-1
         points = [row @ xc[:, trip] for xc in dy.XCp] + ([row @ xc[:, held] for xc in dy.XCHp] if pb.Nh else [])
         return [opti.bounded(-1, ca.horzcat(*points), 1)]
 
@@ -706,7 +708,7 @@ def sheave_force_bounds(pb, v, dy) -> list:
     u, mu = ca.SX.sym("u", U.shape[0]), ca.SX.sym("mu", 1)
     strain = ca.DM(pb.model.cable_slope_rows(0.0)) @ u[:nx]
     scale = (p.m + p.rho1 * pb.hi) * p.g  # the largest static sheave force: the constraints O(1)
-    force = ((p.m + p.rho1 * u[2 * nx]) * p.g + (p.Q1 * strain[0] + p.Q23 * strain[1]) / u[2 * nx]) / scale
+    force = axial_force(p.m, p.rho1, p.g, p.Q1, p.Q23, u[2 * nx], strain[0], strain[1], 0.0) / scale
     fn = ca.Function("sheave_force", [u], [force])
     jac = ca.Function("sheave_force_jacobian", [u], [ca.jacobian(force, u)])
     hess = ca.Function("sheave_force_hessian", [u, mu], [ca.hessian(mu * force, u)[0]])
@@ -729,7 +731,7 @@ def objective_integrands(pb, sc, u_pt):
     """The objective's integrands at one point u = (x, xd, drive): (theta row . x)^2 (the penalised
     torsion) and (u1 row . x - u1_qs(l, a))^2 (the dynamic bounce)."""
     nx = pb.nx
-    out_pt = ca.DM(sc["rows"]) @ u_pt[:nx]
+    out_pt = ca.sparsify(ca.DM(sc["rows"])) @ u_pt[:nx]  # sparse: the rows read coordinates only, no velocities
     return out_pt[sc["torsion_row"]] ** 2, (out_pt[0] - sc["u1_qs"](ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))) ** 2
 
 

@@ -53,7 +53,8 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     rtol, atol, max_steps : ``idas`` and ``nullspace``: tolerances (``atol`` default ``rtol * 1e-3``)
         and step limit.
     initial : (q0, qd0) satisfying the constraints of Eq. (10); default rest, q = qd = 0.
-    progress : called as ``progress(t_reached, t_end)`` during long runs.
+    progress : called as ``progress(t_reached, t_end, None)`` during long runs (s; the package's one
+        progress signature ``progress(done, total, item)``, no item for a run in time).
     compiled : None (default): compiled when n and the guide modes are at most
         :data:`AUTO_COMPILE_MAX_MODES`, the method is ``fixed`` or ``idas`` and ``HOIST_OCP_COMPILED``
         is not ``0``, silently uncompiled without a C compiler; True: compiled, with a
@@ -74,7 +75,7 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
     check_type(profile, Profile, "profile", "a Profile (hoist_ocp.trapezoid_profile, profile_from_csv)")
     if progress is not None and not callable(progress):
-        raise TypeError(f"progress: expected a callable progress(t_reached, t_end) or None, got {type(progress).__name__}")
+        raise TypeError(f"progress: expected a callable progress(t_reached, t_end, item) or None, got {type(progress).__name__}")
     cls = METHODS.get(method) if isinstance(method, str) else None
     if cls is None:
         raise ValueError(f"method = {method!r}: allowed values are {', '.join(map(repr, METHODS))}")
@@ -93,7 +94,8 @@ def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_ou
     phys = physical_vector(p)
     q0, qd0 = _initial_state(model, p, phys, grid, initial)
     started = time.perf_counter()
-    q, qd, mu, stats = solver.integrate(p, phys, grid, q0, qd0, progress)
+    report = None if progress is None else (lambda t_reached, t_total: progress(t_reached, t_total, None))
+    q, qd, mu, stats = solver.integrate(p, phys, grid, q0, qd0, report)
     stats = dict(stats, wall_time=time.perf_counter() - started)
     return _assemble(model, p, phys, grid, q, qd, mu, method, stats)
 

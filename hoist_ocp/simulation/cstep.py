@@ -5,8 +5,8 @@
 The stage systems of the 3-stage Radau IIA step of :mod:`hoist_ocp.simulation.radau`, decoupled
 through the eigenvectors of the Radau matrix into one real and one complex system, are formed from
 the generated ``hoist_step_matrices`` (the null-space MG, CG, KG, frozen per block) and solved by
-LU with partial pivoting in a fill-reducing order; :func:`step_reference` is the numpy twin of the
-hand-written C, operation for operation.
+LU with partial pivoting in a fill-reducing order; its numpy twin, operation for operation, is a
+test helper (``tests/step_twin.py``).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def stage_matrices(MG, CG, KG, h):
             (h * i1) * CG + (hh * i2) * KG)
 
 
-def _step_parts(model: HoistModel):
+def step_system_functions(model: HoistModel):
     """Symbolic pieces of one Radau IIA step of :func:`hoist_ocp.simulation.radau.integrate_radau`.
 
     The step is split as the fixed path splits it: the matrices of a block of steps, MG, CG, KG
@@ -68,22 +68,9 @@ def _step_parts(model: HoistModel):
     return matrices, forces
 
 
-def step_system_functions(model: HoistModel):
-    """``hoist_step_matrices`` and ``hoist_step_forces`` (exported; the C step solves their systems)."""
-    return _step_parts(model)
-
-
 # the scalars of the right-hand sides, as hoist.c spells them
 RADAU_TS0R, RADAU_TC0R = float(RADAU_TS[0].real), float(RADAU_TC[0].real)
 RADAU_TS1R, RADAU_TC1R, RADAU_TS1I, RADAU_TC1I = float(RADAU_TS[1].real), float(RADAU_TC[1].real), float(RADAU_TS[1].imag), float(RADAU_TC[1].imag)
-
-
-def _matvec(A, x):
-    """A x column by column, the order of ``hoist_matvec`` (so the sums round alike)."""
-    acc = np.zeros(A.shape[0])
-    for j in range(A.shape[1]):
-        acc = acc + A[:, j] * x[j]
-    return acc
 
 
 def step_function(model: HoistModel):
@@ -92,10 +79,10 @@ def step_function(model: HoistModel):
     ``hoist_step(xi, h, drive4, phys)``, drive4 the drive at the point where MG, CG, KG are
     frozen (column 0) and at the three stage times: the Function a Python user calls, with
     CasADi's QR solves (the C ``hoist_step_eval`` solves the same two systems by LU; its
-    operation-for-operation twin is :func:`step_reference`). The complex system is solved in
+    operation-for-operation numpy twin is in ``tests/step_twin.py``). The complex system is solved in
     real form, ``[[Ar, -Ai], [Ai, Ar]] [wr; wi] = [rr; ri]``.
     """
-    matrices, forces = _step_parts(model)
+    matrices, forces = step_system_functions(model)
     Ni = model.n_reduced
     xi, h = ca.MX.sym("xi", 2 * Ni), ca.MX.sym("h")
     drive4, phys = ca.MX.sym("drive4", 5, 4), ca.MX.sym("phys", len(PHYSICAL_PARAMETERS))
@@ -122,82 +109,6 @@ def step_function(model: HoistModel):
     dp, dq = combine(RADAU_ROW_A), combine(RADAU_ROW_A2)
     nxt = ca.vertcat(y_q + h * y_p + h * h * dq, y_p + h * dp)
     return ca.Function("hoist_step", [xi, h, drive4, phys], [nxt], ["xi", "h", "drive4", "phys"], ["xi_next"])
-
-
-def _lu_real(a):
-    """LU with partial pivoting, the operations of ``hoist_lu_real`` in the same order (so the C
-    step and :func:`step_reference` agree to rounding, whatever the matrix's condition)."""
-    a = a.copy()
-    n = a.shape[0]
-    piv = np.zeros(n, dtype=int)
-    for k in range(n):
-        p = k + int(np.argmax(np.abs(a[k:, k])))  # first maximum, as the C loop's strict '>'
-        piv[k] = p
-        if p != k:
-            a[[k, p], :] = a[[p, k], :]
-        a[k + 1:, k] *= 1.0 / a[k, k]
-        a[k + 1:, k + 1:] -= np.outer(a[k + 1:, k], a[k, k + 1:])
-    return a, piv
-
-
-def _lu_solve(a, piv, b):
-    b = b.copy()
-    for k, p in enumerate(piv):
-        if p != k:
-            b[[k, p]] = b[[p, k]]
-    n = b.size
-    for k in range(n):
-        b[k + 1:] -= a[k + 1:, k] * b[k]
-    for k in range(n - 1, -1, -1):
-        b[k] /= a[k, k]
-        b[:k] -= a[:k, k] * b[k]
-    return b
-
-
-def _lu_complex(ar, ai):
-    """``hoist_lu_complex`` in numpy: real and imaginary parts apart, the C formulas verbatim
-    (numpy's complex division rounds differently, and the stage matrices amplify rounding)."""
-    ar, ai = ar.copy(), ai.copy()
-    n = ar.shape[0]
-    piv = np.zeros(n, dtype=int)
-    for k in range(n):
-        mag = ar[k:, k] * ar[k:, k] + ai[k:, k] * ai[k:, k]
-        p = k + int(np.argmax(mag))
-        piv[k] = p
-        if p != k:
-            ar[[k, p], :] = ar[[p, k], :]
-            ai[[k, p], :] = ai[[p, k], :]
-        den = mag[p - k]
-        ir, ii = ar[k, k] / den, -ai[k, k] / den
-        xr, xi = ar[k + 1:, k].copy(), ai[k + 1:, k].copy()
-        ar[k + 1:, k] = xr * ir - xi * ii
-        ai[k + 1:, k] = xr * ii + xi * ir
-        lr, li = ar[k + 1:, k], ai[k + 1:, k]
-        ur, ui = ar[k, k + 1:], ai[k, k + 1:]
-        ar[k + 1:, k + 1:] -= np.outer(lr, ur) - np.outer(li, ui)
-        ai[k + 1:, k + 1:] -= np.outer(lr, ui) + np.outer(li, ur)
-    return ar, ai, piv
-
-
-def _lu_solve_complex(ar, ai, piv, br, bi):
-    br, bi = br.copy(), bi.copy()
-    for k, p in enumerate(piv):
-        if p != k:
-            br[[k, p]] = br[[p, k]]
-            bi[[k, p]] = bi[[p, k]]
-    n = br.size
-    for k in range(n):
-        r, i = br[k], bi[k]
-        br[k + 1:] -= ar[k + 1:, k] * r - ai[k + 1:, k] * i
-        bi[k + 1:] -= ar[k + 1:, k] * i + ai[k + 1:, k] * r
-    for k in range(n - 1, -1, -1):
-        dr, di = ar[k, k], ai[k, k]
-        den = dr * dr + di * di
-        xr, xi = (br[k] * dr + bi[k] * di) / den, (bi[k] * dr - br[k] * di) / den
-        br[k], bi[k] = xr, xi
-        br[:k] -= ar[:k, k] * xr - ai[:k, k] * xi
-        bi[:k] -= ar[:k, k] * xi + ai[:k, k] * xr
-    return br, bi
 
 
 def reduced_patterns(model: HoistModel) -> list:
@@ -259,44 +170,6 @@ def damping_runs(model: HoistModel) -> tuple:
     """``column_runs`` of the structural patterns of CG and KG (:func:`reduced_patterns`), which
     the C step's products skip."""
     return tuple(column_runs(sp) for sp in reduced_patterns(model)[1:])
-
-
-def step_reference(step_functions, xi, h, drive4, phys, order=None) -> np.ndarray:
-    """numpy twin of the C ``hoist_step_eval`` (``hoist_step_factor`` then ``hoist_step_apply``):
-    the stage systems of ``step_functions`` (:func:`step_system_functions`) scaled, permuted to
-    ``order`` (:func:`elimination_order`; None: the natural order) and solved by LU with partial
-    pivoting, as in C.
-
-    Real and imaginary parts are kept apart with the C formulas, so the two agree to rounding.
-    """
-    matrices, forces = step_functions
-    drive4 = np.asarray(drive4, dtype=float)
-    xi = np.asarray(xi, dtype=float).ravel()
-    h = float(np.asarray(h).ravel()[0])
-    MG, CG, KG = (np.asarray(x, dtype=float) for x in matrices(drive4[:, 0], phys))
-    A_r, Ac_r, Ac_i = stage_matrices(MG, CG, KG, h)
-    f0r, f1r, f1i = (np.asarray(x, dtype=float).ravel() for x in forces(drive4[:, 1:], phys))
-    n = A_r.shape[0]
-    q, p = xi[:n], xi[n:]
-    kq, kp, cp = _matvec(KG, q), _matvec(KG, p), _matvec(CG, p)
-    base = cp + kq
-    r0 = f0r - RADAU_TS0R * base - h * RADAU_TC0R * kp
-    r1r = f1r - RADAU_TS1R * base - h * RADAU_TC1R * kp
-    r1i = f1i - RADAU_TS1I * base - h * RADAU_TC1I * kp
-    d = 1.0 / np.sqrt(np.abs(np.diag(A_r)))
-    s = np.outer(d, d)
-    o = np.arange(n) if order is None else np.asarray(order)
-    sub = np.ix_(o, o)
-    a, piv = _lu_real((A_r * s)[sub])
-    w0, wr, wi = np.empty(n), np.empty(n), np.empty(n)
-    w0[o] = d[o] * _lu_solve(a, piv, (d * r0)[o])
-    cr, ci, pivc = _lu_complex((Ac_r * s)[sub], (Ac_i * s)[sub])
-    pr, pi = _lu_solve_complex(cr, ci, pivc, (d * r1r)[o], (d * r1i)[o])
-    wr[o], wi[o] = d[o] * pr, d[o] * pi
-    a0, a1, b0, b1 = RADAU_ROW_A[0], RADAU_ROW_A[1], RADAU_ROW_A2[0], RADAU_ROW_A2[1]
-    dp = a0.real * w0 + 2 * (a1.real * wr - a1.imag * wi)
-    dq = b0.real * w0 + 2 * (b1.real * wr - b1.imag * wi)
-    return np.concatenate([xi[:n] + h * xi[n:] + h * h * dq, xi[n:] + h * dp])
 
 
 def work_sizes(functions):

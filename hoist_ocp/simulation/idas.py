@@ -19,7 +19,6 @@ import casadi as ca
 import numpy as np
 
 from ..profiles import DEGREE
-from ..model.lagrange import index1_residual
 from ..excitation import VECTOR_SIZE, excitation_vector, symbolic_terms
 from .common import (Method, check_compiled, check_tolerances, drive_polynomial, is_int, positive,
                      run_capturing_solver_messages)
@@ -47,14 +46,11 @@ def _dae(model, alpha, excitation):
     phys = ca.SX.sym("phys", model.kkt.size1_in("phys"))
     exc = ca.SX.sym("exc", VECTOR_SIZE[excitation])  # excitation_vector: (e_amp, e_omega) or (e_amp, D, phi0, l0)
     u = ca.SX.sym("u", DEGREE + 2)   # piece start time, then its polynomial coefficients
-    q, qd = x[:N], x[N:]
-    qdd, mu = z[:N], z[N:]
     l, v, acc = drive_polynomial(t, u)
     _, ed, edd = symbolic_terms(excitation, exc, t, l, v, acc)
-    M, f, G, gamma, g, gdot = model.kkt(l, v, acc, ed, edd, q, qd, phys)
-    alg = ca.vertcat(*index1_residual(M, f, G, gamma, g, gdot, qdd, mu, alpha))
+    ode, alg = model.index1_dae([l, v, acc, ed, edd], x, z, phys, alpha)
     dae = {"t": t, "x": x, "z": z, "p": ca.vertcat(phys, exc), "u": u,
-           "ode": ca.vertcat(qd, qdd), "alg": alg}
+           "ode": ode, "alg": alg}
     # alg is linear in z: its Jacobian and value at z = 0 give the consistent z0 in one solve.
     kkt_fn = ca.Function("kkt_init", [t, x, dae["p"], u],
                          [ca.jacobian(alg, z), ca.substitute(alg, z, ca.DM.zeros(z.shape))])

@@ -32,11 +32,7 @@ def _ode(model, excitation):
     u = ca.MX.sym("u", DEGREE + 2)
     l, v, acc = drive_polynomial(t, u)
     _, ed, edd = symbolic_terms(excitation, exc, t, l, v, acc)
-    out = model.nullspace(l, v, acc, ed, edd, phys)
-    MG, CG, KG, FG = out[3], out[4], out[5], out[6]
-    qi, qid = x[:Ni], x[Ni:]
-    qidd = ca.solve(MG, FG - ca.mtimes(CG, qid) - ca.mtimes(KG, qi))
-    ode = {"t": t, "x": x, "p": ca.vertcat(phys, exc), "u": u, "ode": ca.vertcat(qid, qidd)}
+    ode = {"t": t, "x": x, "p": ca.vertcat(phys, exc), "u": u, "ode": model.reduced_ode([l, v, acc, ed, edd], x, phys)}
     return ode
 
 

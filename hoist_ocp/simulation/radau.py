@@ -39,7 +39,7 @@ def step_grid(grid, dt):
     return t_start, h, interval, np.cumsum(counts)  # cumsum: step count after each interval
 
 
-def _steps_and_storage(grid, dt, q0, qd0):
+def steps_and_storage(grid, dt, q0, qd0):
     """The step grid, and arrays for the coordinates and velocities at every grid point (the
     outputs are a subset); ``grid_of_step_end[k]`` is the grid point step k ends on, or -1."""
     t_start, h, interval, done_after = step_grid(grid, dt)
@@ -96,11 +96,10 @@ def max_block_duration(p, length):
 
 
 def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_steps=FREEZE_STEPS,
-                    chunk_steps=1280, exact_stages=False, loop=None):
+                    chunk_steps=1280, loop=None):
     """Integrate the reduced ODE on ``grid`` with steps no longer than ``dt``.
 
-    Default (``exact_stages=False``): MG, CG, KG are frozen over blocks of up to ``freeze_steps``
-    consecutive steps of one profile piece and one step length, at the block's midpoint, while FG
+    MG, CG, KG are frozen over blocks of up to ``freeze_steps`` consecutive steps of one profile piece and one step length, at the block's midpoint, while FG
     is taken at every stage time; a block is also no longer than :func:`max_block_duration` at the
     run's shortest cable length (see :data:`BLOCK_RATE_MARGIN`). The stage system then decouples
     through the eigenvectors of the Radau matrix, a = T diag(lam) T^-1, into one real and one
@@ -115,9 +114,8 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
     scale l/v >= 0.6 s against blocks of 0.04 s) costs little accuracy (see the README's speed
     table); what limits the block length is the parametric excitation of the bucket's bounce by
     the jumps at the block rate (:data:`BLOCK_RATE_MARGIN`); ``freeze_steps=1`` freezes them per
-    step, at its midpoint;
-    ``exact_stages=True`` solves the full coupled stage system with the matrices at each stage
-    time (slower; the reference for the tests).
+    step, at its midpoint (the coupled stage system with the matrices at every stage time, the
+    reference of the tests, is ``tests/step_twin.py``).
 
     ``loop`` (a :class:`hoist_ocp.simulation.compiled.FixedStepLoop`) runs the same blocks and steps in C: the
     stage systems factorised by LU instead of inverted (equal to rounding), no Python per step.
@@ -126,12 +124,7 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
     """
     if not (isinstance(freeze_steps, (int, np.integer)) and freeze_steps >= 1):
         raise ValueError(f"freeze_steps = {freeze_steps!r}: must be an integer >= 1")
-    if exact_stages:
-        if loop is not None:
-            raise ValueError("exact_stages = True: the compiled step loop freezes the matrices per block")
-        # the coupled system's stacked 3 (4n - 2) matrices: smaller chunks
-        return _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, min(chunk_steps, 500))
-    t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)
+    t_start, h, interval, grid_of_step_end, Q, Pv = steps_and_storage(grid, dt, q0, qd0)
     nsteps, Ni = t_start.size, Q.shape[1]
     runs = _runs(interval, h, grid)
     first = _blocks(runs, h, int(freeze_steps), max_block_duration(p, _run_lengths(runs, grid, interval, t_start, h)))
@@ -252,49 +245,6 @@ def _blocks(runs, h, freeze_steps, max_duration):
         nb = -(-(r1 - r0) // k)
         first.extend(r0 + (np.arange(nb) * (r1 - r0)) // nb)
     return np.array(first + [runs[1][-1]], dtype=int)
-
-
-def _integrate_radau_exact(model, p, phys, grid, q0, qd0, dt, progress, chunk_steps):
-    """Radau IIA with the matrices at each stage time: the coupled 3(4n - 2) stage system."""
-    from scipy.linalg import lu_factor, lu_solve  # here: scipy.linalg takes 0.3 s to import
-    t_start, h, interval, grid_of_step_end, Q, Pv = _steps_and_storage(grid, dt, q0, qd0)
-    nsteps, Ni = t_start.size, Q.shape[1]
-    y_q, y_p = Q[0].copy(), Pv[0].copy()
-    eye3 = np.eye(3)
-    for c0 in range(0, nsteps, chunk_steps):
-        c1 = min(c0 + chunk_steps, nsteps)
-        ts = (t_start[c0:c1, None] + RADAU_C[None, :] * h[c0:c1, None]).ravel()
-        iv = np.repeat(interval[c0:c1], 3)
-        lv, vv, av = drive_at(grid.seg_coeffs[iv], grid.seg_start[iv], ts)
-        _, ed, edd = excitation_at(p, ts, lv, vv, av)
-        _, _, _, MG, CG, KG, FG = model.evaluate("nullspace", lv, vv, av, ed, edd, phys[:, None])
-        nk = c1 - c0
-        MG, CG, KG = (m.reshape(nk, 3, Ni, Ni) for m in (MG, CG, KG))
-        FG = FG.reshape(nk, 3 * Ni)
-        hk = h[c0:c1, None, None, None, None]
-        # Stage matrix S[k] (3Ni x 3Ni): block (i, j) = d_ij MG_i + h a_ij CG_i + h^2 (a^2)_ij KG_i.
-        S = (eye3[None, :, :, None, None] * MG[:, :, None]
-             + hk * RADAU_A[None, :, :, None, None] * CG[:, :, None]
-             + hk**2 * RADAU_A2[None, :, :, None, None] * KG[:, :, None])
-        S = S.transpose(0, 1, 3, 2, 4).reshape(nk, 3 * Ni, 3 * Ni)
-        # rhs = FG - Bp p_n - Bq q_n with Bp = CG_i + h c_i KG_i, Bq = KG_i (stacked over stages)
-        Bp = (CG + h[c0:c1, None, None, None] * RADAU_C[None, :, None, None] * KG).reshape(nk, 3 * Ni, Ni)
-        Bq = KG.reshape(nk, 3 * Ni, Ni)
-        for k in range(nk):
-            hk_ = h[c0 + k]
-            # scipy's getrf/getrs wrappers: a multi-threaded numpy.linalg.solve is 3-5x slower
-            # at this size (n ~ 100) on two cores.
-            acc = lu_solve(lu_factor(S[k], check_finite=False),
-                           FG[k] - Bp[k] @ y_p - Bq[k] @ y_q, check_finite=False).reshape(3, Ni)
-            y_q = y_q + hk_ * y_p + hk_ * hk_ * (RADAU_A2[2] @ acc)
-            y_p = y_p + hk_ * (RADAU_A[2] @ acc)
-            g = grid_of_step_end[c0 + k]
-            if g >= 0:
-                Q[g], Pv[g] = y_q, y_p
-        if progress is not None:
-            progress(float(t_start[c1 - 1] + h[c1 - 1]), float(grid.t[-1]))
-    stats = {"steps": int(nsteps), "factorizations": int(nsteps), "dt_max": float(h.max())}
-    return Q[grid.output], Pv[grid.output], stats
 
 
 class FixedMethod(Method):

@@ -7,7 +7,7 @@
  * hoist_factor, hoist_pattern), the generated functions' wrappers, the elimination order and the
  * nonzero runs of CG and KG (hoist_order, hoist_cg_*, hoist_kg_*), HOIST_RUN_GAP, and the Radau IIA
  * constants (HOIST_LAM_*, HOIST_TS*, HOIST_TC*, HOIST_ROW_A*). Its numpy twin is
- * hoist_ocp.simulation.cstep.step_reference, operation for operation.
+ * step_reference of the tests (tests/step_twin.py), operation for operation.
  */
 #include "hoist.h"
 #include <math.h>

@@ -51,7 +51,7 @@ class ScenarioBlock:
     pb: object
     guess: dict
     sc: dict
-    v: object
+    var: object
     dy: object
     groups: list = dataclasses.field(default_factory=list)  # chain-rule groups of its force bounds
 
@@ -89,16 +89,16 @@ def optimize_robust(p: HoistParams, scenarios: list, duration: float = 45.0, *, 
     _constrain(blocks, _pinned_jerk(pinned, opt, duration))
     ob = _robust_objective(blocks)
     for b in blocks:
-        set_initial_values(b.pb, b.guess, b.sc, b.v)
-    ob["initial"](blocks[0].v.opti)
+        set_initial_values(b.pb, b.guess, b.sc, b.var)
+    ob["initial"](blocks[0].var.opti)
     _configure(blocks, ob)
     built = time.perf_counter() - started
     error = max(b.dy.point.error for b in blocks)
-    sol, info = solve_nlp(blocks[0].pb, blocks[0].v, ob, built, started, error)
+    sol, info = solve_nlp(blocks[0].pb, blocks[0].var, ob, built, started, error)
     values = [float(sol.value(J)) for J in ob["J"]]
     info.update(robust=opt.robust, scenarios=[s.name for s in scenarios], scenario_objectives=values)
-    first = extract_solution(blocks[0].pb, blocks[0].sc, blocks[0].v, sol, info)
-    predictions = {b.scenario.name: extract_solution(b.pb, b.sc, b.v, sol, info).predicted for b in blocks}
+    first = extract_solution(blocks[0].pb, blocks[0].sc, blocks[0].var, sol, info)
+    predictions = {b.scenario.name: extract_solution(b.pb, b.sc, b.var, sol, info).predicted for b in blocks}
     return dataclasses.replace(first, params=p, scenarios=predictions)
 
 
@@ -137,15 +137,15 @@ def _blocks(p, scenarios, opt, duration, t_min) -> list:
         guess = initial_guess(pb)
         sc = scaling(pb, guess)
         if k == 0:
-            v = declare_variables(pb, sc)
+            var = declare_variables(pb, sc)
         else:
-            v = _scenario_variables(blocks[0].v, pb, sc)
+            var = _scenario_variables(blocks[0].var, pb, sc)
         # the fixed excitation is not in the point (its drive carries it), a turning sheave's is
         key = pb.p_int.replace(e_amp=0.0, e_omega=0.0) if pb.p_int.excitation == "fixed" else pb.p_int
         if key not in points:
             points[key] = collocation_point(pb.p_int, pb.model, pb.phys, pb.lo, pb.hi)
-        dy = collocate_dynamics(pb, sc, v, points[key])
-        blocks.append(ScenarioBlock(s, pb, guess, sc, v, dy))
+        dy = collocate_dynamics(pb, sc, var, points[key])
+        blocks.append(ScenarioBlock(s, pb, guess, sc, var, dy))
     return blocks
 
 
@@ -165,28 +165,28 @@ def _constrain(blocks, pinned=None):
     """The profile's constraints once (the first block's), every scenario's own constraints per block;
     ``pinned``: the jerk imposed on all intervals but the last three."""
     first = blocks[0]
-    opti, N, Nh = first.v.opti, first.pb.N, first.pb.Nh
-    stage, speed, _, start, final, timing = constraint_builders(first.pb, first.sc, first.v, first.dy)
+    opti, N, Nh = first.var.opti, first.pb.N, first.pb.Nh
+    stage, speed, _, start, final, timing = constraint_builders(first.pb, first.sc, first.var, first.dy)
     for c in timing + [start[0]] + final + stage(slice(1, N)):
         opti.subject_to(c)
-    opti.subject_to(first.v.S[:, 1:] == first.dy.S_next)
+    opti.subject_to(first.var.S[:, 1:] == first.dy.S_next)
     for c in speed(slice(0, N)):
         opti.subject_to(c)
     free = slice(0, N) if pinned is None else slice(N - 3, N)
     if pinned is not None:  # (no bound on a pinned jerk: an equality on a bound is degenerate)
-        opti.subject_to(first.v.Jk[0, :N - 3] == ca.DM(pinned[:N - 3]).T / first.v.j_scale)
+        opti.subject_to(first.var.Jk[0, :N - 3] == ca.DM(pinned[:N - 3]).T / first.var.j_scale)
     if first.pb.opt.jerk_max:
-        opti.subject_to(opti.bounded(-1, first.v.Jk[0, free], 1))
+        opti.subject_to(opti.bounded(-1, first.var.Jk[0, free], 1))
     for b in blocks:
-        _, _, torsion, start, _, _ = constraint_builders(b.pb, b.sc, b.v, b.dy)
+        _, _, torsion, start, _, _ = constraint_builders(b.pb, b.sc, b.var, b.dy)
         opti.subject_to(start[1])
-        opti.subject_to(b.v.X[:, 1:] == b.dy.X_next)
+        opti.subject_to(b.var.X[:, 1:] == b.dy.X_next)
         if Nh:
-            opti.subject_to(b.v.XH == b.dy.XH_next)
+            opti.subject_to(b.var.XH == b.dy.XH_next)
         opti.subject_to(b.dy.force == 0)
         for c in torsion(slice(0, N), slice(0, Nh)):
             opti.subject_to(c)
-        b.groups = sheave_force_bounds(b.pb, b.v, b.dy)
+        b.groups = sheave_force_bounds(b.pb, b.var, b.dy)
 
 
 def _integrand_functions(b):
@@ -214,14 +214,14 @@ def _robust_objective(blocks) -> dict:
     """Every scenario's normalised objective J_s, the epigraph (or mean) bound and the objective;
     the chain-rule groups (per scenario: dynamics, integrands, arrival energy)."""
     first = blocks[0]
-    opt, opti, v = first.pb.opt, first.v.opti, first.v
-    weights = quadrature_weights(first.pb, v)
+    opt, opti, var = first.pb.opt, first.var.opti, first.var
+    weights = quadrature_weights(first.pb, var)
     J, groups, sums = [], [], []
     for b in blocks:
         U = ca.vertcat(b.dy.Xall, b.dy.XDall, b.dy.Dall)
         phi_fn, phi_jac, phi_hess = _integrand_functions(b)
         phi = phi_fn.map(U.shape[1])(U)
-        xe = b.v.Xp[:, first.pb.N]
+        xe = b.var.Xp[:, first.pb.N]
         e_fn, e_jac, e_hess = _energy_functions(b)
         energy = e_fn(xe)
         # the integrals interval by interval into their own variables: each row then touches one
@@ -242,10 +242,10 @@ def _robust_objective(blocks) -> dict:
     opti.subject_to(bound >= 0)
     for k, Js in enumerate(J):
         opti.subject_to(Js - (bound if worst else bound[k]) <= 0)
-    rest = opt.w_jerk * ca.sum2(v.Jp**2) * v.h / first.sc["jerk"]
+    rest = opt.w_jerk * ca.sum2(var.Jp**2) * var.h / first.sc["jerk"]
     objective = (bound if worst else ca.sum1(bound) / len(blocks)) + rest
     if opt.free_time:
-        objective = objective + opt.time_weight * v.T / first.pb.duration
+        objective = objective + opt.time_weight * var.T / first.pb.duration
     opti.minimize(objective)
 
     def initial(o):
@@ -261,7 +261,7 @@ def _robust_objective(blocks) -> dict:
 def _configure(blocks, ob):
     """IPOPT with the chain-rule derivatives over every scenario's groups; a progress line per iteration."""
     first = blocks[0]
-    opt, opti = first.pb.opt, first.v.opti
+    opt, opti = first.pb.opt, first.var.opti
     # (solver_options orders by AMF: the scenario blocks share only the profile, which minimum fill
     # orders last; METIS's nested dissection cuts through every block at once, several times the fill)
     plugin_opts, solver_opts = solver_options(opt)

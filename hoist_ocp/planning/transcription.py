@@ -355,19 +355,19 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, *, warm_start=None,
     pb = setup_problem(p, opt, duration, t_min)
     guess = initial_guess(pb)
     sc = scaling(pb, guess)
-    v = declare_variables(pb, sc)
-    dy = collocate_dynamics(pb, sc, v)
-    (_constrain_stagewise if v.stagewise else _constrain_flat)(pb, sc, v, dy)
-    groups = sheave_force_bounds(pb, v, dy)
-    ob = _objective(pb, sc, v, dy)
+    var = declare_variables(pb, sc)
+    dy = collocate_dynamics(pb, sc, var)
+    (_constrain_stagewise if var.stagewise else _constrain_flat)(pb, sc, var, dy)
+    groups = sheave_force_bounds(pb, var, dy)
+    ob = _objective(pb, sc, var, dy)
     start, duals = warm_start_values(pb, warm_start, guess)
-    set_initial_values(pb, start, sc, v)
+    set_initial_values(pb, start, sc, var)
     if duals is not None:
-        v.opti.set_initial(v.opti.lam_g, duals)
-    _configure_solver(pb, v, dy, ob, groups, warm=duals is not None)
+        var.opti.set_initial(var.opti.lam_g, duals)
+    _configure_solver(pb, var, dy, ob, groups, warm=duals is not None)
     built = time.perf_counter() - started
-    sol, info = solve_nlp(pb, v, ob, built, started, dy.point.error)
-    return extract_solution(pb, sc, v, sol, info)
+    sol, info = solve_nlp(pb, var, ob, built, started, dy.point.error)
+    return extract_solution(pb, sc, var, sol, info)
 
 
 def check_duration(p: HoistParams, opt: OcpOptions) -> float:
@@ -547,15 +547,15 @@ class Dynamics:
     Dall: object
 
 
-def collocate_dynamics(pb: ProblemData, sc: dict, v: Variables, point=None) -> Dynamics:
+def collocate_dynamics(pb: ProblemData, sc: dict, var: Variables, point=None) -> Dynamics:
     """The collocated dynamics; ``point``: the :class:`CollocationPoint` of this internal model if
     already built (it depends on the model and a turning sheave, not on the fixed excitation)."""
-    N, Nh, d, h = pb.N, pb.Nh, pb.d, v.h
-    Sp, Jp, xs = v.Sp, v.Jp, v.xs
+    N, Nh, d, h = pb.N, pb.Nh, pb.d, var.h
+    Sp, Jp, xs = var.Sp, var.Jp, var.xs
     l_k, v_k, a_k = Sp[0, :N], Sp[1, :N], Sp[2, :N]
     # profile: exact cubic per interval (scaled next state)
     S_next = ca.vertcat(l_k + v_k * h + a_k * h**2 / 2 + Jp * h**3 / 6, v_k + a_k * h + Jp * h**2 / 2,
-                        a_k + Jp * h) / ca.repmat(v.s_scale, 1, N)
+                        a_k + Jp * h) / ca.repmat(var.s_scale, 1, N)
     # dynamics at the collocation points, vectorised over all intervals with one mapped Function
     point = point or collocation_point(pb.p_int, pb.model, pb.phys, pb.lo, pb.hi)
     MG0, _, KG0 = (np.asarray(m) for m in pb.model.reduced(0.5 * (pb.lo + pb.hi), 0, 0, 0, 0, pb.phys))
@@ -563,16 +563,16 @@ def collocate_dynamics(pb: ProblemData, sc: dict, v: Variables, point=None) -> D
     # h, so that every residual is O(1)
     x_scale, Ni = sc["x"], pb.Ni
     row_dyn = pb.h_g / (np.abs(np.diag(MG0)) * x_scale[Ni:] + np.abs(np.diag(KG0)) * x_scale[:Ni] * pb.h_g)
-    XCp = _collocation_states(v.Xp[:, :N], [v.q_scale @ xc for xc in v.XC], pb.Cc, h)
+    XCp = _collocation_states(var.Xp[:, :N], [var.q_scale @ xc for xc in var.XC], pb.Cc, h)
     # hold after arrival: l = l_end, v = a = 0, the excitation continuing
-    XHp = ca.diag(xs) @ v.XH
-    ZH0 = ca.horzcat(v.Xp[:, N], XHp[:, :Nh - 1]) if Nh else None
-    XCHp = _collocation_states(ZH0, [v.q_scale @ xc for xc in v.XCH], pb.Cc, h) if Nh else []
-    cols_x, cols_xd, cols_drive, v_points = _collocation_columns(pb, v, (l_k, v_k, a_k), XCp, ZH0, XCHp)
+    XHp = ca.diag(xs) @ var.XH
+    ZH0 = ca.horzcat(var.Xp[:, N], XHp[:, :Nh - 1]) if Nh else None
+    XCHp = _collocation_states(ZH0, [var.q_scale @ xc for xc in var.XCH], pb.Cc, h) if Nh else []
+    cols_x, cols_xd, cols_drive, v_points = _collocation_columns(pb, var, (l_k, v_k, a_k), XCp, ZH0, XCHp)
     Xall, XDall, Dall = ca.horzcat(*cols_x), ca.horzcat(*cols_xd), ca.horzcat(*cols_drive)
     force_raw = point.residual.map((N + Nh) * d)(Xall, XDall, Dall)  # unscaled
     # continuity: the interval's polynomial at tau = 1, in scaled variables
-    X_next = (float(pb.Dc[0]) * v.Xp[:, :N] + sum(float(pb.Dc[r]) * XCp[r - 1] for r in range(1, d + 1))) \
+    X_next = (float(pb.Dc[0]) * var.Xp[:, :N] + sum(float(pb.Dc[r]) * XCp[r - 1] for r in range(1, d + 1))) \
         / ca.repmat(xs, 1, N)
     ZH = [ZH0] + XCHp if Nh else []
     XH_next = sum(float(pb.Dc[r]) * ZH[r] for r in range(d + 1)) / ca.repmat(xs, 1, Nh) if Nh else None
@@ -581,26 +581,26 @@ def collocate_dynamics(pb: ProblemData, sc: dict, v: Variables, point=None) -> D
                      Dall=Dall)
 
 
-def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
+def _collocation_columns(pb, var, node_profile, XCp, ZH0, XCHp):
     """The inputs of the mapped dynamics, point by point: the collocation states, their
     derivatives and the drive (l, v, a, ed, edd), trip then hold for each collocation point j;
     and v (scaled by v_max) at the interior collocation points, where v is quadratic between
     nodes and its node bounds alone would let it overshoot. Radau's last point is the next node
     (bounded already; at arrival fixed by an equality, which a bound on the same value would make
     degenerate)."""
-    p, N, Nh, d, h, tau, Cc = pb.p, pb.N, pb.Nh, pb.d, v.h, pb.tau, pb.Cc
+    p, N, Nh, d, h, tau, Cc = pb.p, pb.N, pb.Nh, pb.d, var.h, pb.tau, pb.Cc
     l_k, v_k, a_k = node_profile
     e_amp, w = p.e_amp, p.e_omega
     sheave = pb.p_int.excitation == "sheave"  # then the point adds the excitation (drive_terms)
-    Z = [v.Xp[:, :N]] + XCp
+    Z = [var.Xp[:, :N]] + XCp
     ZH = [ZH0] + XCHp if Nh else []
     cols_x, cols_xd, cols_drive, v_points = [], [], [], []
     for j in range(d):
         xdot = sum(float(Cc[r, j]) * Z[r] for r in range(d + 1)) / h
         th = tau[1 + j] * h
-        lj = l_k + v_k * th + a_k * th**2 / 2 + v.Jp * th**3 / 6
-        vj = v_k + a_k * th + v.Jp * th**2 / 2
-        aj = a_k + v.Jp * th
+        lj = l_k + v_k * th + a_k * th**2 / 2 + var.Jp * th**3 / 6
+        vj = v_k + a_k * th + var.Jp * th**2 / 2
+        aj = a_k + var.Jp * th
         tj = (ca.DM(np.arange(N)).T + tau[1 + j]) * h
         _, ed, edd = (0, ca.DM.zeros(1, N), ca.DM.zeros(1, N)) if sheave else \
             fixed_terms(e_amp, w, ca.sin(w * tj), ca.cos(w * tj))
@@ -610,7 +610,7 @@ def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
         if tau[1 + j] < 1 - 1e-12:
             v_points.append(vj / p.v_max)
         if Nh:
-            th_hold = v.T + (ca.DM(np.arange(Nh)).T + tau[1 + j]) * h
+            th_hold = var.T + (ca.DM(np.arange(Nh)).T + tau[1 + j]) * h
             cols_x.append(XCHp[j])
             cols_xd.append(sum(float(Cc[r, j]) * ZH[r] for r in range(d + 1)) / h)
             _, ed_h, edd_h = (0, ca.DM.zeros(1, Nh), ca.DM.zeros(1, Nh)) if sheave else \
@@ -619,16 +619,16 @@ def _collocation_columns(pb, v, node_profile, XCp, ZH0, XCHp):
     return cols_x, cols_xd, cols_drive, v_points
 
 
-def constraint_builders(pb, sc, v, dy):
+def constraint_builders(pb, sc, var, dy):
     """The constraint builders: the profile's bounds at the interior nodes (cols), v between the
     nodes, |torsion| <= theta_max at the collocation points, and the start and final conditions.
     Bounds are on the interior nodes only: the end values are fixed by equalities, and an equality
     holding a variable on its own bound makes the interior-point KKT system degenerate."""
-    opti, S, p, opt = v.opti, v.S, pb.p, pb.opt
+    opti, S, p, opt = var.opti, var.S, pb.p, pb.opt
     v_lo, v_hi = (0, 1) if pb.sgn > 0 else (-1, 0)
 
     def stage(cols):
-        return [opti.bounded(pb.lo / v.s_scale[0], S[0, cols], pb.hi / v.s_scale[0]),
+        return [opti.bounded(pb.lo / var.s_scale[0], S[0, cols], pb.hi / var.s_scale[0]),
                 opti.bounded(v_lo, S[1, cols], v_hi), opti.bounded(-1, S[2, cols], 1)]
 
     def speed(cols):
@@ -641,37 +641,37 @@ def constraint_builders(pb, sc, v, dy):
         points = [row @ xc[:, trip] for xc in dy.XCp] + ([row @ xc[:, held] for xc in dy.XCHp] if pb.Nh else [])
         return [opti.bounded(-1, ca.horzcat(*points), 1)]
 
-    start = [v.Sp[:, 0] == ca.DM([p.l0, 0.0, 0.0]), v.X[:, 0] == 0]  # at rest in static equilibrium (q = 0)
-    final = [v.Sp[:, pb.N] == ca.DM([p.l_end, 0.0, 0.0])]
-    timing = [opti.bounded(pb.t_min, v.T, 3 * pb.duration)] if opt.free_time else []
+    start = [var.Sp[:, 0] == ca.DM([p.l0, 0.0, 0.0]), var.X[:, 0] == 0]  # at rest in static equilibrium (q = 0)
+    final = [var.Sp[:, pb.N] == ca.DM([p.l_end, 0.0, 0.0])]
+    timing = [opti.bounded(pb.t_min, var.T, 3 * pb.duration)] if opt.free_time else []
     return stage, speed, torsion, start, final, timing
 
 
-def _constrain_flat(pb, sc, v, dy):
+def _constrain_flat(pb, sc, var, dy):
     """All constraints as whole blocks (IPOPT)."""
-    stage, speed, torsion, start, final, timing = constraint_builders(pb, sc, v, dy)
-    opti, N, Nh = v.opti, pb.N, pb.Nh
+    stage, speed, torsion, start, final, timing = constraint_builders(pb, sc, var, dy)
+    opti, N, Nh = var.opti, pb.N, pb.Nh
     for c in timing:
         opti.subject_to(c)
     for c in start + final + stage(slice(1, N)):
         opti.subject_to(c)
-    opti.subject_to(v.S[:, 1:] == dy.S_next)
-    opti.subject_to(v.X[:, 1:] == dy.X_next)
+    opti.subject_to(var.S[:, 1:] == dy.S_next)
+    opti.subject_to(var.X[:, 1:] == dy.X_next)
     if Nh:
-        opti.subject_to(v.XH == dy.XH_next)
+        opti.subject_to(var.XH == dy.XH_next)
     opti.subject_to(dy.force == 0)
     for c in speed(slice(0, N)) + torsion(slice(0, N), slice(0, Nh)):
         opti.subject_to(c)
     if pb.opt.jerk_max:
-        opti.subject_to(opti.bounded(-1, v.Jk, 1))
+        opti.subject_to(opti.bounded(-1, var.Jk, 1))
 
 
-def _constrain_stagewise(pb, sc, v, dy):
+def _constrain_stagewise(pb, sc, var, dy):
     """The constraints stage by stage (FATROP's structure detection reads the order): stage k's
     gap-closing constraint (the next state alone on the left), then its own constraints; the
     columns of the mapped dynamics of stage k are j (N + Nh) + k."""
-    stage, speed, torsion, start, final, timing = constraint_builders(pb, sc, v, dy)
-    opti, N, Nh, d, stages = v.opti, pb.N, pb.Nh, pb.d, v.stage_vars[0]
+    stage, speed, torsion, start, final, timing = constraint_builders(pb, sc, var, dy)
+    opti, N, Nh, d, stages = var.opti, pb.N, pb.Nh, pb.d, var.stage_vars[0]
     for c in timing:  # (FATROP has no free time: empty)
         opti.subject_to(c)
     for k in range(N + Nh):
@@ -689,13 +689,13 @@ def _constrain_stagewise(pb, sc, v, dy):
             for c in torsion(slice(0, 0), slice(k - N, k - N + 1)):
                 opti.subject_to(c)
         if k < N and pb.opt.jerk_max:
-            opti.subject_to(opti.bounded(-1, v.Jk[k], 1))
+            opti.subject_to(opti.bounded(-1, var.Jk[k], 1))
     if not Nh:
         for c in final:
             opti.subject_to(c)
 
 
-def sheave_force_bounds(pb, v, dy) -> list:
+def sheave_force_bounds(pb, var, dy) -> list:
     """force_min <= N(0) <= force_max at every collocation point of the trip and the hold, N(0) the
     internal model's axial force at the head sheave, (m + rho1 l) g + (Q1 u_xi(0) + Q23 theta_xi(0)) / l
     (:mod:`hoist_ocp.model.forces`); the constraints are added, the returned list holds their
@@ -715,16 +715,16 @@ def sheave_force_bounds(pb, v, dy) -> list:
     out = fn.map(U.shape[1])(U)
     lo = -ca.inf if opt.force_min is None else opt.force_min / scale
     hi = ca.inf if opt.force_max is None else opt.force_max / scale
-    v.opti.subject_to(v.opti.bounded(lo, out, hi))
+    var.opti.subject_to(var.opti.bounded(lo, out, hi))
     return [PointGroup(U, (out,), jac, hess)]
 
 
-def quadrature_weights(pb, v):
+def quadrature_weights(pb, var):
     """(1, points): the collocation quadrature weight of every point of the mapped call (trip, then
     hold per collocation point, as :func:`_collocation_columns` orders them), times w_hold over the hold."""
     opt, N, Nh, d = pb.opt, pb.N, pb.Nh, pb.d
     return ca.horzcat(*[float(pb.Bc[j]) * factor * ca.DM.ones(1, n_cols) for j in range(d) for n_cols, factor in
-                        (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * v.h
+                        (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * var.h
 
 
 def objective_integrands(pb, sc, u_pt):
@@ -741,14 +741,14 @@ def arrival_energy(pb, sc, xe):
     return 0.5 * ca.mtimes([xe[Ni:].T, sc["MG_end"], xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, sc["KG_end"], xe[:Ni]])
 
 
-def _objective(pb, sc, v, dy) -> dict:
+def _objective(pb, sc, var, dy) -> dict:
     """The torsion and bounce integrals by the collocation quadrature, as one mapped point Function
     (its Hessian enters the chain rule), phi(u, c) = c_t (theta row . x)^2 + c_u (u1 row . x -
     u1_qs(l, a))^2, c = quadrature weight x term weight / its reference; plus the energy at
     arrival, the jerk and (free time) the duration."""
     opt, N = pb.opt, pb.N
     U_all = ca.vertcat(dy.Xall, dy.XDall, dy.Dall)
-    weights = quadrature_weights(pb, v)
+    weights = quadrature_weights(pb, var)
     u_pt, c_pt = ca.MX.sym("u", U_all.shape[0]), ca.MX.sym("c", 2)
     torsion_sq, bounce_sq = objective_integrands(pb, sc, u_pt)
     integrand = c_pt[0] * torsion_sq + c_pt[1] * bounce_sq
@@ -756,37 +756,37 @@ def _objective(pb, sc, v, dy) -> dict:
     point_hessian = ca.Function("objective_point_hessian", [u_pt, c_pt], [ca.hessian(integrand, u_pt)[0]])
     coeffs = ca.vertcat(opt.w_theta / sc["theta"] * weights, opt.w_u / sc["u"] * weights)
     integrals = ca.sum2(objective_point.map(U_all.shape[1])(U_all, coeffs))
-    energy = arrival_energy(pb, sc, v.Xp[:, N])
-    jerk = ca.sum2(v.Jp**2) * v.h
+    energy = arrival_energy(pb, sc, var.Xp[:, N])
+    jerk = ca.sum2(var.Jp**2) * var.h
     rest = opt.w_energy * energy / sc["energy"] + opt.w_jerk * jerk / sc["jerk"]
     objective = integrals + rest
     if opt.free_time:
-        objective = objective + opt.time_weight * v.T / pb.duration
-    v.opti.minimize(objective)
+        objective = objective + opt.time_weight * var.T / pb.duration
+    var.opti.minimize(objective)
     return {"objective": objective, "rest": rest, "point_hessian": point_hessian, "coeffs": coeffs, "U_all": U_all}
 
 
-def set_initial_values(pb, guess, sc, v):
+def set_initial_values(pb, guess, sc, var):
     """The warm start as the initial values (scaled)."""
-    d, N, Nh, Ni, x_scale, opti = pb.d, pb.N, pb.Nh, pb.Ni, sc["x"], v.opti
+    d, N, Nh, Ni, x_scale, opti = pb.d, pb.N, pb.Nh, pb.Ni, sc["x"], var.opti
     X0 = guess["x_nodes"] / x_scale[:, None]
     XC0 = [guess["x_coll"][j][:Ni] / x_scale[:Ni, None] for j in range(d)]
-    S0 = np.vstack([guess["l"], guess["v"], guess["a"]]) / np.asarray(v.s_scale)
-    J0 = guess["j"] / v.j_scale
+    S0 = np.vstack([guess["l"], guess["v"], guess["a"]]) / np.asarray(var.s_scale)
+    J0 = guess["j"] / var.j_scale
     XH0 = guess["x_hold"] / x_scale[:, None] if Nh else None
     XCH0 = [guess["x_coll_hold"][j][:Ni] / x_scale[:Ni, None] for j in range(d)] if Nh else None
-    if not v.stagewise:
-        opti.set_initial(v.X, X0)
+    if not var.stagewise:
+        opti.set_initial(var.X, X0)
         for j in range(d):
-            opti.set_initial(v.XC[j], XC0[j])
-        opti.set_initial(v.S, S0)
-        opti.set_initial(v.Jk, J0)
+            opti.set_initial(var.XC[j], XC0[j])
+        opti.set_initial(var.S, S0)
+        opti.set_initial(var.Jk, J0)
         if Nh:
-            opti.set_initial(v.XH, XH0)
+            opti.set_initial(var.XH, XH0)
             for j in range(d):
-                opti.set_initial(v.XCH[j], XCH0[j])
+                opti.set_initial(var.XCH[j], XCH0[j])
     else:  # Opti sets initial values on variables, not on the blocks assembled from them
-        states, controls = v.stage_vars
+        states, controls = var.stage_vars
         for k in range(N + Nh + 1):
             opti.set_initial(states[k], np.concatenate([X0[:, k], S0[:, k]]) if k <= N else XH0[:, k - N - 1])
             if k < N:
@@ -794,24 +794,24 @@ def set_initial_values(pb, guess, sc, v):
             elif k < N + Nh:
                 opti.set_initial(controls[k], np.concatenate([XCH0[j][:, k - N] for j in range(d)]))
     if pb.opt.free_time:
-        opti.set_initial(v.T, pb.duration)
+        opti.set_initial(var.T, pb.duration)
 
 
-def _configure_solver(pb, v, dy, ob, groups=(), warm=False):
+def _configure_solver(pb, var, dy, ob, groups=(), warm=False):
     """The solver and its options; the exact derivatives by the chain rule through the mapped point
     Functions (:mod:`.chain_rule`: the dynamics, and ``groups``, e.g. the bounded sheave force); a
     progress record per iteration when verbose (logger ``hoist_ocp.planning``, level INFO)."""
-    opt, opti = pb.opt, v.opti
+    opt, opti = pb.opt, var.opti
     plugin_opts, solver_opts = solver_options(opt, warm)
     if opt.derivatives == "chain_rule":
         dynamics = PointGroup(ob["U_all"], (dy.force_raw,), dy.point.jacobian, dy.point.hessian)
         plugin_opts = dict(plugin_opts, **chain_rule_groups(
             opti.x, opti.p, opti.f, opti.g, [dynamics, *groups],
             objective_points=(ob["rest"], ob["point_hessian"], ob["coeffs"])))
-    if v.stagewise and opt.verbose:
+    if var.stagewise and opt.verbose:
         solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
     opti.solver(opt.solver, plugin_opts, solver_opts)
-    if opt.verbose and not v.stagewise:
+    if opt.verbose and not var.stagewise:
         violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))
 
         def report(i):
@@ -820,11 +820,11 @@ def _configure_solver(pb, v, dy, ob, groups=(), warm=False):
         opti.callback(report)
 
 
-def solve_nlp(pb, v, ob, built, started, interp_error):
+def solve_nlp(pb, var, ob, built, started, interp_error):
     """Solve; (the solution or the last iterate, the statistics). Raises OcpError on failure."""
-    opt, opti, objective = pb.opt, v.opti, ob["objective"]
+    opt, opti, objective = pb.opt, var.opti, ob["objective"]
     try:
-        with _stdout_to_stderr() if v.stagewise and opt.verbose else contextlib.nullcontext(), \
+        with _stdout_to_stderr() if var.stagewise and opt.verbose else contextlib.nullcontext(), \
                 interrupt_noted() as interrupted:
             try:
                 sol = opti.solve()
@@ -849,19 +849,19 @@ def solve_nlp(pb, v, ob, built, started, interp_error):
             "build_time": built, "objective": objective_value,
             "variables": int(opti.nx), "constraints": int(opti.ng),
             "interpolation_error": interp_error, "hold": pb.Nh * pb.duration / pb.N,
-            "timings": {k[7:]: float(v) for k, v in stats.items() if k.startswith("t_wall_")}}
+            "timings": {k[7:]: float(val) for k, val in stats.items() if k.startswith("t_wall_")}}
     if not success:
         raise OcpError(f"{opt.solver} failed: {status} after {info['iterations']} iterations", info)
     return sol, info
 
 
-def extract_solution(pb, sc, v, sol, info) -> OcpSolution:
+def extract_solution(pb, sc, var, sol, info) -> OcpSolution:
     """The optimal profile and the internal model's predictions at the interval ends."""
     p, N, Nh, nx, rows, u1_qs_fn = pb.p, pb.N, pb.Nh, pb.nx, sc["rows"], sc["u1_qs"]
-    Tval = float(sol.value(v.T)) if pb.opt.free_time else pb.duration
-    Sv = np.asarray(sol.value(v.Sp))
-    Jv = np.atleast_1d(np.asarray(sol.value(v.Jp))).ravel()
-    Xv = np.asarray(sol.value(v.Xp))
+    Tval = float(sol.value(var.T)) if pb.opt.free_time else pb.duration
+    Sv = np.asarray(sol.value(var.Sp))
+    Jv = np.atleast_1d(np.asarray(sol.value(var.Jp))).ravel()
+    Xv = np.asarray(sol.value(var.Xp))
     hv = Tval / N
     profile = from_jerk_segments(p.l0, [(hv, float(Sv[2, k]), float(Jv[k])) for k in range(N)], "optimized")
     out_v = rows @ Xv
@@ -869,16 +869,16 @@ def extract_solution(pb, sc, v, sol, info) -> OcpSolution:
                  "u1": out_v[0], "theta1": out_v[1], "theta_end": out_v[2],
                  "u1_qs": np.asarray(u1_qs_fn(np.vstack([Sv[0], Sv[2]]))).ravel()}
     if Nh:  # the hold after arrival, at its interval ends
-        XHp = ca.diag(v.xs) @ v.XH
+        XHp = ca.diag(var.xs) @ var.XH
         out_h = rows @ np.atleast_2d(np.asarray(sol.value(XHp))).reshape(nx, Nh)
         predicted["hold"] = {"t": Tval + hv * np.arange(1, Nh + 1), "u1": out_h[0], "theta1": out_h[1],
                              "theta_end": out_h[2],
                              "u1_qs": np.asarray(u1_qs_fn(np.vstack([np.full(Nh, p.l_end), np.zeros(Nh)]))).ravel()}
     return OcpSolution(profile=profile, predicted=predicted, stats=info, options=pb.opt, params=p,
-                       iterate=solution_values(pb, v, sol))
+                       iterate=solution_values(pb, var, sol))
 
 
-def solution_values(pb, v, sol) -> dict:
+def solution_values(pb, var, sol) -> dict:
     """The solution in the form of :func:`initial_guess` (unscaled), and its constraint multipliers:
     what a warm start from it sets (:func:`warm_start_values`)."""
     N, Nh, d, nx = pb.N, pb.Nh, pb.d, pb.nx
@@ -886,14 +886,14 @@ def solution_values(pb, v, sol) -> dict:
     def value(expr, shape):
         return np.asarray(sol.value(expr), dtype=float).reshape(shape, order="F")
 
-    values = {"x_nodes": value(v.Xp, (nx, N + 1)),
-              "x_coll": np.stack([value(v.q_scale @ xc, (pb.Ni, N)) for xc in v.XC]),
-              "x_hold": value(ca.diag(v.xs) @ v.XH, (nx, Nh)) if Nh else np.zeros((nx, 0)),
-              "x_coll_hold": (np.stack([value(v.q_scale @ xc, (pb.Ni, Nh)) for xc in v.XCH]) if Nh
+    values = {"x_nodes": value(var.Xp, (nx, N + 1)),
+              "x_coll": np.stack([value(var.q_scale @ xc, (pb.Ni, N)) for xc in var.XC]),
+              "x_hold": value(ca.diag(var.xs) @ var.XH, (nx, Nh)) if Nh else np.zeros((nx, 0)),
+              "x_coll_hold": (np.stack([value(var.q_scale @ xc, (pb.Ni, Nh)) for xc in var.XCH]) if Nh
                               else np.zeros((d, pb.Ni, 0))),
-              "l": value(v.Sp[0, :], (N + 1,)), "v": value(v.Sp[1, :], (N + 1,)), "a": value(v.Sp[2, :], (N + 1,)),
-              "j": value(v.Jp, (N,))}
-    return {"values": values, "lam_g": np.asarray(sol.value(v.opti.lam_g), dtype=float).ravel()}
+              "l": value(var.Sp[0, :], (N + 1,)), "v": value(var.Sp[1, :], (N + 1,)), "a": value(var.Sp[2, :], (N + 1,)),
+              "j": value(var.Jp, (N,))}
+    return {"values": values, "lam_g": np.asarray(sol.value(var.opti.lam_g), dtype=float).ravel()}
 
 
 def interrupt_noted():

@@ -28,8 +28,9 @@ import numpy as np
 from .params import EXCITATIONS, HoistParams
 from .profiles import first_reach
 
-__all__ = ["EXCITATIONS", "fixed_terms", "sheave_terms", "excitation_at", "excitation_vector",
-           "excitation_frequency", "peak_angular_frequency", "symbolic_terms", "frequency_along"]
+__all__ = ["EXCITATIONS", "EXCITATION_TYPES", "FixedExcitation", "SheaveExcitation", "excitation_type", "fixed_terms",
+           "sheave_terms", "excitation_at", "excitation_vector", "excitation_frequency", "peak_angular_frequency",
+           "symbolic_terms", "frequency_along"]
 
 
 def fixed_terms(amp, omega, sin_wt, cos_wt):
@@ -46,55 +47,105 @@ def sheave_terms(amp, diameter, phase0, l0, length, speed, accel, sin=np.sin, co
     return amp * s, amp * c * rate, amp * (c * (2.0 * accel / diameter) - s * rate * rate)
 
 
+class FixedExcitation:
+    """``"fixed"``: e = e_amp sin(e_omega t) at every time (the paper's); its runtime vector (e_amp, e_omega)."""
+
+    name = "fixed"
+    vector_size = 2
+
+    @staticmethod
+    def vector(p: HoistParams) -> np.ndarray:
+        return np.array([p.e_amp, p.e_omega])
+
+    @staticmethod
+    def terms(exc, t, length, speed, accel, sin=np.sin, cos=np.cos):
+        """(e, ė, ë) from the runtime vector ``exc`` at times ``t`` (numbers, arrays or CasADi alike)."""
+        return fixed_terms(exc[0], exc[1], sin(exc[1] * t), cos(exc[1] * t))
+
+    @staticmethod
+    def frequency(p: HoistParams, speed) -> np.ndarray:
+        return np.full(np.shape(speed), p.e_omega / (2.0 * math.pi))
+
+    @staticmethod
+    def peak_angular_frequency(p: HoistParams) -> float:
+        return p.e_omega
+
+    @classmethod
+    def frequency_along(cls, p: HoistParams, profile, lengths) -> np.ndarray:
+        return cls.frequency(p, np.zeros(np.shape(lengths)))
+
+
+class SheaveExcitation:
+    """``"sheave"``: a turning head sheave, e = e_amp sin(2 (l - l0) / D + φ0); its runtime vector
+    (e_amp, D, φ0, l0)."""
+
+    name = "sheave"
+    vector_size = 4
+
+    @staticmethod
+    def vector(p: HoistParams) -> np.ndarray:
+        return np.array([p.e_amp, p.sheave_diameter, p.sheave_phase, p.l0])
+
+    @staticmethod
+    def terms(exc, t, length, speed, accel, sin=np.sin, cos=np.cos):
+        return sheave_terms(exc[0], exc[1], exc[2], exc[3], length, speed, accel, sin=sin, cos=cos)
+
+    @staticmethod
+    def frequency(p: HoistParams, speed) -> np.ndarray:
+        return np.abs(np.asarray(speed, dtype=float)) / (math.pi * p.sheave_diameter)
+
+    @staticmethod
+    def peak_angular_frequency(p: HoistParams) -> float:
+        return 2.0 * p.v_max / p.sheave_diameter
+
+    @classmethod
+    def frequency_along(cls, p: HoistParams, profile, lengths) -> np.ndarray:
+        lengths = np.asarray(lengths, dtype=float)
+        return cls.frequency(p, first_reach(profile, lengths)[1]).reshape(lengths.shape)
+
+
+#: The excitation models by the field ``excitation``'s value, each owning its formulas.
+EXCITATION_TYPES = {kind.name: kind for kind in (FixedExcitation, SheaveExcitation)}
+#: The length of :func:`excitation_vector` per excitation model.
+VECTOR_SIZE = {name: kind.vector_size for name, kind in EXCITATION_TYPES.items()}
+
+
+def excitation_type(kind: str):
+    """The excitation model named ``kind`` (:data:`EXCITATION_TYPES`); ValueError for another name."""
+    if kind not in EXCITATION_TYPES:
+        raise ValueError(f"excitation = {kind!r}: allowed values are {', '.join(map(repr, EXCITATIONS))}")
+    return EXCITATION_TYPES[kind]
+
+
 def excitation_at(p: HoistParams, t, length, speed, accel):
     """(e, ė, ë) of ``p``'s excitation at times ``t`` with the drive (l, v, a) there (arrays)."""
-    if p.excitation == "sheave":
-        return sheave_terms(p.e_amp, p.sheave_diameter, p.sheave_phase, p.l0, np.asarray(length, dtype=float),
-                            np.asarray(speed, dtype=float), np.asarray(accel, dtype=float))
-    t = np.asarray(t, dtype=float)
-    w = p.e_omega
-    return fixed_terms(p.e_amp, w, np.sin(w * t), np.cos(w * t))
+    return excitation_type(p.excitation).terms(excitation_vector(p), *(np.asarray(x, dtype=float) for x in
+                                                                      (t, length, speed, accel)))
 
 
 def excitation_vector(p: HoistParams) -> np.ndarray:
     """The runtime parameters of :func:`symbolic_terms` for ``p``: (e_amp, e_omega) for ``"fixed"``,
     (e_amp, D, φ0, l0) for ``"sheave"``."""
-    if p.excitation == "sheave":
-        return np.array([p.e_amp, p.sheave_diameter, p.sheave_phase, p.l0])
-    return np.array([p.e_amp, p.e_omega])
-
-
-#: The length of :func:`excitation_vector` per excitation model.
-VECTOR_SIZE = {"fixed": 2, "sheave": 4}
+    return excitation_type(p.excitation).vector(p)
 
 
 def symbolic_terms(kind: str, exc, t, length, speed, accel):
     """(e, ė, ë) as CasADi expressions of the runtime parameters ``exc`` (:func:`excitation_vector`)."""
-    if kind == "sheave":
-        return sheave_terms(exc[0], exc[1], exc[2], exc[3], length, speed, accel, sin=ca.sin, cos=ca.cos)
-    if kind != "fixed":
-        raise ValueError(f"excitation = {kind!r}: allowed values are {', '.join(map(repr, EXCITATIONS))}")
-    return fixed_terms(exc[0], exc[1], ca.sin(exc[1] * t), ca.cos(exc[1] * t))
+    return excitation_type(kind).terms(exc, t, length, speed, accel, sin=ca.sin, cos=ca.cos)
 
 
 def excitation_frequency(p: HoistParams, speed) -> np.ndarray:
     """The excitation's frequency (Hz) at hoisting speed ``speed`` (m/s): e_omega / 2π for
     ``"fixed"``, |v| / (π D) for ``"sheave"``."""
-    speed = np.asarray(speed, dtype=float)
-    if p.excitation == "sheave":
-        return np.abs(speed) / (math.pi * p.sheave_diameter)
-    return np.full(speed.shape, p.e_omega / (2.0 * math.pi))
+    return excitation_type(p.excitation).frequency(p, speed)
 
 
 def peak_angular_frequency(p: HoistParams) -> float:
     """The fastest excitation any admissible profile gives (rad/s): e_omega, or 2 v_max / D."""
-    return 2.0 * p.v_max / p.sheave_diameter if p.excitation == "sheave" else p.e_omega
+    return excitation_type(p.excitation).peak_angular_frequency(p)
 
 
 def frequency_along(p: HoistParams, profile, lengths) -> np.ndarray:
     """The excitation frequency (Hz) when ``profile`` first reaches each of ``lengths`` (m), NaN
     where it never does (the Campbell diagram's excitation curve; a constant for ``"fixed"``)."""
-    lengths = np.asarray(lengths, dtype=float)
-    if p.excitation != "sheave":
-        return excitation_frequency(p, np.zeros(lengths.shape))
-    return excitation_frequency(p, first_reach(profile, lengths)[1]).reshape(lengths.shape)
+    return excitation_type(p.excitation).frequency_along(p, profile, lengths)

@@ -31,7 +31,7 @@ import numpy as np
 
 from .outputs import atomic_write
 from .parallel import ParallelError, check_workers, run_tasks
-from .params import (FIELD_NAMES, InertFieldWarning, ParameterError, check_type, coerce, load_model,
+from .params import (FIELD_NAMES, HoistParams, InertFieldWarning, ParameterError, check_type, coerce, load_model,
                      warn_inert)
 from .planning import METRICS, optimize_profile, profile_metrics
 from .profiles import scurve_profile, trapezoid_profile
@@ -110,8 +110,9 @@ class SweepSpec:
 
     Parameters
     ----------
-    model : str
-        Model name in ``models/`` or path to a TOML file.
+    model : HoistParams or str
+        The model, as every other entry point takes it (``hoist_ocp.load_model``), or a model name in
+        ``models/`` or the path of a TOML file.
     axes : tuple of Axis
         The varied fields; the points are their Cartesian product.
     overrides : tuple of (name, value)
@@ -134,7 +135,7 @@ class SweepSpec:
         discretisation, cached on disk and shared by the points and the workers.
     """
 
-    model: str = "paper"
+    model: HoistParams | str = "paper"
     axes: tuple = ()
     overrides: tuple = ()
     profile: str = "trapezoid"
@@ -145,6 +146,8 @@ class SweepSpec:
     compiled: bool | None = None
 
     def __post_init__(self):
+        check_type(self.model, (HoistParams, str, os.PathLike), "model",
+                   "a HoistParams (hoist_ocp.load_model), a model name or the path of a .toml file")
         if self.profile not in SWEEP_PROFILES:
             raise SweepError(f"profile = {self.profile!r}: allowed values are {', '.join(map(repr, SWEEP_PROFILES))}")
         if self.method not in METHODS:
@@ -221,6 +224,8 @@ class SweepSpec:
         """The model of the point ``values`` (a field without effect there is said once, by :func:`sweep`)."""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", InertFieldWarning)
+            if isinstance(self.model, HoistParams):
+                return self.model.replace(**dict(self.overrides), **values)
             return load_model(self.model, **dict(self.overrides), **values)
 
     def warn_inert(self):

@@ -101,25 +101,23 @@ def test_suddenly_applied_load_on_a_tip_mass_bar():
     assert abs(frequency / expected - 1.0) < 5e-3
 
 
-def test_design_quantities(paper_case):
-    p, res = paper_case
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", SlackRopeWarning)
-        q = rope_design(res)
-    sheave = res.sheave_force
-    assert q["peak_sheave_force"] == pytest.approx(sheave.max(), rel=1e-12)
-    np.testing.assert_allclose(q["dynamic_load_factor"], np.max(sheave / ((p.m + p.rho1 * res.l) * p.g)))
-    assert q["min_rope_force"] <= res.bucket_force.min() and q["min_rope_force"] <= sheave.min()
-    assert q["peak_guide_force"] == np.abs(res.multipliers[:, 2:]).max()
+def test_design_quantities_against_the_quasi_static_rope():
+    """A gentle S-curve (a_max = 0.5 m/s^2, jerk 0.2 m/s^3: each ramp 2.5 s, longer than the bounce's
+    period) without excitation is quasi-static: the sheave force peaks at (m + rho1 l_end)(g + a_max)
+    decelerating at the bottom, the dynamic load factor at 1 + a_max / g, the smallest rope force is the
+    bucket's m (g - a_max) accelerating at the top (each within 1 %); the safety factor is the breaking
+    force over the peak."""
+    p = ho.load_model("paper", n=4, e_amp=0.0, a_max=0.5)
+    prof = ho.scurve_profile(p, 0.2)
+    res = ho.simulate(p, prof, t_end=prof.arrival + 1.0)
+    q = rope_design(res)
+    assert q["peak_sheave_force"] == pytest.approx((p.m + p.rho1 * p.l_end) * (p.g + p.a_max), rel=0.01)
+    assert q["dynamic_load_factor"] == pytest.approx(1 + p.a_max / p.g, rel=0.01)
+    assert q["min_rope_force"] == pytest.approx(p.m * (p.g - p.a_max), rel=0.01)
+    assert q["min_rope_force_t"] < prof.breaks[2] and q["min_rope_force_x"] > 0.9 * res.l[0]
     assert np.isnan(q["safety_factor"])
-    rated = p.replace(rope_breaking_force=8e5)
-    res.params = rated
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", SlackRopeWarning)
-            assert rope_design(res)["safety_factor"] == pytest.approx(8e5 / sheave.max())
-    finally:
-        res.params = p
+    res.params = p.replace(rope_breaking_force=8e5)
+    assert rope_design(res)["safety_factor"] == pytest.approx(8e5 / q["peak_sheave_force"])
 
 
 def test_slack_rope_is_reported_loudly(tmp_path, capsys):

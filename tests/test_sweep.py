@@ -13,7 +13,7 @@ import pytest
 
 import hoist_ocp as ho
 from hoist_ocp.cli import main
-from hoist_ocp.sweeps import (METRIC_NAMES, SweepError, SweepSpec, check_points, evaluate_point, parse_vary,
+from hoist_ocp.sweeps import (METRIC_NAMES, Axis, SweepError, SweepSpec, check_points, evaluate_point, parse_vary,
                              read_sweep, sweep)
 
 # small and quick: 2 modes, a 36 m trip (9 s) and 7 s after it
@@ -293,3 +293,14 @@ def test_optimized_points_start_from_their_nearest_solved_neighbour(monkeypatch)
     assert [r["status"] for r in res.rows] == ["ok"] * 6 and "solution" not in res.rows[0]
     # points in order (m, lam): (1500, 0), (1500, 1), (2000, 0), (2000, 1), (2500, 0), (2500, 1)
     assert starts == [None, (1500.0, 0.0), (1500.0, 0.0), (2000.0, 0.0), (2000.0, 0.0), (2500.0, 0.0)]
+
+
+def test_a_sweep_takes_a_hoist_params_as_every_entry_point():
+    """SweepSpec(model=HoistParams) is the sweep of that model: the same points' models and the same
+    definition as the model's name with the same fields set."""
+    named = SweepSpec(model="paper", axes=(Axis("lam", (0.0, 1.0)),), overrides=(("m", 1500.0),))
+    given_p = SweepSpec(model=ho.load_model("paper", m=1500.0), axes=(Axis("lam", (0.0, 1.0)),))
+    assert given_p.model_at({"lam": 1.0}) == named.model_at({"lam": 1.0})
+    assert given_p.definition() == named.definition()
+    with pytest.raises(TypeError, match="model"):
+        SweepSpec(model=3, axes=(Axis("lam", (0.0,)),))

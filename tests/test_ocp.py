@@ -232,6 +232,11 @@ def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip):
     kw = dict(intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone", ocp_modes=2, degree=3, w_u=1.0)
     staged = ocp.optimize_profile(p, 12.0, **kw, declaration="stages")
     fat = ocp.optimize_profile(p, 12.0, **dict(kw, solver="fatrop", mu_strategy=None))
+    # FATROP takes the chain-rule derivatives (through nlpsol's function cache): CasADi's AD of the whole
+    # NLP gives the same iterates
+    fat_ad = ocp.optimize_profile(p, 12.0, **dict(kw, solver="fatrop", mu_strategy=None, derivatives="ad"))
+    assert fat.stats["derivatives"] == "chain_rule" and fat_ad.stats["iterations"] == fat.stats["iterations"]
+    assert fat.stats["objective"] == pytest.approx(fat_ad.stats["objective"], rel=1e-9)
     for name in ("variables", "constraints"):
         assert staged.stats[name] == fat.stats[name] == sol.stats[name]
     assert fat.stats["success"] and fat.stats["solver"] == "fatrop" and fat.stats["iterations"] > 0
@@ -304,7 +309,7 @@ def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch, case):
     with pytest.raises(ValueError, match="allowed values are 'chain_rule', 'ad'"):
         ocp.OcpOptions(derivatives="exact")
     assert ocp.OcpOptions(free_time=True).derivatives == "ad"
-    assert ocp.OcpOptions(solver="fatrop").derivatives == "ad"
+    assert ocp.OcpOptions(solver="fatrop").derivatives == "chain_rule"
 
 
 def test_spline_tables_are_clamped_past_their_span():

@@ -144,3 +144,22 @@ def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list,
     hess_lag = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [ca.triu(hess)],
                            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     return {"jac_g": jac_g, "hess_lag": hess_lag}
+
+
+def fatrop_cache(functions: dict, x: ca.MX, p: ca.MX, f: ca.MX) -> dict:
+    """The chain-rule derivatives (:func:`chain_rule_groups`) in the signatures CasADi's FATROP plugin
+    creates for itself — ``nlp_grad_f`` (x, p) -> grad f, ``nlp_jac_g`` (x, p) -> (g, jac_g), ``nlp_hess_l``
+    (x, p, lam_f, lam_g) -> (grad of the Lagrangian, its full symmetric Hessian) — for ``nlpsol``'s
+    option ``cache``: the plugin takes a Function of that name from the cache instead of
+    differentiating the NLP (it has no option like IPOPT's ``jac_g`` / ``hess_lag``)."""
+    xs, ps = ca.MX.sym("x", x.sparsity()), ca.MX.sym("p", p.sparsity())
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", functions["jac_g"].sparsity_out(0).shape[0])
+    g, jac = functions["jac_g"](xs, ps)
+    objective = ca.Function("objective", [x, p], [f])
+    grad_f = ca.Function("nlp_grad_f", [xs, ps], [ca.gradient(objective(xs, ps), xs)], ["x", "p"], ["grad_f_x"])
+    upper = functions["hess_lag"](xs, ps, lam_f, lam_g)
+    hess = upper + upper.T - ca.diag(ca.diag(upper))
+    hess_l = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [lam_f * grad_f(xs, ps) + ca.mtimes(jac.T, lam_g), hess],
+                         ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"])
+    jac_g = ca.Function("nlp_jac_g", [xs, ps], [g, jac], ["x", "p"], ["g", "jac_g_x"])
+    return {"nlp_grad_f": grad_f, "nlp_jac_g": jac_g, "nlp_hess_l": hess_l}

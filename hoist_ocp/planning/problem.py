@@ -97,14 +97,14 @@ class OcpOptions:
         if self.robust is not None and self.robust not in ROBUST_MODES:
             raise ValueError(f"robust = {self.robust!r}: allowed values are {', '.join(map(repr, ROBUST_MODES))}")
         if self.derivatives is None:
-            chain = self.solver == "ipopt" and not self.free_time
+            chain = not self.free_time
             object.__setattr__(self, "derivatives", "chain_rule" if chain else "ad")
         if self.derivatives not in DERIVATIVES:
             raise ValueError(f"derivatives = {self.derivatives!r}: allowed values are "
                              f"{', '.join(map(repr, DERIVATIVES))}")
-        if self.derivatives == "chain_rule" and (self.free_time or self.solver != "ipopt"):
-            raise ValueError("derivatives = 'chain_rule': only with solver = 'ipopt' and a fixed duration "
-                             "(free_time = False); use derivatives = 'ad'")
+        if self.derivatives == "chain_rule" and self.free_time:
+            raise ValueError("derivatives = 'chain_rule': only with a fixed duration (free_time = False); use "
+                             "derivatives = 'ad'")
         if self.solver not in SOLVERS:
             raise ValueError(f"solver = {self.solver!r}: allowed values are {', '.join(map(repr, SOLVERS))}")
         self._defaults_that_apply()

@@ -63,7 +63,7 @@ from ..params import HoistParams, check_type
 from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import excitation_vector, fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
-from .chain_rule import PointGroup, chain_rule_groups
+from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache
 from .problem import (WARM_START_DT, OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params,
                       minimum_duration)
 from .solution import OcpSolution
@@ -805,9 +805,11 @@ def _configure_solver(pb, var, dy, ob, groups=(), warm=False):
     plugin_opts, solver_opts = solver_options(opt, warm)
     if opt.derivatives == "chain_rule":
         dynamics = PointGroup(ob["U_all"], (dy.force_raw,), dy.point.jacobian, dy.point.hessian)
-        plugin_opts = dict(plugin_opts, **chain_rule_groups(
-            opti.x, opti.p, opti.f, opti.g, [dynamics, *groups],
-            objective_points=(ob["rest"], ob["point_hessian"], ob["coeffs"])))
+        derivatives = chain_rule_groups(opti.x, opti.p, opti.f, opti.g, [dynamics, *groups],
+                                        objective_points=(ob["rest"], ob["point_hessian"], ob["coeffs"]))
+        if opt.solver == "fatrop":
+            derivatives = {"cache": fatrop_cache(derivatives, opti.x, opti.p, opti.f)}
+        plugin_opts = dict(plugin_opts, **derivatives)
     if var.stagewise and opt.verbose:
         solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
     opti.solver(opt.solver, plugin_opts, solver_opts)

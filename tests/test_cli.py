@@ -8,6 +8,8 @@ import sys
 import numpy as np
 import pytest
 
+import hoist_ocp as ho
+
 CLI = [sys.executable, "-m", "hoist_ocp.cli"]
 
 
@@ -140,6 +142,16 @@ def test_reproduce_writes_figures_and_summary(reproduced):
     for lam in ("1e-05", "0", "0.5", "1"):
         assert f"| {lam} | {numbers['paper_basis'][lam]['resonance']:.2f} |" in text
     assert "rigid-rail" in text and "Converged answers" in text
+    # each resonance of the simulated u1 follows, by a passage's lag of a few seconds, the time at which the
+    # trapezoid brings the bounce mode of the frozen-length modal analysis (another computation) to 2 Hz
+    from hoist_ocp.analysis import excitation_crossings, family_frequencies
+
+    for lam in ("1e-05", "0", "0.5", "1"):
+        p = ho.load_model("paper", basis="paper", lam=float(lam))
+        lengths = np.linspace(p.l0, p.l_end, 41)
+        bounce = family_frequencies(p, lengths)[1]["longitudinal"]
+        crossing = excitation_crossings(lengths, bounce, p.e_omega / (2 * np.pi), ho.trapezoid_profile(p))[0][2]
+        assert crossing < numbers["paper_basis"][lam]["resonance"] < crossing + 5.0, lam
 
 
 @pytest.mark.slow

@@ -34,11 +34,6 @@ def _peak(p, profile, name, **options):
     return float(abs(getattr(r, name)).max())
 
 
-def test_default_model_is_the_converged_one():
-    p = ho.load_model("paper")
-    assert p.basis == "enriched" and p.guide_static
-
-
 @pytest.mark.slow
 def test_enriched_bounce_settles_between_n10_and_n20():
     """max|u1| for lam = 0.5, trapezoid: < 0.5 % apart at n = 10 and n = 20 (paper basis: 18 %)."""

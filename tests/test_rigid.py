@@ -39,9 +39,16 @@ def test_cable_guided_model_with_stiff_guides_is_the_rigid_rail_model():
 
 
 def test_rigid_rail_bases():
+    """What the bases mean at the bucket (xi = 1): the paper's quarter sines have no strain there, the
+    enriched u basis has (it holds the static stretch, linear in xi); theta of a torque-transmitting swivel
+    is held at the bucket (sines vanish there), of a free one it is free (its strain is not forced to zero)."""
     enriched, paper = build_rigid_rail_model(3), build_rigid_rail_model(3, basis="paper")
-    assert enriched.u_basis.kind == "quarter_sine+linear" and enriched.theta_basis.kind == "sine"
-    assert paper.u_basis.kind == "quarter_sine" and enriched.n_q == 3 + 1 + 3 + 1
-    assert build_rigid_rail_model(3, torque_transmitting=False).theta_basis.kind == "quarter_sine+linear"
+    assert np.allclose(paper.u_basis.slopes([1.0]), 0.0) and np.abs(enriched.u_basis.slopes([1.0])).max() > 0.1
+    xi = np.linspace(0.0, 1.0, 11)
+    static = np.linalg.lstsq(enriched.u_basis.values(xi), xi, rcond=None)[0]
+    assert np.allclose(enriched.u_basis.values(xi) @ static, xi, atol=1e-12)  # the stretch, exactly
+    assert np.allclose(enriched.theta_basis.values([1.0]), 0.0)
+    free = build_rigid_rail_model(3, torque_transmitting=False)
+    assert np.abs(free.theta_basis.values([1.0])).max() > 0.1
     with pytest.raises(ValueError, match="basis = 'sines'"):
         build_rigid_rail_model(3, basis="sines")

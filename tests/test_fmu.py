@@ -96,7 +96,8 @@ def reference_signals(p, r):
     (y1 = a theta1, y2 = -b theta1, Eq. 10), the rest as SimResult names them."""
     ref = {"l": r.l, "v": r.v, "e": excitation_at(p, r.t, r.l, r.v, r.a)[0], "u1": r.u1, "theta1": r.theta1,
            "theta_end": r.theta_end, "y1_sleeve": p.a * r.theta1, "y2_sleeve": -p.b * r.theta1,
-           "sheave_force": r.sheave_force, "bucket_force": r.bucket_force, "sheave_torque": r.sheave_torque}
+           "sheave_force": r.sheave_force, "bucket_force": r.bucket_force, "sheave_torque": r.sheave_torque,
+           "min_rope_force": r.field("axial_force", np.linspace(0.0, 1.0, 41)).min(axis=1)}
     ref.update({name: r.multipliers[:, i] for i, (name, _, _) in enumerate(MULTIPLIERS)})
     return ref
 
@@ -253,6 +254,23 @@ def test_refusals_name_the_variable_and_go_through_the_logger(small_fmu):
         for k in range(400):
             s.slave.doStep(currentCommunicationPoint=k * 0.01, communicationStepSize=0.01)
     assert "out of (0, L)" in s.messages[-1]
+    s.slave.freeInstance()
+
+
+@pytest.mark.slow
+@needs_cc
+def test_a_slack_rope_is_said_once_when_the_outputs_show_it(small_fmu):
+    """The paper's trapezoid takes the linear rope below zero force (docs/model.md): the first output read
+    where min_rope_force < 0 logs one warning naming its time, and only that one."""
+    path, unzipped = small_fmu
+    s = Slave(path, unzipped, "slack")
+    s.start()
+    rows = s.run(trapezoid_accelerations(ho.load_model("paper", n=3), t_end=30.0))
+    force = rows[:, OUTPUTS.index("min_rope_force")]
+    first = int(np.argmax(force < 0))
+    assert force.min() < 0 and force[0] > 0
+    slack = [m for m in s.messages if "slack" in m]
+    assert len(slack) == 1 and float(slack[0].split()[2]) == pytest.approx(first * 0.01, abs=1e-9)
     s.slave.freeInstance()
 
 

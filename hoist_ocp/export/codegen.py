@@ -47,6 +47,7 @@ import os
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from ..model.forces import axial_force, rope_torque
 from ..model.hoist import MULTIPLIERS, PHYSICAL_PARAMETERS, HoistModel, model_for, split_drive
@@ -63,6 +64,8 @@ FUNCTIONS = ("hoist_dae_residual", "hoist_dae_jac", "hoist_ode", "hoist_ode_jac"
              "hoist_step_matrices", "hoist_step_forces", "hoist_step", "hoist_outputs", "hoist_signals")
 
 SERIES_BY_NAME = {s[0]: s for s in SERIES}
+#: Points in xi at which ``hoist_signals`` takes the smallest rope force (those of :func:`hoist_ocp.analysis.rope_design`).
+ROPE_POINTS = 41
 #: The signals of ``hoist_signals``, in order: name (as :class:`~hoist_ocp.simulation.results.SimResult`
 #: calls the series), unit, meaning.
 SIGNALS = (
@@ -71,6 +74,8 @@ SIGNALS = (
     ("y2_sleeve", "m", "deflection of guiding cable 2 at the sleeve, y2(l/L, t)"),
     *MULTIPLIERS,
     *(SERIES_BY_NAME[name] for name in ("sheave_force", "bucket_force", "sheave_torque")),
+    ("min_rope_force", "N", f"the smallest axial force along the hoisting cable ({ROPE_POINTS} points in xi, with the "
+                            "static correction); below zero the linear rope pushes: a real rope is slack there"),
 )
 
 
@@ -122,7 +127,8 @@ def signals_function(model: HoistModel):
     q, qd from the model's ``lift``; the constraint forces from its ``multipliers`` (the saddle-point
     system at the state); the guide deflections at the sleeve, eta = l/L, including the tent (1 at
     its kink); the rope's axial force N = [m + rho1 l (1 - xi)] g + (Q1 u_xi + Q23 theta_xi) / l +
-    (a + e'') c(xi, l) at xi = 0 and 1 and the torque M = (Q23 u_xi + Q4 theta_xi) / l at xi = 0
+    (a + e'') c(xi, l) at xi = 0 and 1 and its minimum over :data:`ROPE_POINTS` points, and the torque
+    M = (Q23 u_xi + Q4 theta_xi) / l at xi = 0
     (:mod:`hoist_ocp.model.forces`). The static correction c is computed, not tabulated:
     c = -[m + rho1 l (1 - xi)] - (Q1 u_xi + Q23 theta_xi) / l of the quasi-static state under a unit
     acceleration, KG q_i = FG at (l, 0, 1, 0, 0) (:func:`hoist_ocp.model.modal.quasi_static_state`),
@@ -150,8 +156,9 @@ def signals_function(model: HoistModel):
         correction = -axial_force(P["m"], P["rho1"], 1.0, P["Q1"], P["Q23"], d[0], *strains(x, qs), x)
         return axial_force(P["m"], P["rho1"], P["g"], P["Q1"], P["Q23"], d[0], *strains(x, xi), x) + rigid * correction
 
+    along = ca.mmin(ca.vertcat(*(axial(float(x)) for x in np.linspace(0.0, 1.0, ROPE_POINTS))))
     out = ca.vertcat(q[lay.index("u1")], q[lay.index("theta1")], theta_end, *sleeve, mu, axial(0.0), axial(1.0),
-                     rope_torque(P["Q23"], P["Q4"], d[0], *strains(0.0, xi)))
+                     rope_torque(P["Q23"], P["Q4"], d[0], *strains(0.0, xi)), along)
     return ca.Function("hoist_signals", [xi, drive, phys], [out], ["xi", "drive", "phys"], ["signals"])
 
 

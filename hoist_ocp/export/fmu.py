@@ -199,7 +199,7 @@ def fmu_header(variables, guid: str) -> str:
              f"#define HOIST_FMU_STEPS_PER_PERIOD {_number(STEPS_PER_PERIOD)}",
              f"#define HOIST_FMU_MAX_SUBSTEPS {MAX_SUBSTEPS}"]
     lines += [f"#define HOIST_FMU_VR_{v.name} {v.value_reference}" for v in reals
-              if v.causality != "output" or v.name in ("l", "v", "e")]
+              if v.causality != "output" or v.name in ("l", "v", "e", "min_rope_force")]
     lines += [array("double", "HOIST_FMU_START", [_number(v.start or 0.0) for v in reals]),
               "/* the parameters' ranges: HOIST_FMU_MIN_KIND 0 none, 1 >= min, 2 > min */",
               array("double", "HOIST_FMU_MIN", [_number(v.minimum or 0.0) for v in params]),
@@ -224,8 +224,8 @@ def _documentation(p: HoistParams, variables) -> str:
               "fixed at export (export another FMU for another discretisation).",
               "The cable length must stay within (0, L): a step that would leave it is refused (fmi2Error).",
               "|a| must stay below g (free fall: the rope would go slack).",
-              "The rope is linear: it can push. A rope force (sheave_force, bucket_force, or anywhere along the rope) "
-              "below zero means a real rope would go slack there; the answer is not valid from then on.",
+              "The rope is linear: it can push. A rope force below zero (min_rope_force, the smallest along the rope) "
+              "means a real rope would go slack there; the answer is not valid from then on (a logger warning, once).",
               "Every communication step must be a whole multiple of the parameter step; fewer than "
               f"{STEPS_PER_PERIOD} steps per period of the bucket's bounce or of the excitation gives a warning.",
               "Start: rest in static equilibrium at l0 (q = 0)."]

@@ -29,7 +29,7 @@ typedef struct {
     double real[HOIST_FMU_N_REAL];   /* every Real variable, indexed by its value reference */
     int integer[HOIST_FMU_N_INTEGER];
     double xi[HOIST_N_XI], t, l, v;  /* the state */
-    int outputs_valid, warned_step;
+    int outputs_valid, warned_step, warned_slack;
     hoist_excitation exc;
     char message[512];
     hoist_factor factor;
@@ -59,6 +59,7 @@ static void rest_state(instance *in) {
     in->v = 0.0;
     in->outputs_valid = 0;
     in->warned_step = 0;
+    in->warned_slack = 0;
     in->exc.kind = in->integer[HOIST_FMU_VR_excitation];
     in->exc.amp = in->real[HOIST_FMU_VR_e_amp];
     in->exc.omega = in->real[HOIST_FMU_VR_e_omega];
@@ -115,6 +116,12 @@ static fmi2Status update_outputs(instance *in) {
     in->real[HOIST_FMU_VR_v] = in->v;
     in->real[HOIST_FMU_VR_e] = hoist_excitation_displacement(&in->exc, in->t, drive);
     in->outputs_valid = 1;
+    if (!in->warned_slack && in->real[HOIST_FMU_VR_min_rope_force] < 0.0) {
+        in->warned_slack = 1;
+        return WARN(in, "t = %.17g s: the rope force reaches %.6g N below zero: the linear rope pushes, a real rope "
+                    "is slack there; the outputs are outside the model's validity from here", in->t,
+                    in->real[HOIST_FMU_VR_min_rope_force]);
+    }
     return fmi2OK;
 }
 
@@ -229,12 +236,17 @@ static fmi2Status check_refs(instance *in, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
     instance *in = (instance *)c;
     size_t i;
+    fmi2Status status = fmi2OK;
     if (in == NULL) return fmi2Error;
     if (check_refs(in, vr, nvr, HOIST_FMU_N_REAL, "fmi2GetReal") != fmi2OK) return fmi2Error;
     for (i = 0; i < nvr; ++i)
-        if (vr[i] >= HOIST_FMU_VR_l && update_outputs(in) != fmi2OK) return fmi2Error;
+        if (vr[i] >= HOIST_FMU_VR_l) {
+            status = update_outputs(in);
+            if (status > fmi2Warning) return status;
+            break;
+        }
     for (i = 0; i < nvr; ++i) value[i] = in->real[vr[i]];
-    return fmi2OK;
+    return status;
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {

@@ -5,12 +5,13 @@ Usage: python scripts/bench_fmu.py [--modes 10 20] [--step 0.01] [--t-end 50] [-
 The paper case (trapezoid, fixed excitation) driven tick by tick through FMPy's FMU2Slave: per
 communication step set the acceleration, fmi2DoStep, read all outputs. Each call is timed with
 perf_counter around the ctypes call (the Python call's few microseconds included: an upper bound on
-the C's own cost). The process is pinned to one core where the OS allows it. Prints a markdown
+the C's own cost; Python's garbage collector off while timing). The process is pinned to one core where the OS allows it. Prints a markdown
 table: per n the median, 99th percentile and worst fmi2DoStep and outputs read, and the worst as a
 share of the communication step (the target: <= 10 % of 10 ms at n = 10).
 """
 
 import argparse
+import gc
 import os
 import platform
 import tempfile
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, defaultCallbacks
 
 import hoist_ocp as ho
 
@@ -30,12 +31,16 @@ def run_once(path, unzipped, accelerations, H):
     outs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
     s = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
                   instanceName="bench")
-    s.instantiate()
+    quiet = fmi2CallbackLoggerTYPE(lambda *args: None)  # the paper case's slack-rope warning is not timed
+    callbacks = fmi2CallbackFunctions(logger=quiet, allocateMemory=defaultCallbacks.allocateMemory,
+                                      freeMemory=defaultCallbacks.freeMemory)
+    s.instantiate(callbacks=callbacks)
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.setReal([vr["step"]], [H])
     s.exitInitializationMode()
     steps, reads = np.empty(len(accelerations)), np.empty(len(accelerations))
+    gc.disable()  # Python's collector must not pause inside a timed call: the C's cost is measured
     for k, a in enumerate(accelerations):
         s.setReal([vr["a"]], [float(a)])
         t0 = time.perf_counter()
@@ -43,6 +48,7 @@ def run_once(path, unzipped, accelerations, H):
         t1 = time.perf_counter()
         s.getReal(outs)
         steps[k], reads[k] = t1 - t0, time.perf_counter() - t1
+    gc.enable()
     s.terminate()
     s.freeInstance()
     return steps, reads

@@ -34,12 +34,11 @@ from ..outputs import OutputError, atomic_write, check_file
 from ..params import FIELDS, MAX_STATIC_STRAIN, MIN_STEP, HoistParams, check_type
 from ..simulation.compiled import compile_source, compiler_found
 from ..simulation.radau import STEPS_PER_PERIOD, default_step
-from .codegen import C_DIR, SIGNALS, ExportError, export_functions, write_library
+from ..simulation.cstep import step_system_functions
+from .codegen import C_DIR, SIGNALS, ExportError, outputs_function, signals_function, write_library
 
 #: The identifier of the FMU's binary and functions.
 MODEL_IDENTIFIER = "hoist"
-#: The generated C Functions the FMU needs (of :data:`.codegen.FUNCTIONS`).
-FMU_FUNCTIONS = ("hoist_step_matrices", "hoist_step_forces", "hoist_outputs", "hoist_signals")
 #: FMU names of the physical parameters whose field name would collide with a signal (the input ``a``).
 RENAMED = {"a": "a_guide", "b": "b_guide"}
 #: The start length, the excitation and the internal step follow the physical parameters.
@@ -240,11 +239,12 @@ def _documentation(p: HoistParams, variables) -> str:
 
 
 def fmu_sources(p: HoistParams, variables) -> tuple:
-    """``({file name: text}, guid)``: the C sources of the FMU (the library of :data:`FMU_FUNCTIONS`,
+    """``({file name: text}, guid)``: the C sources of the FMU (the library of the functions it calls,
     ``fmi2Functions.c``, ``hoist_fmu.h`` and :data:`FMI_HEADERS`). The GUID is a digest of the
     sources and the variables: the same model gives the same GUID."""
     model = model_for(p)
-    functions = [f for f in export_functions(model) if f.name() in FMU_FUNCTIONS]
+    # the generated Functions the FMU calls: the step's two, hoist_outputs and hoist_signals
+    functions = [*step_system_functions(model), outputs_function(model), signals_function(model)]
     with tempfile.TemporaryDirectory() as tmp:  # CasADi's code generator writes into a directory
         write_library(p, model, functions, Path(tmp))
         files = {f.name: f.read_text() for f in sorted(Path(tmp).iterdir())}

@@ -401,7 +401,7 @@ static fmi2Status advance(instance *in, double t0, double H, long k) {
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real H, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     instance *in = (instance *)c;
     const double *r;
-    double step, l_end, a, ratio, lmin;
+    double step, a, ratio, lmin, lmax;
     long k;
     fmi2Status status = fmi2OK;
     (void)noSetFMUStatePriorToCurrentPoint;
@@ -422,15 +422,19 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real H, fmi2Boolean noSet
     if (!(fabs(a) < r[HOIST_FMU_VR_g]))
         return FAIL(in, "a = %.17g m/s^2: |a| must be below g = %.17g m/s^2 (faster is free fall: the rope goes slack, "
                     "outside the model)", a, r[HOIST_FMU_VR_g]);
-    /* l is quadratic over the step: its extreme is at an end or where v + a tau = 0 */
-    l_end = in->l + in->v * H + 0.5 * a * H * H;
-    lmin = in->l < l_end ? in->l : l_end;
-    if (a != 0.0 && -in->v / a > 0.0 && -in->v / a < H) {
-        double tau = -in->v / a, lx = in->l + in->v * tau + 0.5 * a * tau * tau;
-        lmin = lx < lmin ? lx : lmin;
-        l_end = lx > l_end ? lx : l_end;
+    /* l is quadratic over the step: its extremes are at the ends or where v + a tau = 0 */
+    lmin = lmax = in->l;
+    {
+        double ends[2], tau = a != 0.0 ? -in->v / a : -1.0;
+        int i;
+        ends[0] = in->l + in->v * H + 0.5 * a * H * H;
+        ends[1] = tau > 0.0 && tau < H ? in->l + in->v * tau + 0.5 * a * tau * tau : in->l;
+        for (i = 0; i < 2; ++i) {
+            lmin = ends[i] < lmin ? ends[i] : lmin;
+            lmax = ends[i] > lmax ? ends[i] : lmax;
+        }
     }
-    if (!(lmin > 0.0) || !(l_end < r[HOIST_FMU_VR_L]) || !(in->l < r[HOIST_FMU_VR_L]))
+    if (!(lmin > 0.0) || !(lmax < r[HOIST_FMU_VR_L]))
         return FAIL(in, "a = %.17g m/s^2 over [%.17g, %.17g] s takes the cable length out of (0, L) = (0, %.17g) m",
                     a, t, t + H, r[HOIST_FMU_VR_L]);
     if (!in->warned_step && H / (double)k > 1.0 / (HOIST_FMU_STEPS_PER_PERIOD * fastest_frequency(in, lmin, fabs(in->v) + fabs(a) * H))) {

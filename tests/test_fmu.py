@@ -66,6 +66,13 @@ def test_parameters_carry_the_models_values_and_ranges(sources_only):
     assert all(v.variability == "fixed" for v in md.modelVariables if v.causality == "parameter")
 
 
+def test_a_failing_compiler_gives_a_sources_only_fmu(tmp_path, monkeypatch):
+    monkeypatch.setenv("CC", "false")  # found on the PATH, fails on every call
+    monkeypatch.setenv("HOIST_OCP_CACHE", str(tmp_path / "cache"))
+    done = export_fmu(ho.load_model("paper", n=2), tmp_path / "h.fmu")
+    assert done.binary is None and "could not be built" in done.note and validate_fmu(str(done.path)) == []
+
+
 def test_existing_file_refused_without_force(tmp_path):
     path = tmp_path / "h.fmu"
     path.write_text("mine")

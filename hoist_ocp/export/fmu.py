@@ -283,7 +283,10 @@ def build_binary(files: dict) -> tuple:
         return None, f"no C compiler ({os.environ.get('CC', 'cc')}) found: a sources-only FMU (the importing tool builds it)"
     headers = {k: v for k, v in files.items() if k.endswith(".h")}
     parts = [(files[name], name == "hoist_model.c") for name in COMPILED_SOURCES]
-    return compile_source(f"fmu_{MODEL_IDENTIFIER}", parts, headers=headers), ""
+    try:
+        return compile_source(f"fmu_{MODEL_IDENTIFIER}", parts, headers=headers), ""
+    except (RuntimeError, OSError) as exc:  # a broken $CC or an unwritable cache: the sources still serve
+        return None, f"the binary could not be built ({str(exc).splitlines()[0][:300]}): a sources-only FMU"
 
 
 def export_fmu(p: HoistParams, path, force: bool = False, binary: bool = True) -> FmuExport:

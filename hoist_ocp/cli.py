@@ -220,15 +220,31 @@ def cmd_simulate(args):
 
 def rope_table(q: dict, p) -> str:
     """The rope's design quantities (:func:`hoist_ocp.analysis.rope_design`) as a short table."""
-    slack = "  <- below zero: the rope goes slack, outside the model's validity" if q["min_rope_force"] < 0 else ""
+    pushes = p.rope == "linear" and q["min_rope_force"] < 0
+    slack = "  <- below zero: the rope goes slack, outside the model's validity (try --set rope=tension_only)" \
+        if pushes else ""
     safety = f"{q['safety_factor']:.2f}" if q["safety_factor"] == q["safety_factor"] else "- (no rope_breaking_force)"
-    lines = ["rope:",
+    lines = ["rope:" + ("  (tension-only: it goes slack instead of pushing)" if p.rope == "tension_only" else ""),
              f"  peak sheave force      {q['peak_sheave_force']:10.4g} N    (dynamic load factor {q['dynamic_load_factor']:.3f})",
+             f"  sheave load range      {q['dynamic_load_range']:10.4g} N",
+             f"  peak rope force        {q['peak_rope_force']:10.4g} N",
              f"  smallest rope force    {q['min_rope_force']:10.4g} N    at t = {q['min_rope_force_t']:.2f} s, "
-             f"x = {q['min_rope_force_x']:.1f} m{slack}",
-             f"  peak rope torque       {q['peak_rope_torque']:10.4g} N*m",
-             f"  peak guide-sleeve force {q['peak_guide_force']:9.4g} N",
-             f"  safety factor          {safety}"]
+             f"x = {q['min_rope_force_x']:.1f} m{slack}"]
+    intervals = q.get("slack_intervals", [])
+    if p.rope == "tension_only" and intervals:
+        lines.append(f"  slack                  {len(intervals)} interval(s), {q['slack_time']:.2f} s in all, up to "
+                     f"{q['max_slack_length']:.1f} m of rope")
+        for r in intervals[:5]:
+            lines.append(f"    {r['start']:8.2f} - {r['end']:8.2f} s  slack length {r['max_slack_length']:7.1f} m  "
+                         f"snap {r['snap_force']:10.4g} N at t = {r['snap_force_t']:.2f} s")
+        if len(intervals) > 5:
+            lines.append(f"    ... {len(intervals) - 5} more (all in the result's stats['rope']['slack_intervals'])")
+        lines.append(f"  snap force             {q['snap_force']:10.4g} N    at t = {q['snap_force_t']:.2f} s")
+    elif p.rope == "tension_only":
+        lines.append("  slack                  never (the rope stays taut)")
+    lines += [f"  peak rope torque       {q['peak_rope_torque']:10.4g} N*m",
+              f"  peak guide-sleeve force {q['peak_guide_force']:9.4g} N",
+              f"  safety factor          {safety}"]
     if p.basis == "paper":
         lines.append("  (paper basis: the force at the bucket is m g by construction; use the default basis)")
     return "\n".join(lines)

@@ -34,13 +34,15 @@ MODELS_DIR = _models_dir()
 #: than 1e-9 s, and nothing in a hoist's dynamics is resolved by steps below a microsecond.
 MIN_STEP = 1e-6
 
-BASES = ("paper", "enriched")
+BASES = ("paper", "enriched", "elements")
 #: Guiding-cable trial functions; "auto" follows ``basis`` (paper -> sine, enriched -> sine+static).
 GUIDE_BASES = ("auto", "sine", "sine+static")
 #: Head-sheave excitation models (:mod:`hoist_ocp.excitation`): the paper's sinusoid in time, or a
 #: turning sheave whose angle is the rope paid out over it.
 EXCITATIONS = ("fixed", "sheave")
-CHOICES = {"basis": BASES, "guide_basis": GUIDE_BASES, "excitation": EXCITATIONS}
+#: The hoisting rope's law (:mod:`hoist_ocp.model.rope`): the paper's linear rope, or one that cannot push.
+ROPES = ("linear", "tension_only")
+CHOICES = {"basis": BASES, "guide_basis": GUIDE_BASES, "excitation": EXCITATIONS, "rope": ROPES}
 
 
 class ParameterError(ValueError):
@@ -115,17 +117,21 @@ class HoistParams:
                 upper=(MAX_MODES, "the symbolic model's size grows as n^2"))
     t_end: float = _f("s", "simulated time")
     dt_out: float = _f("s", "output step (at least 1e-6 s)")
-    basis: str = _f("-", "trial functions: 'paper' (Eq. 12 as printed) or 'enriched' (static shape xi added "
-                         "to u and theta; guides as guide_basis='auto' selects)", "basis")
+    basis: str = _f("-", "trial functions: 'paper' (Eq. 12 as printed), 'enriched' (static shape xi added "
+                         "to u and theta) or 'elements' (n finite elements in xi: hat functions, for "
+                         "rope = 'tension_only'); guides as guide_basis='auto' selects", "basis")
     n_guide: int = _f("-", "number of sine modes per guiding cable (0: same as n)", "count0",
                       upper=(MAX_MODES, "the symbolic model's size grows as n^2"))
     guide_basis: str = _f("-", "guiding-cable trial functions: 'sine' (Eq. 12), 'sine+static' (plus the exact "
                                "static deflection under the sleeve load, a tent with its kink at l/L), or 'auto' "
-                               "(sine for basis='paper', sine+static for 'enriched')", "guide_basis")
+                               "(sine for basis='paper', sine+static otherwise)", "guide_basis")
     rayleigh_alpha: float = _f("1/s", "mass-proportional Rayleigh damping coefficient", "nonnegative")
     rayleigh_beta: float = _f("s", "stiffness-proportional Rayleigh damping coefficient", "nonnegative")
     rope_breaking_force: float = _f("N", "minimum breaking force of the hoisting rope, for the safety factor "
                                          "(0: not given)", "nonnegative")
+    rope: str = _f("-", "hoisting-rope law: 'linear' (the paper's: the rope can push) or 'tension_only' (the "
+                        "axial force is max(0, N): the rope goes slack and snaps taut again; method 'idas', "
+                        "best with basis = 'elements')", "rope")
 
     def __post_init__(self):
         if self.excitation == "sheave" and not (isinstance(self.sheave_diameter, (int, float))
@@ -170,7 +176,7 @@ class HoistParams:
     def guide_static(self) -> bool:
         """Whether each guiding cable carries the static-correction (sleeve-load) shape."""
         if self.guide_basis == "auto":
-            return self.basis == "enriched"
+            return self.basis != "paper"
         return self.guide_basis == "sine+static"
 
     def replace(self, **changes) -> "HoistParams":
@@ -190,7 +196,7 @@ FIELDS = {f.name: f for f in dataclasses.fields(HoistParams)}
 #: Defaults for the optional fields; every other field must be given in the TOML file.
 OPTIONAL_DEFAULTS = {"basis": "enriched", "guide_basis": "auto", "n_guide": 0,
                      "excitation": "fixed", "sheave_diameter": 0.0, "sheave_phase": 0.0,
-                     "rayleigh_alpha": 0.0, "rayleigh_beta": 0.0, "rope_breaking_force": 0.0}
+                     "rayleigh_alpha": 0.0, "rayleigh_beta": 0.0, "rope_breaking_force": 0.0, "rope": "linear"}
 
 
 def inert_fields(p: HoistParams) -> dict:

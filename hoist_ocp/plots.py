@@ -9,6 +9,7 @@ import math
 import numpy as np
 from matplotlib.figure import Figure  # no pyplot: no global figure state, no display needed
 
+from .analysis import rope_design
 from .outputs import atomic_write
 from .params import FIELDS
 from .sweeps import metric_unit
@@ -56,6 +57,8 @@ def plot_simulation(res, path):
     ax.plot(res.t, res.sheave_force / 1e3, lw=0.7, label="at the head sheave, N(0, t)")
     ax.plot(res.t, res.bucket_force / 1e3, lw=0.7, label="at the bucket, N(l, t)")
     ax.axhline(0.0, color="k", lw=0.8, ls=":")
+    if res.params.rope == "tension_only":
+        _mark_slack(ax, res)
     ax.set_ylabel("rope force (kN)")
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
@@ -63,6 +66,16 @@ def plot_simulation(res, path):
     p = res.params
     axes[0].set_title(f"λ = {p.lam:g}, n = {p.n}, basis = {p.basis}, method = {res.method}")
     _save(fig, path)
+
+
+def _mark_slack(ax, res):
+    """The tension-only rope's slack intervals shaded on the force axis, and its snap force marked."""
+    rope = res.stats.get("rope") or rope_design(res, warn=False)
+    for i, r in enumerate(rope["slack_intervals"]):
+        ax.axvspan(r["start"], r["end"] + 1e-3, color="C3", alpha=0.25, lw=0, label="slack" if i == 0 else None)
+    if rope["slack_intervals"]:
+        ax.plot([rope["snap_force_t"]], [rope["snap_force"] / 1e3], "v", color="C3",
+                label=f"snap force {rope['snap_force'] / 1e3:.1f} kN")
 
 
 def plot_campbell(lengths, freqs, families, f_exc, crossings, path, label=None):

@@ -12,7 +12,7 @@ from hoist_ocp.excitation import excitation_at
 from hoist_ocp.simulation.common import drive_at
 from hoist_ocp.simulation.cstep import (RADAU_TC0R, RADAU_TC1I, RADAU_TC1R, RADAU_TS0R, RADAU_TS1I, RADAU_TS1R,
                                         stage_matrices)
-from hoist_ocp.simulation.radau import steps_and_storage
+from hoist_ocp.simulation.common import steps_and_storage
 from hoist_ocp.simulation.tableau import RADAU_A, RADAU_A2, RADAU_C, RADAU_ROW_A, RADAU_ROW_A2
 
 

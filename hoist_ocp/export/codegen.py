@@ -49,7 +49,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..model.forces import axial_force, rope_torque
+from ..model.rope import axial_force, rope_torque
 from ..model.hoist import MULTIPLIERS, PHYSICAL_PARAMETERS, HoistModel, model_for, split_drive
 from ..outputs import OutputError, check_directory, staged_directory
 from ..params import HoistParams, check_type
@@ -169,6 +169,13 @@ def matrices_function(model: HoistModel):
     return ca.Function("hoist_matrices", [drive, phys], list(outs), ["drive", "phys"], ["M", "C", "K", "F", "G"])
 
 
+def check_linear_rope(p: HoistParams, what: str):
+    """Refuse a tension-only rope: the exported dynamics are the linear model's."""
+    if p.rope != "linear":
+        raise ValueError(f"rope = {p.rope!r}: {what} carries the linear rope only (rope = 'linear'); the tension-only "
+                         "rope is simulated by hoist_ocp.simulate (methods 'fixed' and 'idas')")
+
+
 def export_functions(model: HoistModel) -> list:
     """The CasADi-generated Functions of the export (all of :data:`FUNCTIONS` but the hand-written
     ``hoist_step``)."""
@@ -209,6 +216,7 @@ def export_c(p: HoistParams, outdir, force: bool = False) -> list:
         ``outdir`` cannot be used (see above).
     """
     check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    check_linear_rope(p, "the C export")
     check_type(outdir, (str, os.PathLike), "outdir", "the path of the output directory")
     try:
         outdir = check_directory(outdir, EXPORT_FILES + BUILD_PRODUCTS, force=force)

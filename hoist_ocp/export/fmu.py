@@ -35,7 +35,7 @@ from ..params import FIELDS, MAX_STATIC_STRAIN, MIN_STEP, HoistParams, check_typ
 from ..simulation.compiled import compile_source, compiler_found
 from ..simulation.radau import STEPS_PER_PERIOD, default_step
 from ..simulation.cstep import step_system_functions
-from .codegen import C_DIR, SIGNALS, ExportError, outputs_function, signals_function, write_library
+from .codegen import C_DIR, SIGNALS, ExportError, check_linear_rope, outputs_function, signals_function, write_library
 
 #: The identifier of the FMU's binary and functions.
 MODEL_IDENTIFIER = "hoist"
@@ -306,6 +306,7 @@ def export_fmu(p: HoistParams, path, force: bool = False, binary: bool = True) -
     Returns an :class:`FmuExport`; raises :class:`FmuError` when ``path`` cannot be written.
     """
     check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
+    check_linear_rope(p, "the FMU")
     check_type(path, (str, os.PathLike), "path", "the path of the .fmu file")
     try:
         target = check_file(path, (".fmu",), force=force, what="FMU")

@@ -36,6 +36,10 @@ from numpy.polynomial import chebyshev
 
 from .hoist import model_for
 from .modal import quasi_static_state
+from .rope import axial_force, rope_torque, tension_only
+
+__all__ = ["axial_force", "rope_torque", "rope_fields", "static_correction", "static_sheave_force",
+           "BucketEndWarning", "BUCKET_END_WARNING", "FORCE_FIELDS"]
 
 #: Said when a bucket-end force or torque is asked of a result in the paper's basis.
 BUCKET_END_WARNING = ("the paper basis has zero slope at the bucket (xi = 1): its rope force there is the quasi-static "
@@ -54,21 +58,10 @@ class BucketEndWarning(UserWarning):
 CORRECTION_NODES = 24
 
 
-def axial_force(m, rho1, g, Q1, Q23, l, u_xi, theta_xi, xi):
-    """N(xi) = [m + rho1 l (1 - xi)] g + (Q1 u_xi + Q23 theta_xi) / l (N), the strains u_xi = du/dxi and
-    theta_xi = dtheta/dxi: numbers, broadcasting arrays or CasADi expressions alike (the one home of the
-    formula: :func:`rope_fields`, the planner's sheave-force bound, the C export's ``hoist_signals``).
-    With g = 1 and the quasi-static state of a unit acceleration it is -c, the static correction."""
-    return (m + rho1 * l * (1.0 - xi)) * g + (Q1 * u_xi + Q23 * theta_xi) / l
-
-
-def rope_torque(Q23, Q4, l, u_xi, theta_xi):
-    """M = (Q23 u_xi + Q4 theta_xi) / l (N*m), as :func:`axial_force`."""
-    return (Q23 * u_xi + Q4 * theta_xi) / l
-
-
 def rope_fields(p, cable_basis, q_u, q_theta, l, xi, acceleration=None) -> dict:
-    """N and M (:data:`FORCE_FIELDS`) at the points ``xi`` in [0, 1]: arrays (len(l), len(xi)).
+    """N and M (:data:`FORCE_FIELDS`) at the points ``xi`` in [0, 1]: arrays (len(l), len(xi)); for
+    ``p.rope = "tension_only"`` those of that law (:func:`hoist_ocp.model.rope.tension_only`: N >= 0, and
+    where slack the torque at zero tension), from the statically corrected linear force.
 
     ``q_u``, ``q_theta``: the cable's generalised coordinates (len(l), n_cable); ``l``: the cable
     length (m) at the same times; ``acceleration``: the rigid acceleration a + e'' (m/s^2) at the
@@ -81,7 +74,10 @@ def rope_fields(p, cable_basis, q_u, q_theta, l, xi, acceleration=None) -> dict:
     if acceleration is not None:
         a_r = np.atleast_1d(np.asarray(acceleration, dtype=float))[:, None]
         axial = axial + a_r * static_correction(p, cable_basis, l[:, 0], xi)
-    return {"axial_force": axial, "torque": rope_torque(p.Q23, p.Q4, l, u_xi, theta_xi)}
+    torque = rope_torque(p.Q23, p.Q4, l, u_xi, theta_xi)
+    if p.rope == "tension_only":
+        axial, torque = tension_only(axial, torque, p.Q1, p.Q23, np)
+    return {"axial_force": axial, "torque": torque}
 
 
 def static_correction(p, cable_basis, l, xi) -> np.ndarray:

@@ -35,7 +35,8 @@ import numpy as np
 
 from ..params import HoistParams, check_type
 from .lagrange import EquationsOfMotion, LagrangianSystem, derive_equations, index1_residual
-from .modes import Basis, SleeveShape, gauss_legendre, integrate_quadratic_density, quadrature_points_for
+from .modes import Basis, SleeveShape, gauss_legendre, integrate_quadratic_density
+from .rope import axial_force, check_rope
 
 #: Physical parameters passed to every model Function as one runtime vector, in this order.
 PHYSICAL_PARAMETERS = (
@@ -211,7 +212,8 @@ class HoistModel:
       ``G q = 0`` (ed, edd: sheave excitation velocity and acceleration);
     * ``kkt(l, v, a, ed, edd, q, qd, phys) -> (M, f, G, gamma, g, gdot)``;
     * ``multipliers(l, v, a, ed, edd, q, qd, phys) -> mu``: the multipliers of Eq. (11) at a state,
-      from ``M qdd = f + G^T mu``, ``G qdd = gamma``;
+      from ``M qdd = f + G^T mu``, ``G qdd = gamma``; ``multipliers_tension_only`` the same with the
+      ``slack`` force added to f;
     * ``nullspace(l, v, a, ed, edd, phys) -> (Phi, Phid, Phidd, MG, CG, KG, FG)``: Eqs. (17)-(20);
       ``reduced`` -> (MG, CG, KG) and ``forcing`` -> FG are its parts, for the fixed-step path;
     * ``lift(qi, qid, l, v, a, ed, edd, phys) -> (q, qd)``: q = Phi qi, qd = Phi qid + Phid qi;
@@ -226,6 +228,7 @@ class HoistModel:
     matrices: ca.Function = field(repr=False)
     kkt: ca.Function = field(repr=False)
     multipliers: ca.Function = field(repr=False)
+    multipliers_tension_only: ca.Function = field(repr=False)
     nullspace: ca.Function = field(repr=False)
     reduced: ca.Function = field(repr=False)
     forcing: ca.Function = field(repr=False)
@@ -233,6 +236,7 @@ class HoistModel:
     lift: ca.Function = field(repr=False)
     outputs: ca.Function = field(repr=False)
     energy: ca.Function = field(repr=False)
+    slack: ca.Function = field(repr=False)
     _maps: dict = field(default_factory=dict, repr=False, compare=False)
 
     def evaluate(self, name: str, *columns, chunk: int = 256):
@@ -271,13 +275,16 @@ class HoistModel:
                 rows[r, ind.index(i)] = weights[k]
         return rows
 
-    def index1_dae(self, drive, x, z, phys, alpha: float):
+    def index1_dae(self, drive, x, z, phys, alpha: float, rope: str = "linear"):
         """(ode, alg) of the index-1 DAE at ``drive`` = (l, v, a, ed, edd): x = (q, qd), z = (qdd, mu),
         ode = (qd, qdd) and alg the Baumgarte-stabilised :func:`.lagrange.index1_residual` (the IDAS
-        path and the C export's ``hoist_dae_residual``)."""
+        path and the C export's ``hoist_dae_residual``); ``rope = "tension_only"`` adds the ``slack``
+        force to f (:mod:`hoist_ocp.model.rope`; linear in z still, nonlinear in x)."""
         N = self.n_q
         q, qd, qdd, mu = x[:N], x[N:], z[:N], z[N:]
         M, f, G, gamma, g, gdot = self.kkt(*drive, q, qd, phys)
+        if check_rope(rope) == "tension_only":
+            f = f + self.slack(drive[0], q, qd, phys)[0]
         return ca.vertcat(qd, qdd), ca.vertcat(*index1_residual(M, f, G, gamma, g, gdot, qdd, mu, alpha))
 
     def reduced_ode(self, drive, xi, phys, linsol: str | None = None):
@@ -290,6 +297,14 @@ class HoistModel:
         qi, qid = xi[:Ni], xi[Ni:]
         rhs = FG - ca.mtimes(CG, qid) - ca.mtimes(KG, qi)
         return ca.vertcat(qid, ca.solve(MG, rhs) if linsol is None else ca.solve(MG, rhs, linsol))
+
+    def slack_rows(self):
+        """The tension-only correction's quadrature in the independent coordinates (numbers):
+        (nodes, weights, Bu, Bth), Bu and Bth (nodes, n_reduced) giving u_xi and theta_xi at the
+        cable basis' slack quadrature nodes from q_i (the fixed path's Newton iteration)."""
+        nodes, weights = self.cable_basis.slack_quadrature()
+        rows = [self.cable_rows(w)[:, :self.n_reduced] for w in self.cable_basis.slopes(nodes)]
+        return nodes, weights, np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
 
     @property
     def n_q(self) -> int:
@@ -321,8 +336,8 @@ def hoisting_cable_energy(u_basis, th_basis, u_t_rows, u_rows, u_xi_rows, th_t_r
     kin = 0.5 * l * (P["rho1"] * (w + Du) ** 2 + P["J1"] * Dth**2)
     pot = l * (0.5 * (P["Q1"] * ux**2 + 2 * P["Q23"] * ux * thx + P["Q4"] * thx**2)
                + T0 * ux - P["rho1"] * P["g"] * u_)
-    wavenumber = max(u_basis.max_wavenumber, th_basis.max_wavenumber)
-    xn, xw = gauss_legendre(quadrature_points_for(wavenumber))
+    # the finer of the two bases' rules (the rigid-rail model's torsion may have sines where u has quarter sines)
+    xn, xw = max(u_basis.quadrature(), th_basis.quadrature(), key=lambda rule: rule[0].size)
     T = integrate_quadratic_density(kin, xi, [(u_t, u_t_rows), (u_xi, u_xi_rows), (th_t, th_t_rows),
                                               (th_xi, th_xi_rows)], z, xn, xw)
     V = integrate_quadratic_density(pot, xi, [(u_, u_rows), (u_xi, u_xi_rows), (th_xi, th_xi_rows)], z, xn, xw)
@@ -418,6 +433,11 @@ def sleeve_correction_energy(guide, moments, y, yd, c, cd, l, v, Tb, P):
     return kinetic, potential
 
 
+#: The hoisting cable's trial functions of each model ``basis``: the paper's quarter sines (Eq. 12), with
+#: the static shape xi added, or finite elements (hats in xi, for a rope that can go slack).
+CABLE_BASES = {"paper": "quarter_sine", "enriched": "quarter_sine+linear", "elements": "hat"}
+
+
 @lru_cache(maxsize=64)
 def discretisation(n: int, basis: str = "enriched", n_guide: int | None = None,
                    guide_static: bool | None = None):
@@ -427,12 +447,12 @@ def discretisation(n: int, basis: str = "enriched", n_guide: int | None = None,
     cached, so each Basis (and its orthonormalised static shape) is set up once.
     ``guide_static`` None follows ``basis`` (True for ``"enriched"``).
     """
-    if basis not in ("paper", "enriched"):
-        raise ValueError(f"basis = {basis!r}: allowed values are 'paper', 'enriched'")
+    if basis not in CABLE_BASES:
+        raise ValueError(f"basis = {basis!r}: allowed values are {', '.join(map(repr, CABLE_BASES))}")
     n_guide = n if not n_guide else n_guide
     if guide_static is None:
-        guide_static = basis == "enriched"
-    cable = Basis("quarter_sine" if basis == "paper" else "quarter_sine+linear", n)
+        guide_static = basis != "paper"
+    cable = Basis(CABLE_BASES[basis], n)
     guide = Basis("sine", n_guide)
     return cable, guide, CoordinateLayout(cable.size, guide.size, 1 if guide_static else 0)
 
@@ -484,7 +504,8 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
     potential = V_cable + V_guides + V_bucket
     U1 = ca.DM(cable.values([1.0]))  # trial functions at the bucket end, xi = 1
     eom, drive = _equations(sym, layout, kinetic, potential, _constraints(guide, layout, sym, U1), moments)
-    full = _full_functions(sym, eom, drive)
+    slack = slack_function(cable, layout, sym)
+    full = _full_functions(sym, eom, drive, slack)
     reduced = _nullspace_functions(sym, layout, full)
     theta_end = ca.mtimes(U1, q[layout.blocks["theta"]])
     outputs = ca.Function("outputs", [q, sym["l"], sym["phys"]], [q[i_u1], q[i_th1], theta_end, full["g"]],
@@ -494,7 +515,28 @@ def build_model(n: int, basis: str = "enriched", n_guide: int | None = None,
                          ["q", "qd", "l", "v", "ed", "phys"], ["T", "V"])
     return HoistModel(layout=layout, cable_basis=cable, guide_basis=guide, eom=eom,
                       matrices=full["matrices"], kkt=full["kkt"], multipliers=full["multipliers"], outputs=outputs,
-                      energy=energy, **reduced)
+                      multipliers_tension_only=full["multipliers_tension_only"], energy=energy, slack=slack, **reduced)
+
+
+def slack_function(cable, layout, sym) -> ca.Function:
+    """``slack(l, q, qd, phys) -> (f, V, N_min)`` of the tension-only rope (:mod:`hoist_ocp.model.rope`)
+    by the cable basis' slack quadrature: with N_k the linear force and s_k = N_k + beta dN_k/dt where
+    N_k < 0 (else 0) at node xi_k of weight w_k, ``f = sum_k w_k s_k [phi'(xi_k), (Q23 / Q1) phi'(xi_k)]``
+    in the u and theta rows, ``V = -l sum_k w_k min(0, N_k)^2 / (2 Q1)``; zero while the rope is taut."""
+    q, qd, P, l, blk = sym["q"], sym["qd"], sym["P"], sym["l"], layout.blocks
+    nodes, weights = cable.slack_quadrature()
+    slopes = ca.DM(cable.slopes(nodes))
+    strain = [ca.mtimes(slopes, x[blk[b]]) for x in (q, qd) for b in ("u", "theta")]
+    force = axial_force(P["m"], P["rho1"], P["g"], P["Q1"], P["Q23"], l, strain[0], strain[1], ca.DM(nodes))
+    rate = (P["Q1"] * strain[2] + P["Q23"] * strain[3]) / l
+    slack = ca.fmin(force, 0)
+    s = ca.if_else(force < 0, force + P["rayleigh_beta"] * rate, 0) * ca.DM(weights)
+    f = ca.SX(layout.size, 1)
+    f[blk["u"]] = ca.mtimes(slopes.T, s)
+    f[blk["theta"]] = (P["Q23"] / P["Q1"]) * ca.mtimes(slopes.T, s)
+    energy = -l * ca.dot(ca.DM(weights), slack**2) / (2 * P["Q1"])
+    return ca.Function("slack", [l, q, qd, sym["phys"]], [f, energy, ca.mmin(force)],
+                       ["l", "q", "qd", "phys"], ["f", "V", "N_min"])
 
 
 def _symbols(N: int) -> dict:
@@ -544,7 +586,7 @@ def _guide_energies(guide, layout, sym):
     guide_static = layout.n_static > 0
     eta = ca.SX.sym("eta")
     y_eta, y_t = ca.SX.sym("y_eta"), ca.SX.sym("y_t")
-    en, ew = gauss_legendre(quadrature_points_for(guide.max_wavenumber))
+    en, ew = guide.quadrature()
     T_guides, V_guides = 0, 0
     sleeve_nodes = sleeve_quadrature(guide, l / P["L"]) if guide_static else None
     moments = ([], [], [], [], [])
@@ -608,7 +650,7 @@ def _equations(sym, layout, kinetic, potential, constraints, moment_groups):
     return eom, drive
 
 
-def _full_functions(sym, eom, drive) -> dict:
+def _full_functions(sym, eom, drive, slack) -> dict:
     """``matrices`` and ``kkt`` of the full model, and ``multipliers`` of a state from the
     saddle-point system's Schur complement: with X = M^-1 [f, G^T], (G X_G) mu = gamma - G X_f (M
     is nearly diagonal: the trial functions are orthogonal, so CasADi's sparse symbolic solve is
@@ -625,12 +667,13 @@ def _full_functions(sym, eom, drive) -> dict:
                            names + ["phys"], ["M", "C", "K", "F", "G"])
     kkt = ca.Function("kkt", drive_in + [q, qd, phys], [Mx, fx, Gx, gamma, gx, gdotx],
                       names + ["q", "qd", "phys"], ["M", "f", "G", "gamma", "g", "gdot"])
-    X = ca.solve(Mx, ca.horzcat(fx, Gx.T))
-    mu_state = ca.solve(ca.mtimes(Gx, X[:, 1:]), gamma - ca.mtimes(Gx, X[:, 0]))
-    multipliers = ca.Function("multipliers", drive_in + [q, qd, phys], [mu_state],
-                              names + ["q", "qd", "phys"], ["mu"])
-    return {"M": Mx, "C": Cx, "K": Kx, "F": Fx, "G": Gx, "g": gx, "drive_in": drive_in, "matrices": matrices,
-            "kkt": kkt, "multipliers": multipliers}
+    out = {"M": Mx, "C": Cx, "K": Kx, "F": Fx, "G": Gx, "g": gx, "drive_in": drive_in, "matrices": matrices,
+           "kkt": kkt}
+    for name, force in (("multipliers", fx), ("multipliers_tension_only", fx + slack(sym["l"], q, qd, phys)[0])):
+        X = ca.solve(Mx, ca.horzcat(force, Gx.T))
+        mu_state = ca.solve(ca.mtimes(Gx, X[:, 1:]), gamma - ca.mtimes(Gx, X[:, 0]))
+        out[name] = ca.Function(name, drive_in + [q, qd, phys], [mu_state], names + ["q", "qd", "phys"], ["mu"])
+    return out
 
 
 def _nullspace_functions(sym, layout, full) -> dict:

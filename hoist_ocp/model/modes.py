@@ -29,6 +29,13 @@ def gauss_legendre(npoints: int):
     return 0.5 * (x + 1.0), 0.5 * w
 
 
+def composite_gauss(elements: int, points: int):
+    """``points`` Gauss-Legendre nodes on each of ``elements`` equal sub-intervals of [0, 1]."""
+    x, w = gauss_legendre(points)
+    left = np.arange(elements)[:, None] / elements
+    return (left + x[None, :] / elements).ravel(), np.tile(w / elements, elements)
+
+
 def quadrature_points_for(max_wavenumber: float) -> int:
     """Number of Gauss-Legendre points that integrates products of trial functions,
     times a polynomial of degree <= 4, to machine precision.
@@ -53,15 +60,22 @@ class Basis:
         ``"quarter_sine+linear"``: the static shape x of a bar under a tip load (which gives the
         strain at x = 1 the quarter sines lack), orthonormalised against the sines, followed by
         the n quarter sines;
-        ``"sine"``: sqrt(2) sin(i pi x), i = 1..n (Eq. 12, guiding cables, fixed at both ends).
+        ``"sine"``: sqrt(2) sin(i pi x), i = 1..n (Eq. 12, guiding cables, fixed at both ends);
+        ``"hat"``: finite elements, the n piecewise-linear hat functions of the nodes x_j = j / n,
+        j = 1..n (fixed at x = 0, free at x = 1): a strain constant on each element, so a slack
+        segment of a tension-only rope is represented element by element.
     n : int
-        Number of sines.
+        Number of sines (of elements for ``"hat"``).
     """
 
     kind: str
     n: int
 
-    KINDS = ("quarter_sine", "quarter_sine+linear", "sine")
+    KINDS = ("quarter_sine", "quarter_sine+linear", "sine", "hat")
+    #: Gauss-Legendre points per element of the ``"hat"`` quadratures: the energies' densities are
+    #: polynomials of degree <= 5 on each element (exact); the tension-only correction is kinked
+    #: where the rope goes slack inside an element.
+    POINTS_PER_ELEMENT = 3
 
     def __post_init__(self):
         if self.kind not in self.KINDS:
@@ -79,7 +93,22 @@ class Basis:
 
     @property
     def max_wavenumber(self) -> float:
-        return float(self._wavenumbers()[-1])
+        """The largest wavenumber of a sine basis; for ``"hat"``, pi n (the mesh's shortest wave)."""
+        return math.pi * self.n if self.kind == "hat" else float(self._wavenumbers()[-1])
+
+    def quadrature(self):
+        """(nodes, weights) on [0, 1] integrating products of two trial functions or their slopes, times a
+        polynomial of degree <= 4, to machine precision: global Gauss-Legendre for the sines
+        (:func:`quadrature_points_for`), per element for ``"hat"``."""
+        if self.kind == "hat":
+            return composite_gauss(self.n, self.POINTS_PER_ELEMENT)
+        return gauss_legendre(quadrature_points_for(self.max_wavenumber))
+
+    def slack_quadrature(self):
+        """(nodes, weights) on [0, 1] for the tension-only rope's correction, whose integrand min(0, N)
+        has a kink where the rope goes slack: per element for ``"hat"``, and for the sines
+        :data:`POINTS_PER_ELEMENT` points on each of 3 size sub-intervals (a kink costs O(h^2))."""
+        return composite_gauss(self.n if self.kind == "hat" else 3 * self.size, self.POINTS_PER_ELEMENT)
 
     @cached_property
     def _static_shape(self):
@@ -101,6 +130,8 @@ class Basis:
     def values(self, x) -> np.ndarray:
         """Trial functions at points ``x``: array (len(x), size)."""
         x = np.atleast_1d(np.asarray(x, dtype=float))
+        if self.kind == "hat":
+            return np.clip(1.0 - np.abs(self.n * x[:, None] - np.arange(1, self.n + 1)[None, :]), 0.0, None)
         s = math.sqrt(2.0) * np.sin(np.outer(x, self._wavenumbers()))
         if self.kind == "quarter_sine+linear":
             c, norm = self._static_shape
@@ -110,11 +141,25 @@ class Basis:
     def slopes(self, x) -> np.ndarray:
         """First derivatives d/dx of the trial functions at ``x``: array (len(x), size)."""
         x = np.atleast_1d(np.asarray(x, dtype=float))
+        if self.kind == "hat":
+            return self._hat_slopes(x)
         k = self._wavenumbers()
         d = math.sqrt(2.0) * k * np.cos(np.outer(x, k))
         if self.kind == "quarter_sine+linear":
             c, norm = self._static_shape
             d = np.hstack([((1.0 - d @ c) / norm)[:, None], d])
+        return d
+
+    def _hat_slopes(self, x):
+        """Slopes of the hats: on element e (x in [e / n, (e + 1) / n), the last one closed), -n for
+        node e and +n for node e + 1 (node 0 is the fixed end)."""
+        n = self.n
+        element = np.clip(np.floor(n * x).astype(int), 0, n - 1)
+        d = np.zeros((x.size, n))
+        rows = np.arange(x.size)
+        d[rows, element] = n  # node e + 1 is column e
+        left = element >= 1
+        d[rows[left], element[left] - 1] = -n
         return d
 
     def symbolic_values(self, x):
@@ -126,6 +171,8 @@ class Basis:
         modes at every sleeve quadrature node, where one trigonometric call per mode was ~10 % of a
         step's time in C; the recurrence's rounding grows like k^2 eps (6e-15 at n = 10, 2e-14 at 30).
         """
+        if self.kind == "hat":
+            raise ValueError("symbolic_values: the moving-point evaluation is for sine bases (the guides)")
         k = self._wavenumbers()
         first, cos_pi = ca.sin(float(k[0]) * x), ca.cos(math.pi * x)
         prev = 0.0 if self.kind == "sine" else -first

@@ -17,7 +17,8 @@ from .solution import OcpSolution
 
 
 #: The rope's design quantities among the metrics (:func:`hoist_ocp.analysis.rope_design`).
-ROPE_METRICS = ("peak_sheave_force", "min_sheave_force", "dynamic_load_factor", "min_rope_force", "peak_rope_torque")
+ROPE_METRICS = ("peak_sheave_force", "min_sheave_force", "dynamic_load_factor", "min_rope_force", "peak_rope_torque",
+                "peak_rope_force", "dynamic_load_range", "slack_time", "max_slack_length", "snap_force")
 METRICS = {
     "peak_theta1": ("rad", "max |theta1| (bucket torsion)"),
     "peak_theta_end": ("rad", "max |theta(l, t)| (cable torsion at the bucket)"),

@@ -181,7 +181,8 @@ def minimum_duration(p: HoistParams, jerk_max: float | None, l0=None, l_end=None
 
 def internal_model_params(p: HoistParams, options: OcpOptions) -> HoistParams:
     """The optimizer's small model: enriched basis (static shapes in cable and guides)."""
-    return p.replace(n=options.ocp_modes, n_guide=options.ocp_guide_modes, basis="enriched", guide_basis="auto")
+    return p.replace(n=options.ocp_modes, n_guide=options.ocp_guide_modes, basis="enriched", guide_basis="auto",
+                     rope="linear")
 
 
 def hold_intervals(opt: OcpOptions) -> int:

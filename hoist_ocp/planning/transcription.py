@@ -56,7 +56,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from ..model.forces import axial_force
+from ..model.rope import axial_force
 from ..model.hoist import model_for, physical_vector
 from ..model.modal import quasi_static_u1
 from ..params import HoistParams, check_type

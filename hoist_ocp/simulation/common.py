@@ -91,17 +91,18 @@ def grid_drive(p, grid, idx):
     return lv, vv, av, ed, edd
 
 
-def reduced_to_full(model, p, phys, grid, qi, qid):
+def reduced_to_full(model, p, phys, grid, qi, qid, multipliers="multipliers"):
     """Full coordinates, velocities and multipliers from the reduced (independent) ones.
 
     ``q = Phi qi`` and ``qd = Phi qid + Phid qi`` (``lift``); the multipliers from the saddle-point
     system of the full model at the output times, ``M qdd = f + G^T mu``, ``G qdd = gamma``, by its
     Schur complement (the model's ``multipliers``). For the consistent states of the reduced paths
     this is Eq. (19)'s answer (tested), and the full model's matrices cost half the reduced ones.
+    ``multipliers``: the model Function to take them from (``"multipliers_tension_only"`` for that rope).
     """
     drive = grid_drive(p, grid, grid.output)
     q, qd = (x[..., 0] for x in model.evaluate("lift", qi.T, qid.T, *drive, phys[:, None]))
-    mu = model.evaluate("multipliers", *drive, q.T, qd.T, phys[:, None])[0][..., 0]
+    mu = model.evaluate(multipliers, *drive, q.T, qd.T, phys[:, None])[0][..., 0]
     return q, qd, mu
 
 
@@ -247,3 +248,33 @@ def run_capturing_solver_messages(fn, *args, **kwargs):
                           status=status[0] if status else "") from None
 
 
+def step_grid(grid, dt):
+    """Steps (t_start, h, interval) splitting each grid interval into equal steps <= dt."""
+    if not dt > 0:
+        raise ValueError(f"dt = {dt!r} s: must be > 0")
+    gaps = np.diff(grid.t)
+    counts = np.maximum(1, np.ceil(gaps / dt - 1e-9).astype(int))
+    interval = np.repeat(np.arange(gaps.size), counts)
+    h = (gaps / counts)[interval]
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    local = np.arange(interval.size) - first[interval]
+    t_start = grid.t[interval] + local * h
+    return t_start, h, interval, np.cumsum(counts)  # cumsum: step count after each interval
+
+
+def steps_and_storage(grid, dt, q0, qd0):
+    """The step grid, and arrays for the coordinates and velocities at every grid point (the
+    outputs are a subset); ``grid_of_step_end[k]`` is the grid point step k ends on, or -1."""
+    t_start, h, interval, done_after = step_grid(grid, dt)
+    Ni = len(q0)
+    Q = np.zeros((grid.t.size, Ni))
+    Pv = np.zeros((grid.t.size, Ni))
+    Q[0], Pv[0] = q0, qd0
+    grid_of_step_end = np.full(t_start.size, -1)
+    grid_of_step_end[done_after - 1] = np.arange(1, grid.t.size)
+    return t_start, h, interval, grid_of_step_end, Q, Pv
+
+
+def map_size(n):
+    """Size of the CasADi map for n points: a power of two >= 16, so that few sizes are built."""
+    return max(16, 1 << (int(n) - 1).bit_length())

@@ -114,21 +114,29 @@ ROPE_QUANTITIES = {
     "dynamic_load_factor": ("-", "max_t N(0, t) / [(m + rho1 l(t)) g]: the peak over the static sheave force "
                                  "at the same length"),
     "min_sheave_force": ("N", "smallest axial force at the head sheave, min_t N(0, t)"),
+    "dynamic_load_range": ("N", "max_t N(0, t) - min_t N(0, t): the range of the head-sheave force"),
+    "peak_rope_force": ("N", "largest axial force anywhere on the rope"),
     "min_rope_force": ("N", "smallest axial force anywhere on the rope (the slack-rope margin)"),
     "min_rope_force_t": ("s", "when it occurs"),
     "min_rope_force_x": ("m", "where, measured down from the head sheave"),
+    "slack_time": ("s", "how long some point of the rope is slack (N <= 0; for the linear rope: N < 0, where "
+                        "the linear answer is not valid)"),
+    "max_slack_length": ("m", "the longest slack length of rope at one time (to 1 / (points - 1) of l)"),
+    "snap_force": ("N", "largest rope force after a slack interval, until the next (0: never slack)"),
+    "snap_force_t": ("s", "when it occurs (NaN: never slack)"),
     "peak_rope_torque": ("N*m", "largest |torque| anywhere on the rope"),
     "peak_guide_force": ("N", "largest guide-sleeve force |mu_3|, |mu_4|"),
-    "safety_factor": ("-", "rope_breaking_force / peak_sheave_force (NaN when the model gives no breaking force)"),
+    "safety_factor": ("-", "rope_breaking_force / peak_rope_force (NaN when the model gives no breaking force)"),
 }
 
 
 def rope_design(res, points: int = 41, warn: bool = True) -> dict:
     """The quantities a hoist engineer sizes and inspects a rope by (:data:`ROPE_QUANTITIES`), from a
     simulation result: the force and torque fields sampled at ``points`` equally spaced xi in
-    [0, 1] at every output time. The peak sheave force is the rope's largest (its own weight adds
-    to the bucket's there). A negative smallest force gives a :class:`SlackRopeWarning` (with
-    ``warn``): the linear model cannot go slack, so the answer is outside its validity from then on.
+    [0, 1] at every output time, and under ``"slack_intervals"`` the list of :func:`slack_intervals`.
+    A negative smallest force of the linear rope gives a :class:`SlackRopeWarning` (with ``warn``):
+    that rope cannot go slack, so the answer is outside its validity from then on; a tension-only
+    rope (``rope = "tension_only"``) goes slack instead, and its snap force is the answer.
     """
     check_type(res, SimResult, "res", "a SimResult (hoist_ocp.simulate, SimResult.load)")
     p = res.params
@@ -138,14 +146,49 @@ def rope_design(res, points: int = 41, warn: bool = True) -> dict:
         N, M = res.field("axial_force", xi), res.field("torque", xi)
     k, j = np.unravel_index(int(np.argmin(N)), N.shape)
     sheave = N[:, 0]
+    intervals = slack_intervals(res.t, res.l, N, p.rope == "tension_only")
+    snap = max(intervals, key=lambda r: r["snap_force"], default=None)
     out = {"peak_sheave_force": float(sheave.max()), "min_sheave_force": float(sheave.min()),
            "dynamic_load_factor": float(np.max(sheave / static_sheave_force(p, res.l))),
+           "dynamic_load_range": float(sheave.max() - sheave.min()), "peak_rope_force": float(N.max()),
            "min_rope_force": float(N[k, j]), "min_rope_force_t": float(res.t[k]),
-           "min_rope_force_x": float(xi[j] * res.l[k]), "peak_rope_torque": float(np.abs(M).max()),
+           "min_rope_force_x": float(xi[j] * res.l[k]),
+           "slack_time": float(sum(r["duration"] for r in intervals)),
+           "max_slack_length": float(max((r["max_slack_length"] for r in intervals), default=0.0)),
+           "snap_force": snap["snap_force"] if snap else 0.0, "snap_force_t": snap["snap_force_t"] if snap else math.nan,
+           "peak_rope_torque": float(np.abs(M).max()),
            "peak_guide_force": float(np.abs(res.multipliers[:, 2:]).max()),
-           "safety_factor": p.rope_breaking_force / float(sheave.max()) if p.rope_breaking_force > 0 else math.nan}
-    if warn and out["min_rope_force"] < 0:
+           "safety_factor": p.rope_breaking_force / float(N.max()) if p.rope_breaking_force > 0 else math.nan,
+           "slack_intervals": intervals}
+    if warn and p.rope == "linear" and out["min_rope_force"] < 0:
         warnings.warn(slack_message(out), SlackRopeWarning, stacklevel=2)
+    return out
+
+
+def slack_intervals(t, l, N, tension_only: bool) -> list:
+    """The intervals in which some point of the rope is slack, from the axial force ``N`` (len(t), points)
+    sampled at equally spaced xi: each a dict with ``start``, ``end`` (the first and last slack sample,
+    s), ``duration`` (their span plus one sample spacing, s), ``max_slack_length`` (m, the slack points'
+    share of l at the worst sample), ``snap_force`` and ``snap_force_t`` (the largest force anywhere
+    from the end of the interval until the next one starts, and when). Slack is N <= 0 for the
+    tension-only rope (its force is max(0, N)), N < 0 for the linear one (where it pushes)."""
+    t, l = np.asarray(t, dtype=float), np.asarray(l, dtype=float)
+    slack = N <= 0 if tension_only else N < 0
+    length = slack.sum(axis=1) / max(1, N.shape[1] - 1) * l
+    rows = np.flatnonzero(slack.any(axis=1))
+    if rows.size == 0:
+        return []
+    spacing = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    cuts = np.flatnonzero(np.diff(rows) > 1)
+    starts, ends = rows[np.r_[0, cuts + 1]], rows[np.r_[cuts, rows.size - 1]]
+    peak = N.max(axis=1)
+    out = []
+    for i, (a, b) in enumerate(zip(starts, ends)):
+        stop = starts[i + 1] if i + 1 < starts.size else t.size
+        after = b + int(np.argmax(peak[b:stop]))
+        out.append({"start": float(t[a]), "end": float(t[b]), "duration": float(t[b] - t[a] + spacing),
+                    "max_slack_length": float(length[a:b + 1].max()), "snap_force": float(peak[after]),
+                    "snap_force_t": float(t[after])})
     return out
 
 

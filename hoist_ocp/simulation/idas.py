@@ -32,13 +32,13 @@ BAUMGARTE_ALPHA = 20.0
 IDAS_LINEAR_SOLVER = "csparse"
 
 
-def build_dae(model, alpha=BAUMGARTE_ALPHA, excitation="fixed"):
-    """The DAE dictionary for ``casadi.integrator`` (built once per model and excitation model and
-    cached on the model); its parameters p = (phys, :func:`hoist_ocp.excitation.excitation_vector`)."""
-    return model.cached(("idas_dae", alpha, excitation), lambda: _dae(model, alpha, excitation))
+def build_dae(model, alpha=BAUMGARTE_ALPHA, excitation="fixed", rope="linear"):
+    """The DAE dictionary for ``casadi.integrator`` (built once per model, excitation model and rope law
+    and cached on the model); its parameters p = (phys, :func:`hoist_ocp.excitation.excitation_vector`)."""
+    return model.cached(("idas_dae", alpha, excitation, rope), lambda: _dae(model, alpha, excitation, rope))
 
 
-def _dae(model, alpha, excitation):
+def _dae(model, alpha, excitation, rope):
     N = model.n_q
     t = ca.SX.sym("t")
     x = ca.SX.sym("x", 2 * N)
@@ -48,7 +48,7 @@ def _dae(model, alpha, excitation):
     u = ca.SX.sym("u", DEGREE + 2)   # piece start time, then its polynomial coefficients
     l, v, acc = drive_polynomial(t, u)
     _, ed, edd = symbolic_terms(excitation, exc, t, l, v, acc)
-    ode, alg = model.index1_dae([l, v, acc, ed, edd], x, z, phys, alpha)
+    ode, alg = model.index1_dae([l, v, acc, ed, edd], x, z, phys, alpha, rope)
     dae = {"t": t, "x": x, "z": z, "p": ca.vertcat(phys, exc), "u": u,
            "ode": ode, "alg": alg}
     # alg is linear in z: its Jacobian and value at z = 0 give the consistent z0 in one solve.
@@ -57,10 +57,10 @@ def _dae(model, alpha, excitation):
     return dae, kkt_fn
 
 
-def dae_function(model, alpha=BAUMGARTE_ALPHA, excitation="fixed") -> ca.Function:
+def dae_function(model, alpha=BAUMGARTE_ALPHA, excitation="fixed", rope="linear") -> ca.Function:
     """The DAE of :func:`build_dae` as a Function with CasADi's DAE signature (``ca.dyn_in()`` ->
     ``ca.dyn_out()``), the form an integrator takes compiled (:func:`hoist_ocp.simulation.compiled.compiled_dae`)."""
-    dae, _ = build_dae(model, alpha, excitation)
+    dae, _ = build_dae(model, alpha, excitation, rope)
     empty = ca.SX(0, 1)
     return ca.Function("hoist_dae", [dae[k] for k in ca.dyn_in()], [dae["ode"], dae["alg"], empty, empty],
                        ca.dyn_in(), ca.dyn_out())
@@ -98,7 +98,7 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
     (:func:`hoist_ocp.simulation.compiled.compiled_dae`), given to IDAS in place of the symbolic DAE: the
     same steps and numbers (bit for bit), each residual and Jacobian evaluation in C.
     """
-    dae, kkt_fn = build_dae(model, excitation=p.excitation)
+    dae, kkt_fn = build_dae(model, excitation=p.excitation, rope=p.rope)
     N = model.n_q
     p_vec = np.concatenate([phys, excitation_vector(p)])
     controls = np.column_stack([grid.seg_start, grid.seg_coeffs]).T  # (DEGREE + 2, K)
@@ -143,12 +143,13 @@ def integrate_idas(model, p, phys, grid, q0, qd0, rtol, atol, max_steps, progres
 IDAS_ORDER3_BETA = 1.5e-5
 
 
-def compiled_dae_of(model, excitation="fixed"):
-    """The DAE of ``model`` and the excitation model compiled to C (:func:`.compiled.compiled_dae`), or None."""
+def compiled_dae_of(model, excitation="fixed", rope="linear"):
+    """The DAE of ``model``, the excitation model and the rope law compiled to C (:func:`.compiled.compiled_dae`),
+    or None."""
     def functions():
-        fn = dae_function(model, excitation=excitation)
+        fn = dae_function(model, excitation=excitation, rope=rope)
         return fn, state_jacobian(fn)
-    return compiled_dae(model, functions, kind=f"dae:{excitation}")
+    return compiled_dae(model, functions, kind=f"dae:{excitation}" + ("" if rope == "linear" else f":{rope}"))
 
 
 class IdasMethod(Method):
@@ -178,7 +179,7 @@ class IdasMethod(Method):
             with warnings.catch_warnings():
                 if self.compiled is None:  # automatic: fall back silently
                     warnings.simplefilter("ignore", CompileWarning)
-                self.dae = compiled_dae_of(symbolic, p.excitation)
+                self.dae = compiled_dae_of(symbolic, p.excitation, p.rope)
         return symbolic
 
     def integrate(self, p, phys, grid, q0, qd0, progress):

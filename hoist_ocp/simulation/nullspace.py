@@ -65,6 +65,9 @@ class NullspaceMethod(Method):
     OPTIONS = ("rtol", "atol", "max_steps", "compiled")
 
     def __init__(self, p, rtol=1e-6, atol=None, max_steps=1_000_000, compiled=None):
+        if p.rope != "linear":
+            raise ValueError(f"method = 'nullspace' integrates the linear rope only (rope = {p.rope!r}): use method "
+                             "'fixed' (Radau IIA with an active-set Newton iteration) or 'idas' for a tension-only rope")
         self.rtol, self.atol = check_tolerances(rtol, atol, max_steps)
         self.max_steps = max_steps
         check_compiled(compiled, p, can_compile=False, method=self.name)

@@ -20,37 +20,11 @@ import numpy as np
 
 from ..excitation import excitation_at, peak_angular_frequency
 from .common import (MAX_FIXED_STEPS, AccuracyWarning, Method, SimulationError, check_compiled, drive_at,
-                     is_int, positive, reduced_to_full)
+                     is_int, map_size, positive, reduced_to_full, steps_and_storage)
+from .radau_slack import integrate_radau_slack
 from .compiled import CompileWarning, compiled_fixed_path
 from .tableau import (RADAU_A, RADAU_A2, RADAU_C, RADAU_COMB, RADAU_LAM_C, RADAU_LAM_R, RADAU_TC0, RADAU_TC1,
                       RADAU_TINV, RADAU_TS0, RADAU_TS1)
-
-def step_grid(grid, dt):
-    """Steps (t_start, h, interval) splitting each grid interval into equal steps <= dt."""
-    if not dt > 0:
-        raise ValueError(f"dt = {dt!r} s: must be > 0")
-    gaps = np.diff(grid.t)
-    counts = np.maximum(1, np.ceil(gaps / dt - 1e-9).astype(int))
-    interval = np.repeat(np.arange(gaps.size), counts)
-    h = (gaps / counts)[interval]
-    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    local = np.arange(interval.size) - first[interval]
-    t_start = grid.t[interval] + local * h
-    return t_start, h, interval, np.cumsum(counts)  # cumsum: step count after each interval
-
-
-def steps_and_storage(grid, dt, q0, qd0):
-    """The step grid, and arrays for the coordinates and velocities at every grid point (the
-    outputs are a subset); ``grid_of_step_end[k]`` is the grid point step k ends on, or -1."""
-    t_start, h, interval, done_after = step_grid(grid, dt)
-    Ni = len(q0)
-    Q = np.zeros((grid.t.size, Ni))
-    Pv = np.zeros((grid.t.size, Ni))
-    Q[0], Pv[0] = q0, qd0
-    grid_of_step_end = np.full(t_start.size, -1)
-    grid_of_step_end[done_after - 1] = np.arange(1, grid.t.size)
-    return t_start, h, interval, grid_of_step_end, Q, Pv
-
 
 #: The most steps of a frozen-matrix block of the fixed path (0.04 s at the 0.01 s step): freezing
 #: four steps costs about as much accuracy as the step itself (tested), five clearly more.
@@ -176,7 +150,7 @@ def _with_excitation(p, t, drive):
 
 def _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, hs, local, ends, y, Q, Pv):
     """The steps of one chunk of blocks in numpy; returns the last state (rows q, p)."""
-    MG, CG, KG = model.evaluate("reduced", *mid, phys[:, None], chunk=_map_size(nb))
+    MG, CG, KG = model.evaluate("reduced", *mid, phys[:, None], chunk=map_size(nb))
     FG = model.evaluate("forcing", *stage, phys[:, None])[0].reshape(ns, 3, Ni)
     FGt = np.einsum("ij,kjn->kin", RADAU_TINV, FG)  # stage forces in the eigenbasis
     hh = hb[:, None, None]
@@ -199,11 +173,6 @@ def _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, hs, local, ends, y, Q,
         if ends[k] >= 0:
             Q[ends[k]], Pv[ends[k]] = y
     return y
-
-
-def _map_size(n):
-    """Size of the CasADi map for n points: a power of two >= 16, so that few sizes are built."""
-    return max(16, 1 << (int(n) - 1).bit_length())
 
 
 def diagonal_scaling(S):
@@ -279,6 +248,10 @@ class FixedMethod(Method):
 
     def integrate(self, p, phys, grid, q0, qd0, progress):
         ind = list(self.model.layout.independent)
+        if p.rope == "tension_only":
+            qi, qid, stats = integrate_radau_slack(self.model, p, phys, grid, q0[ind], qd0[ind], dt=self.dt,
+                                                   progress=progress)
+            return (*reduced_to_full(self.model, p, phys, grid, qi, qid, "multipliers_tension_only"), stats)
         qi, qid, stats = integrate_radau(self.model, p, phys, grid, q0[ind], qd0[ind], dt=self.dt, progress=progress,
                                          loop=self.loop, freeze_steps=self.freeze_steps)
         if self.compiled is not False:  # False in stats: no compiler, the uncompiled path ran

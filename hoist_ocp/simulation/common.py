@@ -278,3 +278,16 @@ def steps_and_storage(grid, dt, q0, qd0):
 def map_size(n):
     """Size of the CasADi map for n points: a power of two >= 16, so that few sizes are built."""
     return max(16, 1 << (int(n) - 1).bit_length())
+
+
+def diagonal_scaling(S):
+    """d = |diag S|^-1/2 of the stacked matrices S (k, n, n), for the symmetric scaling D S D: the
+    coordinates' masses and stiffnesses span ~10 decades (cable torsion vs bucket), and the scaling
+    keeps the error of an inverse or a solve at the scaled matrix's condition."""
+    return 1.0 / np.sqrt(np.abs(np.einsum("kii->ki", S)))
+
+
+def scaled_inverse(S):
+    """Inverses of the stacked matrices S, through D S D (:func:`diagonal_scaling`)."""
+    d = diagonal_scaling(S)
+    return d[:, :, None] * np.linalg.inv(S * d[:, :, None] * d[:, None, :]) * d[:, None, :]

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..excitation import excitation_at, peak_angular_frequency
 from .common import (MAX_FIXED_STEPS, AccuracyWarning, Method, SimulationError, check_compiled, drive_at,
-                     is_int, map_size, positive, reduced_to_full, steps_and_storage)
+                     is_int, map_size, positive, reduced_to_full, scaled_inverse, step_grid, steps_and_storage)
 from .radau_slack import integrate_radau_slack
 from .compiled import CompileWarning, compiled_fixed_path
 from .tableau import (RADAU_A, RADAU_A2, RADAU_C, RADAU_COMB, RADAU_LAM_C, RADAU_LAM_R, RADAU_TC0, RADAU_TC1,
@@ -100,8 +100,7 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
         raise ValueError(f"freeze_steps = {freeze_steps!r}: must be an integer >= 1")
     t_start, h, interval, grid_of_step_end, Q, Pv = steps_and_storage(grid, dt, q0, qd0)
     nsteps, Ni = t_start.size, Q.shape[1]
-    runs = _runs(interval, h, grid)
-    first = _blocks(runs, h, int(freeze_steps), max_block_duration(p, _run_lengths(runs, grid, interval, t_start, h)))
+    first = frozen_blocks(p, grid, dt, freeze_steps)
     block_of_step = np.repeat(np.arange(first.size - 1), np.diff(first))
     y = np.stack([Q[0], Pv[0]])  # rows q, p
     if loop is not None:
@@ -143,6 +142,15 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
     return Q[grid.output], Pv[grid.output], stats
 
 
+def frozen_blocks(p, grid, dt, freeze_steps=FREEZE_STEPS):
+    """The first step of each frozen-matrix block of the steps <= ``dt`` on ``grid`` (and the step count
+    at the end): runs of one profile piece and one step length cut into blocks of at most
+    ``freeze_steps`` steps and :func:`max_block_duration` at the run's shortest cable length."""
+    t_start, h, interval, _ = step_grid(grid, dt)
+    runs = _runs(interval, h, grid)
+    return _blocks(runs, h, int(freeze_steps), max_block_duration(p, _run_lengths(runs, grid, interval, t_start, h)))
+
+
 def _with_excitation(p, t, drive):
     """The drive (l, v, a) at times ``t`` with the excitation's (ed, edd) there appended."""
     return (*drive, *excitation_at(p, t, *drive)[1:])
@@ -154,8 +162,8 @@ def _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, hs, local, ends, y, Q,
     FG = model.evaluate("forcing", *stage, phys[:, None])[0].reshape(ns, 3, Ni)
     FGt = np.einsum("ij,kjn->kin", RADAU_TINV, FG)  # stage forces in the eigenbasis
     hh = hb[:, None, None]
-    inv_r = _scaled_inverse(MG + hh * RADAU_LAM_R * CG + hh**2 * RADAU_LAM_R**2 * KG)
-    inv_c = _scaled_inverse(MG + hh * RADAU_LAM_C * CG + hh**2 * RADAU_LAM_C**2 * KG)
+    inv_r = scaled_inverse(MG + hh * RADAU_LAM_R * CG + hh**2 * RADAU_LAM_R**2 * KG)
+    inv_c = scaled_inverse(MG + hh * RADAU_LAM_C * CG + hh**2 * RADAU_LAM_C**2 * KG)
     # stage forces through the inverses, all steps of the chunk at once
     f0 = np.einsum("kij,kj->ki", inv_r[local], FGt[:, 0].real)
     f1 = np.einsum("kij,kj->ki", inv_c[local], FGt[:, 1])
@@ -173,19 +181,6 @@ def _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, hs, local, ends, y, Q,
         if ends[k] >= 0:
             Q[ends[k]], Pv[ends[k]] = y
     return y
-
-
-def diagonal_scaling(S):
-    """d = |diag S|^-1/2 of the stacked matrices S (k, n, n), for the symmetric scaling D S D: the
-    coordinates' masses and stiffnesses span ~10 decades (cable torsion vs bucket), and the scaling
-    keeps the error of an inverse or a solve at the scaled matrix's condition."""
-    return 1.0 / np.sqrt(np.abs(np.einsum("kii->ki", S)))
-
-
-def _scaled_inverse(S):
-    """Inverses of the stacked matrices S, through D S D (:func:`diagonal_scaling`)."""
-    d = diagonal_scaling(S)
-    return d[:, :, None] * np.linalg.inv(S * d[:, :, None] * d[:, None, :]) * d[:, None, :]
 
 
 def _runs(interval, h, grid):
@@ -249,8 +244,9 @@ class FixedMethod(Method):
     def integrate(self, p, phys, grid, q0, qd0, progress):
         ind = list(self.model.layout.independent)
         if p.rope == "tension_only":
-            qi, qid, stats = integrate_radau_slack(self.model, p, phys, grid, q0[ind], qd0[ind], dt=self.dt,
-                                                   progress=progress)
+            qi, qid, stats = integrate_radau_slack(self.model, p, phys, grid, q0[ind], qd0[ind], self.dt,
+                                                   frozen_blocks(p, grid, self.dt, self.freeze_steps), progress)
+            stats["freeze_steps"] = int(self.freeze_steps)
             return (*reduced_to_full(self.model, p, phys, grid, qi, qid, "multipliers_tension_only"), stats)
         qi, qid, stats = integrate_radau(self.model, p, phys, grid, q0[ind], qd0[ind], dt=self.dt, progress=progress,
                                          loop=self.loop, freeze_steps=self.freeze_steps)
@@ -259,12 +255,20 @@ class FixedMethod(Method):
         return (*reduced_to_full(self.model, p, phys, grid, qi, qid), stats)
 
 
+#: The longest default step (s) of the fixed path for the tension-only rope: a snap is a wave event
+#: of the rope, not the bucket's bounce; on the paper case the snap force at 10 ms is 3 % below its
+#: value at 2 ms, which is within 2 % of the 1 ms one (docs/validation.md).
+SLACK_STEP = 2e-3
+
+
 def fixed_step(p, profile, grid, dt_out, dt):
     """The step: ``dt`` if given (warned when longer than the default), else :func:`default_step`
-    at the run's shortest cable length; refused when the run would take more than
+    at the run's shortest cable length (at most :data:`SLACK_STEP` for the tension-only rope); refused when the run would take more than
     :data:`.common.MAX_FIXED_STEPS` steps."""
     shortest = float(profile.evaluate(np.union1d(grid.t, profile.breaks[profile.breaks <= grid.t[-1]]))[0].min())
     needed = default_step(p, shortest, dt_out)
+    if p.rope == "tension_only":
+        needed = min(needed, SLACK_STEP)
     if dt is None:
         dt = needed
     elif dt > needed * (1 + 1e-9):

@@ -18,7 +18,10 @@ and iterates on chi_i (the slack nodes of the stages' Q_i) until it repeats: the
 the piecewise-linear system, exact once the sets are right. MG, CG, KG, D and T0 are frozen at the
 step's midpoint (the ``freeze_steps=1`` of the linear path), FG at each stage time; the new state is
 the last stage (stiffly accurate). L-stability damps the unresolved rope modes, which a snapping
-rope excites.
+rope excites. A step that starts taut is first tried as the linear one, decoupled through the Radau
+matrix's eigenvectors a = T diag(lam) T^-1 with the inverses of MG + h lam CG + h^2 lam^2 KG formed for
+a whole chunk of steps at once; it stands when no stage has a slack node (then it is the coupled
+system's answer for empty sets), which is most steps.
 """
 
 from __future__ import annotations
@@ -26,54 +29,89 @@ from __future__ import annotations
 import numpy as np
 
 from ..excitation import excitation_at
-from .common import SimulationError, drive_at, map_size, steps_and_storage
-from .tableau import RADAU_A, RADAU_A2, RADAU_C
+from .common import SimulationError, drive_at, map_size, scaled_inverse, steps_and_storage
+from .tableau import RADAU_A, RADAU_A2, RADAU_C, RADAU_LAM_C, RADAU_LAM_R, RADAU_T, RADAU_TINV
 
 #: The most active-set iterations of one step before it is halved; the sets settle after 1-3 in practice.
 MAX_ITERATIONS = 12
 #: The most halvings of one step: a step over which the rope snaps taut may need its waves resolved for
 #: the active sets to settle (a step of h / 2^k has the rope's mass dominate its stiffness there).
 MAX_HALVINGS = 10
-#: Steps whose matrices are evaluated together (one CasADi map call).
+#: About this many steps' matrices are evaluated together (one CasADi map call per chunk of blocks).
 CHUNK_STEPS = 1024
 
 
-def integrate_radau_slack(model, p, phys, grid, q0, qd0, dt, progress=None):
-    """Integrate the tension-only reduced ODE on ``grid`` with steps no longer than ``dt``; returns the
+def integrate_radau_slack(model, p, phys, grid, q0, qd0, dt, first, progress=None):
+    """Integrate the tension-only reduced ODE on ``grid`` with steps no longer than ``dt``, MG, CG, KG and
+    the slack rows frozen over the blocks of steps starting at ``first`` (the linear path's blocks,
+    :func:`hoist_ocp.simulation.radau.frozen_blocks`; the last entry the step count); returns the
     independent coordinates and velocities at the output times, and statistics (``newton_iterations``
     the total of the active-set iterations, ``slack_steps`` the steps with a slack node)."""
     t_start, h, interval, grid_of_step_end, Q, Pv = steps_and_storage(grid, dt, q0, qd0)
-    nsteps, Ni = t_start.size, Q.shape[1]
     rows = SlackRows(model, p)
     y = np.stack([Q[0], Pv[0]])
     counts = np.zeros(2, dtype=int)
-    for s0 in range(0, nsteps, CHUNK_STEPS):
-        s1 = min(nsteps, s0 + CHUNK_STEPS)
-        tm = t_start[s0:s1] + 0.5 * h[s0:s1]
-        mid = _drive(p, grid, interval[s0:s1], tm)
-        MG, CG, KG = model.evaluate("reduced", *mid, phys[:, None], chunk=map_size(s1 - s0))
-        ts = (t_start[s0:s1, None] + RADAU_C[None, :] * h[s0:s1, None]).ravel()
-        stage = _drive(p, grid, np.repeat(interval[s0:s1], 3), ts)
-        FG = model.evaluate("forcing", *stage, phys[:, None])[0].reshape(s1 - s0, 3, Ni)
-        for k in range(s1 - s0):
-            forcing = StageForcing(model, p, phys, grid, interval[s0 + k])
-            step = StageSystem(MG[k], CG[k], KG[k], h[s0 + k], rows.at(mid[0][k]))
-            y, iterations, slack = step.advance(y, float(t_start[s0 + k]), FG[k], forcing)
-            if iterations < 0:
-                raise SimulationError(f"the slack rope's active-set iteration did not settle in {MAX_ITERATIONS} "
-                                      f"iterations on steps halved {MAX_HALVINGS} times", t_reached=float(t_start[s0 + k]),
-                                      status="NEWTON")
-            counts += (iterations, slack)
-            end = grid_of_step_end[s0 + k]
-            if end >= 0:
-                Q[end], Pv[end] = y
+    b0 = 0
+    while b0 < first.size - 1:
+        b1 = min(first.size - 1, max(b0 + 1, int(np.searchsorted(first, first[b0] + CHUNK_STEPS, side="right")) - 1))
+        chunk = ChunkMatrices(model, p, phys, grid, t_start, h, interval, first[b0:b1 + 1])
+        for b in range(b1 - b0):
+            step = StageSystem(*chunk.frozen(b), rows.at(chunk.length[b]))
+            for k in range(first[b0 + b], first[b0 + b + 1]):
+                y, iterations, slack = chunk.advance(step, b, k, y)
+                if iterations < 0:
+                    raise SimulationError(f"the slack rope's active-set iteration did not settle in {MAX_ITERATIONS} "
+                                          f"iterations on steps halved {MAX_HALVINGS} times",
+                                          t_reached=float(t_start[k]), status="NEWTON")
+                counts += (iterations, slack)
+                if grid_of_step_end[k] >= 0:
+                    Q[grid_of_step_end[k]], Pv[grid_of_step_end[k]] = y
         if not np.all(np.isfinite(y)):
-            raise SimulationError("fixed-step state is not finite", t_reached=float(t_start[s0]), status="NONFINITE")
+            raise SimulationError("fixed-step state is not finite", t_reached=float(t_start[first[b0]]),
+                                  status="NONFINITE")
         if progress is not None:
-            progress(float(t_start[s1 - 1] + h[s1 - 1]), float(grid.t[-1]))
-    stats = {"steps": int(nsteps), "dt_max": float(h.max()), "freeze_steps": 1, "step_loop": "numpy",
+            last = first[b1] - 1
+            progress(float(t_start[last] + h[last]), float(grid.t[-1]))
+        b0 = b1
+    stats = {"steps": int(t_start.size), "dt_max": float(h.max()), "step_loop": "numpy",
              "newton_iterations": int(counts[0]), "slack_steps": int(counts[1])}
     return Q[grid.output], Pv[grid.output], stats
+
+
+class ChunkMatrices:
+    """The frozen matrices of a chunk of blocks (``first``: their first steps and the end), at each
+    block's midpoint, the inverses of the decoupled stage systems per block, and FG at every stage
+    time of the chunk's steps."""
+
+    def __init__(self, model, p, phys, grid, t_start, h, interval, first):
+        self.model, self.p, self.phys, self.grid = model, p, phys, grid
+        self.t_start, self.h, self.interval, self.s0 = t_start, h, interval, int(first[0])
+        starts, lasts = first[:-1], first[1:] - 1
+        tm = 0.5 * (t_start[starts] + t_start[lasts] + h[lasts])
+        mid = _drive(p, grid, interval[starts], tm)
+        self.length, self.hb = mid[0], h[starts]
+        self.MG, self.CG, self.KG = model.evaluate("reduced", *mid, phys[:, None], chunk=map_size(starts.size))
+        s0, s1 = int(first[0]), int(first[-1])
+        ts = (t_start[s0:s1, None] + RADAU_C[None, :] * h[s0:s1, None]).ravel()
+        stage = _drive(p, grid, np.repeat(interval[s0:s1], 3), ts)
+        self.FG = model.evaluate("forcing", *stage, phys[:, None])[0].reshape(s1 - s0, 3, -1)
+        hh = self.hb[:, None, None]
+        self.inverses = (scaled_inverse(self.MG + hh * RADAU_LAM_R * self.CG + hh**2 * RADAU_LAM_R**2 * self.KG),
+                         scaled_inverse(self.MG + hh * RADAU_LAM_C * self.CG + hh**2 * RADAU_LAM_C**2 * self.KG))
+
+    def frozen(self, b):
+        """(MG, CG, KG, h) of block ``b``."""
+        return self.MG[b], self.CG[b], self.KG[b], self.hb[b]
+
+    def advance(self, step, b, k, y):
+        """Step ``k`` (of block ``b``) from y: taut as the linear rope's when it stays taut, else by
+        :meth:`StageSystem.advance`; (new y, active-set iterations, whether a node was slack)."""
+        FG = self.FG[k - self.s0]
+        taut = step.taut(y, FG, self.inverses[0][b], self.inverses[1][b])
+        if taut is not None:
+            return taut, 1, False
+        forcing = StageForcing(self.model, self.p, self.phys, self.grid, self.interval[k])
+        return step.advance(y, float(self.t_start[k]), FG, forcing)
 
 
 def _drive(p, grid, interval, t):
@@ -118,6 +156,24 @@ class StageSystem:
         self.MG, self.CG, self.KG, self.h = MG, CG, KG, h
         self.G, self.W, self.D, self.T0, self.beta = slack_rows
         self.linear = {}
+
+    def taut(self, y, FG, inv_r, inv_c):
+        """The step from y = (q, p) as the linear rope's, through the decoupled stage systems (``inv_r``,
+        ``inv_c`` the inverses for the real and the complex eigenvalue): the new y, or None when a
+        node is slack at the start or at a stage."""
+        q, p = y
+        if np.any(self.T0 + self.D @ q < 0):
+            return None
+        h = self.h
+        Q0 = q[None, :] + h * RADAU_C[:, None] * p[None, :]
+        r = FG - (self.CG @ p)[None, :] - Q0 @ self.KG.T
+        rt = RADAU_TINV @ r                                   # (3, n) in the eigenbasis
+        w0, w1 = inv_r @ rt[0].real, inv_c @ rt[1]
+        A = (RADAU_T @ np.stack([w0, w1, np.conj(w1)])).real  # the stage accelerations
+        Qs = Q0 + h * h * RADAU_A2 @ A
+        if np.any(self.T0[None, :] + Qs @ self.D.T < 0):
+            return None
+        return np.stack([Qs[2], p + h * RADAU_A[2] @ A])
 
     def advance(self, y, t0, FG, forcing, h=None, depth=0):
         """The step of length ``h`` (default the system's) from y = (q, p) at t0, FG at its stage times:

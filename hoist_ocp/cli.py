@@ -235,8 +235,9 @@ def rope_table(q: dict, p) -> str:
         lines.append(f"  slack                  {len(intervals)} interval(s), {q['slack_time']:.2f} s in all, up to "
                      f"{q['max_slack_length']:.1f} m of rope")
         for r in intervals[:5]:
-            lines.append(f"    {r['start']:8.2f} - {r['end']:8.2f} s  slack length {r['max_slack_length']:7.1f} m  "
-                         f"snap {r['snap_force']:10.4g} N at t = {r['snap_force_t']:.2f} s")
+            lines.append(f"    {r['start']:8.2f} - {r['end']:8.2f} s  slack {r['max_slack_length']:6.1f} m "
+                         f"(x = {r['x_top']:.0f}-{r['x_bottom']:.0f} m)  snap {r['snap_force']:10.4g} N at "
+                         f"t = {r['snap_force_t']:.2f} s")
         if len(intervals) > 5:
             lines.append(f"    ... {len(intervals) - 5} more (all in the result's stats['rope']['slack_intervals'])")
         lines.append(f"  snap force             {q['snap_force']:10.4g} N    at t = {q['snap_force_t']:.2f} s")

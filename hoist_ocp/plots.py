@@ -64,7 +64,8 @@ def plot_simulation(res, path):
     ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time t (s)")
     p = res.params
-    axes[0].set_title(f"λ = {p.lam:g}, n = {p.n}, basis = {p.basis}, method = {res.method}")
+    rope = "" if p.rope == "linear" else f", rope = {p.rope}"
+    axes[0].set_title(f"λ = {p.lam:g}, n = {p.n}, basis = {p.basis}{rope}, method = {res.method}")
     _save(fig, path)
 
 

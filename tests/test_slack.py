@@ -2,6 +2,9 @@
 while taut, the two integration paths against each other, and the slack intervals' bookkeeping."""
 
 import math
+import os
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -126,6 +129,7 @@ def test_slack_intervals_from_a_known_force():
     out = slack_intervals(t, np.full(10, 8.0), N, tension_only=True)
     assert [(r["start"], r["end"]) for r in out] == [(0.2, 0.30000000000000004), (0.7000000000000001, 0.7000000000000001)]
     assert out[0]["max_slack_length"] == 4.0 and out[0]["snap_force"] == 250.0 and out[0]["snap_force_t"] == 0.5
+    assert (out[0]["x_top"], out[0]["x_bottom"]) == (2.0, 4.0) and (out[1]["x_top"], out[1]["x_bottom"]) == (0.0, 0.0)
     assert out[1]["snap_force"] == 120.0 and out[0]["duration"] == pytest.approx(0.2)
     assert slack_intervals(t, np.full(10, 8.0), N, tension_only=False) == []  # the linear rope: only N < 0
 
@@ -151,3 +155,15 @@ def test_paper_case_goes_slack_and_reports_it():
     first = design["slack_intervals"][0]
     assert 20.5 < first["start"] < 21.5 and design["max_slack_length"] > 10.0
     assert design["snap_force"] > 40e3 and design["min_rope_force"] == 0.0
+
+
+@pytest.mark.slow
+def test_cli_prints_the_slack_and_saves_it(tmp_path):
+    out = tmp_path / "slack.npz"
+    cli = [sys.executable, "-m", "hoist_ocp.cli", "simulate", "--set", "rope=tension_only", "--set", "basis=elements",
+           "--modes", "6", "--t-end", "24", "--out", str(out), "--plot", str(tmp_path / "slack.png")]
+    r = subprocess.run(cli, capture_output=True, text=True, env=dict(os.environ, MPLBACKEND="Agg"), timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "tension-only" in r.stderr and "snap force" in r.stderr and "outside the model's validity" not in r.stderr
+    saved = ho.SimResult.load(out)
+    assert saved.params.rope == "tension_only" and saved.stats["rope"]["slack_intervals"][0]["start"] > 20.5

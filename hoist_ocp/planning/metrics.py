@@ -122,7 +122,23 @@ def report_markdown(verified: dict, predicted: dict, stats: dict, internal: dict
     if internal is not None:
         lines += ["", "Re-simulated: the optimizer's internal model along the optimum over [0, T] (fixed step "
                   "0.0025 s); its difference from the prediction is the collocation error of the grid."]
-    return "\n".join(lines) + "\n"
+    taut = taut_line(verified)
+    return "\n".join(lines + ([taut] if taut else [])) + "\n"
+
+
+def taut_line(verified: dict) -> str:
+    """For a verification on the tension-only rope, whether each plan stays taut (the internal model is
+    linear: its force bound is what keeps a plan taut); '' for the linear rope."""
+    results = {name: v["result"] for name, v in verified.items() if "result" in v}
+    if not results or next(iter(results.values())).params.rope != "tension_only":
+        return ""
+    said = []
+    for name, v in verified.items():
+        m = v["metrics"]
+        said.append(f"{name} stays taut" if m["slack_time"] == 0 else
+                    f"{name} goes slack for {m['slack_time']:.2f} s (up to {m['max_slack_length']:.1f} m, snap force "
+                    f"{m['snap_force']:.5g} N)")
+    return "\nVerified on the tension-only rope: " + "; ".join(said) + "."
 
 
 def force_bound_check(force_min, force_max, ranges: dict) -> tuple:

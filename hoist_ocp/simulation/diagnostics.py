@@ -169,7 +169,8 @@ def slack_intervals(t, l, N, tension_only: bool) -> list:
     """The intervals in which some point of the rope is slack, from the axial force ``N`` (len(t), points)
     sampled at equally spaced xi: each a dict with ``start``, ``end`` (the first and last slack sample,
     s), ``duration`` (their span plus one sample spacing, s), ``max_slack_length`` (m, the slack points'
-    share of l at the worst sample), ``snap_force`` and ``snap_force_t`` (the largest force anywhere
+    share of l at the worst sample), ``x_top`` and ``x_bottom`` (m below the sheave, the highest and the
+    lowest slack point at that sample), ``snap_force`` and ``snap_force_t`` (the largest force anywhere
     from the end of the interval until the next one starts, and when). Slack is N <= 0 for the
     tension-only rope (its force is max(0, N)), N < 0 for the linear one (where it pushes)."""
     t, l = np.asarray(t, dtype=float), np.asarray(l, dtype=float)
@@ -182,13 +183,16 @@ def slack_intervals(t, l, N, tension_only: bool) -> list:
     cuts = np.flatnonzero(np.diff(rows) > 1)
     starts, ends = rows[np.r_[0, cuts + 1]], rows[np.r_[cuts, rows.size - 1]]
     peak = N.max(axis=1)
+    xi = np.linspace(0.0, 1.0, N.shape[1])
     out = []
     for i, (a, b) in enumerate(zip(starts, ends)):
         stop = starts[i + 1] if i + 1 < starts.size else t.size
         after = b + int(np.argmax(peak[b:stop]))
+        worst = a + int(np.argmax(length[a:b + 1]))
+        where = xi[slack[worst]] * l[worst]
         out.append({"start": float(t[a]), "end": float(t[b]), "duration": float(t[b] - t[a] + spacing),
-                    "max_slack_length": float(length[a:b + 1].max()), "snap_force": float(peak[after]),
-                    "snap_force_t": float(t[after])})
+                    "max_slack_length": float(length[worst]), "x_top": float(where.min()),
+                    "x_bottom": float(where.max()), "snap_force": float(peak[after]), "snap_force_t": float(t[after])})
     return out
 
 

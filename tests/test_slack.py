@@ -71,6 +71,7 @@ def test_energy_is_conserved_through_slack_and_retension():
     assert np.ptp(energy) < 1e-6 * max(kinetic)
 
 
+@pytest.mark.slow
 def test_fixed_and_idas_paths_agree_on_the_snap():
     p, q0, qd0 = released(n=6, rho1=0.4, t_end=0.4)
     runs = [ho.simulate(p, constant_profile(LENGTH, p.t_end), method=m, initial=(q0, qd0), **kw)

@@ -130,8 +130,8 @@ class HoistParams:
     rope_breaking_force: float = _f("N", "minimum breaking force of the hoisting rope, for the safety factor "
                                          "(0: not given)", "nonnegative")
     rope: str = _f("-", "hoisting-rope law: 'linear' (the paper's: the rope can push) or 'tension_only' (the "
-                        "axial force is max(0, N): the rope goes slack and snaps taut again; method 'idas', "
-                        "best with basis = 'elements')", "rope")
+                        "axial force is max(0, N): the rope goes slack and snaps taut again; methods 'fixed' and "
+                        "'idas'; any basis, 'elements' representing a slack segment element by element)", "rope")
 
     def __post_init__(self):
         if self.excitation == "sheave" and not (isinstance(self.sheave_diameter, (int, float))

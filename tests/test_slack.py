@@ -131,6 +131,7 @@ def test_slack_intervals_from_a_known_force():
     assert [(r["start"], r["end"]) for r in out] == [(0.2, 0.30000000000000004), (0.7000000000000001, 0.7000000000000001)]
     assert out[0]["max_slack_length"] == 4.0 and out[0]["snap_force"] == 250.0 and out[0]["snap_force_t"] == 0.5
     assert (out[0]["x_top"], out[0]["x_bottom"]) == (2.0, 4.0) and (out[1]["x_top"], out[1]["x_bottom"]) == (0.0, 0.0)
+    assert out[1]["max_slack_length"] == 1.0  # the sheave's point stands for half a spacing
     assert out[1]["snap_force"] == 120.0 and out[0]["duration"] == pytest.approx(0.2)
     assert slack_intervals(t, np.full(10, 8.0), N, tension_only=False) == []  # the linear rope: only N < 0
 

@@ -168,14 +168,16 @@ def rope_design(res, points: int = 41, warn: bool = True) -> dict:
 def slack_intervals(t, l, N, tension_only: bool) -> list:
     """The intervals in which some point of the rope is slack, from the axial force ``N`` (len(t), points)
     sampled at equally spaced xi: each a dict with ``start``, ``end`` (the first and last slack sample,
-    s), ``duration`` (their span plus one sample spacing, s), ``max_slack_length`` (m, the slack points'
-    share of l at the worst sample), ``x_top`` and ``x_bottom`` (m below the sheave, the highest and the
+    s), ``duration`` (their span plus one sample spacing, s), ``max_slack_length`` (m, the rope the slack points
+    stand for at the worst sample, each l / (points - 1), half at the ends), ``x_top`` and ``x_bottom`` (m below the sheave, the highest and the
     lowest slack point at that sample), ``snap_force`` and ``snap_force_t`` (the largest force anywhere
     from the end of the interval until the next one starts, and when). Slack is N <= 0 for the
     tension-only rope (its force is max(0, N)), N < 0 for the linear one (where it pushes)."""
     t, l = np.asarray(t, dtype=float), np.asarray(l, dtype=float)
     slack = N <= 0 if tension_only else N < 0
-    length = slack.sum(axis=1) / max(1, N.shape[1] - 1) * l
+    cell = np.ones(N.shape[1])  # each point stands for the rope around it: l / (points - 1), half at the ends
+    cell[[0, -1]] = 0.5
+    length = (slack * cell).sum(axis=1) / max(1, N.shape[1] - 1) * l
     rows = np.flatnonzero(slack.any(axis=1))
     if rows.size == 0:
         return []

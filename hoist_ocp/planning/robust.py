@@ -262,7 +262,7 @@ def _configure(blocks, ob):
     """IPOPT with the chain-rule derivatives over every scenario's groups; a progress line per iteration."""
     first = blocks[0]
     opt, opti = first.pb.opt, first.var.opti
-    # (solver_options orders by AMF: the scenario blocks share only the profile, which minimum fill
+    # (solver_options orders by AMD: the scenario blocks share only the profile, which minimum degree
     # orders last; METIS's nested dissection cuts through every block at once, several times the fill)
     plugin_opts, solver_opts = solver_options(opt)
     if opt.derivatives == "chain_rule":

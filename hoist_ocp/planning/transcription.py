@@ -1011,8 +1011,9 @@ def _warm_start_interp(res, model, t):
     return np.column_stack([np.interp(t, res.t, x[:, k]) for k in range(x.shape[1])]).T
 
 
-#: MUMPS's ordering option value for AMF (approximate minimum fill).
-MUMPS_AMF = 2
+#: MUMPS's ordering of the KKT matrix (ICNTL(7)): 0, AMD (approximate minimum degree) — on this banded
+#: matrix with dense blocks the fastest of MUMPS's orderings, nominal and robust (docs/performance.md).
+MUMPS_ORDERING = 0
 #: IPOPT's options for a start from a primal-dual point near the optimum: the multipliers kept, the
 #: iterate pushed off its bounds by little, the barrier parameter started near its final values.
 WARM_START_OPTIONS = {"warm_start_init_point": "yes", "warm_start_bound_push": 1e-9,
@@ -1032,11 +1033,11 @@ def solver_options(opt: OcpOptions, warm: bool = False):
     # to SX is slower to set up)
     return ({"expand": False, "print_time": False},
             # adaptive mu solves the default problem where monotone fails; "acceptable" stops it where
-            # it would leave a near-optimal point and wander off. MUMPS's AMF ordering: the fastest
-            # factorisations of this banded KKT matrix (docs/performance.md), several times faster
-            # than MUMPS's automatic choice. MUMPS's own scalings off: with them the degree-5 KKT
+            # it would leave a near-optimal point and wander off. MUMPS's AMD ordering: the fastest
+            # factorisations of this banded KKT matrix (docs/performance.md), 1.5-1.8 times faster per
+            # iteration than AMF and MUMPS's automatic choice. MUMPS's own scalings off: with them the degree-5 KKT
             # matrix of the free-spinning swivel is reported singular at every regularisation
             # (INFO(1) = -10); without them it solves.
             {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0, "sb": "yes", "mu_strategy": opt.mu_strategy,
-             "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": MUMPS_AMF,
+             "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": MUMPS_ORDERING,
              "mumps_permuting_scaling": 0, "mumps_scaling": 0, **(WARM_START_OPTIONS if warm else {})})

@@ -189,6 +189,12 @@ class TimeGrid:
         return cls(t=t_all, seg_start=starts[k], seg_coeffs=coeffs, output=output)
 
 
+def drive_on(p, grid, interval, t):
+    """(l, v, a, ed, edd) at times ``t`` on the profile pieces of the grid intervals ``interval``."""
+    drive = drive_at(grid.seg_coeffs[interval], grid.seg_start[interval], t)
+    return (*drive, *excitation_at(p, t, *drive)[1:])
+
+
 def drive_at(coeffs, start, t):
     """l, v, a of the polynomial pieces ``coeffs`` (rows) started at ``start``, at times ``t``."""
     tau = np.asarray(t) - np.asarray(start)

@@ -18,9 +18,10 @@ import warnings
 
 import numpy as np
 
-from ..excitation import excitation_at, peak_angular_frequency
+from ..excitation import peak_angular_frequency
 from .common import (MAX_FIXED_STEPS, AccuracyWarning, Method, SimulationError, check_compiled, drive_at,
-                     is_int, map_size, positive, reduced_to_full, scaled_inverse, step_grid, steps_and_storage)
+                     drive_on, is_int, map_size, positive, reduced_to_full, scaled_inverse, step_grid,
+                     steps_and_storage)
 from .radau_slack import integrate_radau_slack
 from .compiled import CompileWarning, compiled_fixed_path
 from .tableau import (RADAU_A, RADAU_A2, RADAU_C, RADAU_COMB, RADAU_LAM_C, RADAU_LAM_R, RADAU_TC0, RADAU_TC1,
@@ -116,10 +117,10 @@ def integrate_radau(model, p, phys, grid, q0, qd0, dt, progress=None, freeze_ste
         nb, ns = b1 - b0, s1 - s0
         hb = h[starts]
         tm = 0.5 * (t_start[starts] + t_start[lasts] + h[lasts])
-        mid = _with_excitation(p, tm, drive_at(grid.seg_coeffs[interval[starts]], grid.seg_start[interval[starts]], tm))
+        mid = drive_on(p, grid, interval[starts], tm)
         ts = (t_start[s0:s1, None] + RADAU_C[None, :] * h[s0:s1, None]).ravel()
         iv = np.repeat(interval[s0:s1], 3)
-        stage = _with_excitation(p, ts, drive_at(grid.seg_coeffs[iv], grid.seg_start[iv], ts))
+        stage = drive_on(p, grid, iv, ts)
         ends = grid_of_step_end[s0:s1]
         if loop is not None:
             status = loop.run(first[b0:b1 + 1] - s0, hb, np.stack(mid, axis=1), np.stack(stage, axis=1).reshape(ns, 3, 5),
@@ -149,11 +150,6 @@ def frozen_blocks(p, grid, dt, freeze_steps=FREEZE_STEPS):
     t_start, h, interval, _ = step_grid(grid, dt)
     runs = _runs(interval, h, grid)
     return _blocks(runs, h, int(freeze_steps), max_block_duration(p, _run_lengths(runs, grid, interval, t_start, h)))
-
-
-def _with_excitation(p, t, drive):
-    """The drive (l, v, a) at times ``t`` with the excitation's (ed, edd) there appended."""
-    return (*drive, *excitation_at(p, t, *drive)[1:])
 
 
 def _chunk_steps(model, phys, mid, stage, nb, ns, Ni, hb, hs, local, ends, y, Q, Pv):

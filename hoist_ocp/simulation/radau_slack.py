@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..excitation import excitation_at
-from .common import SimulationError, drive_at, map_size, scaled_inverse, steps_and_storage
+from ..model.rope import axial_force
+from .common import SimulationError, drive_on, map_size, scaled_inverse, steps_and_storage
 from .tableau import RADAU_A, RADAU_A2, RADAU_C, RADAU_LAM_C, RADAU_LAM_R, RADAU_T, RADAU_TINV
 
 #: The most active-set iterations of one step before it is halved; the sets settle after 1-3 in practice.
@@ -88,12 +88,12 @@ class ChunkMatrices:
         self.t_start, self.h, self.interval, self.s0 = t_start, h, interval, int(first[0])
         starts, lasts = first[:-1], first[1:] - 1
         tm = 0.5 * (t_start[starts] + t_start[lasts] + h[lasts])
-        mid = _drive(p, grid, interval[starts], tm)
+        mid = drive_on(p, grid, interval[starts], tm)
         self.length, self.hb = mid[0], h[starts]
         self.MG, self.CG, self.KG = model.evaluate("reduced", *mid, phys[:, None], chunk=map_size(starts.size))
         s0, s1 = int(first[0]), int(first[-1])
         ts = (t_start[s0:s1, None] + RADAU_C[None, :] * h[s0:s1, None]).ravel()
-        stage = _drive(p, grid, np.repeat(interval[s0:s1], 3), ts)
+        stage = drive_on(p, grid, np.repeat(interval[s0:s1], 3), ts)
         self.FG = model.evaluate("forcing", *stage, phys[:, None])[0].reshape(s1 - s0, 3, -1)
         hh = self.hb[:, None, None]
         self.inverses = (scaled_inverse(self.MG + hh * RADAU_LAM_R * self.CG + hh**2 * RADAU_LAM_R**2 * self.KG),
@@ -114,12 +114,6 @@ class ChunkMatrices:
         return step.advance(y, float(self.t_start[k]), FG, forcing)
 
 
-def _drive(p, grid, interval, t):
-    """(l, v, a, ed, edd) at times ``t`` on the profile pieces of the grid intervals ``interval``."""
-    drive = drive_at(grid.seg_coeffs[interval], grid.seg_start[interval], t)
-    return (*drive, *excitation_at(p, t, *drive)[1:])
-
-
 class SlackRows:
     """The slack quadrature in the independent coordinates: G = Bu + (Q23 / Q1) Bth and the weights;
     :meth:`at` gives (G, W, D, T0) at a cable length (D = (Q1 / l) G, T0 the static tension there)."""
@@ -131,7 +125,7 @@ class SlackRows:
 
     def at(self, length):
         p = self.p
-        T0 = (p.m + p.rho1 * length * (1.0 - self.nodes)) * p.g
+        T0 = axial_force(p.m, p.rho1, p.g, p.Q1, p.Q23, length, 0.0, 0.0, self.nodes)  # the static tension
         return self.G, self.weights, (p.Q1 / length) * self.G, T0, p.rayleigh_beta
 
 
@@ -143,7 +137,7 @@ class StageForcing:
 
     def __call__(self, t0, h):
         ts = t0 + RADAU_C * h
-        drive = _drive(self.p, self.grid, np.full(3, self.interval), ts)
+        drive = drive_on(self.p, self.grid, np.full(3, self.interval), ts)
         return self.model.evaluate("forcing", *drive, self.phys[:, None])[0][..., 0]
 
 

@@ -283,7 +283,7 @@ def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch, case):
     p = ho.load_model("paper", l_end=40.0, n=4)
     if "sheave" in case:
         p = p.replace(excitation="sheave", sheave_diameter=0.5, sheave_phase=0.3)
-    kw = dict(intervals=12, jerk_max=5.0, verbose=False, ocp_modes=2, degree=3, hold=1.0)
+    kw = dict(intervals=12, jerk_max=5.0, verbose=False, ocp_modes=2, degree=3, hold=1.0, condensed=False)
     with pytest.raises(ocp.OcpError):
         if case == "robust":
             robust.optimize_robust(p, [make_scenario({}, "a"), make_scenario({"m": 3000.0, "e_omega": 11.0}, "b")],

@@ -71,6 +71,10 @@ class OcpOptions:
     # own derivatives (fixed duration only); "ad": CasADi differentiates the whole NLP (free time,
     # FATROP, and as the reference the chain rule is tested against)
     derivatives: str | None = None   # None: "chain_rule" where it applies, else "ad"
+    # IPOPT on the condensed NLP: the collocation coordinates eliminated interval by interval
+    # (planning.condensing), so the KKT system it factorises has a fifth of the rows; the same
+    # optimum. Needs the chain-rule derivatives. None: where they apply
+    condensed: bool | None = None
     max_iter: int = 500
     tol: float = 1e-6
     mu_strategy: str | None = None  # IPOPT's barrier update (None: "adaptive", which solves the default
@@ -115,6 +119,7 @@ class OcpOptions:
                              f"{', '.join(map(repr, DECLARATIONS))}")
         if self.solver in STAGEWISE_SOLVERS and self.declaration != "stages":
             raise ValueError(f"declaration = {self.declaration!r}: solver = {self.solver!r} needs declaration = 'stages'")
+        self._condensed_where_it_applies()
         if self.solver == "fatrop" and self.free_time:
             raise ValueError("free_time = True: not with solver = 'fatrop' (its stage structure has no variable "
                              "shared by all stages); use solver = 'ipopt'")
@@ -153,6 +158,17 @@ class OcpOptions:
         for name in ("w_theta", "w_u", "w_energy", "w_jerk", "time_weight", "w_hold"):
             if getattr(self, name) is not None and not getattr(self, name) >= 0:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must be >= 0")
+
+    def _condensed_where_it_applies(self):
+        """``condensed``: None becomes True with IPOPT, the chain rule and the block declaration."""
+        applies = self.solver == "ipopt" and self.derivatives == "chain_rule" and self.declaration == "blocks"
+        if self.condensed is None:
+            object.__setattr__(self, "condensed", applies)
+        if not isinstance(self.condensed, bool):
+            raise ValueError(f"condensed = {self.condensed!r}: must be True, False or None (where it applies)")
+        if self.condensed and not applies:
+            raise ValueError(f"condensed = True: needs solver = 'ipopt', derivatives = 'chain_rule' and declaration "
+                             f"= 'blocks' (not {self.solver!r}, {self.derivatives!r}, {self.declaration!r})")
 
     def _defaults_that_apply(self):
         """An option that does nothing in the combination given is refused, never ignored; the

@@ -34,7 +34,8 @@ from ..scenarios import Scenario, ScenarioError, check_against, check_scenarios
 from .chain_rule import PointGroup, chain_rule_groups
 from .problem import OcpOptions, check_problem
 from .solution import OcpSolution
-from .transcription import (LOGGER, arrival_energy, check_duration, collocate_dynamics, constraint_builders,
+from .transcription import (LOGGER, arrival_energy, check_duration, collocate_dynamics, condensed_setup,
+                            constraint_builders, dynamics_rows,
                             declare_variables, extract_solution, initial_guess, collocation_point,
                             objective_integrands, quadrature_weights, scaling, set_initial_values, setup_problem,
                             sheave_force_bounds, solve_nlp, solver_options)
@@ -86,12 +87,12 @@ def optimize_robust(p: HoistParams, scenarios: list, duration: float = 45.0, *, 
     check_problem(p, opt, check_against(p, scenarios))
     started = time.perf_counter()
     blocks = _blocks(p, scenarios, opt, duration, t_min)
-    _constrain(blocks, _pinned_jerk(pinned, opt, duration))
+    eliminated = _constrain(blocks, _pinned_jerk(pinned, opt, duration))
     ob = _robust_objective(blocks)
     for b in blocks:
         set_initial_values(b.pb, b.guess, b.sc, b.var)
     ob["initial"](blocks[0].var.opti)
-    _configure(blocks, ob)
+    _configure(blocks, ob, eliminated)
     built = time.perf_counter() - started
     error = max(b.dy.point.error for b in blocks)
     sol, info = solve_nlp(blocks[0].pb, blocks[0].var, ob, built, started, error)
@@ -163,7 +164,8 @@ def _scenario_variables(shared, pb, sc):
 
 def _constrain(blocks, pinned=None):
     """The profile's constraints once (the first block's), every scenario's own constraints per block;
-    ``pinned``: the jerk imposed on all intervals but the last three."""
+    ``pinned``: the jerk imposed on all intervals but the last three.  Returns what a condensed solve
+    eliminates (every scenario's collocation coordinates and their dynamics rows)."""
     first = blocks[0]
     opti, N, Nh = first.var.opti, first.pb.N, first.pb.Nh
     stage, speed, _, start, final, timing = constraint_builders(first.pb, first.sc, first.var, first.dy)
@@ -177,16 +179,18 @@ def _constrain(blocks, pinned=None):
         opti.subject_to(first.var.Jk[0, :N - 3] == ca.DM(pinned[:N - 3]).T / first.var.j_scale)
     if first.pb.opt.jerk_max:
         opti.subject_to(opti.bounded(-1, first.var.Jk[0, free], 1))
+    eliminated = []
     for b in blocks:
         _, _, torsion, start, _, _ = constraint_builders(b.pb, b.sc, b.var, b.dy)
         opti.subject_to(start[1])
         opti.subject_to(b.var.X[:, 1:] == b.dy.X_next)
         if Nh:
             opti.subject_to(b.var.XH == b.dy.XH_next)
-        opti.subject_to(b.dy.force == 0)
+        eliminated += dynamics_rows(b.var, b.dy)
         for c in torsion(slice(0, N), slice(0, Nh)):
             opti.subject_to(c)
         b.groups = sheave_force_bounds(b.pb, b.var, b.dy)
+    return eliminated
 
 
 def _integrand_functions(b):
@@ -258,15 +262,22 @@ def _robust_objective(blocks) -> dict:
     return {"objective": objective, "J": J, "bound": bound, "initial": initial, "groups": groups}
 
 
-def _configure(blocks, ob):
-    """IPOPT with the chain-rule derivatives over every scenario's groups; a progress line per iteration."""
+def _configure(blocks, ob, eliminated):
+    """IPOPT with the chain-rule derivatives over every scenario's groups (condensed: ``eliminated``
+    out, with ``opt.condensed``); a progress line per iteration."""
     first = blocks[0]
     opt, opti = first.pb.opt, first.var.opti
     # (solver_options orders by AMD: the scenario blocks share only the profile, which minimum degree
     # orders last; METIS's nested dissection cuts through every block at once, several times the fill)
     plugin_opts, solver_opts = solver_options(opt)
     if opt.derivatives == "chain_rule":
-        plugin_opts = dict(plugin_opts, **chain_rule_groups(opti.x, opti.p, opti.f, opti.g, ob["groups"]))
+        derivatives = chain_rule_groups(opti.x, opti.p, opti.f, opti.g, ob["groups"])
+        if opt.condensed:
+            worst = ca.Function("worst", [opti.x], [ca.mmax(ca.vertcat(*ob["J"]))])  # (the NLP has no parameters)
+            first.var.condensed = condensed_setup(opti, opt, derivatives, eliminated, None,
+                                                  lambda x: f", worst scenario {float(worst(x)):.4g}")
+            return
+        plugin_opts = dict(plugin_opts, **derivatives)
     opti.solver(opt.solver, plugin_opts, solver_opts)
     if opt.verbose:
         violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))

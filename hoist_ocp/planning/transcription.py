@@ -64,6 +64,7 @@ from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import excitation_vector, fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache
+from .condensing import OptiCondensed
 from .problem import (WARM_START_DT, OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params,
                       minimum_duration)
 from .solution import OcpSolution
@@ -312,7 +313,10 @@ def _point_derivatives(residual, spline, Ni, n_coeff, sheave=None):
     taylor = ca.Function("spline_taylor", [lm], [cm, d1, ca.jacobian(d1, lm)])
     um, mum = ca.MX.sym("u", n_in), ca.MX.sym("mu", Ni)
     coeffs = taylor(um[4 * Ni])
-    jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, um[4 * Ni], *coeffs)], ["u"], ["jac"])
+    # the Jacobian at dl = 0 does not read c2: it is left out (its spline derivative costs as much as c, c1)
+    first = ca.Function("spline_first_order", [lm], [cm, d1])(um[4 * Ni])
+    jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, um[4 * Ni], *first, ca.DM.zeros(n_coeff))],
+                           ["u"], ["jac"])
     hessian = ca.Function("collocation_point_hessian", [um, mum], [hess_sx(um, um[4 * Ni], *coeffs, mum)],
                           ["u", "mu"], ["hess"])
     return jacobian, hessian
@@ -357,14 +361,12 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, *, warm_start=None,
     sc = scaling(pb, guess)
     var = declare_variables(pb, sc)
     dy = collocate_dynamics(pb, sc, var)
-    (_constrain_stagewise if var.stagewise else _constrain_flat)(pb, sc, var, dy)
+    eliminated = (_constrain_stagewise if var.stagewise else _constrain_flat)(pb, sc, var, dy)
     groups = sheave_force_bounds(pb, var, dy)
     ob = _objective(pb, sc, var, dy)
     start, duals = warm_start_values(pb, warm_start, guess)
     set_initial_values(pb, start, sc, var)
-    if duals is not None:
-        var.opti.set_initial(var.opti.lam_g, duals)
-    _configure_solver(pb, var, dy, ob, groups, warm=duals is not None)
+    _configure_solver(pb, var, dy, ob, groups, duals, eliminated)
     built = time.perf_counter() - started
     sol, info = solve_nlp(pb, var, ob, built, started, dy.point.error)
     return extract_solution(pb, sc, var, sol, info)
@@ -511,6 +513,7 @@ class Variables:
     q_scale: object
     Sp: object
     Jp: object
+    condensed: object = None  # the condensed solve (OptiCondensed), when one is set up
 
 
 def declare_variables(pb: ProblemData, sc: dict) -> Variables:
@@ -648,7 +651,8 @@ def constraint_builders(pb, sc, var, dy):
 
 
 def _constrain_flat(pb, sc, var, dy):
-    """All constraints as whole blocks (IPOPT)."""
+    """All constraints as whole blocks (IPOPT). Returns [(the collocation coordinates, the rows of the
+    dynamics that fix them)]: what a condensed solve eliminates (:mod:`.condensing`)."""
     stage, speed, torsion, start, final, timing = constraint_builders(pb, sc, var, dy)
     opti, N, Nh = var.opti, pb.N, pb.Nh
     for c in timing:
@@ -659,11 +663,19 @@ def _constrain_flat(pb, sc, var, dy):
     opti.subject_to(var.X[:, 1:] == dy.X_next)
     if Nh:
         opti.subject_to(var.XH == dy.XH_next)
-    opti.subject_to(dy.force == 0)
+    eliminated = dynamics_rows(var, dy)
     for c in speed(slice(0, N)) + torsion(slice(0, N), slice(0, Nh)):
         opti.subject_to(c)
     if pb.opt.jerk_max:
         opti.subject_to(opti.bounded(-1, var.Jk, 1))
+    return eliminated
+
+
+def dynamics_rows(var, dy) -> list:
+    """Add the collocated dynamics of one scenario; [(its collocation coordinates, their rows in g)]."""
+    first = var.opti.ng
+    var.opti.subject_to(dy.force == 0)
+    return [(var.XC + var.XCH, range(first, var.opti.ng))]
 
 
 def _constrain_stagewise(pb, sc, var, dy):
@@ -797,21 +809,28 @@ def set_initial_values(pb, guess, sc, var):
         opti.set_initial(var.T, pb.duration)
 
 
-def _configure_solver(pb, var, dy, ob, groups=(), warm=False):
+def _configure_solver(pb, var, dy, ob, groups=(), duals=None, eliminated=()):
     """The solver and its options; the exact derivatives by the chain rule through the mapped point
     Functions (:mod:`.chain_rule`: the dynamics, and ``groups``, e.g. the bounded sheave force); a
-    progress record per iteration when verbose (logger ``hoist_ocp.planning``, level INFO)."""
+    progress record per iteration when verbose (logger ``hoist_ocp.planning``, level INFO).
+    ``duals``: the constraint multipliers to start from; ``eliminated``: what a condensed solve
+    eliminates (``opt.condensed``, see :func:`condensed_setup`)."""
     opt, opti = pb.opt, var.opti
-    plugin_opts, solver_opts = solver_options(opt, warm)
+    plugin_opts, solver_opts = solver_options(opt, duals is not None)
     if opt.derivatives == "chain_rule":
         dynamics = PointGroup(ob["U_all"], (dy.force_raw,), dy.point.jacobian, dy.point.hessian)
         derivatives = chain_rule_groups(opti.x, opti.p, opti.f, opti.g, [dynamics, *groups],
                                         objective_points=(ob["rest"], ob["point_hessian"], ob["coeffs"]))
+        if opt.condensed:
+            var.condensed = condensed_setup(opti, opt, derivatives, eliminated, duals)
+            return
         if opt.solver == "fatrop":
             derivatives = {"cache": fatrop_cache(derivatives, opti.x, opti.p, opti.f)}
         plugin_opts = dict(plugin_opts, **derivatives)
     if var.stagewise and opt.verbose:
         solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
+    if duals is not None:
+        opti.set_initial(opti.lam_g, duals)
     opti.solver(opt.solver, plugin_opts, solver_opts)
     if opt.verbose and not var.stagewise:
         violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))
@@ -822,6 +841,17 @@ def _configure_solver(pb, var, dy, ob, groups=(), warm=False):
         opti.callback(report)
 
 
+def condensed_setup(opti, opt, derivatives, eliminated, duals, extra=None) -> OptiCondensed:
+    """The condensed solve (:class:`.condensing.OptiCondensed`) with IPOPT's options of ``opt``; when
+    verbose a progress record per iteration, ``extra(x)`` adding to it."""
+    _, solver_opts = solver_options(opt, duals is not None)
+
+    def report(i, f, x, infeasibility):
+        more = extra(x) if extra else ""
+        LOGGER.info(f"ipopt iteration {i:4d}: objective {f:.6g}{more}, infeasibility {infeasibility:.3g}")
+    return OptiCondensed(opti, derivatives, eliminated, solver_opts, duals, report if opt.verbose else None)
+
+
 def solve_nlp(pb, var, ob, built, started, interp_error):
     """Solve; (the solution or the last iterate, the statistics). Raises OcpError on failure."""
     opt, opti, objective = pb.opt, var.opti, ob["objective"]
@@ -829,14 +859,20 @@ def solve_nlp(pb, var, ob, built, started, interp_error):
         with _stdout_to_stderr() if var.stagewise and opt.verbose else contextlib.nullcontext(), \
                 interrupt_noted() as interrupted:
             try:
-                sol = opti.solve()
+                sol, stats = var.condensed.solve() if var.condensed is not None else (opti.solve(), None)
+                if stats is not None and not stats.get("success", False):
+                    raise CondensedFailure(sol, stats)
             finally:
                 if interrupted:  # Ctrl-C reached CasADi, which ended the solve: it is an interrupt, not a failure
                     raise KeyboardInterrupt
-        stats = opti.stats()
+        stats = stats if stats is not None else opti.stats()
         status, success = stats.get("return_status", "ok"), True
         if not isinstance(status, str):  # FATROP reports an integer code, 0 on success
             status = f"Solve_Succeeded (fatrop code {status})"
+    except CondensedFailure as failure:
+        sol, stats = failure.args
+        objective_value = float(sol.value(objective))
+        status, success = stats.get("return_status", "failed"), False
     except RuntimeError as exc:
         try:  # the solver ran and failed: its statistics exist
             stats = opti.stats()
@@ -846,7 +882,8 @@ def solve_nlp(pb, var, ob, built, started, interp_error):
         status, success = stats.get("return_status", str(exc).strip().splitlines()[-1]), False
     if success:
         objective_value = float(sol.value(objective))
-    info = {"solver": opt.solver, "derivatives": opt.derivatives, "status": status, "success": success,
+    info = {"solver": opt.solver, "derivatives": opt.derivatives, "condensed": opt.condensed, "status": status,
+            "success": success,
             "iterations": int(stats.get("iter_count", -1)), "solve_time": time.perf_counter() - started - built,
             "build_time": built, "objective": objective_value,
             "variables": int(opti.nx), "constraints": int(opti.ng),
@@ -855,6 +892,10 @@ def solve_nlp(pb, var, ob, built, started, interp_error):
     if not success:
         raise OcpError(f"{opt.solver} failed: {status} after {info['iterations']} iterations", info)
     return sol, info
+
+
+class CondensedFailure(Exception):
+    """The condensed solve ended without success: (its last iterate's values, its statistics)."""
 
 
 def extract_solution(pb, sc, var, sol, info) -> OcpSolution:

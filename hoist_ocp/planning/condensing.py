@@ -1,0 +1,566 @@
+"""A collocation NLP solved in its condensed form: the collocation states eliminated interval by interval.
+
+The NLP min f(x) s.t. lbg <= g(x) <= ubg of :mod:`hoist_ocp.planning.transcription` has, per
+interval, collocation coordinates y_b and as many collocated dynamics rows c_b(w, y) = 0 that are
+linear in y_b (the internal model is linear in its coordinates; the profile w enters its
+matrices).  Partitioning x = (w, y), g = (g_r, c), the condensed NLP is
+
+    min_w  f(w, y(w))   s.t.  lbg_r <= g_r(w, y(w)) <= ubg_r,     c(w, y(w)) = 0,
+
+with y(w) by one exact Newton step per block, y_b = y0_b - C_b^{-1} c_b(w, y0), C_b = dc_b/dy_b.  Its
+derivatives come from the full NLP's (the chain-rule Jacobian and Hessian, evaluated at (w, y(w))):
+
+    Y_w   = -C^{-1} dc/dw                          (block by block),
+    J_r   = dg_r/dw + dg_r/dy Y_w,                 grad f_r = df/dw + Y_w^T df/dy,
+    eta   = -C^{-T} (lam_f df/dy + dg_r/dy^T lam_r),
+    H_r   = Z^T ∇²(lam_f f + lam_r^T g_r + eta^T c) Z,    Z = [I; Y_w],
+
+the reduced-space form of the same KKT conditions: the same optimum, multipliers (lam_r, eta), but a
+KKT system without the collocation states (a fifth of the rows per interval here) for the solver to
+factorise.  The blocks (C_b) are found from the sparsity (connected components), each square and
+all of one size; the products run batched over the blocks in numpy.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import lapack
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+
+def triplets(sparsity: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, columns) of a CasADi sparsity in its nonzero order (column-major)."""
+    rows, cols = sparsity.get_triplet()
+    return np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
+
+
+class Lookup:
+    """The nonzero index of entries (row, column) of a pattern; -1 where it has none (or for negative,
+    i.e. padding, indices)."""
+
+    def __init__(self, rows: np.ndarray, cols: np.ndarray, symmetric: bool = False):
+        self.symmetric = symmetric
+        self.width = int(max(rows.max(initial=0), cols.max(initial=0))) + 1
+        keys = self.key(rows, cols)
+        self.order = np.argsort(keys, kind="stable")
+        self.keys = keys[self.order]
+
+    def key(self, rows, cols):
+        if self.symmetric:  # an upper-triangular pattern read at (i, j) or (j, i)
+            rows, cols = np.minimum(rows, cols), np.maximum(rows, cols)
+        return rows.astype(np.int64) * self.width + cols
+
+    def __call__(self, rows, cols) -> np.ndarray:
+        rows, cols = np.broadcast_arrays(np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64))
+        valid = (rows >= 0) & (cols >= 0) & (rows < self.width) & (cols < self.width)
+        q = self.key(np.where(valid, rows, 0), np.where(valid, cols, 0))
+        pos = np.minimum(np.searchsorted(self.keys, q), max(len(self.keys) - 1, 0))
+        hit = valid & (self.keys[pos] == q) if len(self.keys) else np.zeros(q.shape, bool)
+        return np.where(hit, self.order[pos], -1)
+
+
+def padded(groups: list, width: int | None = None) -> np.ndarray:
+    """Lists of indices as rows of one array, padded with -1."""
+    width = max((len(g) for g in groups), default=0) if width is None else width
+    out = np.full((len(groups), width), -1, dtype=np.int64)
+    for k, g in enumerate(groups):
+        out[k, :len(g)] = g
+    return out
+
+
+def grouped(labels: np.ndarray, values: np.ndarray, n_groups: int) -> list:
+    """The sorted distinct ``values`` per label 0..n_groups-1."""
+    order = np.lexsort((values, labels))
+    labels, values = labels[order], values[order]
+    keep = np.ones(len(labels), bool)
+    keep[1:] = (labels[1:] != labels[:-1]) | (values[1:] != values[:-1])
+    labels, values = labels[keep], values[keep]
+    bounds = np.searchsorted(labels, np.arange(n_groups + 1))
+    return [values[bounds[k]:bounds[k + 1]] for k in range(n_groups)]
+
+
+class BlockLU:
+    """LU factorisations of a stack of square blocks (B, n, n), LAPACK's getrf block by block (for
+    these sizes several times faster than numpy's batched inverse); :meth:`solve` with C or C^T."""
+
+    def __init__(self, blocks: np.ndarray):
+        self.factors = []
+        for k, block in enumerate(blocks):
+            lu, piv, info = lapack.dgetrf(block)
+            if info != 0:
+                raise np.linalg.LinAlgError(f"the collocation block {k} is singular (getrf info {info})")
+            self.factors.append((lu, piv))
+
+    def solve(self, rhs: np.ndarray, transposed: bool = False) -> np.ndarray:
+        """C_b^{-1} rhs_b (or C_b^{-T} rhs_b) for every block; rhs (B, n) or (B, n, k)."""
+        out = np.empty_like(rhs)
+        for k, (lu, piv) in enumerate(self.factors):
+            out[k] = lapack.dgetrs(lu, piv, rhs[k], trans=1 if transposed else 0)[0]
+        return out
+
+
+@dataclass(frozen=True)
+class FullNlp:
+    """The full NLP's Functions: ``f`` (x, p) -> f; ``g`` (x, p) -> g; ``jac_g`` (x, p) -> (g, dg/dx); ``grad_f``
+    (x, p) -> (f, df/dx); ``hess_lag`` (x, p, lam_f, lam_g) -> the Lagrangian's Hessian, upper triangle."""
+
+    f: ca.Function
+    g: ca.Function
+    jac_g: ca.Function
+    grad_f: ca.Function
+    hess_lag: ca.Function
+
+
+class Buffered:
+    """A CasADi Function called on numpy arrays through its buffers (no conversion of the nonzeros);
+    ``calls`` and ``seconds`` count its evaluations."""
+
+    def __init__(self, fn: ca.Function):
+        self.calls, self.seconds = 0, 0.0
+        self.buffer, self.run = fn.buffer()
+        self.out = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        for i, a in enumerate(self.args):
+            self.buffer.set_arg(i, memoryview(a))
+        for i, o in enumerate(self.out):
+            self.buffer.set_res(i, memoryview(o))
+
+    def __call__(self, *args) -> list:
+        started = time.perf_counter()
+        for target, value in zip(self.args, args):
+            target[:] = value
+        self.run()
+        self.calls, self.seconds = self.calls + 1, self.seconds + time.perf_counter() - started
+        return [o.copy() for o in self.out]
+
+
+@dataclass(frozen=True)
+class Blocks:
+    """The eliminated blocks, one row per block (indices padded with -1): ``y`` the x indices of its
+    collocation variables, ``c`` the g rows of its dynamics (as many), ``w`` the kept variables its
+    dynamics read, ``r`` the other g rows reading its y, ``u`` the kept variables coupled to its y
+    (w and the Hessian's couplings), ``wpos`` the position of each ``w`` in ``u``."""
+
+    y: np.ndarray
+    c: np.ndarray
+    w: np.ndarray
+    r: np.ndarray
+    u: np.ndarray
+    wpos: np.ndarray
+
+
+def find_blocks(jac: tuple, hess: tuple, y_idx: np.ndarray, c_idx: np.ndarray, nx: int, ng: int) -> Blocks:
+    """The blocks of dc/dy (its connected components), and what couples to each; ValueError if a
+    block is not square, the blocks differ in size or the Hessian couples two blocks."""
+    (jr, jc), (hr, hc) = jac, hess
+    ny = len(y_idx)
+    pos_y, pos_c = np.full(nx, -1), np.full(ng, -1)
+    pos_y[y_idx], pos_c[c_idx] = np.arange(ny), np.arange(ny)
+    m = (pos_c[jr] >= 0) & (pos_y[jc] >= 0)
+    graph = coo_matrix((np.ones(int(m.sum())), (pos_c[jr[m]], ny + pos_y[jc[m]])), shape=(2 * ny, 2 * ny))
+    n_blocks, labels = connected_components(graph, directed=False)
+    ys, cs = grouped(labels[ny:], y_idx, n_blocks), grouped(labels[:ny], c_idx, n_blocks)
+    sizes = {(len(a), len(b)) for a, b in zip(ys, cs)}
+    if len(sizes) != 1 or len(next(iter(sizes))) != 2 or len(set(next(iter(sizes)))) != 1:
+        raise ValueError(f"the eliminated blocks are not square and of one size: (variables, rows) {sorted(sizes)}")
+    block_y, block_c = np.full(nx, -1), np.full(ng, -1)
+    block_y[y_idx], block_c[c_idx] = labels[ny:], labels[:ny]
+    m = (block_c[jr] >= 0) & (block_y[jc] < 0)
+    ws = grouped(block_c[jr[m]], jc[m], n_blocks)
+    m = (block_y[jc] >= 0) & (block_c[jr] < 0)
+    rs = grouped(block_y[jc[m]], jr[m], n_blocks)
+    both = (block_y[hr] >= 0) & (block_y[hc] >= 0)
+    if np.any(block_y[hr[both]] != block_y[hc[both]]):
+        raise ValueError("the Hessian couples the collocation variables of two blocks: not condensable block by block")
+    a, b = (block_y[hr] >= 0) & (block_y[hc] < 0), (block_y[hc] >= 0) & (block_y[hr] < 0)
+    us = grouped(np.concatenate([block_y[hr[a]], block_y[hc[b]], np.repeat(np.arange(n_blocks), [len(w) for w in ws])]),
+                 np.concatenate([hc[a], hr[b], np.concatenate(ws) if ws else np.zeros(0, np.int64)]), n_blocks)
+    wpos = padded([np.searchsorted(u, w) for u, w in zip(us, ws)])
+    return Blocks(y=padded(ys), c=padded(cs), w=padded(ws), r=padded(rs), u=padded(us), wpos=wpos)
+
+
+@dataclass(frozen=True)
+class ReducedPattern:
+    """A reduced matrix's sparsity, and where its nonzeros come from: ``base_src`` (nonzeros of the
+    full matrix) add into ``base_pos``; the block products' entries add into ``prod_pos`` (the
+    trash slot ``nnz`` for padding)."""
+
+    sparsity: ca.Sparsity
+    base_src: np.ndarray
+    base_pos: np.ndarray
+    prod_pos: np.ndarray
+
+    def assemble(self, full: np.ndarray, products: np.ndarray) -> np.ndarray:
+        nnz = self.sparsity.nnz()
+        weights = np.concatenate([full[self.base_src], products.ravel()])
+        return np.bincount(np.concatenate([self.base_pos, self.prod_pos.ravel()]), weights=weights,
+                           minlength=nnz + 1)[:nnz]
+
+
+def reduced_pattern(n_rows: int, n_cols: int, base: tuple, prod: tuple, upper: bool = False) -> ReducedPattern:
+    """The pattern of a reduced matrix from its full matrix's entries ``base`` = (source nonzero,
+    reduced row, reduced column; -1 where dropped) and the block products' entries ``prod`` =
+    (reduced rows, reduced columns; arrays of one shape, -1 for none); ``upper``: keep row <= column."""
+    src, br, bc = base
+    keep = (br >= 0) & (bc >= 0)
+    src, br, bc = src[keep], br[keep], bc[keep]
+    pr, pc = prod
+    valid = (pr >= 0) & (pc >= 0) & ((pr <= pc) if upper else True)
+    rows = np.concatenate([br, pr[valid]])
+    cols = np.concatenate([bc, pc[valid]])
+    keys = np.unique(cols * n_rows + rows)  # column-major: CasADi's nonzero order
+    sparsity = ca.Sparsity.triplet(n_rows, n_cols, (keys % n_rows).tolist(), (keys // n_rows).tolist())
+    pos_base = np.searchsorted(keys, bc * n_rows + br)
+    pos_prod = np.full(pr.shape, len(keys), dtype=np.int64)
+    pos_prod[valid] = np.searchsorted(keys, pc[valid] * n_rows + pr[valid])
+    return ReducedPattern(sparsity, src, pos_base, pos_prod)
+
+
+#: Newton steps with the last inverses for y(w) at most, and the dynamics residual they stop at
+#: (relative to the largest other constraint value, at least 1): well below IPOPT's tolerances.
+REFINEMENTS = 12
+REFINED = 1e-10
+
+
+class CondensedNlp:
+    """The condensed NLP of a :class:`FullNlp` (see the module docstring): variables x[w_idx],
+    constraints g[r_idx]; ``y_idx`` (x indices) eliminated by the rows ``c_idx`` of g, linear in them.
+
+    ``value(w)`` etc. evaluate it; the full point x and the full multipliers (for the rows c, eta)
+    are :meth:`full_x` and :meth:`full_multipliers`.  The last y is the next Newton step's start
+    (any start gives the same y(w): the rows are linear in y).
+    """
+
+    def __init__(self, nlp: FullNlp, nx: int, ng: int, y_idx, c_idx, x0, p=()):
+        self.nlp, self.nx, self.ng = nlp, nx, ng
+        self.y_idx, self.c_idx = np.asarray(y_idx, np.int64), np.asarray(c_idx, np.int64)
+        if len(self.y_idx) != len(self.c_idx):
+            raise ValueError(f"{len(self.y_idx)} eliminated variables, {len(self.c_idx)} rows: must be equal")
+        self.w_idx = np.setdiff1d(np.arange(nx), self.y_idx)
+        self.r_idx = np.setdiff1d(np.arange(ng), self.c_idx)
+        self.p = np.asarray(p, dtype=float).ravel()
+        jac, hess = triplets(nlp.jac_g.sparsity_out(1)), triplets(nlp.hess_lag.sparsity_out(0))
+        self.blocks = b = find_blocks(jac, hess, self.y_idx, self.c_idx, nx, ng)
+        J, H = Lookup(*jac), Lookup(*hess, symmetric=True)
+        self.i_cyy, self.i_cyw = J(b.c[:, :, None], b.y[:, None, :]), J(b.c[:, :, None], b.w[:, None, :])
+        self.i_jry = J(b.r[:, :, None], b.y[:, None, :])
+        self.i_hyy, self.i_huy = H(b.y[:, :, None], b.y[:, None, :]), H(b.u[:, :, None], b.y[:, None, :])
+        new_w, new_r = np.full(nx + 1, -1), np.full(ng + 1, -1)  # (index -1, padding, stays -1)
+        new_w[self.w_idx], new_r[self.r_idx] = np.arange(len(self.w_idx)), np.arange(len(self.r_idx))
+        self.new_w = new_w
+        nw, nr = len(self.w_idx), len(self.r_idx)
+        self.jac_pattern = reduced_pattern(
+            nr, nw, (np.arange(len(jac[0])), new_r[jac[0]], new_w[jac[1]]),
+            (np.broadcast_to(new_r[b.r][:, :, None], (*b.r.shape, b.w.shape[1])),
+             np.broadcast_to(new_w[b.w][:, None, :], (*b.r.shape, b.w.shape[1]))))
+        ur = new_w[b.u]
+        self.hess_pattern = reduced_pattern(
+            nw, nw, (np.arange(len(hess[0])), new_w[hess[0]], new_w[hess[1]]),
+            (np.broadcast_to(ur[:, :, None], (*ur.shape, ur.shape[1])),
+             np.broadcast_to(ur[:, None, :], (*ur.shape, ur.shape[1]))), upper=True)
+        self.f_fn, self.g_fn, self.jac_fn = Buffered(nlp.f), Buffered(nlp.g), Buffered(nlp.jac_g)
+        self.grad_fn, self.hess_fn = Buffered(nlp.grad_f), Buffered(nlp.hess_lag)
+        self.x = np.asarray(x0, dtype=float).ravel().copy()
+        self.state, self.inverse, self.linear = None, None, None
+        self.evaluations = {"points": 0, "exact points": 0, "jacobians": 0, "hessians": 0}
+
+    @property
+    def n_w(self) -> int:
+        return len(self.w_idx)
+
+    @property
+    def n_r(self) -> int:
+        return len(self.r_idx)
+
+    def point(self, w) -> dict:
+        """The state at w: the full x with y(w); cached.  y(w) by Newton steps with the blocks'
+        inverses of the last derivative point (C depends on the profile only, so near it the steps
+        contract fast; each costs one evaluation of g), or, where they do not contract, with the
+        exact C(w) of a Jacobian evaluation."""
+        w = np.asarray(w, dtype=float).ravel()
+        if self.state is not None and np.array_equal(w, self.state["w"]):
+            return self.state
+        x = self.x.copy()
+        x[self.w_idx] = w
+        b, state = self.blocks, {"w": w.copy()}
+        self.evaluations["points"] += 1
+        if self.linear is not None:  # start from y's first-order change since the last derivative point
+            w_d, x_d, Yw_d = self.linear
+            dw = np.zeros(self.nx + 1)
+            dw[self.w_idx] = w - w_d
+            x[b.y] = x_d[b.y] + np.einsum("bik,bk->bi", Yw_d, dw[b.w])
+        if self.inverse is not None:
+            g = self.g_fn(x, self.p)[0]
+            scale = max(np.abs(g[self.r_idx]).max(initial=0.0), 1.0)
+            previous = np.inf
+            for _ in range(REFINEMENTS):
+                residual = np.abs(g[b.c]).max()
+                if residual <= REFINED * scale:
+                    self.x, state["x"], state["g"] = x, x, g
+                    self.state = state
+                    return state
+                if residual > 0.5 * previous:  # not contracting: the exact C
+                    break
+                previous = residual
+                x[b.y] -= self.inverse.solve(g[b.c])
+                g = self.g_fn(x, self.p)[0]
+        g, J = self.jac_fn(x, self.p)
+        Cinv = BlockLU(np.append(J, 0.0)[self.i_cyy])
+        x[b.y] -= Cinv.solve(g[b.c])
+        self.x, self.inverse, state["x"], state["Cinv"] = x, Cinv, x, Cinv
+        self.evaluations["exact points"] += 1
+        self.state = state
+        return state
+
+    def derivatives(self, w) -> dict:
+        """The state at w with the full Jacobian, the gradient, the blocks' inverses and Y_w."""
+        s = self.point(w)
+        if "J" not in s:
+            g, J = self.jac_fn(s["x"], self.p)
+            f, grad = self.grad_fn(s["x"], self.p)
+            Je = np.append(J, 0.0)
+            if "Cinv" not in s:
+                s["Cinv"] = self.inverse = BlockLU(Je[self.i_cyy])
+            s.update(g=g, J=J, f=float(f[0]), grad=grad, Yw=-s["Cinv"].solve(Je[self.i_cyw]), Jry=Je[self.i_jry])
+            self.linear = (s["w"], s["x"], s["Yw"])
+            self.evaluations["jacobians"] += 1
+        return s
+
+    def values(self, w) -> tuple[float, np.ndarray]:
+        """(f, g_r) at w."""
+        s = self.point(w)
+        if "g" not in s:
+            s["g"] = self.g_fn(s["x"], self.p)[0]
+        if "f" not in s:
+            s["f"] = float(self.f_fn(s["x"], self.p)[0][0])
+        return s["f"], s["g"][self.r_idx]
+
+    def gradient(self, w) -> np.ndarray:
+        """grad f_r = df/dw + Y_w^T df/dy."""
+        s = self.derivatives(w)
+        b = self.blocks
+        fy = s["grad"][b.y]
+        contrib = np.einsum("bik,bi->bk", s["Yw"], fy)
+        out = s["grad"][self.w_idx].copy()
+        valid = b.w >= 0
+        np.add.at(out, self.new_w[b.w[valid]], contrib[valid])
+        return out
+
+    def jacobian(self, w) -> np.ndarray:
+        """The nonzeros of J_r = dg_r/dw + dg_r/dy Y_w."""
+        s = self.derivatives(w)
+        return self.jac_pattern.assemble(s["J"], s["Jry"] @ s["Yw"])
+
+    def eta(self, w, lam_f: float, lam_r) -> np.ndarray:
+        """The dynamics rows' multipliers, -C^{-T} (lam_f df/dy + dg_r/dy^T lam_r), per block (B, n)."""
+        s, b = self.derivatives(w), self.blocks
+        lam_full = np.zeros(self.ng + 1)
+        lam_full[self.r_idx] = lam_r
+        rhs = lam_f * s["grad"][b.y] + np.einsum("bri,br->bi", s["Jry"], lam_full[b.r])
+        return -s["Cinv"].solve(rhs, transposed=True)
+
+    def full_multipliers(self, w, lam_f: float, lam_r) -> np.ndarray:
+        """The full NLP's constraint multipliers: lam_r on the kept rows, eta on the dynamics rows."""
+        lam = np.zeros(self.ng)
+        lam[self.r_idx] = lam_r
+        lam[self.blocks.c] = self.eta(w, lam_f, lam_r)
+        return lam
+
+    def hessian(self, w, lam_f: float, lam_r) -> np.ndarray:
+        """The nonzeros (upper triangle) of H_r = Z^T ∇²L Z, Z = [I; Y_w]."""
+        s, b = self.derivatives(w), self.blocks
+        lam = self.full_multipliers(w, lam_f, lam_r)
+        H = np.append(self.hess_fn(s["x"], self.p, lam_f, lam)[0], 0.0)
+        self.evaluations["hessians"] += 1
+        Yu = np.zeros((*b.y.shape, b.u.shape[1]))  # Y_w on the block's u columns
+        rows = np.broadcast_to(np.arange(b.y.shape[0])[:, None], b.w.shape)
+        valid = b.w >= 0
+        Yu[rows[valid], :, b.wpos[valid]] = s["Yw"].transpose(0, 2, 1)[valid]
+        Huy_Y = H[self.i_huy] @ Yu
+        E = Huy_Y + Huy_Y.transpose(0, 2, 1) + Yu.transpose(0, 2, 1) @ H[self.i_hyy] @ Yu
+        return self.hess_pattern.assemble(H[:-1], E)
+
+    def full_x(self, w) -> np.ndarray:
+        return self.point(w)["x"].copy()
+
+
+class Oracle(ca.Callback):
+    """A CasADi Function evaluated by ``evaluate(*inputs) -> outputs`` on numpy arrays of nonzeros,
+    for the solver's calls into the condensed NLP."""
+
+    def __init__(self, name: str, inputs: list, outputs: list, evaluate, names=None):
+        ca.Callback.__init__(self)
+        self.inputs, self.outputs, self.evaluate = inputs, outputs, evaluate
+        self.names = names or ([f"i{k}" for k in range(len(inputs))], [f"o{k}" for k in range(len(outputs))])
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return len(self.inputs)
+
+    def get_n_out(self):
+        return len(self.outputs)
+
+    def get_sparsity_in(self, i):
+        return self.inputs[i]
+
+    def get_sparsity_out(self, i):
+        return self.outputs[i]
+
+    def get_name_in(self, i):
+        return self.names[0][i]
+
+    def get_name_out(self, i):
+        return self.names[1][i]
+
+    def has_eval_buffer(self):
+        return True
+
+    def eval_buffer(self, arg, res):
+        # (a NULL input is zero, a NULL output not wanted)
+        values = self.evaluate(*[np.zeros(s.nnz()) if a is None else np.frombuffer(a, dtype=float)
+                                 for a, s in zip(arg, self.inputs)])
+        for r, v in zip(res, values):
+            if r is not None:
+                np.frombuffer(r, dtype=float)[:] = v
+        return 0
+
+
+def solver_functions(cn: CondensedNlp) -> dict:
+    """The condensed NLP's Functions in the signatures of CasADi's IPOPT interface: ``f``, ``g``
+    (x, p) and the options ``grad_f``, ``jac_g``, ``hess_lag``."""
+    x, p, s = ca.Sparsity.dense(cn.n_w), ca.Sparsity.dense(len(cn.p)), ca.Sparsity.dense(1)
+    gs = ca.Sparsity.dense(cn.n_r)
+    return {
+        "f": Oracle("condensed_f", [x, p], [s], lambda w, _: [cn.values(w)[0]]),
+        "g": Oracle("condensed_g", [x, p], [gs], lambda w, _: [cn.values(w)[1]]),
+        "grad_f": Oracle("condensed_grad_f", [x, p], [s, x], lambda w, _: [cn.values(w)[0], cn.gradient(w)],
+                         (["x", "p"], ["f", "grad_f_x"])),
+        "jac_g": Oracle("condensed_jac_g", [x, p], [gs, cn.jac_pattern.sparsity],
+                        lambda w, _: [cn.values(w)[1], cn.jacobian(w)], (["x", "p"], ["g", "jac_g_x"])),
+        "hess_lag": Oracle("condensed_hess_lag", [x, p, s, gs], [cn.hess_pattern.sparsity],
+                           lambda w, _, lf, lr: [cn.hessian(w, float(lf[0]), lr)],
+                           (["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])),
+        # the Lagrangian's gradient, which the interface builds for itself (from the cache, see condensed_solver)
+        "nlp_grad": Oracle("nlp_grad", [x, p, s, gs], [s, gs, x, p], lambda w, _, lf, lr: lagrangian_gradient(cn, w, lf, lr),
+                           (["x", "p", "lam_f", "lam_g"], ["f", "g", "grad_gamma_x", "grad_gamma_p"])),
+    }
+
+
+def lagrangian_gradient(cn: CondensedNlp, w, lam_f, lam_r) -> list:
+    """(f, g_r, lam_f grad f_r + J_r^T lam_r, the parameters' part: zero)."""
+    f, g = cn.values(w)
+    J = ca.DM(cn.jac_pattern.sparsity, cn.jacobian(w)).sparse()
+    return [f, g, float(lam_f[0]) * cn.gradient(w) + J.T @ lam_r, np.zeros(len(cn.p))]
+
+
+def condensed_solver(cn: CondensedNlp, options: dict, plugin_options: dict | None = None):
+    """An IPOPT nlpsol on the condensed NLP (w, p) -> (f, g_r); ``options``: IPOPT's.  Returns
+    (solver, the Functions it calls, which must be kept alive with it)."""
+    fns = solver_functions(cn)
+    w, p = ca.MX.sym("w", cn.n_w), ca.MX.sym("p", len(cn.p))
+    nlp = {"x": w, "p": p, "f": fns["f"](w, p), "g": fns["g"](w, p)}
+    opts = dict(plugin_options or {}, grad_f=fns["grad_f"], jac_g=fns["jac_g"], hess_lag=fns["hess_lag"],
+                cache={"nlp_grad": fns["nlp_grad"]}, ipopt=options)
+    return ca.nlpsol("condensed", "ipopt", nlp, opts), fns
+
+
+class IterationReport(ca.Callback):
+    """nlpsol's ``iteration_callback``: ``report(iteration, f, w, g)`` after every iteration."""
+
+    def __init__(self, solver_outputs: list, report):
+        ca.Callback.__init__(self)
+        self.sparsities, self.report, self.count = solver_outputs, report, 0
+        self.construct("iteration_report", {})
+
+    def get_n_in(self):
+        return len(self.sparsities)
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_sparsity_in(self, i):
+        return self.sparsities[i]
+
+    def eval(self, arg):
+        values = dict(zip([ca.nlpsol_out(i) for i in range(len(arg))], arg))
+        self.report(self.count, float(values["f"]), np.asarray(values["x"]).ravel(), np.asarray(values["g"]).ravel())
+        self.count += 1
+        return [0]
+
+
+class OptiCondensed:
+    """An :class:`casadi.Opti` problem solved condensed by IPOPT.
+
+    ``derivatives``: the full NLP's ``jac_g`` and ``hess_lag`` (e.g. the chain rule's);
+    ``eliminated``: pairs (variables, rows of opti.g) — each a block family of collocation states
+    and the dynamics rows that fix them (linear in them); ``options``: IPOPT's; ``duals``: the full
+    NLP's constraint multipliers to start from (IPOPT's warm start); ``report(iteration, f, x,
+    infeasibility)`` after every iteration (x the full point).  :meth:`solve` returns (a :class:`Values` of the
+    solution or last iterate, the solver's statistics).
+    """
+
+    def __init__(self, opti, derivatives: dict, eliminated: list, options: dict, duals=None, report=None):
+        x, p, f, g = opti.x, opti.p, opti.f, opti.g
+        self.opti, self.options, self.duals, self.report = opti, options, duals, report
+        full = FullNlp(f=ca.Function("nlp_f", [x, p], [f]), g=ca.Function("nlp_g", [x, p], [g]),
+                       jac_g=derivatives["jac_g"], grad_f=ca.Function("nlp_grad_f", [x, p], [f, ca.gradient(f, x)]),
+                       hess_lag=derivatives["hess_lag"])
+        variables = ca.veccat(*[ca.vec(v) for vs, _ in eliminated for v in vs])
+        y_idx = np.sort(triplets(ca.jacobian(variables, x).sparsity())[1])
+        c_idx = np.concatenate([np.asarray(rows, dtype=np.int64) for _, rows in eliminated])
+        # (an empty variable's initial value is no equality, which Opti.value refuses: left out)
+        initial = [e for e in opti.initial() if e.is_op(ca.OP_EQ)]
+        self.x0 = np.asarray(opti.debug.value(x, initial), dtype=float).ravel()
+        self.p0 = np.asarray(opti.debug.value(p, initial), dtype=float).ravel() if p.numel() else np.zeros(0)
+        self.nlp = CondensedNlp(full, opti.nx, opti.ng, y_idx, c_idx, self.x0, self.p0)
+        self.lbg = np.asarray(ca.evalf(opti.lbg), dtype=float).ravel()
+        self.ubg = np.asarray(ca.evalf(opti.ubg), dtype=float).ravel()
+
+    def solve(self):
+        cn = self.nlp
+        plugin = {"print_time": False}
+        if self.report is not None:
+            probe = ca.nlpsol("probe", "ipopt", {"x": ca.MX.sym("x", cn.n_w), "g": ca.MX.sym("g", 0)})
+            sparsities = [ca.Sparsity.dense(cn.n_w, 1) if probe.name_out(i) in ("x", "lam_x") else
+                          ca.Sparsity.dense(cn.n_r, 1) if probe.name_out(i) in ("g", "lam_g") else
+                          ca.Sparsity.dense(len(cn.p), 1) if probe.name_out(i) == "lam_p" else ca.Sparsity.dense(1, 1)
+                          for i in range(probe.n_out())]
+            lo, hi = self.lbg[cn.r_idx], self.ubg[cn.r_idx]
+
+            def report(k, f, w, g):
+                violation = float(np.max(np.maximum(np.maximum(lo - g, g - hi), 0.0), initial=0.0))
+                self.report(k, f, cn.full_x(w), violation)
+            callback = IterationReport(sparsities, report)
+            plugin["iteration_callback"] = callback
+        solver, self.functions = condensed_solver(cn, self.options, plugin)
+        args = {"x0": self.x0[cn.w_idx], "p": self.p0, "lbg": self.lbg[cn.r_idx], "ubg": self.ubg[cn.r_idx]}
+        if self.duals is not None:
+            args["lam_g0"] = np.asarray(self.duals, dtype=float).ravel()[cn.r_idx]
+        result = solver(**args)
+        stats = dict(solver.stats(), condensed=dict(cn.evaluations))
+        w = np.asarray(result["x"], dtype=float).ravel()
+        lam = cn.full_multipliers(w, 1.0, np.asarray(result["lam_g"], dtype=float).ravel())
+        return Values(self.opti, cn.full_x(w), self.p0, lam), stats
+
+
+class Values:
+    """Expressions of an Opti problem evaluated at a point (x, p) with multipliers lam_g, as
+    ``OptiSol.value`` does."""
+
+    def __init__(self, opti, x, p, lam_g):
+        self.opti, self.x, self.p, self.lam_g = opti, x, p, lam_g
+
+    def value(self, expr):
+        if not isinstance(expr, (ca.MX, ca.SX, ca.DM)):
+            return expr
+        fn = ca.Function("value", [self.opti.x, self.opti.p, self.opti.lam_g], [expr])
+        out = fn(self.x, self.p, self.lam_g)
+        return float(out) if out.numel() == 1 else np.squeeze(out.full())

@@ -316,6 +316,7 @@ def cmd_optimize(args):
                    degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
                    intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max,
                    force_max=args.force_max, force_min=args.force_min, mu_strategy=args.mu_strategy,
+                   condensed=False if args.full_space else None,
                    robust=args.robust)
     scenarios = _scenarios_from_args(args)
     if scenarios is not None and args.warm_start:
@@ -599,6 +600,9 @@ def _add_optimize(sub):
     op.add_argument("--intervals", type=int, default=OcpOptions.intervals, help="collocation intervals")
     op.add_argument("--solver", choices=OCP_SOLVERS, default=OcpOptions.solver,
                     help="NLP solver: ipopt, or fatrop (the stage structure declared; fixed duration only)")
+    op.add_argument("--full-space", action="store_true",
+                    help="IPOPT on the full NLP (collocation coordinates kept as variables) instead of the condensed "
+                         "one (the default with IPOPT): the same optimum, slower")
     op.add_argument("--mu-strategy", choices=MU_STRATEGIES, default=None,
                     help="IPOPT's barrier update (monotone: fewer iterations with a turning sheave, docs/planner.md); "
                          "default adaptive")

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csc_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 
@@ -41,27 +41,26 @@ def triplets(sparsity: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
 
 class Lookup:
     """The nonzero index of entries (row, column) of a pattern; -1 where it has none (or for negative,
-    i.e. padding, indices)."""
+    i.e. padding, indices); ``symmetric``: an upper-triangular pattern read at (i, j) or (j, i)."""
 
     def __init__(self, rows: np.ndarray, cols: np.ndarray, symmetric: bool = False):
-        self.symmetric = symmetric
-        self.width = int(max(rows.max(initial=0), cols.max(initial=0))) + 1
-        keys = self.key(rows, cols)
-        self.order = np.argsort(keys, kind="stable")
-        self.keys = keys[self.order]
-
-    def key(self, rows, cols):
-        if self.symmetric:  # an upper-triangular pattern read at (i, j) or (j, i)
-            rows, cols = np.minimum(rows, cols), np.maximum(rows, cols)
-        return rows.astype(np.int64) * self.width + cols
+        size = int(max(rows.max(initial=0), cols.max(initial=0))) + 1
+        index = np.arange(1, len(rows) + 1, dtype=np.int64)  # 0 reads as "no entry"
+        if symmetric:
+            off = rows != cols
+            rows, cols, index = (np.concatenate([rows, cols[off]]), np.concatenate([cols, rows[off]]),
+                                 np.concatenate([index, index[off]]))
+        self.size = size
+        self.matrix = csr_matrix((index, (rows, cols)), shape=(size, size))
+        self.matrix.sort_indices()
 
     def __call__(self, rows, cols) -> np.ndarray:
         rows, cols = np.broadcast_arrays(np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64))
-        valid = (rows >= 0) & (cols >= 0) & (rows < self.width) & (cols < self.width)
-        q = self.key(np.where(valid, rows, 0), np.where(valid, cols, 0))
-        pos = np.minimum(np.searchsorted(self.keys, q), max(len(self.keys) - 1, 0))
-        hit = valid & (self.keys[pos] == q) if len(self.keys) else np.zeros(q.shape, bool)
-        return np.where(hit, self.order[pos], -1)
+        out = np.full(rows.shape, -1, dtype=np.int64)
+        valid = (rows >= 0) & (cols >= 0) & (rows < self.size) & (cols < self.size)
+        if valid.any():  # CSR sampling: a binary search in each row's sorted columns
+            out[valid] = np.asarray(self.matrix[rows[valid], cols[valid]]).ravel() - 1
+        return out
 
 
 def padded(groups: list, width: int | None = None) -> np.ndarray:
@@ -211,13 +210,14 @@ def reduced_pattern(n_rows: int, n_cols: int, base: tuple, prod: tuple, upper: b
     src, br, bc = src[keep], br[keep], bc[keep]
     pr, pc = prod
     valid = (pr >= 0) & (pc >= 0) & ((pr <= pc) if upper else True)
-    rows = np.concatenate([br, pr[valid]])
-    cols = np.concatenate([bc, pc[valid]])
-    keys = np.unique(cols * n_rows + rows)  # column-major: CasADi's nonzero order
-    sparsity = ca.Sparsity.triplet(n_rows, n_cols, (keys % n_rows).tolist(), (keys // n_rows).tolist())
-    pos_base = np.searchsorted(keys, bc * n_rows + br)
-    pos_prod = np.full(pr.shape, len(keys), dtype=np.int64)
-    pos_prod[valid] = np.searchsorted(keys, pc[valid] * n_rows + pr[valid])
+    rows, cols = np.concatenate([br, pr[valid]]), np.concatenate([bc, pc[valid]])
+    union = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_rows, n_cols)).tocsc()
+    union.sum_duplicates()  # (sorted: column-major, CasADi's nonzero order)
+    sparsity = ca.Sparsity(n_rows, n_cols, union.indptr.tolist(), union.indices.tolist())
+    index = csc_matrix((np.arange(1, union.nnz + 1), union.indices, union.indptr), shape=(n_rows, n_cols)).tocsr()
+    pos_base = np.asarray(index[br, bc]).ravel() - 1
+    pos_prod = np.full(pr.shape, union.nnz, dtype=np.int64)
+    pos_prod[valid] = np.asarray(index[pr[valid], pc[valid]]).ravel() - 1
     return ReducedPattern(sparsity, src, pos_base, pos_prod)
 
 
@@ -385,6 +385,13 @@ class CondensedNlp:
         E = Huy_Y + Huy_Y.transpose(0, 2, 1) + Yu.transpose(0, 2, 1) @ H[self.i_hyy] @ Yu
         return self.hess_pattern.assemble(H[:-1], E)
 
+    def timings(self) -> dict:
+        """Counts of the evaluations (points, of them with an exact C; derivative points; Hessians) and
+        the calls and seconds of each full-NLP Function."""
+        functions = {"f": self.f_fn, "g": self.g_fn, "jac_g": self.jac_fn, "grad_f": self.grad_fn, "hess_lag": self.hess_fn}
+        return {"evaluations": dict(self.evaluations),
+                "functions": {k: {"calls": b.calls, "seconds": b.seconds} for k, b in functions.items()}}
+
     def full_x(self, w) -> np.ndarray:
         return self.point(w)["x"].copy()
 
@@ -545,7 +552,7 @@ class OptiCondensed:
         if self.duals is not None:
             args["lam_g0"] = np.asarray(self.duals, dtype=float).ravel()[cn.r_idx]
         result = solver(**args)
-        stats = dict(solver.stats(), condensed=dict(cn.evaluations))
+        stats = dict(solver.stats(), condensed=cn.timings())
         w = np.asarray(result["x"], dtype=float).ravel()
         lam = cn.full_multipliers(w, 1.0, np.asarray(result["lam_g"], dtype=float).ravel())
         return Values(self.opti, cn.full_x(w), self.p0, lam), stats

@@ -26,8 +26,8 @@ def timing_table(st) -> str:
     calls = sum(v for k, v in t.items() if k.startswith("nlp_") or k == "callback_fun")
     rows = [("IPOPT's own work (the KKT factorisations and solves, the line search)", t.get("total", st["solve_time"]) - calls)]
     rows += [(f"IPOPT's calls of {k}", v) for k, v in t.items() if k.startswith("nlp_") and v > 0]
-    if st.get("condensed"):
-        for name, f in st["condensed"]["functions"].items():
+    if st.get("condensing"):
+        for name, f in st["condensing"]["functions"].items():
             rows.append((f"  of which the full NLP's {name} ({f['calls']} calls)", f["seconds"]))
     lines = ["| part | total (s) | per iteration (s) |", "|---|---|---|"]
     lines += [f"| {name} | {v:.2f} | {v / it:.3f} |" for name, v in rows]

@@ -153,9 +153,10 @@ class Blocks:
     wpos: np.ndarray
 
 
-def find_blocks(jac: tuple, hess: tuple, y_idx: np.ndarray, c_idx: np.ndarray, nx: int, ng: int) -> Blocks:
-    """The blocks of dc/dy (its connected components), and what couples to each; ValueError if a
-    block is not square, the blocks differ in size or the Hessian couples two blocks."""
+def find_blocks(jac: tuple, hess: tuple, y_idx: np.ndarray, c_idx: np.ndarray, nx: int, ng: int) -> list:
+    """The blocks of dc/dy (its connected components) and what couples to each, as one
+    :class:`Blocks` per block size (a hold's blocks can split where the drive's zero velocity leaves
+    structural zeros); ValueError if a block is not square or the Hessian couples two blocks."""
     (jr, jc), (hr, hc) = jac, hess
     ny = len(y_idx)
     pos_y, pos_c = np.full(nx, -1), np.full(ng, -1)
@@ -164,9 +165,9 @@ def find_blocks(jac: tuple, hess: tuple, y_idx: np.ndarray, c_idx: np.ndarray, n
     graph = coo_matrix((np.ones(int(m.sum())), (pos_c[jr[m]], ny + pos_y[jc[m]])), shape=(2 * ny, 2 * ny))
     n_blocks, labels = connected_components(graph, directed=False)
     ys, cs = grouped(labels[ny:], y_idx, n_blocks), grouped(labels[:ny], c_idx, n_blocks)
-    sizes = {(len(a), len(b)) for a, b in zip(ys, cs)}
-    if len(sizes) != 1 or len(next(iter(sizes))) != 2 or len(set(next(iter(sizes)))) != 1:
-        raise ValueError(f"the eliminated blocks are not square and of one size: (variables, rows) {sorted(sizes)}")
+    if any(len(a) != len(b) for a, b in zip(ys, cs)):
+        sizes = sorted({(len(a), len(b)) for a, b in zip(ys, cs)})
+        raise ValueError(f"the eliminated blocks are not square: (variables, rows) {sizes}")
     block_y, block_c = np.full(nx, -1), np.full(ng, -1)
     block_y[y_idx], block_c[c_idx] = labels[ny:], labels[:ny]
     m = (block_c[jr] >= 0) & (block_y[jc] < 0)
@@ -179,8 +180,13 @@ def find_blocks(jac: tuple, hess: tuple, y_idx: np.ndarray, c_idx: np.ndarray, n
     a, b = (block_y[hr] >= 0) & (block_y[hc] < 0), (block_y[hc] >= 0) & (block_y[hr] < 0)
     us = grouped(np.concatenate([block_y[hr[a]], block_y[hc[b]], np.repeat(np.arange(n_blocks), [len(w) for w in ws])]),
                  np.concatenate([hc[a], hr[b], np.concatenate(ws) if ws else np.zeros(0, np.int64)]), n_blocks)
-    wpos = padded([np.searchsorted(u, w) for u, w in zip(us, ws)])
-    return Blocks(y=padded(ys), c=padded(cs), w=padded(ws), r=padded(rs), u=padded(us), wpos=wpos)
+    groups = []
+    for size in sorted({len(y) for y in ys}):
+        k = [i for i, y in enumerate(ys) if len(y) == size]
+        groups.append(Blocks(y=padded([ys[i] for i in k]), c=padded([cs[i] for i in k]), w=padded([ws[i] for i in k]),
+                             r=padded([rs[i] for i in k]), u=padded([us[i] for i in k]),
+                             wpos=padded([np.searchsorted(us[i], ws[i]) for i in k])))
+    return groups
 
 
 @dataclass(frozen=True)
@@ -227,13 +233,25 @@ REFINEMENTS = 12
 REFINED = 1e-10
 
 
+@dataclass(frozen=True)
+class BlockMaps:
+    """Where a group's dense block matrices sit in the full Jacobian's and Hessian's nonzeros (-1: a
+    structural zero): C = dc/dy, dc/dw, dg_r/dy, and the Hessian's y-y and u-y parts."""
+
+    cyy: np.ndarray
+    cyw: np.ndarray
+    jry: np.ndarray
+    hyy: np.ndarray
+    huy: np.ndarray
+
+
 class CondensedNlp:
     """The condensed NLP of a :class:`FullNlp` (see the module docstring): variables x[w_idx],
     constraints g[r_idx]; ``y_idx`` (x indices) eliminated by the rows ``c_idx`` of g, linear in them.
 
-    ``value(w)`` etc. evaluate it; the full point x and the full multipliers (for the rows c, eta)
-    are :meth:`full_x` and :meth:`full_multipliers`.  The last y is the next Newton step's start
-    (any start gives the same y(w): the rows are linear in y).
+    ``values(w)``, ``gradient``, ``jacobian``, ``hessian`` evaluate it; the full point x and the full
+    multipliers (eta on the rows c) are :meth:`full_x` and :meth:`full_multipliers`.  The blocks come
+    in groups of one size each (:func:`find_blocks`); every operation runs batched per group.
     """
 
     def __init__(self, nlp: FullNlp, nx: int, ng: int, y_idx, c_idx, x0, p=()):
@@ -245,29 +263,32 @@ class CondensedNlp:
         self.r_idx = np.setdiff1d(np.arange(ng), self.c_idx)
         self.p = np.asarray(p, dtype=float).ravel()
         jac, hess = triplets(nlp.jac_g.sparsity_out(1)), triplets(nlp.hess_lag.sparsity_out(0))
-        self.blocks = b = find_blocks(jac, hess, self.y_idx, self.c_idx, nx, ng)
+        self.groups = find_blocks(jac, hess, self.y_idx, self.c_idx, nx, ng)
         J, H = Lookup(*jac), Lookup(*hess, symmetric=True)
-        self.i_cyy, self.i_cyw = J(b.c[:, :, None], b.y[:, None, :]), J(b.c[:, :, None], b.w[:, None, :])
-        self.i_jry = J(b.r[:, :, None], b.y[:, None, :])
-        self.i_hyy, self.i_huy = H(b.y[:, :, None], b.y[:, None, :]), H(b.u[:, :, None], b.y[:, None, :])
-        new_w, new_r = np.full(nx + 1, -1), np.full(ng + 1, -1)  # (index -1, padding, stays -1)
-        new_w[self.w_idx], new_r[self.r_idx] = np.arange(len(self.w_idx)), np.arange(len(self.r_idx))
-        self.new_w = new_w
-        nw, nr = len(self.w_idx), len(self.r_idx)
-        self.jac_pattern = reduced_pattern(
-            nr, nw, (np.arange(len(jac[0])), new_r[jac[0]], new_w[jac[1]]),
-            (np.broadcast_to(new_r[b.r][:, :, None], (*b.r.shape, b.w.shape[1])),
-             np.broadcast_to(new_w[b.w][:, None, :], (*b.r.shape, b.w.shape[1]))))
-        ur = new_w[b.u]
-        self.hess_pattern = reduced_pattern(
-            nw, nw, (np.arange(len(hess[0])), new_w[hess[0]], new_w[hess[1]]),
-            (np.broadcast_to(ur[:, :, None], (*ur.shape, ur.shape[1])),
-             np.broadcast_to(ur[:, None, :], (*ur.shape, ur.shape[1]))), upper=True)
+        self.maps = [BlockMaps(cyy=J(b.c[:, :, None], b.y[:, None, :]), cyw=J(b.c[:, :, None], b.w[:, None, :]),
+                               jry=J(b.r[:, :, None], b.y[:, None, :]), hyy=H(b.y[:, :, None], b.y[:, None, :]),
+                               huy=H(b.u[:, :, None], b.y[:, None, :])) for b in self.groups]
+        self.new_w, new_r = np.full(nx + 1, -1), np.full(ng + 1, -1)  # (index -1, padding, stays -1)
+        self.new_w[self.w_idx], new_r[self.r_idx] = np.arange(len(self.w_idx)), np.arange(len(self.r_idx))
+        self.jac_pattern = reduced_pattern(len(self.r_idx), len(self.w_idx),
+                                           (np.arange(len(jac[0])), new_r[jac[0]], self.new_w[jac[1]]),
+                                           self.block_entries([(new_r[b.r], self.new_w[b.w]) for b in self.groups]))
+        self.hess_pattern = reduced_pattern(len(self.w_idx), len(self.w_idx),
+                                            (np.arange(len(hess[0])), self.new_w[hess[0]], self.new_w[hess[1]]),
+                                            self.block_entries([(self.new_w[b.u],) * 2 for b in self.groups]),
+                                            upper=True)
         self.f_fn, self.g_fn, self.jac_fn = Buffered(nlp.f), Buffered(nlp.g), Buffered(nlp.jac_g)
         self.grad_fn, self.hess_fn = Buffered(nlp.grad_f), Buffered(nlp.hess_lag)
         self.x = np.asarray(x0, dtype=float).ravel().copy()
         self.state, self.inverse, self.linear = None, None, None
         self.evaluations = {"points": 0, "exact points": 0, "jacobians": 0, "hessians": 0}
+
+    @staticmethod
+    def block_entries(pairs) -> tuple:
+        """(rows, columns) of every block's dense product (rows_b x columns_b), all groups flattened in order."""
+        rows = [np.broadcast_to(r[:, :, None], (*r.shape, c.shape[1])).ravel() for r, c in pairs]
+        cols = [np.broadcast_to(c[:, None, :], (*r.shape, c.shape[1])).ravel() for r, c in pairs]
+        return np.concatenate(rows), np.concatenate(cols)
 
     @property
     def n_w(self) -> int:
@@ -277,29 +298,39 @@ class CondensedNlp:
     def n_r(self) -> int:
         return len(self.r_idx)
 
+    def factorise(self, J: np.ndarray) -> list:
+        """The blocks' LU factorisations from the full Jacobian's nonzeros (C depends on w only)."""
+        Je = np.append(J, 0.0)
+        return [BlockLU(Je[m.cyy]) for m in self.maps]
+
+    def newton_step(self, x, g, inverse) -> None:
+        """y <- y - C^{-1} c(w, y), block by block, in place."""
+        for b, lu in zip(self.groups, inverse):
+            x[b.y] -= lu.solve(g[b.c])
+
     def point(self, w) -> dict:
         """The state at w: the full x with y(w); cached.  y(w) by Newton steps with the blocks'
-        inverses of the last derivative point (C depends on the profile only, so near it the steps
-        contract fast; each costs one evaluation of g), or, where they do not contract, with the
-        exact C(w) of a Jacobian evaluation."""
+        factorisations of the last derivative point from y's first-order prediction (C depends on the
+        profile only, so near it the steps contract fast; each costs one evaluation of g), or, where
+        they do not contract, by one step with the exact C(w) of a Jacobian evaluation."""
         w = np.asarray(w, dtype=float).ravel()
         if self.state is not None and np.array_equal(w, self.state["w"]):
             return self.state
         x = self.x.copy()
         x[self.w_idx] = w
-        b, state = self.blocks, {"w": w.copy()}
+        state = {"w": w.copy()}
         self.evaluations["points"] += 1
-        if self.linear is not None:  # start from y's first-order change since the last derivative point
-            w_d, x_d, Yw_d = self.linear
+        if self.linear is not None:  # y's first-order change since the last derivative point
+            w_d, x_d, Yws = self.linear
             dw = np.zeros(self.nx + 1)
             dw[self.w_idx] = w - w_d
-            x[b.y] = x_d[b.y] + np.einsum("bik,bk->bi", Yw_d, dw[b.w])
+            for b, Yw in zip(self.groups, Yws):
+                x[b.y] = x_d[b.y] + np.einsum("bik,bk->bi", Yw, dw[b.w])
         if self.inverse is not None:
             g = self.g_fn(x, self.p)[0]
-            scale = max(np.abs(g[self.r_idx]).max(initial=0.0), 1.0)
-            previous = np.inf
+            scale, previous = max(np.abs(g[self.r_idx]).max(initial=0.0), 1.0), np.inf
             for _ in range(REFINEMENTS):
-                residual = np.abs(g[b.c]).max()
+                residual = np.abs(g[self.c_idx]).max(initial=0.0)
                 if residual <= REFINED * scale:
                     self.x, state["x"], state["g"] = x, x, g
                     self.state = state
@@ -307,26 +338,28 @@ class CondensedNlp:
                 if residual > 0.5 * previous:  # not contracting: the exact C
                     break
                 previous = residual
-                x[b.y] -= self.inverse.solve(g[b.c])
+                self.newton_step(x, g, self.inverse)
                 g = self.g_fn(x, self.p)[0]
         g, J = self.jac_fn(x, self.p)
-        Cinv = BlockLU(np.append(J, 0.0)[self.i_cyy])
-        x[b.y] -= Cinv.solve(g[b.c])
-        self.x, self.inverse, state["x"], state["Cinv"] = x, Cinv, x, Cinv
+        state["Cinv"] = self.inverse = self.factorise(J)
+        self.newton_step(x, g, self.inverse)
+        self.x, state["x"] = x, x
         self.evaluations["exact points"] += 1
         self.state = state
         return state
 
     def derivatives(self, w) -> dict:
-        """The state at w with the full Jacobian, the gradient, the blocks' inverses and Y_w."""
+        """The state at w with the full Jacobian, the gradient, the blocks' factorisations, Y_w and
+        dg_r/dy per group."""
         s = self.point(w)
         if "J" not in s:
             g, J = self.jac_fn(s["x"], self.p)
             f, grad = self.grad_fn(s["x"], self.p)
-            Je = np.append(J, 0.0)
             if "Cinv" not in s:
-                s["Cinv"] = self.inverse = BlockLU(Je[self.i_cyy])
-            s.update(g=g, J=J, f=float(f[0]), grad=grad, Yw=-s["Cinv"].solve(Je[self.i_cyw]), Jry=Je[self.i_jry])
+                s["Cinv"] = self.inverse = self.factorise(J)
+            Je = np.append(J, 0.0)
+            s.update(g=g, J=J, f=float(f[0]), grad=grad, Yw=[-lu.solve(Je[m.cyw]) for lu, m in zip(s["Cinv"], self.maps)],
+                     Jry=[Je[m.jry] for m in self.maps])
             self.linear = (s["w"], s["x"], s["Yw"])
             self.evaluations["jacobians"] += 1
         return s
@@ -343,47 +376,43 @@ class CondensedNlp:
     def gradient(self, w) -> np.ndarray:
         """grad f_r = df/dw + Y_w^T df/dy."""
         s = self.derivatives(w)
-        b = self.blocks
-        fy = s["grad"][b.y]
-        contrib = np.einsum("bik,bi->bk", s["Yw"], fy)
-        out = s["grad"][self.w_idx].copy()
-        valid = b.w >= 0
-        np.add.at(out, self.new_w[b.w[valid]], contrib[valid])
-        return out
+        out = np.append(s["grad"][self.w_idx], 0.0)  # (a trash slot for the padding)
+        for b, Yw in zip(self.groups, s["Yw"]):
+            np.add.at(out, self.new_w[b.w].ravel(), np.einsum("bik,bi->bk", Yw, s["grad"][b.y]).ravel())
+        return out[:-1]
 
     def jacobian(self, w) -> np.ndarray:
         """The nonzeros of J_r = dg_r/dw + dg_r/dy Y_w."""
         s = self.derivatives(w)
-        return self.jac_pattern.assemble(s["J"], s["Jry"] @ s["Yw"])
-
-    def eta(self, w, lam_f: float, lam_r) -> np.ndarray:
-        """The dynamics rows' multipliers, -C^{-T} (lam_f df/dy + dg_r/dy^T lam_r), per block (B, n)."""
-        s, b = self.derivatives(w), self.blocks
-        lam_full = np.zeros(self.ng + 1)
-        lam_full[self.r_idx] = lam_r
-        rhs = lam_f * s["grad"][b.y] + np.einsum("bri,br->bi", s["Jry"], lam_full[b.r])
-        return -s["Cinv"].solve(rhs, transposed=True)
+        products = np.concatenate([(Jry @ Yw).ravel() for Jry, Yw in zip(s["Jry"], s["Yw"])])
+        return self.jac_pattern.assemble(s["J"], products)
 
     def full_multipliers(self, w, lam_f: float, lam_r) -> np.ndarray:
-        """The full NLP's constraint multipliers: lam_r on the kept rows, eta on the dynamics rows."""
-        lam = np.zeros(self.ng)
+        """The full NLP's constraint multipliers: lam_r on the kept rows and on the dynamics rows
+        eta = -C^{-T} (lam_f df/dy + dg_r/dy^T lam_r), block by block."""
+        s = self.derivatives(w)
+        lam = np.zeros(self.ng + 1)
         lam[self.r_idx] = lam_r
-        lam[self.blocks.c] = self.eta(w, lam_f, lam_r)
-        return lam
+        for b, lu, Jry in zip(self.groups, s["Cinv"], s["Jry"]):
+            rhs = lam_f * s["grad"][b.y] + np.einsum("bri,br->bi", Jry, lam[b.r])
+            lam[b.c] = -lu.solve(rhs, transposed=True)
+        return lam[:-1]
 
     def hessian(self, w, lam_f: float, lam_r) -> np.ndarray:
         """The nonzeros (upper triangle) of H_r = Z^T ∇²L Z, Z = [I; Y_w]."""
-        s, b = self.derivatives(w), self.blocks
+        s = self.derivatives(w)
         lam = self.full_multipliers(w, lam_f, lam_r)
         H = np.append(self.hess_fn(s["x"], self.p, lam_f, lam)[0], 0.0)
         self.evaluations["hessians"] += 1
-        Yu = np.zeros((*b.y.shape, b.u.shape[1]))  # Y_w on the block's u columns
-        rows = np.broadcast_to(np.arange(b.y.shape[0])[:, None], b.w.shape)
-        valid = b.w >= 0
-        Yu[rows[valid], :, b.wpos[valid]] = s["Yw"].transpose(0, 2, 1)[valid]
-        Huy_Y = H[self.i_huy] @ Yu
-        E = Huy_Y + Huy_Y.transpose(0, 2, 1) + Yu.transpose(0, 2, 1) @ H[self.i_hyy] @ Yu
-        return self.hess_pattern.assemble(H[:-1], E)
+        blocks = []
+        for b, m, Yw in zip(self.groups, self.maps, s["Yw"]):
+            Yu = np.zeros((*b.y.shape, b.u.shape[1]))  # Y_w on the block's u columns
+            rows = np.broadcast_to(np.arange(b.y.shape[0])[:, None], b.w.shape)
+            valid = b.w >= 0
+            Yu[rows[valid], :, b.wpos[valid]] = Yw.transpose(0, 2, 1)[valid]
+            Huy_Y = H[m.huy] @ Yu
+            blocks.append((Huy_Y + Huy_Y.transpose(0, 2, 1) + Yu.transpose(0, 2, 1) @ H[m.hyy] @ Yu).ravel())
+        return self.hess_pattern.assemble(H[:-1], np.concatenate(blocks))
 
     def timings(self) -> dict:
         """Counts of the evaluations (points, of them with an exact C; derivative points; Hessians) and
@@ -552,7 +581,7 @@ class OptiCondensed:
         if self.duals is not None:
             args["lam_g0"] = np.asarray(self.duals, dtype=float).ravel()[cn.r_idx]
         result = solver(**args)
-        stats = dict(solver.stats(), condensed=cn.timings())
+        stats = dict(solver.stats(), condensing=cn.timings())
         w = np.asarray(result["x"], dtype=float).ravel()
         lam = cn.full_multipliers(w, 1.0, np.asarray(result["lam_g"], dtype=float).ravel())
         return Values(self.opti, cn.full_x(w), self.p0, lam), stats

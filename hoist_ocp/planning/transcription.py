@@ -888,7 +888,8 @@ def solve_nlp(pb, var, ob, built, started, interp_error):
             "build_time": built, "objective": objective_value,
             "variables": int(opti.nx), "constraints": int(opti.ng),
             "interpolation_error": interp_error, "hold": pb.Nh * pb.duration / pb.N,
-            "timings": {k[7:]: float(val) for k, val in stats.items() if k.startswith("t_wall_")}}
+            "timings": {k[7:]: float(val) for k, val in stats.items() if k.startswith("t_wall_")},
+            "condensing": stats.get("condensing")}  # the condensed solve's evaluation counts and times
     if not success:
         raise OcpError(f"{opt.solver} failed: {status} after {info['iterations']} iterations", info)
     return sol, info

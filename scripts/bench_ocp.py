@@ -15,7 +15,6 @@ import time
 
 import hoist_ocp as ho
 from hoist_ocp.planning import ocp, reference_profiles
-from hoist_ocp.scenarios import parse_scenario
 
 
 def timing_table(st) -> str:
@@ -60,9 +59,8 @@ def main():
     ap.add_argument("--mu-strategy", choices=("adaptive", "monotone"), default=None)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
-    p = ho.load_model(args.model, lam=args.swivel)
-    if args.set:
-        p = parse_scenario(args.set).apply(p)
+    overrides = dict(item.split("=", 1) for item in args.set.split(",")) if args.set else {}
+    p = ho.load_model(args.model, **{"lam": args.swivel, **overrides})
     t0 = time.perf_counter()
     sol = ocp.optimize_profile(p, args.duration, intervals=args.intervals, ocp_modes=args.ocp_modes,
                                ocp_guide_modes=args.ocp_guide_modes,

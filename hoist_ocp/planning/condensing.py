@@ -227,10 +227,12 @@ def reduced_pattern(n_rows: int, n_cols: int, base: tuple, prod: tuple, upper: b
     return ReducedPattern(sparsity, src, pos_base, pos_prod)
 
 
-#: Newton steps with the last inverses for y(w) at most, and the dynamics residual they stop at
-#: (relative to the largest other constraint value, at least 1): well below IPOPT's tolerances.
+#: Newton steps with the last factorisations for y(w) at most; the dynamics residual they stop at
+#: (relative to the largest other constraint value, at least 1): well below IPOPT's tolerances; and
+#: the residual's largest ratio step to step before an exact step (a Jacobian) is cheaper.
 REFINEMENTS = 12
 REFINED = 1e-10
+CONTRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -335,7 +337,7 @@ class CondensedNlp:
                     self.x, state["x"], state["g"] = x, x, g
                     self.state = state
                     return state
-                if residual > 0.5 * previous:  # not contracting: the exact C
+                if residual > CONTRACTION * previous:  # contracting too slowly: the exact C
                     break
                 previous = residual
                 self.newton_step(x, g, self.inverse)

@@ -16,8 +16,7 @@ derivatives come from the full NLP's (the chain-rule Jacobian and Hessian, evalu
     H_r   = Z^T ∇²(lam_f f + lam_r^T g_r + eta^T c) Z,    Z = [I; Y_w],
 
 the reduced-space form of the same KKT conditions: the same optimum, multipliers (lam_r, eta), but a
-KKT system without the collocation states (a fifth of the rows per interval here) for the solver to
-factorise.  The blocks (C_b) are found from the sparsity (connected components), each square and
+KKT system without the collocation states (a third of the rows here) for the solver to factorise.  The blocks (C_b) are found from the sparsity (connected components), each square and
 all of one size; the products run batched over the blocks in numpy.
 """
 
@@ -566,11 +565,8 @@ class OptiCondensed:
         cn = self.nlp
         plugin = {"print_time": False}
         if self.report is not None:
-            probe = ca.nlpsol("probe", "ipopt", {"x": ca.MX.sym("x", cn.n_w), "g": ca.MX.sym("g", 0)})
-            sparsities = [ca.Sparsity.dense(cn.n_w, 1) if probe.name_out(i) in ("x", "lam_x") else
-                          ca.Sparsity.dense(cn.n_r, 1) if probe.name_out(i) in ("g", "lam_g") else
-                          ca.Sparsity.dense(len(cn.p), 1) if probe.name_out(i) == "lam_p" else ca.Sparsity.dense(1, 1)
-                          for i in range(probe.n_out())]
+            sizes = {"x": cn.n_w, "lam_x": cn.n_w, "g": cn.n_r, "lam_g": cn.n_r, "lam_p": len(cn.p), "f": 1}
+            sparsities = [ca.Sparsity.dense(sizes[name], 1) for name in ca.nlpsol_out()]
             lo, hi = self.lbg[cn.r_idx], self.ubg[cn.r_idx]
 
             def report(k, f, w, g):

@@ -72,7 +72,7 @@ class OcpOptions:
     # FATROP, and as the reference the chain rule is tested against)
     derivatives: str | None = None   # None: "chain_rule" where it applies, else "ad"
     # IPOPT on the condensed NLP: the collocation coordinates eliminated interval by interval
-    # (planning.condensing), so the KKT system it factorises has a fifth of the rows; the same
+    # (planning.condensing), so the KKT system it factorises has a third of the rows; the same
     # optimum. Needs the chain-rule derivatives. None: where they apply
     condensed: bool | None = None
     max_iter: int = 500

@@ -62,9 +62,9 @@ class Lookup:
         return out
 
 
-def padded(groups: list, width: int | None = None) -> np.ndarray:
+def padded(groups: list) -> np.ndarray:
     """Lists of indices as rows of one array, padded with -1."""
-    width = max((len(g) for g in groups), default=0) if width is None else width
+    width = max((len(g) for g in groups), default=0)
     out = np.full((len(groups), width), -1, dtype=np.int64)
     for k, g in enumerate(groups):
         out[k, :len(g)] = g

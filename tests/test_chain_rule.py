@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from hoist_ocp.planning.chain_rule import chain_rule_derivatives
+from hoist_ocp.planning.chain_rule import chain_rule_derivatives, product_map, scipy_matrix, target_index
 
 
 def _toy(nonaffine_inputs=False, nonlinear_in_outputs=False):
@@ -56,6 +56,31 @@ def test_chain_rule_equals_ad_on_a_toy_nlp(split_objective):
         H_cr = cr["hess_lag"](x, [], 0.3, lam)
         assert H_cr.sparsity().is_triu()
         assert np.allclose(H_cr.full(), H_ad.full(), rtol=1e-12, atol=1e-12)
+        # the same two assembled in scipy from their parts (what the condensed solve evaluates)
+        for name, args, ref in (("jac_g", (x, []), J_cr), ("hess_lag", (x, [], 0.3, lam), H_cr)):
+            products = cr["products"][name]
+            *_, base, blocks = products.parts(*args)
+            nz = products.assemble(np.asarray(base).ravel(), np.asarray(blocks).ravel())
+            assert products.sparsity == ref.sparsity()
+            assert np.allclose(nz, np.asarray(ref.nonzeros()), rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize("upper", [False, True])
+def test_product_map_is_the_sparse_product(upper):
+    """nz(L X R) = T nz(X) for random sparse L, R and X of a random pattern (its upper triangle with
+    ``upper``), including repeated products landing on one entry."""
+    rng = np.random.default_rng(5)
+    L = ca.sparsify(ca.DM(rng.standard_normal((9, 6)) * (rng.random((9, 6)) < 0.4)))
+    R = ca.sparsify(ca.DM(rng.standard_normal((5, 9)) * (rng.random((5, 9)) < 0.4)))
+    pattern = ca.sparsify(ca.DM((rng.random((6, 5)) < 0.5).astype(float))).sparsity()
+    X = ca.DM(pattern, rng.standard_normal(pattern.nnz()))
+    product = ca.mtimes([L, X, R])
+    product = ca.triu(product) if upper else product
+    index = target_index(product.sparsity())
+    T = product_map(scipy_matrix(L), pattern, scipy_matrix(R), index, upper).tocsr()
+    assert np.allclose(T @ np.asarray(X.nonzeros()), np.asarray(product.nonzeros()), rtol=1e-13, atol=1e-14)
+    with pytest.raises(ValueError, match="misses entries"):
+        product_map(scipy_matrix(L), pattern, scipy_matrix(R), target_index(ca.Sparsity(9, 9)), upper)
 
 
 @pytest.mark.parametrize("flag", ["nonaffine_inputs", "nonlinear_in_outputs"])

@@ -13,8 +13,11 @@ so that
 
 CasADi's own AD reaches the same numbers by sweeping the whole NLP graph once per colour of the
 Jacobian (several hundred here); these products cost one small Jacobian (or Hessian) per point
-and two sparse matrix products.  :func:`chain_rule_derivatives` checks both affinities (it
-raises ``ValueError`` otherwise), so it cannot silently return a wrong derivative.
+and two sparse matrix products.  The products are linear in the blocks' nonzeros,
+nz(J_g) = nz(A) + T · nz(blkdiag) with a constant T (:func:`product_map`), which a caller that
+evaluates in numpy applies in one scipy product (:class:`LinearProducts`).
+:func:`chain_rule_derivatives` checks both affinities (it raises ``ValueError`` otherwise), so it
+cannot silently return a wrong derivative.
 
 Several mapped calls (:class:`PointGroup`, e.g. one per scenario of a robust problem, and the
 objective integrands when they enter constraints) add their terms: J_g = A + sum_k B_k · blkdiag_k · P_k,
@@ -27,6 +30,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy.sparse import coo_matrix, csc_matrix, csr_matrix, hstack
 
 
 def _block_diagonal(block: ca.Sparsity, count: int) -> ca.Sparsity:
@@ -91,10 +95,90 @@ def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX
     -------
     dict
         ``{"jac_g": (x, p) -> (g, jac_g_x), "hess_lag": (x, p, lam_f, lam_g) -> triu_hess_gamma_x_x}``,
-        the signatures CasADi's IPOPT interface calls.
+        the signatures CasADi's IPOPT interface calls (:func:`plugin_options`), and ``"products"``: the
+        same two as :class:`LinearProducts`, for callers that evaluate them in numpy (:mod:`.condensing`).
     """
     group = PointGroup(inputs, tuple(outputs), point_jacobian, point_hessian)
     return chain_rule_groups(x, p, f, g, [group], objective_points)
+
+
+def scipy_matrix(m: ca.DM) -> csc_matrix:
+    """A sparse DM as a scipy CSC matrix (its structural nonzeros kept)."""
+    colind, row = m.sparsity().get_ccs()
+    return csc_matrix((np.asarray(m.nonzeros(), dtype=float), np.asarray(row), np.asarray(colind)), shape=m.shape)
+
+
+def target_index(target: ca.Sparsity) -> csr_matrix:
+    """1 + the nonzero index of every entry of ``target`` (0 where it has none), for CSR sampling."""
+    colind, row = target.get_ccs()
+    index = csc_matrix((np.arange(1, target.nnz() + 1), np.asarray(row), np.asarray(colind)), shape=target.shape).tocsr()
+    index.sort_indices()
+    return index
+
+
+def product_map(left: csc_matrix, blocks: ca.Sparsity, right: csr_matrix, index: csr_matrix,
+                upper: bool = False) -> coo_matrix:
+    """The constant T with nz(left · X · right) = T · nz(X) for every X of sparsity ``blocks`` (left and
+    right constant, scipy), read on the nonzeros of the target pattern whose :func:`target_index` is
+    ``index`` (it must hold the product's pattern; ``upper``: its upper triangle only, the rest
+    dropped as by ``triu``). Each nonzero X_rc adds X_rc left[:, r] right[c, :]."""
+    L, R = left.tocsc(), right.tocsr()
+    rk, ck = (np.asarray(v, dtype=np.int64) for v in blocks.get_triplet())
+    n_left, n_right = np.diff(L.indptr)[rk], np.diff(R.indptr)[ck]
+    counts = n_left * n_right
+    k = np.repeat(np.arange(len(rk)), counts)
+    local = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    li, ri = L.indptr[rk[k]] + local // n_right[k], R.indptr[ck[k]] + local % n_right[k]
+    rows, cols, coef = L.indices[li], R.indices[ri], L.data[li] * R.data[ri]
+    if upper:
+        keep = rows <= cols
+        rows, cols, coef, k = rows[keep], cols[keep], coef[keep], k[keep]
+    pos = np.asarray(index[rows, cols]).ravel() - 1 if len(rows) else np.zeros(0, np.int64)
+    if np.any(pos < 0):
+        raise ValueError("the target pattern misses entries of the product")
+    return coo_matrix((coef, (pos, k)), shape=(index.nnz, blocks.nnz()))  # (duplicates add up)
+
+
+def nonzeros(expr: ca.MX) -> ca.MX:
+    """The structural nonzeros of ``expr`` as a column (no copy: a reinterpretation)."""
+    return ca.sparsity_cast(expr, ca.Sparsity.dense(expr.nnz(), 1))
+
+
+def mapped_blocks(fn: ca.Function, *args) -> ca.MX:
+    """``fn`` mapped over the columns of ``args``, its outputs as the blocks of a block diagonal."""
+    count = args[0].shape[1]
+    return ca.sparsity_cast(fn.map(count)(*args), _block_diagonal(fn.sparsity_out(0), count))
+
+
+@dataclass(frozen=True)
+class LinearProducts:
+    """A matrix of the form base + sum_k left_k · X_k · right_k evaluated as nz = base + T · blocks:
+    ``parts`` maps the matrix Function's inputs to its leading outputs, then (nz(base) on
+    ``sparsity``, [nz(X_1); nz(X_2); ...]); T (:func:`product_map`) is applied in scipy, several times
+    faster than CasADi's sparse product of the same matrices."""
+
+    parts: ca.Function
+    T: csr_matrix
+    sparsity: ca.Sparsity
+
+    def assemble(self, base: np.ndarray, blocks: np.ndarray) -> np.ndarray:
+        return base + self.T @ blocks
+
+
+def linear_products(constant: ca.MX, terms: list, upper: bool = False) -> tuple:
+    """(the MX constant + sum_k left_k · X_k · right_k, its upper triangle with ``upper``, for terms
+    (left_k, X_k, right_k, left_k as scipy, right_k as scipy), left and right constant DM; (nz(constant)
+    on its pattern, the stacked nz(X_k)); the constant T of :func:`product_map` over all terms, scipy CSR)."""
+    total = constant
+    for left, X, right, _, _ in terms:
+        total = total + ca.mtimes([left, X, right])
+    if upper:
+        total, constant = ca.triu(total), ca.triu(constant)
+    index = target_index(total.sparsity())
+    T = hstack([product_map(L, X.sparsity(), R, index, upper) for _, X, _, L, R in terms], format="csr")
+    T.sum_duplicates()
+    parts = (nonzeros(ca.project(constant, total.sparsity())), ca.vertcat(*[nonzeros(X) for _, X, _, _, _ in terms]))
+    return total, parts, T
 
 
 def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list,
@@ -118,32 +202,42 @@ def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list,
     A = _constant_jacobian(g_lin, x, symbols + rs, "the constraints")
     xs, ps = ca.MX.sym("x", x.sparsity()), ca.MX.sym("p", p.sparsity())
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
-    jac, hess_points = A, 0
+    jac_terms, hess_terms, affine = [], [], {}
     for k, (group, r) in enumerate(zip(groups, rs)):
         n_in, M = group.inputs.shape
-        P = _constant_jacobian(ca.vec(group.inputs), x, symbols, "the point inputs")
-        b = ca.Function("point_inputs", symbols, [ca.vec(group.inputs)])(ca.DM.zeros(x.sparsity()),
-                                                                          ca.DM.zeros(p.sparsity()))
+        if group.inputs not in affine:  # (groups of one scenario share their inputs)
+            P = _constant_jacobian(ca.vec(group.inputs), x, symbols, "the point inputs")
+            b = ca.Function("point_inputs", symbols, [ca.vec(group.inputs)])(ca.DM.zeros(x.sparsity()),
+                                                                              ca.DM.zeros(p.sparsity()))
+            affine[group.inputs] = P, scipy_matrix(P), ca.reshape(ca.mtimes(P, xs) + b, n_in, M)
+        P, P_s, U = affine[group.inputs]
         B = _constant_jacobian(g_lin, ca.vec(r), symbols + rs, "the constraints (in the mapped outputs)")
-        U = ca.reshape(ca.mtimes(P, xs) + b, n_in, M)
-        jac_blocks = ca.sparsity_cast(group.jacobian.map(M)(U), _block_diagonal(group.jacobian.sparsity_out(0), M))
-        jac = jac + ca.mtimes(B, ca.mtimes(jac_blocks, P))
+        jac_terms.append((B, mapped_blocks(group.jacobian, U), P, scipy_matrix(B), P_s))
         mu = ca.reshape(ca.mtimes(B.T, lam_g), r.shape[0], M)
-        hess_blocks = ca.sparsity_cast(group.hessian.map(M)(U, mu), _block_diagonal(group.hessian.sparsity_out(0), M))
+        hess_blocks = mapped_blocks(group.hessian, U, mu)
         if k == 0 and objective_points is not None:
             # the point part of the objective joins the first group's blocks: one product with P
             _, phi_hessian, coeffs = objective_points
-            hess_blocks = hess_blocks + lam_f * ca.sparsity_cast(
-                phi_hessian.map(M)(U, ca.DM(coeffs)), _block_diagonal(phi_hessian.sparsity_out(0), M))
-        hess_points = hess_points + ca.mtimes([P.T, hess_blocks, P])
+            hess_blocks = hess_blocks + lam_f * mapped_blocks(phi_hessian, U, ca.DM(coeffs))
+        hess_terms.append((P.T, hess_blocks, P, P_s.T, P_s))
     g_fn = ca.Function("nlp_constraints", symbols, [g])
+    jac, jac_parts, jac_T = linear_products(ca.MX(A), jac_terms)
     jac_g = ca.Function("nlp_jac_g", [xs, ps], [g_fn(xs, ps), jac], ["x", "p"], ["g", "jac_g_x"])
     f_rest = f if objective_points is None else objective_points[0]
     hess_rest = ca.Function("objective_hessian", symbols, [ca.hessian(f_rest, x)[0]])(xs, ps)
-    hess = lam_f * hess_rest + hess_points
-    hess_lag = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [ca.triu(hess)],
-                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-    return {"jac_g": jac_g, "hess_lag": hess_lag}
+    hess, hess_parts, hess_T = linear_products(lam_f * hess_rest, hess_terms, upper=True)
+    hess_lag = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"],
+                           ["triu_hess_gamma_x_x"])
+    products = {"jac_g": LinearProducts(ca.Function("nlp_jac_g_parts", [xs, ps], [g_fn(xs, ps), *jac_parts]),
+                                        jac_T, jac.sparsity()),
+                "hess_lag": LinearProducts(ca.Function("nlp_hess_l_parts", [xs, ps, lam_f, lam_g], [*hess_parts]),
+                                           hess_T, hess.sparsity())}
+    return {"jac_g": jac_g, "hess_lag": hess_lag, "products": products}
+
+
+def plugin_options(derivatives: dict) -> dict:
+    """The options of CasADi's IPOPT interface among :func:`chain_rule_groups`'s derivatives."""
+    return {name: derivatives[name] for name in ("jac_g", "hess_lag")}
 
 
 def fatrop_cache(functions: dict, x: ca.MX, p: ca.MX, f: ca.MX) -> dict:

@@ -105,13 +105,16 @@ class BlockLU:
 @dataclass(frozen=True)
 class FullNlp:
     """The full NLP's Functions: ``f`` (x, p) -> f; ``g`` (x, p) -> g; ``jac_g`` (x, p) -> (g, dg/dx); ``grad_f``
-    (x, p) -> (f, df/dx); ``hess_lag`` (x, p, lam_f, lam_g) -> the Lagrangian's Hessian, upper triangle."""
+    (x, p) -> (f, df/dx); ``hess_lag`` (x, p, lam_f, lam_g) -> the Lagrangian's Hessian, upper triangle.
+    ``products``: optionally ``jac_g`` and ``hess_lag`` as :class:`.chain_rule.LinearProducts` (of the
+    same signatures and patterns), their sparse products then evaluated in scipy."""
 
     f: ca.Function
     g: ca.Function
     jac_g: ca.Function
     grad_f: ca.Function
     hess_lag: ca.Function
+    products: dict | None = None
 
 
 class Buffered:
@@ -135,6 +138,22 @@ class Buffered:
         self.run()
         self.calls, self.seconds = self.calls + 1, self.seconds + time.perf_counter() - started
         return [o.copy() for o in self.out]
+
+
+class Assembled:
+    """A matrix Function evaluated from its :class:`.chain_rule.LinearProducts` (the CasADi part through
+    its buffers, the product T · blocks in scipy), called and counted like :class:`Buffered`."""
+
+    def __init__(self, products):
+        self.products, self.parts = products, Buffered(products.parts)
+        self.calls, self.seconds = 0, 0.0
+
+    def __call__(self, *args) -> list:
+        started = time.perf_counter()
+        *leading, base, blocks = self.parts(*args)
+        out = [*leading, self.products.assemble(base, blocks)]
+        self.calls, self.seconds = self.calls + 1, self.seconds + time.perf_counter() - started
+        return out
 
 
 @dataclass(frozen=True)
@@ -278,8 +297,10 @@ class CondensedNlp:
                                             (np.arange(len(hess[0])), self.new_w[hess[0]], self.new_w[hess[1]]),
                                             self.block_entries([(self.new_w[b.u],) * 2 for b in self.groups]),
                                             upper=True)
-        self.f_fn, self.g_fn, self.jac_fn = Buffered(nlp.f), Buffered(nlp.g), Buffered(nlp.jac_g)
-        self.grad_fn, self.hess_fn = Buffered(nlp.grad_f), Buffered(nlp.hess_lag)
+        self.f_fn, self.g_fn, self.grad_fn = Buffered(nlp.f), Buffered(nlp.g), Buffered(nlp.grad_f)
+        products = nlp.products or {}
+        self.jac_fn = Assembled(products["jac_g"]) if "jac_g" in products else Buffered(nlp.jac_g)
+        self.hess_fn = Assembled(products["hess_lag"]) if "hess_lag" in products else Buffered(nlp.hess_lag)
         self.x = np.asarray(x0, dtype=float).ravel().copy()
         self.state, self.inverse, self.linear = None, None, None
         self.evaluations = {"points": 0, "exact points": 0, "jacobians": 0, "hessians": 0}
@@ -536,7 +557,8 @@ class IterationReport(ca.Callback):
 class OptiCondensed:
     """An :class:`casadi.Opti` problem solved condensed by IPOPT.
 
-    ``derivatives``: the full NLP's ``jac_g`` and ``hess_lag`` (e.g. the chain rule's);
+    ``derivatives``: the full NLP's ``jac_g`` and ``hess_lag`` (e.g. the chain rule's), and optionally
+    ``products`` (see :class:`FullNlp`);
     ``eliminated``: pairs (variables, rows of opti.g) — each a block family of collocation states
     and the dynamics rows that fix them (linear in them); ``options``: IPOPT's; ``duals``: the full
     NLP's constraint multipliers to start from (IPOPT's warm start); ``report(iteration, f, x,
@@ -549,7 +571,7 @@ class OptiCondensed:
         self.opti, self.options, self.duals, self.report = opti, options, duals, report
         full = FullNlp(f=ca.Function("nlp_f", [x, p], [f]), g=ca.Function("nlp_g", [x, p], [g]),
                        jac_g=derivatives["jac_g"], grad_f=ca.Function("nlp_grad_f", [x, p], [f, ca.gradient(f, x)]),
-                       hess_lag=derivatives["hess_lag"])
+                       hess_lag=derivatives["hess_lag"], products=derivatives.get("products"))
         variables = ca.veccat(*[ca.vec(v) for vs, _ in eliminated for v in vs])
         y_idx = np.sort(triplets(ca.jacobian(variables, x).sparsity())[1])
         c_idx = np.concatenate([np.asarray(rows, dtype=np.int64) for _, rows in eliminated])

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..params import HoistParams, check_type
 from ..scenarios import Scenario, ScenarioError, check_against, check_scenarios
-from .chain_rule import PointGroup, chain_rule_groups
+from .chain_rule import PointGroup, chain_rule_groups, plugin_options
 from .problem import OcpOptions, check_problem
 from .solution import OcpSolution
 from .transcription import (LOGGER, arrival_energy, check_duration, collocate_dynamics, condensed_setup,
@@ -277,7 +277,7 @@ def _configure(blocks, ob, eliminated):
             first.var.condensed = condensed_setup(opti, opt, derivatives, eliminated, None,
                                                   lambda x: f", worst scenario {float(worst(x)):.4g}")
             return
-        plugin_opts = dict(plugin_opts, **derivatives)
+        plugin_opts = dict(plugin_opts, **plugin_options(derivatives))
     opti.solver(opt.solver, plugin_opts, solver_opts)
     if opt.verbose:
         violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))

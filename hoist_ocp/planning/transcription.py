@@ -63,7 +63,7 @@ from ..params import HoistParams, check_type
 from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import excitation_vector, fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
-from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache
+from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache, plugin_options
 from .condensing import OptiCondensed
 from .problem import (WARM_START_DT, OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params,
                       minimum_duration)
@@ -294,31 +294,37 @@ def collocation_point(p_int: HoistParams, model, phys, lo, hi):
 def _point_derivatives(residual, spline, Ni, n_coeff, sheave=None):
     """The residual's Jacobian and Lagrangian Hessian at one point, in SX but for the spline.
 
-    The spline c(l) enters through its local Taylor polynomial c0 + c1 (l - l0) + c2 (l - l0)^2 / 2,
-    evaluated at l0 = l: exact first and second derivatives in l, while everything else is the
-    SX residual, whose symbolic derivatives keep only the structural nonzeros (MG, CG, KG and the
-    drive column).  Used by :mod:`hoist_ocp.planning.chain_rule`.
+    The spline c(l) enters through its local Taylor polynomial c0 + c1 e + c2 e^2 / 2 in the offset
+    e = l - l0 from the point's own length l0, a symbol of its own: the total derivative in l is
+    the partial one (a turning sheave's excitation reads l directly) plus the one in e,
+
+        J = dR/du + dR/de e_l^T,     H = T^T ∇²_(u,e) (mu^T R) T,     T = [I; e_l^T],
+
+    then e = 0 is substituted symbolically, so the SX graph keeps only the Taylor terms that
+    survive (c0 in the drive terms, c1 in the l column, c2 in the l-l entry): exact first and second
+    derivatives in l, with the structural nonzeros only (MG, CG, KG and the drive column).  Used by
+    :mod:`hoist_ocp.planning.chain_rule`.
     """
     n_in = 4 * Ni + 5
-    u, l0 = ca.SX.sym("u", n_in), ca.SX.sym("l0")
+    u, e = ca.SX.sym("u", n_in), ca.SX.sym("e")
     c0, c1, c2 = (ca.SX.sym(name, n_coeff) for name in ("c0", "c1", "c2"))
     mu = ca.SX.sym("mu", Ni)
-    dl = u[4 * Ni] - l0
-    R = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], drive_terms(u[4 * Ni:], sheave), c0 + c1 * dl + 0.5 * c2 * dl**2)
-    jac_sx = ca.Function("collocation_jacobian_sx", [u, l0, c0, c1, c2], [ca.jacobian(R, u)])
-    hess_sx = ca.Function("collocation_hessian_sx", [u, l0, c0, c1, c2, mu], [ca.hessian(ca.dot(mu, R), u)[0]])
+    R = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], drive_terms(u[4 * Ni:], sheave), c0 + c1 * e + 0.5 * c2 * e**2)
+    T = ca.vertcat(ca.SX.eye(n_in), ca.SX(ca.DM.triplet([0], [4 * Ni], [1.0], 1, n_in)))  # d(u, e)/du along l
+    ue = ca.vertcat(u, e)
+    jac = ca.substitute(ca.mtimes(ca.jacobian(R, ue), T), e, 0)
+    hess = ca.substitute(ca.mtimes([T.T, ca.hessian(ca.dot(mu, R), ue)[0], T]), e, 0)
+    jac_sx = ca.Function("collocation_jacobian_sx", [u, c0, c1], [jac])
+    hess_sx = ca.Function("collocation_hessian_sx", [u, c0, c1, c2, mu], [hess])
     lm = ca.MX.sym("l")
     cm = spline(lm)
     d1 = ca.jacobian(cm, lm)
-    taylor = ca.Function("spline_taylor", [lm], [cm, d1, ca.jacobian(d1, lm)])
     um, mum = ca.MX.sym("u", n_in), ca.MX.sym("mu", Ni)
-    coeffs = taylor(um[4 * Ni])
-    # the Jacobian at dl = 0 does not read c2: it is left out (its spline derivative costs as much as c, c1)
+    # the Jacobian does not read c2: it is left out (its spline derivative costs as much as c, c1)
     first = ca.Function("spline_first_order", [lm], [cm, d1])(um[4 * Ni])
-    jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, um[4 * Ni], *first, ca.DM.zeros(n_coeff))],
-                           ["u"], ["jac"])
-    hessian = ca.Function("collocation_point_hessian", [um, mum], [hess_sx(um, um[4 * Ni], *coeffs, mum)],
-                          ["u", "mu"], ["hess"])
+    coeffs = ca.Function("spline_taylor", [lm], [cm, d1, ca.jacobian(d1, lm)])(um[4 * Ni])
+    jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, *first)], ["u"], ["jac"])
+    hessian = ca.Function("collocation_point_hessian", [um, mum], [hess_sx(um, *coeffs, mum)], ["u", "mu"], ["hess"])
     return jacobian, hessian
 
 
@@ -825,8 +831,9 @@ def _configure_solver(pb, var, dy, ob, groups=(), duals=None, eliminated=()):
             var.condensed = condensed_setup(opti, opt, derivatives, eliminated, duals)
             return
         if opt.solver == "fatrop":
-            derivatives = {"cache": fatrop_cache(derivatives, opti.x, opti.p, opti.f)}
-        plugin_opts = dict(plugin_opts, **derivatives)
+            plugin_opts = dict(plugin_opts, cache=fatrop_cache(derivatives, opti.x, opti.p, opti.f))
+        else:
+            plugin_opts = dict(plugin_opts, **plugin_options(derivatives))
     if var.stagewise and opt.verbose:
         solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
     if duals is not None:

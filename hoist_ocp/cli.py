@@ -30,7 +30,7 @@ from .scenarios import check_scenarios, load_scenarios, parse_scenario, scenario
 from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
 from . import planning
 from .planning import SOLVERS as OCP_SOLVERS
-from .planning import MU_STRATEGIES, ROBUST_MODES, OcpError, OcpOptions
+from .planning import LINE_SEARCHES, MU_STRATEGIES, ROBUST_MODES, OcpError, OcpOptions
 from .simulation import METHODS, SimulationError, simulate
 from .sweeps import METRIC_NAMES as SWEEP_METRICS
 from .sweeps import SWEEP_PROFILES, SweepSpec, check_points, metric_unit, parse_vary, sweep
@@ -316,7 +316,7 @@ def cmd_optimize(args):
                    degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
                    intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max,
                    force_max=args.force_max, force_min=args.force_min, mu_strategy=args.mu_strategy,
-                   condensed=False if args.full_space else None,
+                   line_search=args.line_search, condensed=False if args.full_space else None,
                    robust=args.robust)
     scenarios = _scenarios_from_args(args)
     if scenarios is not None and args.warm_start:
@@ -606,6 +606,9 @@ def _add_optimize(sub):
     op.add_argument("--mu-strategy", choices=MU_STRATEGIES, default=None,
                     help="IPOPT's barrier update (monotone: fewer iterations with a turning sheave, docs/planner.md); "
                          "default adaptive")
+    op.add_argument("--line-search", choices=LINE_SEARCHES, default=None,
+                    help="IPOPT's line search: its filter, or the Chen-Goldfarb penalty function; default cg-penalty "
+                         "under a turning sheave (a third of the filter's iterations there, docs/planner.md), else filter")
     op.add_argument("--force-max", type=float, default=None,
                     help="bound on the sheave force of the internal model at every collocation point (N); default: none")
     op.add_argument("--force-min", type=float, default=None,

@@ -4,7 +4,7 @@ verified by re-simulating the trapezoid, the S-curve and the optimum with the co
 Usage: python scripts/bench_ocp.py [--model paper] [--set FIELD=VALUE,...] [--swivel 0.5] [--duration 45] [--intervals 225]
                                    [--jerk-max 20] [--ocp-modes 3] [--ocp-guide-modes 4] [--degree 5] [--w-u 2.5] [--w-theta 1] [--theta-max RAD] [--hold 3]
                                    [--w-hold 10] [--solver ipopt|fatrop] [--derivatives chain_rule|ad] [--full-space]
-                                   [--mu-strategy adaptive|monotone] [--json FILE]
+                                   [--mu-strategy adaptive|monotone] [--line-search filter|cg-penalty] [--json FILE]
 Prints the solver's time and iterations and the metrics table (markdown).
 """
 
@@ -56,7 +56,9 @@ def main():
                     help="chain_rule (default with IPOPT and a fixed duration) or ad (CasADi's AD of the NLP)")
     ap.add_argument("--full-space", action="store_true",
                     help="IPOPT on the full NLP (the collocation coordinates kept), not the condensed one")
-    ap.add_argument("--mu-strategy", choices=("adaptive", "monotone"), default=None)
+    ap.add_argument("--mu-strategy", choices=ho.planning.MU_STRATEGIES, default=None)
+    ap.add_argument("--line-search", choices=ho.planning.LINE_SEARCHES, default=None,
+                    help="IPOPT's line search (default: cg-penalty under a turning sheave, else filter)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     overrides = dict(item.split("=", 1) for item in args.set.split(",")) if args.set else {}
@@ -66,7 +68,7 @@ def main():
                                ocp_guide_modes=args.ocp_guide_modes,
                                degree=args.degree, w_u=args.w_u, w_theta=args.w_theta, hold=args.hold, w_hold=args.w_hold,
                                jerk_max=args.jerk_max or None, solver=args.solver, derivatives=args.derivatives,
-                               theta_max=args.theta_max, mu_strategy=args.mu_strategy,
+                               theta_max=args.theta_max, mu_strategy=args.mu_strategy, line_search=args.line_search,
                                condensed=False if args.full_space else None, verbose=False)
     wall = time.perf_counter() - t0
     refs = reference_profiles(p, sol.profile)  # the trapezoid and the S-curve of the same trip
@@ -79,7 +81,7 @@ def main():
           f"lam = {args.swivel:g}, T = {args.duration:g} s, "
           f"{args.intervals} intervals, {args.ocp_modes} internal modes ({args.ocp_guide_modes} guide modes), degree {args.degree}, w_u {args.w_u:g}, "
           f"w_theta {args.w_theta:g}, theta_max {args.theta_max}, hold {args.hold:g} s (x{args.w_hold:g}), "
-          f"{st['solver']} ({space}): {st['status']}, {st['iterations']} iterations, "
+          f"{st['solver']} ({space}, line search {st['line_search']}): {st['status']}, {st['iterations']} iterations, "
           f"{st['solve_time']:.1f} s solve + {st['build_time']:.1f} s build ({wall:.1f} s wall incl. warm start)\n")
     print(ocp.report_markdown(verified, predicted, st, internal))
     if st.get("timings"):

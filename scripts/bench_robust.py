@@ -3,7 +3,8 @@ its verified metrics in every scenario of the set, in combinations between and b
 band of excitation frequencies.
 
 Usage: python scripts/bench_robust.py [--duration 47] [--scenarios paper_scenarios] [--counts 1,3,7] [--full-space]
-                                      [--robust worst|mean] [--intervals 225] [--save-profiles DIR]
+                                      [--line-search filter|cg-penalty] [--robust worst|mean] [--intervals 225]
+                                      [--save-profiles DIR]
        python scripts/bench_robust.py --evaluate PROFILE.csv [PROFILE.csv ...]   (no solve: judge given profiles)
 Prints a table: per profile the solver's iterations and times (when solved), the worst case over the set
 and over the combinations (each metric in % of that scenario's own trapezoid, converged default model),
@@ -60,6 +61,8 @@ def main():
     ap.add_argument("--intervals", type=int, default=225)
     ap.add_argument("--save-profiles", default=None, help="directory for the optimized profiles (.csv)")
     ap.add_argument("--full-space", action="store_true", help="IPOPT on the full NLP, not the condensed one")
+    ap.add_argument("--line-search", choices=ho.planning.LINE_SEARCHES, default=None,
+                    help="IPOPT's line search (default: cg-penalty under a turning sheave, else filter)")
     ap.add_argument("--evaluate", nargs="+", default=None, metavar="PROFILE.csv", help="judge these, solve nothing")
     args = ap.parse_args()
     p = ho.load_model("paper")
@@ -76,7 +79,8 @@ def main():
         return
     for k in (int(c) for c in args.counts.split(",")):
         sol = optimize_robust(p, every[:k], args.duration, robust=args.robust, intervals=args.intervals,
-                              condensed=False if args.full_space else None, verbose=False)
+                              condensed=False if args.full_space else None, line_search=args.line_search,
+                              verbose=False)
         st = sol.stats
         solve = f"{st['iterations']}, {st['build_time']:.1f} + {st['solve_time']:.1f}"
         print(row(f"robust, {k} scenario(s), T = {args.duration:g} s", solve,

@@ -28,7 +28,7 @@ from hoist_ocp.outputs import OutputError, check_file, check_outputs, commit
 from hoist_ocp.params import InertFieldWarning
 from hoist_ocp.planning import check_evaluation, evaluate_profile
 from hoist_ocp.planning.metrics import force_bound_check
-from hoist_ocp.planning.problem import MAX_VARIABLES, OcpOptions, check_problem, nlp_size
+from hoist_ocp.planning.problem import MAX_VARIABLES, OcpOptions, check_problem, nlp_size, options_for
 from hoist_ocp.scenarios import ScenarioError, load_scenarios, parse_scenario
 from test_inputs import one_line_exit as one_line
 
@@ -141,6 +141,7 @@ def test_nlp_size_estimate_matches_the_built_problem():
     (["--force-max", "1000"], "force_max"),
     (["--scenario", "m=5000", "--force-max", "40000"], "m = 5000"),
     (["--solver", "fatrop", "--mu-strategy", "monotone"], "mu_strategy"),
+    (["--solver", "fatrop", "--line-search", "filter"], "line_search"),
     (["--robust", "mean"], "--robust"),
     (["--time-weight", "2"], "time_weight"),
 ])
@@ -443,3 +444,16 @@ def test_ctrl_c_during_the_solve_is_an_interrupt(tmp_path):
         assert lines[-1] == "hoist-ocp: interrupted; no output written", lines
         assert not any("KeyboardInterruptException" in line or "Traceback" in line for line in lines)
         assert not out.exists() and not list(tmp_path.glob(".o.csv*"))
+
+
+def test_the_line_search_follows_the_excitation_unless_given():
+    """None: the Chen-Goldfarb penalty where a turning sheave excites any of the problem's models, IPOPT's
+    filter elsewhere; a given value is kept; FATROP has none; a bad value names the option."""
+    fixed = ho.load_model("paper")
+    sheave = fixed.replace(excitation="sheave", sheave_diameter=0.955)
+    assert options_for(OcpOptions(), [fixed]).line_search == "filter"
+    assert options_for(OcpOptions(), [fixed, sheave]).line_search == "cg-penalty"
+    assert options_for(OcpOptions(line_search="filter"), [sheave]).line_search == "filter"
+    assert options_for(OcpOptions(solver="fatrop"), [sheave]).line_search is None
+    with pytest.raises(ValueError, match="line_search = 'wolfe'"):
+        OcpOptions(line_search="wolfe")

@@ -7,9 +7,9 @@ Robustness: a profile evaluated over scenarios (:mod:`.evaluation`) and planned 
 from .evaluation import Evaluation, check_evaluation, evaluate_profile, read_evaluation, reference_profiles
 from .ocp import (METRICS, SOLVERS, OcpError, OcpOptions, OcpSolution, minimum_duration, optimize_profile,
                   profile_metrics, verify, write_profile_csv)
-from .problem import MU_STRATEGIES, ROBUST_MODES
+from .problem import LINE_SEARCHES, MU_STRATEGIES, ROBUST_MODES
 from .robust import optimize_robust
 
 __all__ = ["METRICS", "SOLVERS", "OcpError", "OcpOptions", "OcpSolution", "minimum_duration", "optimize_profile",
            "profile_metrics", "verify", "write_profile_csv", "Evaluation", "check_evaluation", "evaluate_profile", "reference_profiles", "read_evaluation",
-           "MU_STRATEGIES", "ROBUST_MODES", "optimize_robust"]
+           "LINE_SEARCHES", "MU_STRATEGIES", "ROBUST_MODES", "optimize_robust"]

@@ -253,16 +253,46 @@ REFINED = 1e-10
 CONTRACTION = 0.5
 
 
+class BlockSparse:
+    """A stack of blocks (B, n, m) read from a full matrix's nonzeros by ``index`` (B, n, m; -1 for a
+    structural zero), as one block-diagonal CSR matrix: products with it skip the zeros (the blocks
+    dg_r/dy and the Hessian's y parts are mostly zero: a continuity row reads one state's
+    coordinates)."""
+
+    def __init__(self, index: np.ndarray):
+        self.blocks, self.n, self.m = index.shape
+        b, i, j = np.nonzero(index >= 0)
+        order = csr_matrix((np.arange(1, len(b) + 1), (b * self.n + i, b * self.m + j)),
+                           shape=(self.blocks * self.n, self.blocks * self.m))
+        order.sort_indices()
+        self.src, self.indices, self.indptr = index[b, i, j][order.data - 1], order.indices, order.indptr
+        self.rows = np.unique(i)  # the block rows with any nonzero
+
+    def matrix(self, values: np.ndarray) -> csr_matrix:
+        """The block-diagonal matrix with the nonzeros ``values[index]``."""
+        return csr_matrix((values[self.src], self.indices, self.indptr), shape=(self.blocks * self.n, self.blocks * self.m))
+
+    def times(self, values: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """block_b · right_b for every block: right (B, m, k) -> (B, n, k)."""
+        k = right.shape[2]
+        return (self.matrix(values) @ right.reshape(self.blocks * self.m, k)).reshape(self.blocks, self.n, k)
+
+    def transposed_times(self, values: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """block_b^T · right_b for every block: right (B, n) -> (B, m)."""
+        return (self.matrix(values).T @ right.reshape(-1)).reshape(self.blocks, self.m)
+
+
 @dataclass(frozen=True)
 class BlockMaps:
-    """Where a group's dense block matrices sit in the full Jacobian's and Hessian's nonzeros (-1: a
-    structural zero): C = dc/dy, dc/dw, dg_r/dy, and the Hessian's y-y and u-y parts."""
+    """Where a group's block matrices sit in the full Jacobian's and Hessian's nonzeros (-1: a
+    structural zero): C = dc/dy and dc/dw (dense), dg_r/dy and the Hessian's y-y and u-y parts
+    (:class:`BlockSparse`)."""
 
     cyy: np.ndarray
     cyw: np.ndarray
-    jry: np.ndarray
-    hyy: np.ndarray
-    huy: np.ndarray
+    jry: BlockSparse
+    hyy: BlockSparse
+    huy: BlockSparse
 
 
 class CondensedNlp:
@@ -286,8 +316,9 @@ class CondensedNlp:
         self.groups = find_blocks(jac, hess, self.y_idx, self.c_idx, nx, ng)
         J, H = Lookup(*jac), Lookup(*hess, symmetric=True)
         self.maps = [BlockMaps(cyy=J(b.c[:, :, None], b.y[:, None, :]), cyw=J(b.c[:, :, None], b.w[:, None, :]),
-                               jry=J(b.r[:, :, None], b.y[:, None, :]), hyy=H(b.y[:, :, None], b.y[:, None, :]),
-                               huy=H(b.u[:, :, None], b.y[:, None, :])) for b in self.groups]
+                               jry=BlockSparse(J(b.r[:, :, None], b.y[:, None, :])),
+                               hyy=BlockSparse(H(b.y[:, :, None], b.y[:, None, :])),
+                               huy=BlockSparse(H(b.u[:, :, None], b.y[:, None, :]))) for b in self.groups]
         self.new_w, new_r = np.full(nx + 1, -1), np.full(ng + 1, -1)  # (index -1, padding, stays -1)
         self.new_w[self.w_idx], new_r[self.r_idx] = np.arange(len(self.w_idx)), np.arange(len(self.r_idx))
         self.jac_pattern = reduced_pattern(len(self.r_idx), len(self.w_idx),
@@ -380,8 +411,8 @@ class CondensedNlp:
             if "Cinv" not in s:
                 s["Cinv"] = self.inverse = self.factorise(J)
             Je = np.append(J, 0.0)
-            s.update(g=g, J=J, f=float(f[0]), grad=grad, Yw=[-lu.solve(Je[m.cyw]) for lu, m in zip(s["Cinv"], self.maps)],
-                     Jry=[Je[m.jry] for m in self.maps])
+            s.update(g=g, J=J, Je=Je, f=float(f[0]), grad=grad,
+                     Yw=[-lu.solve(Je[m.cyw]) for lu, m in zip(s["Cinv"], self.maps)])
             self.linear = (s["w"], s["x"], s["Yw"])
             self.evaluations["jacobians"] += 1
         return s
@@ -406,7 +437,7 @@ class CondensedNlp:
     def jacobian(self, w) -> np.ndarray:
         """The nonzeros of J_r = dg_r/dw + dg_r/dy Y_w."""
         s = self.derivatives(w)
-        products = np.concatenate([(Jry @ Yw).ravel() for Jry, Yw in zip(s["Jry"], s["Yw"])])
+        products = np.concatenate([m.jry.times(s["Je"], Yw).ravel() for m, Yw in zip(self.maps, s["Yw"])])
         return self.jac_pattern.assemble(s["J"], products)
 
     def full_multipliers(self, w, lam_f: float, lam_r) -> np.ndarray:
@@ -415,8 +446,8 @@ class CondensedNlp:
         s = self.derivatives(w)
         lam = np.zeros(self.ng + 1)
         lam[self.r_idx] = lam_r
-        for b, lu, Jry in zip(self.groups, s["Cinv"], s["Jry"]):
-            rhs = lam_f * s["grad"][b.y] + np.einsum("bri,br->bi", Jry, lam[b.r])
+        for b, m, lu in zip(self.groups, self.maps, s["Cinv"]):
+            rhs = lam_f * s["grad"][b.y] + m.jry.transposed_times(s["Je"], lam[b.r])
             lam[b.c] = -lu.solve(rhs, transposed=True)
         return lam[:-1]
 
@@ -432,8 +463,10 @@ class CondensedNlp:
             rows = np.broadcast_to(np.arange(b.y.shape[0])[:, None], b.w.shape)
             valid = b.w >= 0
             Yu[rows[valid], :, b.wpos[valid]] = Yw.transpose(0, 2, 1)[valid]
-            Huy_Y = H[m.huy] @ Yu
-            blocks.append((Huy_Y + Huy_Y.transpose(0, 2, 1) + Yu.transpose(0, 2, 1) @ H[m.hyy] @ Yu).ravel())
+            Huy_Y = m.huy.times(H, Yu)
+            active = m.hyy.rows  # (H_yy Y_u is zero on the other rows)
+            YHY = Yu[:, active, :].transpose(0, 2, 1) @ m.hyy.times(H, Yu)[:, active, :]
+            blocks.append((Huy_Y + Huy_Y.transpose(0, 2, 1) + YHY).ravel())
         return self.hess_pattern.assemble(H[:-1], np.concatenate(blocks))
 
     def timings(self) -> dict:
@@ -613,10 +646,11 @@ class Values:
 
     def __init__(self, opti, x, p, lam_g):
         self.opti, self.x, self.p, self.lam_g = opti, x, p, lam_g
+        self.symbols = [opti.x, opti.p, opti.lam_g]  # (each of Opti's properties assembles its vector anew)
 
     def value(self, expr):
         if not isinstance(expr, (ca.MX, ca.SX, ca.DM)):
             return expr
-        fn = ca.Function("value", [self.opti.x, self.opti.p, self.opti.lam_g], [expr])
+        fn = ca.Function("value", self.symbols, [expr])
         out = fn(self.x, self.p, self.lam_g)
         return float(out) if out.numel() == 1 else np.squeeze(out.full())

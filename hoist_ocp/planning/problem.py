@@ -3,6 +3,7 @@ feasible trip, and the internal model the transcription collocates."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -15,6 +16,8 @@ from ..profiles import scurve_profile, trapezoid_profile
 
 SCHEMES = ("radau", "legendre")
 MU_STRATEGIES = ("adaptive", "monotone")
+#: IPOPT's globalisation (``line_search_method``): its filter, or the Chen-Goldfarb penalty function.
+LINE_SEARCHES = ("filter", "cg-penalty")
 # FATROP's structure detection needs the NLP declared stage by stage: with solver "fatrop" the
 # variables are created per interval (state, then its collocation points and jerk) and every
 # interval's constraints are added in order, the gap-closing one first.
@@ -79,6 +82,11 @@ class OcpOptions:
     tol: float = 1e-6
     mu_strategy: str | None = None  # IPOPT's barrier update (None: "adaptive", which solves the default
                                     # problem; monotone the turning sheave's more directly); IPOPT only
+    # IPOPT's line search (LINE_SEARCHES); None: "cg-penalty" where a turning sheave excites the hoist,
+    # else "filter" (filled in for the hoist by options_for). Under a turning sheave the excitation's
+    # phase follows the rope travel, the constraints swing with the profile, and the filter cuts the steps
+    # to a few per cent for a hundred iterations (docs/planner.md); IPOPT only
+    line_search: str | None = None
     w_theta: float = 1.0
     w_u: float = 2.5                # -, the bounce term's weight (docs/planner.md: lam = 0.5's targets)
     w_energy: float = 1.0
@@ -185,7 +193,23 @@ class OcpOptions:
         if self.mu_strategy is not None and self.mu_strategy not in MU_STRATEGIES:
             raise ValueError(f"mu_strategy = {self.mu_strategy!r}: allowed values are "
                              f"{', '.join(map(repr, MU_STRATEGIES))}")
+        if self.line_search is not None and self.solver != "ipopt":
+            raise ValueError(f"line_search = {self.line_search!r}: IPOPT's globalisation, not with solver = "
+                             f"{self.solver!r}")
+        if self.line_search is not None and self.line_search not in LINE_SEARCHES:
+            raise ValueError(f"line_search = {self.line_search!r}: allowed values are "
+                             f"{', '.join(map(repr, LINE_SEARCHES))}")
 
+
+
+def options_for(options: OcpOptions, models: list) -> OcpOptions:
+    """``options`` with the defaults that depend on the hoist filled in, for a problem over ``models``
+    (its scenarios' HoistParams): ``line_search`` (IPOPT) "cg-penalty" if any is excited by a turning
+    sheave, else "filter"."""
+    if options.solver != "ipopt" or options.line_search is not None:
+        return options
+    sheave = any(m.excitation == "sheave" for m in models)
+    return dataclasses.replace(options, line_search="cg-penalty" if sheave else "filter")
 
 
 def minimum_duration(p: HoistParams, jerk_max: float | None, l0=None, l_end=None) -> float:

@@ -32,7 +32,7 @@ import numpy as np
 from ..params import HoistParams, check_type
 from ..scenarios import Scenario, ScenarioError, check_against, check_scenarios
 from .chain_rule import PointGroup, chain_rule_groups, plugin_options
-from .problem import OcpOptions, check_problem
+from .problem import OcpOptions, check_problem, options_for
 from .solution import OcpSolution
 from .transcription import (LOGGER, arrival_energy, check_duration, collocate_dynamics, condensed_setup,
                             constraint_builders, dynamics_rows,
@@ -83,8 +83,10 @@ def optimize_robust(p: HoistParams, scenarios: list, duration: float = 45.0, *, 
                                     "limits bound the one profile every scenario shares)")
     if opt.robust is None:
         opt = dataclasses.replace(opt, robust="worst")
+    models = check_against(p, scenarios)
+    opt = options_for(opt, models)
     t_min = check_duration(p, opt)
-    check_problem(p, opt, check_against(p, scenarios))
+    check_problem(p, opt, models)
     started = time.perf_counter()
     blocks = _blocks(p, scenarios, opt, duration, t_min)
     eliminated = _constrain(blocks, _pinned_jerk(pinned, opt, duration))

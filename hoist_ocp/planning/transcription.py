@@ -66,7 +66,7 @@ from ..simulation.core import simulate
 from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache, plugin_options
 from .condensing import OptiCondensed
 from .problem import (WARM_START_DT, OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params,
-                      minimum_duration)
+                      minimum_duration, options_for)
 from .solution import OcpSolution
 
 
@@ -355,7 +355,7 @@ def optimize_profile(p: HoistParams, duration: float = 45.0, *, warm_start=None,
         The solver failed (the message gives its status; ``.stats`` its statistics).
     """
     check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
-    opt = OcpOptions(duration=duration, **options)
+    opt = options_for(OcpOptions(duration=duration, **options), [p])
     if opt.robust is not None:
         raise ValueError(f"robust = {opt.robust!r}: combines several scenarios' objectives; plan over scenarios "
                          "with optimize_robust")
@@ -889,7 +889,8 @@ def solve_nlp(pb, var, ob, built, started, interp_error):
         status, success = stats.get("return_status", str(exc).strip().splitlines()[-1]), False
     if success:
         objective_value = float(sol.value(objective))
-    info = {"solver": opt.solver, "derivatives": opt.derivatives, "condensed": opt.condensed, "status": status,
+    info = {"solver": opt.solver, "derivatives": opt.derivatives, "condensed": opt.condensed,
+            "line_search": opt.line_search, "status": status,
             "success": success,
             "iterations": int(stats.get("iter_count", -1)), "solve_time": time.perf_counter() - started - built,
             "build_time": built, "objective": objective_value,
@@ -1089,4 +1090,5 @@ def solver_options(opt: OcpOptions, warm: bool = False):
             # (INFO(1) = -10); without them it solves.
             {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0, "sb": "yes", "mu_strategy": opt.mu_strategy,
              "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": MUMPS_ORDERING,
-             "mumps_permuting_scaling": 0, "mumps_scaling": 0, **(WARM_START_OPTIONS if warm else {})})
+             "mumps_permuting_scaling": 0, "mumps_scaling": 0, "line_search_method": opt.line_search or "filter",
+             **(WARM_START_OPTIONS if warm else {})})

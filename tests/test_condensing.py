@@ -1,15 +1,20 @@
 """The condensed solve (hoist_ocp.planning.condensing): a closed-form toy problem first, then the
 planner's NLP condensed against finite differences and against the full-space solve."""
 
+import warnings
+
 import casadi as ca
 import numpy as np
 import pytest
 
 import hoist_ocp as ho
 from hoist_ocp.planning import ocp
+from hoist_ocp.model.hoist import model_for, physical_vector
 from hoist_ocp.planning import condensing
+from hoist_ocp.planning.transcription import collocation_point
 from hoist_ocp.planning.robust import optimize_robust
 from hoist_ocp.scenarios import make_scenario
+from hoist_ocp.simulation.compiled import CompileWarning
 
 
 def toy_nlp():
@@ -141,3 +146,38 @@ def test_condensed_option_is_validated():
         ocp.OcpOptions(solver="fatrop", condensed=True)
     with pytest.raises(ValueError, match="condensed = 'yes': must be True, False or None"):
         ocp.OcpOptions(condensed="yes")
+
+
+@pytest.mark.parametrize("excitation", ["fixed", "sheave"])
+def test_compiled_point_functions_give_the_virtual_machines_numbers(excitation):
+    """The collocation point's residual, Jacobian and Hessian compiled to C (planning.compiled_points)
+    against the same SX Functions in CasADi's virtual machine, at random points over the table's lengths:
+    the same operations, so the same numbers to the last bits."""
+    sheave = {"sheave_diameter": 0.955} if excitation == "sheave" else {}
+    p_int = ocp.internal_model_params(ho.load_model("paper", excitation=excitation, **sheave), ocp.OcpOptions(ocp_modes=2))
+    lo, hi = sorted((p_int.l0, p_int.l_end))
+    model, phys = model_for(p_int), physical_vector(p_int)
+    vm = collocation_point(p_int, model, phys, lo, hi, compiled=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CompileWarning)  # (a fallback to the virtual machine would compare it with itself)
+        compiled = collocation_point(p_int, model, phys, lo, hi, compiled=True)
+    Ni = model.n_reduced
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        u = rng.standard_normal(4 * Ni + 5) * 0.1
+        u[4 * Ni] = rng.uniform(lo, hi)
+        mu = rng.standard_normal(Ni)
+        pairs = [(vm.residual(u[:2 * Ni], u[2 * Ni:4 * Ni], u[4 * Ni:]),
+                  compiled.residual(u[:2 * Ni], u[2 * Ni:4 * Ni], u[4 * Ni:])),
+                 (vm.jacobian(u), compiled.jacobian(u)), (vm.hessian(u, mu), compiled.hessian(u, mu))]
+        for a, b in pairs:
+            a, b = np.asarray(ca.DM(a)), np.asarray(ca.DM(b))
+            assert np.abs(a - b).max() <= 1e-13 * max(np.abs(a).max(), 1.0)
+
+
+def test_compiled_option_is_validated():
+    assert ocp.OcpOptions().compiled is None
+    with pytest.raises(ValueError, match="compiled = True: only with the condensed solve"):
+        ocp.OcpOptions(condensed=False, compiled=True)
+    with pytest.raises(ValueError, match="compiled = 1: must be True, False or None"):
+        ocp.OcpOptions(compiled=1)

@@ -12,6 +12,7 @@ from ..model.forces import static_sheave_force
 from ..model.hoist import discretisation_for
 from ..params import MAX_MODES, HoistParams
 from ..simulation.common import MAX_SAMPLES
+from ..simulation.compiled import compiler_found
 from ..profiles import scurve_profile, trapezoid_profile
 
 SCHEMES = ("radau", "legendre")
@@ -25,6 +26,9 @@ SOLVERS = ("ipopt", "fatrop")
 #: The fewest collocation intervals: the end conditions l, v, a = l_end, 0, 0 take three of the
 #: intervals' jerks, so with fewer the NLP has no degree of freedom left.
 MIN_INTERVALS = 3
+#: The collocation points (trip and hold) from which the point functions are compiled when ``compiled``
+#: is None: compiling takes some seconds once (then cached), and saves about 40 ms an iteration at 1,200.
+COMPILED_POINTS = 1000
 #: The output step (s) of the warm start: the internal model simulated along the initial profile.
 WARM_START_DT = 0.005
 #: The most NLP variables the planner builds (about 36 times the default problem's): memory and the
@@ -78,6 +82,10 @@ class OcpOptions:
     # (planning.condensing), so the KKT system it factorises has a third of the rows; the same
     # optimum. Needs the chain-rule derivatives. None: where they apply
     condensed: bool | None = None
+    # the collocation point's residual, Jacobian and Hessian compiled to C (planning.compiled_points,
+    # cached on disk; the condensed solve only, which never differentiates them). None: where it pays,
+    # from COMPILED_POINTS collocation points on, if a C compiler is found
+    compiled: bool | None = None
     max_iter: int = 500
     tol: float = 1e-6
     mu_strategy: str | None = None  # IPOPT's barrier update (None: "adaptive", which solves the default
@@ -177,6 +185,11 @@ class OcpOptions:
         if self.condensed and not applies:
             raise ValueError(f"condensed = True: needs solver = 'ipopt', derivatives = 'chain_rule' and declaration "
                              f"= 'blocks' (not {self.solver!r}, {self.derivatives!r}, {self.declaration!r})")
+        if self.compiled is not None and not isinstance(self.compiled, bool):
+            raise ValueError(f"compiled = {self.compiled!r}: must be True, False or None (where it pays)")
+        if self.compiled and not self.condensed:
+            raise ValueError("compiled = True: only with the condensed solve (condensed = True), which never "
+                             "differentiates the compiled point functions")
 
     def _defaults_that_apply(self):
         """An option that does nothing in the combination given is refused, never ignored; the
@@ -210,6 +223,15 @@ def options_for(options: OcpOptions, models: list) -> OcpOptions:
         return options
     sheave = any(m.excitation == "sheave" for m in models)
     return dataclasses.replace(options, line_search="cg-penalty" if sheave else "filter")
+
+
+def compiles_points(options: OcpOptions) -> bool:
+    """Whether the collocation point's functions are compiled (``options.compiled``; None: the condensed
+    solve of at least :data:`COMPILED_POINTS` points, a C compiler found)."""
+    if options.compiled is not None:
+        return options.compiled
+    points = (options.intervals + hold_intervals(options)) * options.degree
+    return bool(options.condensed) and points >= COMPILED_POINTS and compiler_found() is not None
 
 
 def minimum_duration(p: HoistParams, jerk_max: float | None, l0=None, l_end=None) -> float:

@@ -32,7 +32,7 @@ import numpy as np
 from ..params import HoistParams, check_type
 from ..scenarios import Scenario, ScenarioError, check_against, check_scenarios
 from .chain_rule import PointGroup, chain_rule_groups, plugin_options
-from .problem import OcpOptions, check_problem, options_for
+from .problem import OcpOptions, check_problem, compiles_points, options_for
 from .solution import OcpSolution
 from .transcription import (LOGGER, arrival_energy, check_duration, collocate_dynamics, condensed_setup,
                             constraint_builders, dynamics_rows,
@@ -146,7 +146,7 @@ def _blocks(p, scenarios, opt, duration, t_min) -> list:
         # the fixed excitation is not in the point (its drive carries it), a turning sheave's is
         key = pb.p_int.replace(e_amp=0.0, e_omega=0.0) if pb.p_int.excitation == "fixed" else pb.p_int
         if key not in points:
-            points[key] = collocation_point(pb.p_int, pb.model, pb.phys, pb.lo, pb.hi)
+            points[key] = collocation_point(pb.p_int, pb.model, pb.phys, pb.lo, pb.hi, compiles_points(opt))
         dy = collocate_dynamics(pb, sc, var, points[key])
         blocks.append(ScenarioBlock(s, pb, guess, sc, var, dy))
     return blocks

@@ -63,10 +63,11 @@ from ..params import HoistParams, check_type
 from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import excitation_vector, fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
+from .compiled_points import compiled_functions
 from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache, plugin_options
 from .condensing import OptiCondensed
 from .problem import (WARM_START_DT, OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params,
-                      minimum_duration, options_for)
+                      compiles_points, minimum_duration, options_for)
 from .solution import OcpSolution
 
 
@@ -180,7 +181,8 @@ def matrix_polynomial(model, phys, degree: int = 2):
     return alphas, coeff_fn
 
 
-def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_grid: int = 241, sheave=None):
+def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_grid: int = 241, sheave=None,
+                          compiled: bool = False):
     """The collocation residual with the l-dependence of MG, CG, KG, FG tabulated as cubic B-splines.
 
     The reduced matrices are exact polynomials in (v, a, ed, edd) (:func:`matrix_polynomial`); their
@@ -197,6 +199,9 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     the point adds the sheave's (ed, edd) of its own (l, v, a) to the drive's (then zero), so that the
     mapped inputs stay affine in the decision variables (:mod:`.chain_rule`) and the derivatives
     include the excitation's dependence on the profile.
+
+    ``compiled``: the residual's and its derivatives' SX Functions compiled to C
+    (:mod:`.compiled_points`); the result then evaluates faster but cannot be differentiated by CasADi.
     """
     alphas, coeff_fn = matrix_polynomial(model, phys)
     Ni = model.n_reduced
@@ -243,11 +248,12 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     # (the kinematic part of xd - f(x) is no residual: the NLP makes the points' velocities the
     # collocation polynomial's derivative)
     residual = ca.Function("collocation_residual", [x, xd, z, c], [force])
+    sx_functions = (residual, *point_derivative_functions(residual, Ni, len(rows), sheave))
+    residual, jac_sx, hess_sx = compiled_functions(sx_functions) if compiled else sx_functions
     xm, xdm, drive = ca.MX.sym("x", 2 * Ni), ca.MX.sym("xd", 2 * Ni), ca.MX.sym("drive", 5)
     fn = ca.Function("collocation_point", [xm, xdm, drive],
                      [residual(xm, xdm, drive_terms(drive, sheave), spline(drive[0]))], ["x", "xd", "drive"], ["force"])
-    jacobian, hessian = _point_derivatives(residual, spline, Ni, len(rows), sheave)
-    return CollocationPoint(fn, jacobian, hessian, error)
+    return CollocationPoint(fn, *_spline_derivatives(jac_sx, hess_sx, spline, Ni), error)
 
 
 @dataclass(frozen=True)
@@ -286,13 +292,16 @@ def typical_drive(p: HoistParams):
     return (p.v_max, p.a_max, p.e_amp * w, p.e_amp * w**2)
 
 
-def collocation_point(p_int: HoistParams, model, phys, lo, hi):
-    """The :class:`CollocationPoint` of the internal model ``p_int`` over lengths [lo, hi]."""
-    return interpolated_dynamics(model, phys, lo, hi, typical_drive(p_int), sheave=sheave_constants(p_int))
+def collocation_point(p_int: HoistParams, model, phys, lo, hi, compiled: bool = False):
+    """The :class:`CollocationPoint` of the internal model ``p_int`` over lengths [lo, hi] (``compiled``:
+    see :func:`interpolated_dynamics`)."""
+    return interpolated_dynamics(model, phys, lo, hi, typical_drive(p_int), sheave=sheave_constants(p_int),
+                                 compiled=compiled)
 
 
-def _point_derivatives(residual, spline, Ni, n_coeff, sheave=None):
-    """The residual's Jacobian and Lagrangian Hessian at one point, in SX but for the spline.
+def point_derivative_functions(residual, Ni, n_coeff, sheave=None) -> tuple:
+    """The residual's Jacobian and Lagrangian Hessian at one point as SX Functions of the point's
+    inputs u and the spline's local Taylor coefficients: (u, c0, c1) -> J and (u, c0, c1, c2, mu) -> H.
 
     The spline c(l) enters through its local Taylor polynomial c0 + c1 e + c2 e^2 / 2 in the offset
     e = l - l0 from the point's own length l0, a symbol of its own: the total derivative in l is
@@ -302,8 +311,7 @@ def _point_derivatives(residual, spline, Ni, n_coeff, sheave=None):
 
     then e = 0 is substituted symbolically, so the SX graph keeps only the Taylor terms that
     survive (c0 in the drive terms, c1 in the l column, c2 in the l-l entry): exact first and second
-    derivatives in l, with the structural nonzeros only (MG, CG, KG and the drive column).  Used by
-    :mod:`hoist_ocp.planning.chain_rule`.
+    derivatives in l, with the structural nonzeros only (MG, CG, KG and the drive column).
     """
     n_in = 4 * Ni + 5
     u, e = ca.SX.sym("u", n_in), ca.SX.sym("e")
@@ -314,8 +322,14 @@ def _point_derivatives(residual, spline, Ni, n_coeff, sheave=None):
     ue = ca.vertcat(u, e)
     jac = ca.substitute(ca.mtimes(ca.jacobian(R, ue), T), e, 0)
     hess = ca.substitute(ca.mtimes([T.T, ca.hessian(ca.dot(mu, R), ue)[0], T]), e, 0)
-    jac_sx = ca.Function("collocation_jacobian_sx", [u, c0, c1], [jac])
-    hess_sx = ca.Function("collocation_hessian_sx", [u, c0, c1, c2, mu], [hess])
+    return (ca.Function("collocation_jacobian_sx", [u, c0, c1], [jac]),
+            ca.Function("collocation_hessian_sx", [u, c0, c1, c2, mu], [hess]))
+
+
+def _spline_derivatives(jac_sx, hess_sx, spline, Ni) -> tuple:
+    """The point Jacobian u -> J and Hessian (u, mu) -> H (:func:`point_derivative_functions`) with the
+    spline's Taylor coefficients at the point's own l; used by :mod:`hoist_ocp.planning.chain_rule`."""
+    n_in = 4 * Ni + 5
     lm = ca.MX.sym("l")
     cm = spline(lm)
     d1 = ca.jacobian(cm, lm)
@@ -566,7 +580,7 @@ def collocate_dynamics(pb: ProblemData, sc: dict, var: Variables, point=None) ->
     S_next = ca.vertcat(l_k + v_k * h + a_k * h**2 / 2 + Jp * h**3 / 6, v_k + a_k * h + Jp * h**2 / 2,
                         a_k + Jp * h) / ca.repmat(var.s_scale, 1, N)
     # dynamics at the collocation points, vectorised over all intervals with one mapped Function
-    point = point or collocation_point(pb.p_int, pb.model, pb.phys, pb.lo, pb.hi)
+    point = point or collocation_point(pb.p_int, pb.model, pb.phys, pb.lo, pb.hi, compiles_points(pb.opt))
     MG0, _, KG0 = (np.asarray(m) for m in pb.model.reduced(0.5 * (pb.lo + pb.hi), 0, 0, 0, 0, pb.phys))
     # row scaling: each force equation in units of its inertial and elastic force at the scale, times
     # h, so that every residual is O(1)

@@ -316,7 +316,7 @@ def cmd_optimize(args):
                    degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
                    intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max,
                    force_max=args.force_max, force_min=args.force_min, mu_strategy=args.mu_strategy,
-                   line_search=args.line_search, condensed=False if args.full_space else None,
+                   line_search=args.line_search, compiled=args.compiled, condensed=False if args.full_space else None,
                    robust=args.robust)
     scenarios = _scenarios_from_args(args)
     if scenarios is not None and args.warm_start:
@@ -606,6 +606,10 @@ def _add_optimize(sub):
     op.add_argument("--mu-strategy", choices=MU_STRATEGIES, default=None,
                     help="IPOPT's barrier update (monotone: fewer iterations with a turning sheave, docs/planner.md); "
                          "default adaptive")
+    op.add_argument("--compiled", action=argparse.BooleanOptionalAction, default=None,
+                    help="the collocation point's residual and derivatives in C (condensed solve only; cached in "
+                         "~/.cache/hoist_ocp or $HOIST_OCP_CACHE); default: from 1000 collocation points on when a "
+                         "compiler is found, unless HOIST_OCP_COMPILED=0")
     op.add_argument("--line-search", choices=LINE_SEARCHES, default=None,
                     help="IPOPT's line search: its filter, or the Chen-Goldfarb penalty function; default cg-penalty "
                          "under a turning sheave (a third of the filter's iterations there, docs/planner.md), else filter")

@@ -181,3 +181,17 @@ def test_compiled_option_is_validated():
         ocp.OcpOptions(condensed=False, compiled=True)
     with pytest.raises(ValueError, match="compiled = 1: must be True, False or None"):
         ocp.OcpOptions(compiled=1)
+
+
+def test_one_compilation_serves_every_payload_and_sheave_phase(tmp_path, monkeypatch):
+    """The compiled point functions take the hoist's numbers as inputs: another payload or sheave phase
+    of one discretisation finds the shared object already compiled (one file in the cache)."""
+    monkeypatch.setenv("HOIST_OCP_CACHE", str(tmp_path))
+    for m, phase in ((2000.0, 0.0), (3000.0, 1.5708)):
+        p = ho.load_model("paper", excitation="sheave", sheave_diameter=0.955, m=m, sheave_phase=phase)
+        p_int = ocp.internal_model_params(p, ocp.OcpOptions(ocp_modes=2))
+        lo, hi = sorted((p_int.l0, p_int.l_end))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", CompileWarning)
+            collocation_point(p_int, model_for(p_int), physical_vector(p_int), lo, hi, compiled=True)
+    assert len(list(tmp_path.glob("hoist_collocation_point_*.so"))) == 1

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from ..model.forces import static_sheave_force
 from ..model.hoist import discretisation_for
 from ..params import MAX_MODES, HoistParams
-from ..simulation.common import MAX_SAMPLES
+from ..simulation.common import MAX_SAMPLES, automatic_compilation
 from ..simulation.compiled import compiler_found
 from ..profiles import scurve_profile, trapezoid_profile
 
@@ -84,7 +84,7 @@ class OcpOptions:
     condensed: bool | None = None
     # the collocation point's residual, Jacobian and Hessian compiled to C (planning.compiled_points,
     # cached on disk; the condensed solve only, which never differentiates them). None: where it pays,
-    # from COMPILED_POINTS collocation points on, if a C compiler is found
+    # from COMPILED_POINTS collocation points on, if a C compiler is found and HOIST_OCP_COMPILED is not 0
     compiled: bool | None = None
     max_iter: int = 500
     tol: float = 1e-6
@@ -227,11 +227,12 @@ def options_for(options: OcpOptions, models: list) -> OcpOptions:
 
 def compiles_points(options: OcpOptions) -> bool:
     """Whether the collocation point's functions are compiled (``options.compiled``; None: the condensed
-    solve of at least :data:`COMPILED_POINTS` points, a C compiler found)."""
+    solve of at least :data:`COMPILED_POINTS` points, a C compiler found, ``HOIST_OCP_COMPILED`` not 0)."""
     if options.compiled is not None:
         return options.compiled
     points = (options.intervals + hold_intervals(options)) * options.degree
-    return bool(options.condensed) and points >= COMPILED_POINTS and compiler_found() is not None
+    return (bool(options.condensed) and points >= COMPILED_POINTS and automatic_compilation()
+            and compiler_found() is not None)
 
 
 def minimum_duration(p: HoistParams, jerk_max: float | None, l0=None, l_end=None) -> float:

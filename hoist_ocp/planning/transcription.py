@@ -248,12 +248,12 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     # (the kinematic part of xd - f(x) is no residual: the NLP makes the points' velocities the
     # collocation polynomial's derivative)
     residual = ca.Function("collocation_residual", [x, xd, z, c], [force])
-    sx_functions = (residual, *point_derivative_functions(residual, Ni, len(rows), sheave))
+    sx_functions = (residual, *point_derivative_functions(residual, Ni, len(rows), sheave is not None))
     residual, jac_sx, hess_sx = compiled_functions(sx_functions) if compiled else sx_functions
     xm, xdm, drive = ca.MX.sym("x", 2 * Ni), ca.MX.sym("xd", 2 * Ni), ca.MX.sym("drive", 5)
     fn = ca.Function("collocation_point", [xm, xdm, drive],
                      [residual(xm, xdm, drive_terms(drive, sheave), spline(drive[0]))], ["x", "xd", "drive"], ["force"])
-    return CollocationPoint(fn, *_spline_derivatives(jac_sx, hess_sx, spline, Ni), error)
+    return CollocationPoint(fn, *_spline_derivatives(jac_sx, hess_sx, spline, Ni, sheave), error)
 
 
 @dataclass(frozen=True)
@@ -299,9 +299,11 @@ def collocation_point(p_int: HoistParams, model, phys, lo, hi, compiled: bool = 
                                  compiled=compiled)
 
 
-def point_derivative_functions(residual, Ni, n_coeff, sheave=None) -> tuple:
+def point_derivative_functions(residual, Ni, n_coeff, sheave: bool = False) -> tuple:
     """The residual's Jacobian and Lagrangian Hessian at one point as SX Functions of the point's
-    inputs u and the spline's local Taylor coefficients: (u, c0, c1) -> J and (u, c0, c1, c2, mu) -> H.
+    inputs u, the spline's local Taylor coefficients and the turning sheave's constants s = (e_amp, D,
+    phi0, l0) (``sheave``; else unread): (u, c0, c1, s) -> J and (u, c0, c1, c2, mu, s) -> H. No number
+    of the hoist is in them, so one compiled copy serves every payload, phase and trip.
 
     The spline c(l) enters through its local Taylor polynomial c0 + c1 e + c2 e^2 / 2 in the offset
     e = l - l0 from the point's own length l0, a symbol of its own: the total derivative in l is
@@ -316,20 +318,23 @@ def point_derivative_functions(residual, Ni, n_coeff, sheave=None) -> tuple:
     n_in = 4 * Ni + 5
     u, e = ca.SX.sym("u", n_in), ca.SX.sym("e")
     c0, c1, c2 = (ca.SX.sym(name, n_coeff) for name in ("c0", "c1", "c2"))
-    mu = ca.SX.sym("mu", Ni)
-    R = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], drive_terms(u[4 * Ni:], sheave), c0 + c1 * e + 0.5 * c2 * e**2)
+    mu, s = ca.SX.sym("mu", Ni), ca.SX.sym("sheave", 4)
+    constants = tuple(s[k] for k in range(4)) if sheave else None
+    R = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], drive_terms(u[4 * Ni:], constants), c0 + c1 * e + 0.5 * c2 * e**2)
     T = ca.vertcat(ca.SX.eye(n_in), ca.SX(ca.DM.triplet([0], [4 * Ni], [1.0], 1, n_in)))  # d(u, e)/du along l
     ue = ca.vertcat(u, e)
     jac = ca.substitute(ca.mtimes(ca.jacobian(R, ue), T), e, 0)
     hess = ca.substitute(ca.mtimes([T.T, ca.hessian(ca.dot(mu, R), ue)[0], T]), e, 0)
-    return (ca.Function("collocation_jacobian_sx", [u, c0, c1], [jac]),
-            ca.Function("collocation_hessian_sx", [u, c0, c1, c2, mu], [hess]))
+    return (ca.Function("collocation_jacobian_sx", [u, c0, c1, s], [jac]),
+            ca.Function("collocation_hessian_sx", [u, c0, c1, c2, mu, s], [hess]))
 
 
-def _spline_derivatives(jac_sx, hess_sx, spline, Ni) -> tuple:
+def _spline_derivatives(jac_sx, hess_sx, spline, Ni, sheave=None) -> tuple:
     """The point Jacobian u -> J and Hessian (u, mu) -> H (:func:`point_derivative_functions`) with the
-    spline's Taylor coefficients at the point's own l; used by :mod:`hoist_ocp.planning.chain_rule`."""
+    spline's Taylor coefficients at the point's own l and the sheave's constants ``sheave`` (None:
+    the fixed excitation); used by :mod:`hoist_ocp.planning.chain_rule`."""
     n_in = 4 * Ni + 5
+    s = ca.DM(sheave if sheave is not None else (0.0,) * 4)
     lm = ca.MX.sym("l")
     cm = spline(lm)
     d1 = ca.jacobian(cm, lm)
@@ -337,8 +342,9 @@ def _spline_derivatives(jac_sx, hess_sx, spline, Ni) -> tuple:
     # the Jacobian does not read c2: it is left out (its spline derivative costs as much as c, c1)
     first = ca.Function("spline_first_order", [lm], [cm, d1])(um[4 * Ni])
     coeffs = ca.Function("spline_taylor", [lm], [cm, d1, ca.jacobian(d1, lm)])(um[4 * Ni])
-    jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, *first)], ["u"], ["jac"])
-    hessian = ca.Function("collocation_point_hessian", [um, mum], [hess_sx(um, *coeffs, mum)], ["u", "mu"], ["hess"])
+    jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, *first, s)], ["u"], ["jac"])
+    hessian = ca.Function("collocation_point_hessian", [um, mum], [hess_sx(um, *coeffs, mum, s)], ["u", "mu"],
+                          ["hess"])
     return jacobian, hessian
 
 

@@ -38,6 +38,11 @@ class SimulationError(RuntimeError):
 AUTO_COMPILE_MAX_MODES = 12
 
 
+def automatic_compilation() -> bool:
+    """Whether ``compiled=None`` may compile (anywhere in the package): unless ``HOIST_OCP_COMPILED=0``."""
+    return os.environ.get("HOIST_OCP_COMPILED", "1") != "0"
+
+
 def check_compiled(compiled, p, can_compile=True, method=""):
     """``compiled`` validated: True, False, or None (automatic) — None stays None when automatic
     compilation applies (n and the guide modes <= :data:`AUTO_COMPILE_MAX_MODES`, and
@@ -47,8 +52,7 @@ def check_compiled(compiled, p, can_compile=True, method=""):
     if compiled and not can_compile:
         raise ValueError(f"compiled = True: for the 'fixed' and 'idas' methods only (method = {method!r})")
     if compiled is None:
-        automatic = (can_compile and max(p.n, p.guide_modes) <= AUTO_COMPILE_MAX_MODES
-                     and os.environ.get("HOIST_OCP_COMPILED", "1") != "0")
+        automatic = can_compile and max(p.n, p.guide_modes) <= AUTO_COMPILE_MAX_MODES and automatic_compilation()
         return None if automatic else False
     return bool(compiled)
 

@@ -2,11 +2,12 @@
 
 The planner's evaluations run the point residual (in every g) and its Jacobian and Hessian (at every
 derivative point) once per collocation point, over a thousand points per call. In CasADi's virtual
-machine the three SX Functions take most of that time; generated as C and compiled they run two to
+machine the three SX Functions take most of that time; generated as C and compiled they run about
 three times faster and give the same numbers (the generated code performs the same operations).
-They take the spline's coefficients as inputs, so one compilation serves every payload, swivel and
-trip of one internal-model discretisation; the shared objects are cached by the SHA-256 of their
-source (:func:`hoist_ocp.simulation.compiled.compile_source`, the simulator's cache directory).
+They take the spline's Taylor coefficients and the sheave's constants as inputs, so one compilation
+serves every payload, sheave phase and trip of one internal-model structure; the shared objects are
+cached by the SHA-256 of their source (:func:`hoist_ocp.simulation.compiled.compile_source`, the
+simulator's cache directory).
 
 The compiled Functions cannot be differentiated: they serve the condensed solve, which evaluates the
 NLP's derivatives from the points' own (:mod:`.chain_rule`), never CasADi's AD of the NLP.

@@ -214,7 +214,6 @@ class OcpOptions:
                              f"{', '.join(map(repr, LINE_SEARCHES))}")
 
 
-
 def options_for(options: OcpOptions, models: list) -> OcpOptions:
     """``options`` with the defaults that depend on the hoist filled in, for a problem over ``models``
     (its scenarios' HoistParams): ``line_search`` (IPOPT) "cg-penalty" if any is excited by a turning

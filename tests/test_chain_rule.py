@@ -4,7 +4,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from hoist_ocp.planning.chain_rule import chain_rule_derivatives, product_map, scipy_matrix, target_index
+from hoist_ocp.planning.chain_rule import chain_rule_derivatives, product_map, scipy_matrix
+from hoist_ocp.planning.condensing import Lookup, triplets
 
 
 def _toy(nonaffine_inputs=False, nonlinear_in_outputs=False):
@@ -76,11 +77,11 @@ def test_product_map_is_the_sparse_product(upper):
     X = ca.DM(pattern, rng.standard_normal(pattern.nnz()))
     product = ca.mtimes([L, X, R])
     product = ca.triu(product) if upper else product
-    index = target_index(product.sparsity())
+    index = Lookup(*triplets(product.sparsity()))
     T = product_map(scipy_matrix(L), pattern, scipy_matrix(R), index, upper).tocsr()
     assert np.allclose(T @ np.asarray(X.nonzeros()), np.asarray(product.nonzeros()), rtol=1e-13, atol=1e-14)
     with pytest.raises(ValueError, match="misses entries"):
-        product_map(scipy_matrix(L), pattern, scipy_matrix(R), target_index(ca.Sparsity(9, 9)), upper)
+        product_map(scipy_matrix(L), pattern, scipy_matrix(R), Lookup(*triplets(ca.Sparsity(9, 9))), upper)
 
 
 @pytest.mark.parametrize("flag", ["nonaffine_inputs", "nonlinear_in_outputs"])

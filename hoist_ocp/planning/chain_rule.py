@@ -32,6 +32,8 @@ import casadi as ca
 import numpy as np
 from scipy.sparse import coo_matrix, csc_matrix, csr_matrix, hstack
 
+from .condensing import Lookup, triplets
+
 
 def _block_diagonal(block: ca.Sparsity, count: int) -> ca.Sparsity:
     """``count`` copies of ``block`` on the diagonal.  Its column-major nonzeros are those of
@@ -108,22 +110,14 @@ def scipy_matrix(m: ca.DM) -> csc_matrix:
     return csc_matrix((np.asarray(m.nonzeros(), dtype=float), np.asarray(row), np.asarray(colind)), shape=m.shape)
 
 
-def target_index(target: ca.Sparsity) -> csr_matrix:
-    """1 + the nonzero index of every entry of ``target`` (0 where it has none), for CSR sampling."""
-    colind, row = target.get_ccs()
-    index = csc_matrix((np.arange(1, target.nnz() + 1), np.asarray(row), np.asarray(colind)), shape=target.shape).tocsr()
-    index.sort_indices()
-    return index
-
-
-def product_map(left: csc_matrix, blocks: ca.Sparsity, right: csr_matrix, index: csr_matrix,
+def product_map(left: csc_matrix, blocks: ca.Sparsity, right: csr_matrix, target: Lookup,
                 upper: bool = False) -> coo_matrix:
     """The constant T with nz(left · X · right) = T · nz(X) for every X of sparsity ``blocks`` (left and
-    right constant, scipy), read on the nonzeros of the target pattern whose :func:`target_index` is
-    ``index`` (it must hold the product's pattern; ``upper``: its upper triangle only, the rest
-    dropped as by ``triu``). Each nonzero X_rc adds X_rc left[:, r] right[c, :]."""
+    right constant, scipy), read on the nonzeros of the target pattern ``target`` (its
+    :class:`.condensing.Lookup`; it must hold the product's pattern; ``upper``: its upper triangle only,
+    the rest dropped as by ``triu``). Each nonzero X_rc adds X_rc left[:, r] right[c, :]."""
     L, R = left.tocsc(), right.tocsr()
-    rk, ck = (np.asarray(v, dtype=np.int64) for v in blocks.get_triplet())
+    rk, ck = triplets(blocks)
     n_left, n_right = np.diff(L.indptr)[rk], np.diff(R.indptr)[ck]
     counts = n_left * n_right
     k = np.repeat(np.arange(len(rk)), counts)
@@ -133,10 +127,10 @@ def product_map(left: csc_matrix, blocks: ca.Sparsity, right: csr_matrix, index:
     if upper:
         keep = rows <= cols
         rows, cols, coef, k = rows[keep], cols[keep], coef[keep], k[keep]
-    pos = np.asarray(index[rows, cols]).ravel() - 1 if len(rows) else np.zeros(0, np.int64)
+    pos = target(rows, cols)
     if np.any(pos < 0):
         raise ValueError("the target pattern misses entries of the product")
-    return coo_matrix((coef, (pos, k)), shape=(index.nnz, blocks.nnz()))  # (duplicates add up)
+    return coo_matrix((coef, (pos, k)), shape=(target.count, blocks.nnz()))  # (duplicates add up)
 
 
 def nonzeros(expr: ca.MX) -> ca.MX:
@@ -174,7 +168,7 @@ def linear_products(constant: ca.MX, terms: list, upper: bool = False) -> tuple:
         total = total + ca.mtimes([left, X, right])
     if upper:
         total, constant = ca.triu(total), ca.triu(constant)
-    index = target_index(total.sparsity())
+    index = Lookup(*triplets(total.sparsity()))
     T = hstack([product_map(L, X.sparsity(), R, index, upper) for _, X, _, L, R in terms], format="csr")
     T.sum_duplicates()
     parts = (nonzeros(ca.project(constant, total.sparsity())), ca.vertcat(*[nonzeros(X) for _, X, _, _, _ in terms]))

@@ -39,10 +39,12 @@ def triplets(sparsity: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
 
 
 class Lookup:
-    """The nonzero index of entries (row, column) of a pattern; -1 where it has none (or for negative,
-    i.e. padding, indices); ``symmetric``: an upper-triangular pattern read at (i, j) or (j, i)."""
+    """The nonzero index of entries (row, column) of a pattern of ``count`` nonzeros; -1 where it has none
+    (or for negative, i.e. padding, indices); ``symmetric``: an upper-triangular pattern read at (i, j)
+    or (j, i)."""
 
     def __init__(self, rows: np.ndarray, cols: np.ndarray, symmetric: bool = False):
+        self.count = len(rows)
         size = int(max(rows.max(initial=0), cols.max(initial=0))) + 1
         index = np.arange(1, len(rows) + 1, dtype=np.int64)  # 0 reads as "no entry"
         if symmetric:

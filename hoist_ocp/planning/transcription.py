@@ -1110,5 +1110,6 @@ def solver_options(opt: OcpOptions, warm: bool = False):
             # (INFO(1) = -10); without them it solves.
             {"max_iter": opt.max_iter, "tol": opt.tol, "print_level": 0, "sb": "yes", "mu_strategy": opt.mu_strategy,
              "acceptable_tol": 1e2 * opt.tol, "acceptable_iter": 5, "mumps_pivot_order": MUMPS_ORDERING,
-             "mumps_permuting_scaling": 0, "mumps_scaling": 0, "line_search_method": opt.line_search or "filter",
+             "mumps_permuting_scaling": 0, "mumps_scaling": 0,
+             **({"line_search_method": opt.line_search} if opt.line_search else {}),  # (options_for fills it in)
              **(WARM_START_OPTIONS if warm else {})})

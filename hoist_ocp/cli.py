@@ -319,14 +319,12 @@ def cmd_optimize(args):
                    line_search=args.line_search, compiled=args.compiled, condensed=False if args.full_space else None,
                    robust=args.robust)
     scenarios = _scenarios_from_args(args)
-    if scenarios is not None and args.warm_start:
-        raise InputError("--warm-start: re-plans a single-scenario plan; not with --scenario or --scenarios")
-    if scenarios is not None:
-        return _optimize_robust(args, p, scenarios, options, (out, report, plot))
-    if args.robust is not None:
+    if scenarios is None and args.robust is not None:
         raise InputError(f"--robust {args.robust}: combines scenarios' objectives; give --scenario or --scenarios")
     ocp.OcpOptions(duration=args.duration, **options)  # every option checked before the solve
     warm = profile_from_csv(args.warm_start, p) if args.warm_start else None
+    if scenarios is not None:
+        return _optimize_robust(args, p, scenarios, dict(options, warm_start=warm), (out, report, plot))
     sol = ocp.optimize_profile(p, args.duration, warm_start=warm, **options)
     refs = planning.reference_profiles(p, sol.profile)  # the trapezoid and the S-curve of the same trip
     profiles = {"trapezoid": refs["trapezoid"], "scurve": refs["scurve"], "optimized": sol.profile}
@@ -365,7 +363,6 @@ def _optimize_robust(args, p, scenarios, options, paths):
     with every check of a single-scenario plan made in each scenario."""
     out, report, plot = paths
     ocp = planning.ocp
-    ocp.OcpOptions(duration=args.duration, **options)
     sol = planning.optimize_robust(p, scenarios, args.duration, **options)
     if not args.quiet:
         print(f"verifying in {len(scenarios)} scenarios with the {p.basis} model, n = {p.n} (fixed step)",
@@ -619,7 +616,7 @@ def _add_optimize(sub):
                     help="lower bound on the sheave force (N), e.g. > 0 against a slack rope; default: none")
     op.add_argument("--warm-start", default=None, metavar="P.csv",
                     help="start from this plan (an optimize --out of the same trip time, e.g. for another payload) "
-                         "instead of the S-curve")
+                         "instead of the S-curve (with --scenario/--scenarios: in every scenario)")
     _add_scenario_options(op)
     op.add_argument("--robust", choices=ROBUST_MODES, default=None,
                     help="with scenarios: minimise the worst scenario's objective, or the mean; default worst")

@@ -5,7 +5,7 @@ import pytest
 
 import hoist_ocp as ho
 from hoist_ocp.cli import main
-from hoist_ocp.planning import ocp, transcription
+from hoist_ocp.planning import ocp
 
 
 @pytest.mark.parametrize("scheme, degree, order", [("radau", 3, 5), ("legendre", 3, 6), ("radau", 2, 3)])
@@ -253,21 +253,23 @@ def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip):
 
 
 
-@pytest.mark.parametrize("case", ["nominal", "force bounds", "robust", "turning sheave", "robust sheave"])
+@pytest.mark.parametrize("case", ["nominal", "force bounds", "robust", "robust mean", "turning sheave",
+                                  "robust sheave"])
 def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch, case):
     """The Jacobian and Hessian IPOPT gets by default (the chain rule through the collocation
     points) against CasADi's AD of the same NLP, on a small problem with the sheave excitation and
     a hold after arrival (every part of the NLP), at random points: equal to round-off; also with
     the sheave-force bounds, for the robust NLP over two scenarios (epigraph, interval sums,
-    arrival energy as point functions), and with a turning sheave (its excitation a function of the
-    profile inside the points), alone and in a robust pair with a fixed-excitation scenario.  (The solver's path is not compared: on this problem it is
-    sensitive to round-off, measured: equal to 8 digits for 4 iterations, then apart.)"""
+    arrival energy as point functions) and its mean (every scenario's integrals as objective points),
+    and with a turning sheave (its excitation a function of the profile inside the points), alone and
+    in a robust pair with a fixed-excitation scenario.  (The solver's path is not compared: on this
+    problem it is sensitive to round-off, measured: equal to 8 digits for 4 iterations, then apart.)"""
     import casadi as ca
 
-    from hoist_ocp.planning import robust
+    from hoist_ocp.planning import planner, robust
     from hoist_ocp.scenarios import make_scenario
 
-    module = robust if case.startswith("robust") else transcription
+    module = planner
     captured = {}
     build = module.chain_rule_groups
 
@@ -285,9 +287,9 @@ def test_chain_rule_derivatives_of_the_ocp_equal_casadi_ad(monkeypatch, case):
         p = p.replace(excitation="sheave", sheave_diameter=0.5, sheave_phase=0.3)
     kw = dict(intervals=12, jerk_max=5.0, verbose=False, ocp_modes=2, degree=3, hold=1.0, condensed=False)
     with pytest.raises(ocp.OcpError):
-        if case == "robust":
+        if case in ("robust", "robust mean"):
             robust.optimize_robust(p, [make_scenario({}, "a"), make_scenario({"m": 3000.0, "e_omega": 11.0}, "b")],
-                                   12.0, **kw)
+                                   12.0, robust=case[7:] or None, **kw)
         elif case == "robust sheave":
             robust.optimize_robust(p, [make_scenario({}, "a"), make_scenario({"excitation": "fixed"}, "b")],
                                    12.0, **kw)

@@ -161,6 +161,37 @@ def test_robust_constraints_hold_in_both_scenarios(two_scenarios):
     assert np.abs(robust.scenarios["a"]["u1"] - robust.scenarios["b"]["u1"]).max() > 1e-4
 
 
+@pytest.mark.slow
+def test_robust_plan_warm_starts(two_scenarios):
+    """A robust re-solve from its own optimum (every scenario's states and the multipliers) takes at
+    most 3 iterations to the same objective; started from a single scenario's profile (in both
+    scenarios) it reaches the cold optimum; the mean of the J_s is at most the worst one's optimum."""
+    p, scenarios, robust, singles = two_scenarios
+    again = optimize_robust(p, list(scenarios), 12.0, warm_start=robust, theta_max=0.03, **SMALL)
+    assert again.stats["iterations"] <= 3
+    assert again.stats["objective"] == pytest.approx(robust.stats["objective"], rel=1e-6)
+    from_single = optimize_robust(p, list(scenarios), 12.0, warm_start=singles["a"].profile, theta_max=0.03, **SMALL)
+    assert from_single.stats["objective"] == pytest.approx(robust.stats["objective"], rel=1e-4)
+    # the single scenario's solution has other sizes: its profile, not its multipliers, is the start
+    from_solution = optimize_robust(p, list(scenarios), 12.0, warm_start=singles["a"], theta_max=0.03, **SMALL)
+    assert from_solution.stats["objective"] == pytest.approx(robust.stats["objective"], rel=1e-4)
+    mean = optimize_robust(p, list(scenarios), 12.0, robust="mean", theta_max=0.03, **SMALL)
+    assert mean.stats["robust"] == "mean"
+    assert np.mean(mean.stats["scenario_objectives"]) <= np.mean(robust.stats["scenario_objectives"]) * (1 + 1e-6)
+    assert max(mean.stats["scenario_objectives"]) >= max(robust.stats["scenario_objectives"]) * (1 - 1e-6)
+
+
+def test_warm_start_multipliers_of_another_nlp_are_dropped():
+    """A warm start from a solution whose NLP has other constraints (here: without the torsion bound)
+    starts from its primal point only and solves to the cold optimum."""
+    p = ho.load_model("paper", l_end=40.0, n=4)
+    kw = dict(SMALL, intervals=20)
+    free = ocp.optimize_profile(p, 12.0, **kw)
+    bounded = ocp.optimize_profile(p, 12.0, theta_max=0.03, **kw)
+    warm = ocp.optimize_profile(p, 12.0, theta_max=0.03, warm_start=free, **kw)
+    assert warm.stats["objective"] == pytest.approx(bounded.stats["objective"], rel=1e-5)
+
+
 def test_robust_options_are_checked():
     p = ho.load_model("paper", l_end=40.0, n=4)
     with pytest.raises(ValueError, match="robust = 'best'"):
@@ -176,12 +207,12 @@ def test_robust_options_are_checked():
 @pytest.mark.slow
 def test_cli_robust_optimize_and_evaluate(tmp_path, capsys):
     """optimize --scenario ... writes the profile and the per-scenario report; evaluate reads the
-    profile back and gives the same table (the same simulations)."""
+    profile back and gives the same table (the same simulations); a re-plan starts from the file."""
     common = ["--set", "l_end=40", "--modes", "4", "--quiet"]
     out, report = tmp_path / "r.csv", tmp_path / "r.md"
-    code = main(["optimize", *common, "--duration", "12", "--intervals", "40", "--ocp-modes", "2", "--degree", "3",
-                 "--jerk-max", "5", "--scenario", "m=3000", "--scenario", "e_omega=11.3", "--out", str(out),
-                 "--report", str(report), "--force-max", "1e6"])
+    plan = ["optimize", *common, "--duration", "12", "--intervals", "40", "--ocp-modes", "2", "--degree", "3",
+            "--jerk-max", "5", "--scenario", "m=3000", "--scenario", "e_omega=11.3", "--force-max", "1e6"]
+    code = main([*plan, "--out", str(out), "--report", str(report)])
     assert code == 0, capsys.readouterr().err
     text = report.read_text()
     assert "m=3000" in text and "e_omega=11.3" in text and "Worst case" in text
@@ -194,6 +225,7 @@ def test_cli_robust_optimize_and_evaluate(tmp_path, capsys):
     ev = read_evaluation(table)
     assert [s.name for s in ev.scenarios] == ["m=3000", "e_omega=11.3"]
     assert ev.worst_target()[0] < 100.0  # the robust profile beats the trapezoid in both scenarios
+    assert main([*plan, "--warm-start", str(out), "--out", str(tmp_path / "again.csv")]) == 0
 
 
 def test_the_worst_case_of_a_lower_bound_is_its_smallest_value():

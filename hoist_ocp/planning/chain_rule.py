@@ -59,12 +59,15 @@ def _constant_jacobian(expr: ca.MX, wrt: ca.MX, symbols: list, what: str) -> ca.
 class PointGroup:
     """One mapped call r_m = R(u_m), m = 1..M, of an NLP: ``inputs`` (n_in, M), affine in the decision
     vector; ``outputs`` the call's outputs as they occur in g (each (n_k, M); stacked per column, r_m);
-    ``jacobian``: u -> dR/du (n_r x n_in); ``hessian``: (u, mu) -> d2 (mu^T R) / du2."""
+    ``jacobian``: u -> dR/du (n_r x n_in); ``hessian``: (u, mu) -> d2 (mu^T R) / du2. ``objective``:
+    ``(phi_hessian, c)`` when the objective has a point part on these inputs, sum_m phi(u_m, c_m)
+    (see :func:`chain_rule_groups`): ``phi_hessian``: (u, c_m) -> d2 phi / du2, ``c`` (n_c, M) constant."""
 
     inputs: ca.MX
     outputs: tuple
     jacobian: ca.Function
     hessian: ca.Function
+    objective: tuple | None = None
 
 
 def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX, outputs: list,
@@ -100,8 +103,9 @@ def chain_rule_derivatives(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, inputs: ca.MX
         the signatures CasADi's IPOPT interface calls (:func:`plugin_options`), and ``"products"``: the
         same two as :class:`LinearProducts`, for callers that evaluate them in numpy (:mod:`.condensing`).
     """
-    group = PointGroup(inputs, tuple(outputs), point_jacobian, point_hessian)
-    return chain_rule_groups(x, p, f, g, [group], objective_points)
+    objective = None if objective_points is None else tuple(objective_points[1:])
+    group = PointGroup(inputs, tuple(outputs), point_jacobian, point_hessian, objective)
+    return chain_rule_groups(x, p, f, g, [group], None if objective_points is None else objective_points[0])
 
 
 def scipy_matrix(m: ca.DM) -> csc_matrix:
@@ -175,10 +179,13 @@ def linear_products(constant: ca.MX, terms: list, upper: bool = False) -> tuple:
     return total, parts, T
 
 
-def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list,
-                      objective_points: tuple | None = None) -> dict:
+def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list, f_rest: ca.MX | None = None) -> dict:
     """:func:`chain_rule_derivatives` for several mapped calls (:class:`PointGroup`): g affine in x
-    and in all their outputs; ``objective_points`` refers to the first group's inputs."""
+    and in all their outputs. ``f_rest``: when the objective is f = f_rest(x) + the point parts of
+    the groups that carry one (their ``objective``), ∇²f = ∇²f_rest + sum P^T blkdiag(∇²phi) P;
+    None: CasADi differentiates f as a whole (then no group may carry an objective part)."""
+    if f_rest is None and any(group.objective is not None for group in groups):
+        raise ValueError("a PointGroup carries an objective part: give f_rest, the objective without the point parts")
     symbols = [x, p]
     rs, targets, pieces = [], [], []
     for group in groups:
@@ -197,7 +204,7 @@ def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list,
     xs, ps = ca.MX.sym("x", x.sparsity()), ca.MX.sym("p", p.sparsity())
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
     jac_terms, hess_terms, affine = [], [], {}
-    for k, (group, r) in enumerate(zip(groups, rs)):
+    for group, r in zip(groups, rs):
         n_in, M = group.inputs.shape
         if group.inputs not in affine:  # (groups of one scenario share their inputs)
             P = _constant_jacobian(ca.vec(group.inputs), x, symbols, "the point inputs")
@@ -209,15 +216,15 @@ def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list,
         jac_terms.append((B, mapped_blocks(group.jacobian, U), P, scipy_matrix(B), P_s))
         mu = ca.reshape(ca.mtimes(B.T, lam_g), r.shape[0], M)
         hess_blocks = mapped_blocks(group.hessian, U, mu)
-        if k == 0 and objective_points is not None:
-            # the point part of the objective joins the first group's blocks: one product with P
-            _, phi_hessian, coeffs = objective_points
+        if group.objective is not None:
+            # the point part of the objective joins the group's blocks: one product with P
+            phi_hessian, coeffs = group.objective
             hess_blocks = hess_blocks + lam_f * mapped_blocks(phi_hessian, U, ca.DM(coeffs))
         hess_terms.append((P.T, hess_blocks, P, P_s.T, P_s))
     g_fn = ca.Function("nlp_constraints", symbols, [g])
     jac, jac_parts, jac_T = linear_products(ca.MX(A), jac_terms)
     jac_g = ca.Function("nlp_jac_g", [xs, ps], [g_fn(xs, ps), jac], ["x", "p"], ["g", "jac_g_x"])
-    f_rest = f if objective_points is None else objective_points[0]
+    f_rest = f if f_rest is None else f_rest
     hess_rest = ca.Function("objective_hessian", symbols, [ca.hessian(f_rest, x)[0]])(xs, ps)
     hess, hess_parts, hess_T = linear_products(lam_f * hess_rest, hess_terms, upper=True)
     hess_lag = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"],

@@ -22,9 +22,9 @@ from ..params import HoistParams, check_type
 from ..parallel import check_workers, run_tasks
 from ..profiles import Profile, scurve_profile, trapezoid_profile
 from ..scenarios import Scenario, check_against, check_scenarios, make_scenario
-from .metrics import METRICS, profile_metrics
+from .metrics import METRICS, verify
 from .problem import minimum_duration
-from ..simulation.core import METHODS, check_run, simulate
+from ..simulation.core import METHODS, check_run
 
 #: The profiles simulated in every scenario: the one evaluated and the two references.
 LABELS = ("profile", "trapezoid", "scurve")
@@ -55,14 +55,11 @@ def reference_profiles(p, profile, comparison_jerk: float = 1.0) -> dict:
 def evaluate_scenario(p, scenario: Scenario, profile, after: float, comparison_jerk: float, method: str,
                       compiled=None) -> dict:
     """{label: metrics} of the three profiles on ``scenario.apply(p)``, each simulated to its arrival +
-    ``after`` s. Module-level so that process pools and dask can run it."""
+    ``after`` s (:func:`.metrics.verify`). Module-level so that process pools and dask can run it."""
     ps = scenario.apply(p)
     started = time.perf_counter()
-    out = {}
-    for label, prof in reference_profiles(ps, profile, comparison_jerk).items():
-        arrival = float(prof.arrival)
-        res = simulate(ps, prof, t_end=arrival + after, method=method, compiled=compiled)
-        out[label] = profile_metrics(ps, res, arrival)
+    runs = verify(ps, reference_profiles(ps, profile, comparison_jerk), after, method, compiled=compiled)
+    out = {label: run["metrics"] for label, run in runs.items()}
     return {"scenario": scenario.name, "metrics": out, "wall_time": time.perf_counter() - started}
 
 

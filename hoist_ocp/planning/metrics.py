@@ -71,17 +71,22 @@ def _quasi_static_along(p, l, a):
     return out
 
 
-def verify(p: HoistParams, profiles: dict, after: float = 7.0, method: str = "fixed", progress=None) -> dict:
-    """Re-simulate each profile with the model ``p`` (converged by default) and compute its metrics.
+def verify(p: HoistParams, profiles: dict, after: float = 7.0, method: str = "fixed", progress=None,
+           compiled=None) -> dict:
+    """Re-simulate each profile with the model ``p`` (converged by default) and compute its metrics:
+    the one verification of a plan (a scenario's evaluation, :mod:`.evaluation`, is this on the
+    scenario's model).
 
     ``profiles`` maps a label to a :class:`Profile`; each runs to its arrival + ``after`` seconds,
     the excitation continuing.  ``fixed`` is the default path: it agrees with IDAS to < 1e-4 of
     the u1 and theta1 peaks on the paper case (README, speed table) at a fraction of the time.
+    ``progress`` and ``compiled`` as for :func:`hoist_ocp.simulate`. Returns {label: {"metrics":
+    :func:`profile_metrics`, "result": the SimResult}}.
     """
     out = {}
     for name, prof in profiles.items():
         T = float(prof.arrival)
-        res = simulate(p, prof, t_end=T + after, method=method, progress=progress)
+        res = simulate(p, prof, t_end=T + after, method=method, progress=progress, compiled=compiled)
         out[name] = {"metrics": profile_metrics(p, res, T), "result": res}
     return out
 

@@ -1,6 +1,6 @@
 """Optimal hoisting profile by direct collocation.
 
-Problem (:func:`optimize_profile`), on N intervals of length h = T / N:
+Problem (solved by :func:`.planner.optimize_profile`, per scenario by :func:`.planner.plan`), on N intervals of length h = T / N:
 
 * profile states l, v, a (m, m/s, m/s^2) at the interval starts and the jerk j (m/s^3) as a
   piecewise-constant control, so l is an exact cubic on each interval (the profile the
@@ -59,15 +59,14 @@ import numpy as np
 from ..model.rope import axial_force
 from ..model.hoist import model_for, physical_vector
 from ..model.modal import quasi_static_u1
-from ..params import HoistParams, check_type
+from ..params import HoistParams
 from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import excitation_vector, fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .compiled_points import compiled_functions
-from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache, plugin_options
-from .condensing import OptiCondensed
-from .problem import (WARM_START_DT, OcpError, OcpOptions, check_problem, hold_intervals, internal_model_params,
-                      compiles_points, minimum_duration, options_for)
+from .chain_rule import PointGroup
+from .problem import (WARM_START_DT, OcpError, OcpOptions, hold_intervals, internal_model_params, compiles_points,
+                      minimum_duration)
 from .solution import OcpSolution
 
 
@@ -348,56 +347,6 @@ def _spline_derivatives(jac_sx, hess_sx, spline, Ni, sheave=None) -> tuple:
     return jacobian, hessian
 
 
-def optimize_profile(p: HoistParams, duration: float = 45.0, *, warm_start=None, **options) -> OcpSolution:
-    """Plan l(t) from l0 to l_end minimising torsion, dynamic bounce and residual vibration.
-
-    Parameters
-    ----------
-    p : HoistParams
-        The hoist (its l0, l_end, v_max, a_max, excitation and swivel).
-    duration : float
-        Trip time T (s); the initial guess with ``free_time=True``.
-    warm_start : OcpSolution or Profile, optional
-        Start from this plan instead of the S-curve (re-planning for another payload, swivel or
-        excitation): a Profile of the same trip time (a saved optimum read back with
-        :func:`hoist_ocp.profile_from_csv`) gives the primal start, the internal model simulated along
-        it; an :class:`OcpSolution` of a problem of the same size also its constraint multipliers, and
-        IPOPT then starts from that primal-dual point (``warm_start_init_point``). The objective's
-        normalisation and the scales stay the problem's own, so the optimum is the cold solve's.
-    **options
-        Fields of :class:`OcpOptions`.
-
-    Raises
-    ------
-    ProfileError
-        ``duration`` below the minimum feasible one for the limits (the message gives it).
-    OcpError
-        The solver failed (the message gives its status; ``.stats`` its statistics).
-    """
-    check_type(p, HoistParams, "p", "a HoistParams (hoist_ocp.load_model)")
-    opt = options_for(OcpOptions(duration=duration, **options), [p])
-    if opt.robust is not None:
-        raise ValueError(f"robust = {opt.robust!r}: combines several scenarios' objectives; plan over scenarios "
-                         "with optimize_robust")
-    t_min = check_duration(p, opt)
-    check_problem(p, opt)
-    started = time.perf_counter()
-    pb = setup_problem(p, opt, duration, t_min)
-    guess = initial_guess(pb)
-    sc = scaling(pb, guess)
-    var = declare_variables(pb, sc)
-    dy = collocate_dynamics(pb, sc, var)
-    eliminated = (_constrain_stagewise if var.stagewise else _constrain_flat)(pb, sc, var, dy)
-    groups = sheave_force_bounds(pb, var, dy)
-    ob = _objective(pb, sc, var, dy)
-    start, duals = warm_start_values(pb, warm_start, guess)
-    set_initial_values(pb, start, sc, var)
-    _configure_solver(pb, var, dy, ob, groups, duals, eliminated)
-    built = time.perf_counter() - started
-    sol, info = solve_nlp(pb, var, ob, built, started, dy.point.error)
-    return extract_solution(pb, sc, var, sol, info)
-
-
 def check_duration(p: HoistParams, opt: OcpOptions) -> float:
     """The shortest trip for the limits; ProfileError if ``opt.duration`` is below it."""
     t_min = minimum_duration(p, opt.jerk_max)
@@ -472,15 +421,13 @@ def initial_guess(pb: ProblemData, guess_profile=None) -> dict:
 
 def warm_start_values(pb: ProblemData, warm_start, guess: dict):
     """(initial values in the form of :func:`initial_guess`, constraint multipliers or None) of a warm
-    start (see :func:`optimize_profile`); ``guess`` (the S-curve's) when there is none."""
+    start (see :func:`.planner.optimize_profile`); ``guess`` (the S-curve's) when there is none."""
     if warm_start is None:
         return guess, None
     if isinstance(warm_start, OcpSolution):
         it = warm_start.iterate or {}
         values = it.get("values")
-        same = values is not None and values["x_nodes"].shape == guess["x_nodes"].shape \
-            and values["x_hold"].shape == guess["x_hold"].shape and values["x_coll"].shape[::2] == guess["x_coll"].shape[::2]
-        if same:
+        if values is not None and same_shape(values, guess):
             return values, it.get("lam_g")
         warm_start = warm_start.profile
     if not isinstance(warm_start, Profile):
@@ -492,6 +439,13 @@ def warm_start_values(pb: ProblemData, warm_start, guess: dict):
         if abs(want - got) > 1e-6 * max(1.0, abs(want)):
             raise ValueError(f"warm_start: the profile's trip has {name} = {got:g} m, the model's {want:g} m")
     return initial_guess(pb, warm_start), None
+
+
+def same_shape(values: dict, guess: dict) -> bool:
+    """Whether initial values (the form of :func:`initial_guess`) fit the problem whose warm start is
+    ``guess``: the same states, intervals, hold and collocation degree."""
+    return (values["x_nodes"].shape == guess["x_nodes"].shape and values["x_hold"].shape == guess["x_hold"].shape
+            and values["x_coll"].shape[::2] == guess["x_coll"].shape[::2])
 
 
 def scaling(pb: ProblemData, guess: dict) -> dict:
@@ -676,61 +630,11 @@ def constraint_builders(pb, sc, var, dy):
     return stage, speed, torsion, start, final, timing
 
 
-def _constrain_flat(pb, sc, var, dy):
-    """All constraints as whole blocks (IPOPT). Returns [(the collocation coordinates, the rows of the
-    dynamics that fix them)]: what a condensed solve eliminates (:mod:`.condensing`)."""
-    stage, speed, torsion, start, final, timing = constraint_builders(pb, sc, var, dy)
-    opti, N, Nh = var.opti, pb.N, pb.Nh
-    for c in timing:
-        opti.subject_to(c)
-    for c in start + final + stage(slice(1, N)):
-        opti.subject_to(c)
-    opti.subject_to(var.S[:, 1:] == dy.S_next)
-    opti.subject_to(var.X[:, 1:] == dy.X_next)
-    if Nh:
-        opti.subject_to(var.XH == dy.XH_next)
-    eliminated = dynamics_rows(var, dy)
-    for c in speed(slice(0, N)) + torsion(slice(0, N), slice(0, Nh)):
-        opti.subject_to(c)
-    if pb.opt.jerk_max:
-        opti.subject_to(opti.bounded(-1, var.Jk, 1))
-    return eliminated
-
-
 def dynamics_rows(var, dy) -> list:
     """Add the collocated dynamics of one scenario; [(its collocation coordinates, their rows in g)]."""
     first = var.opti.ng
     var.opti.subject_to(dy.force == 0)
     return [(var.XC + var.XCH, range(first, var.opti.ng))]
-
-
-def _constrain_stagewise(pb, sc, var, dy):
-    """The constraints stage by stage (FATROP's structure detection reads the order): stage k's
-    gap-closing constraint (the next state alone on the left), then its own constraints; the
-    columns of the mapped dynamics of stage k are j (N + Nh) + k."""
-    stage, speed, torsion, start, final, timing = constraint_builders(pb, sc, var, dy)
-    opti, N, Nh, d, stages = var.opti, pb.N, pb.Nh, pb.d, var.stage_vars[0]
-    for c in timing:  # (FATROP has no free time: empty)
-        opti.subject_to(c)
-    for k in range(N + Nh):
-        nxt = ca.vertcat(dy.X_next[:, k], dy.S_next[:, k]) if k < N else dy.XH_next[:, k - N]
-        opti.subject_to(stages[k + 1] == nxt)
-        own = start if k == 0 else stage(slice(k, k + 1)) if k < N else final if k == N else []
-        for c in own:
-            opti.subject_to(c)
-        cols = [j * (N + Nh) + k for j in range(d)]
-        opti.subject_to(ca.vec(dy.force[:, cols]) == 0)
-        if k < N:
-            for c in speed(slice(k, k + 1)) + torsion(slice(k, k + 1), slice(0, 0)):
-                opti.subject_to(c)
-        elif pb.opt.theta_max is not None:
-            for c in torsion(slice(0, 0), slice(k - N, k - N + 1)):
-                opti.subject_to(c)
-        if k < N and pb.opt.jerk_max:
-            opti.subject_to(opti.bounded(-1, var.Jk[k], 1))
-    if not Nh:
-        for c in final:
-            opti.subject_to(c)
 
 
 def sheave_force_bounds(pb, var, dy) -> list:
@@ -765,43 +669,22 @@ def quadrature_weights(pb, var):
                         (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * var.h
 
 
-def objective_integrands(pb, sc, u_pt):
-    """The objective's integrands at one point u = (x, xd, drive): (theta row . x)^2 (the penalised
-    torsion) and (u1 row . x - u1_qs(l, a))^2 (the dynamic bounce)."""
-    nx = pb.nx
+def objective_integrands(pb, sc, u_pt) -> list:
+    """The objective's integrated terms at one point u = (x, xd, drive), each as (integrand, factor):
+    (theta row . x)^2 (the penalised torsion), factor w_theta / its reference; (u1 row . x -
+    u1_qs(l, a))^2 (the dynamic bounce), factor w_u / its reference (the references: the integrals
+    along the warm start, :func:`scaling`). An objective term integrated over the trip and the hold is
+    added here, and nowhere else (:mod:`.planner` builds every scenario's J_s from this list)."""
+    nx, opt = pb.nx, pb.opt
     out_pt = ca.sparsify(ca.DM(sc["rows"])) @ u_pt[:nx]  # sparse: the rows read coordinates only, no velocities
-    return out_pt[sc["torsion_row"]] ** 2, (out_pt[0] - sc["u1_qs"](ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))) ** 2
+    bounce = out_pt[0] - sc["u1_qs"](ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))
+    return [(out_pt[sc["torsion_row"]] ** 2, opt.w_theta / sc["theta"]), (bounce ** 2, opt.w_u / sc["u"])]
 
 
 def arrival_energy(pb, sc, xe):
     """The internal model's vibration energy 1/2 qd^T MG qd + 1/2 q^T KG q (J) in the state ``xe`` at l_end."""
     Ni = pb.Ni
     return 0.5 * ca.mtimes([xe[Ni:].T, sc["MG_end"], xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, sc["KG_end"], xe[:Ni]])
-
-
-def _objective(pb, sc, var, dy) -> dict:
-    """The torsion and bounce integrals by the collocation quadrature, as one mapped point Function
-    (its Hessian enters the chain rule), phi(u, c) = c_t (theta row . x)^2 + c_u (u1 row . x -
-    u1_qs(l, a))^2, c = quadrature weight x term weight / its reference; plus the energy at
-    arrival, the jerk and (free time) the duration."""
-    opt, N = pb.opt, pb.N
-    U_all = ca.vertcat(dy.Xall, dy.XDall, dy.Dall)
-    weights = quadrature_weights(pb, var)
-    u_pt, c_pt = ca.MX.sym("u", U_all.shape[0]), ca.MX.sym("c", 2)
-    torsion_sq, bounce_sq = objective_integrands(pb, sc, u_pt)
-    integrand = c_pt[0] * torsion_sq + c_pt[1] * bounce_sq
-    objective_point = ca.Function("objective_point", [u_pt, c_pt], [integrand])
-    point_hessian = ca.Function("objective_point_hessian", [u_pt, c_pt], [ca.hessian(integrand, u_pt)[0]])
-    coeffs = ca.vertcat(opt.w_theta / sc["theta"] * weights, opt.w_u / sc["u"] * weights)
-    integrals = ca.sum2(objective_point.map(U_all.shape[1])(U_all, coeffs))
-    energy = arrival_energy(pb, sc, var.Xp[:, N])
-    jerk = ca.sum2(var.Jp**2) * var.h
-    rest = opt.w_energy * energy / sc["energy"] + opt.w_jerk * jerk / sc["jerk"]
-    objective = integrals + rest
-    if opt.free_time:
-        objective = objective + opt.time_weight * var.T / pb.duration
-    var.opti.minimize(objective)
-    return {"objective": objective, "rest": rest, "point_hessian": point_hessian, "coeffs": coeffs, "U_all": U_all}
 
 
 def set_initial_values(pb, guess, sc, var):
@@ -835,53 +718,10 @@ def set_initial_values(pb, guess, sc, var):
         opti.set_initial(var.T, pb.duration)
 
 
-def _configure_solver(pb, var, dy, ob, groups=(), duals=None, eliminated=()):
-    """The solver and its options; the exact derivatives by the chain rule through the mapped point
-    Functions (:mod:`.chain_rule`: the dynamics, and ``groups``, e.g. the bounded sheave force); a
-    progress record per iteration when verbose (logger ``hoist_ocp.planning``, level INFO).
-    ``duals``: the constraint multipliers to start from; ``eliminated``: what a condensed solve
-    eliminates (``opt.condensed``, see :func:`condensed_setup`)."""
+def solve_nlp(pb, var, objective, built, started, interp_error):
+    """Solve (the objective ``objective``); (the solution or the last iterate, the statistics). Raises
+    OcpError on failure."""
     opt, opti = pb.opt, var.opti
-    plugin_opts, solver_opts = solver_options(opt, duals is not None)
-    if opt.derivatives == "chain_rule":
-        dynamics = PointGroup(ob["U_all"], (dy.force_raw,), dy.point.jacobian, dy.point.hessian)
-        derivatives = chain_rule_groups(opti.x, opti.p, opti.f, opti.g, [dynamics, *groups],
-                                        objective_points=(ob["rest"], ob["point_hessian"], ob["coeffs"]))
-        if opt.condensed:
-            var.condensed = condensed_setup(opti, opt, derivatives, eliminated, duals)
-            return
-        if opt.solver == "fatrop":
-            plugin_opts = dict(plugin_opts, cache=fatrop_cache(derivatives, opti.x, opti.p, opti.f))
-        else:
-            plugin_opts = dict(plugin_opts, **plugin_options(derivatives))
-    if var.stagewise and opt.verbose:
-        solver_opts = dict(solver_opts, print_level=5)  # FATROP calls no Opti callback: its own log
-    if duals is not None:
-        opti.set_initial(opti.lam_g, duals)
-    opti.solver(opt.solver, plugin_opts, solver_opts)
-    if opt.verbose and not var.stagewise:
-        violation = ca.vertcat(ca.fmax(opti.lbg - opti.g, 0), ca.fmax(opti.g - opti.ubg, 0))
-
-        def report(i):
-            LOGGER.info(f"{opt.solver} iteration {i:4d}: objective {float(opti.debug.value(ob['objective'])):.6g}, "
-                        f"infeasibility {float(np.max(opti.debug.value(violation))):.3g}")
-        opti.callback(report)
-
-
-def condensed_setup(opti, opt, derivatives, eliminated, duals, extra=None) -> OptiCondensed:
-    """The condensed solve (:class:`.condensing.OptiCondensed`) with IPOPT's options of ``opt``; when
-    verbose a progress record per iteration, ``extra(x)`` adding to it."""
-    _, solver_opts = solver_options(opt, duals is not None)
-
-    def report(i, f, x, infeasibility):
-        more = extra(x) if extra else ""
-        LOGGER.info(f"ipopt iteration {i:4d}: objective {f:.6g}{more}, infeasibility {infeasibility:.3g}")
-    return OptiCondensed(opti, derivatives, eliminated, solver_opts, duals, report if opt.verbose else None)
-
-
-def solve_nlp(pb, var, ob, built, started, interp_error):
-    """Solve; (the solution or the last iterate, the statistics). Raises OcpError on failure."""
-    opt, opti, objective = pb.opt, var.opti, ob["objective"]
     try:
         with _stdout_to_stderr() if var.stagewise and opt.verbose else contextlib.nullcontext(), \
                 interrupt_noted() as interrupted:

@@ -51,7 +51,7 @@ def main():
     ap.add_argument("--theta-max", type=float, default=None, help="bound on the penalised torsion (rad)")
     ap.add_argument("--hold", type=float, default=ocp.OcpOptions.hold, help="seconds after arrival kept in the NLP")
     ap.add_argument("--w-hold", type=float, default=ocp.OcpOptions.w_hold, help="factor on the integrands over the hold")
-    ap.add_argument("--solver", choices=ocp.SOLVERS, default="ipopt")
+    ap.add_argument("--solver", choices=ocp.SOLVERS, default=defaults.solver)
     ap.add_argument("--derivatives", choices=ocp.DERIVATIVES, default=None,
                     help="chain_rule (default with IPOPT and a fixed duration) or ad (CasADi's AD of the NLP)")
     ap.add_argument("--full-space", action="store_true",

@@ -41,7 +41,7 @@ from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache, plugin_opti
 from .condensing import OptiCondensed
 from .problem import OcpOptions, check_problem, compiles_points, options_for
 from .solution import OcpSolution
-from .transcription import (LOGGER, ProblemData, Dynamics, Variables, arrival_energy, check_duration,
+from .transcription import (LOGGER, ProblemData, Dynamics, Scales, Variables, arrival_energy, check_duration,
                             collocate_dynamics, collocation_point, constraint_builders, declare_variables,
                             dynamics_rows, extract_solution, initial_guess, objective_integrands,
                             quadrature_weights, same_shape, scaling, set_initial_values, setup_problem,
@@ -62,7 +62,7 @@ class ScenarioBlock:
     scenario: Scenario
     problem: ProblemData
     guess: dict
-    scales: dict
+    scales: Scales
     variables: Variables
     dynamics: Dynamics
     force_groups: list = dataclasses.field(default_factory=list)
@@ -169,14 +169,14 @@ def scenario_blocks(models, scenarios, opt, t_min) -> list:
     return blocks
 
 
-def scenario_variables(shared: Variables, pb: ProblemData, sc: dict) -> Variables:
+def scenario_variables(shared: Variables, pb: ProblemData, sc: Scales) -> Variables:
     """A scenario's own cable states (X, XC, XH, XCH), the profile variables those of ``shared``."""
     opti, nx, Ni, N, Nh, d = shared.opti, pb.nx, pb.Ni, pb.N, pb.Nh, pb.d
     X = opti.variable(nx, N + 1)
     XC = [opti.variable(Ni, N) for _ in range(d)]
     XH = opti.variable(nx, Nh)
     XCH = [opti.variable(Ni, Nh) for _ in range(d)]
-    xs = ca.DM(sc["x"])
+    xs = ca.DM(sc.x)
     return dataclasses.replace(shared, X=X, XC=XC, XH=XH, XCH=XCH, xs=xs, Xp=ca.diag(xs) @ X,
                                q_scale=ca.diag(xs[:Ni]), condensed=None)
 
@@ -271,7 +271,7 @@ def scenario_terms(block: ScenarioBlock, weights) -> ScenarioTerms:
         weighted = weighted + c[k] * phi_k
     phi = ca.vertcat(*[phi_k for phi_k, _ in terms])
     coeffs = ca.vertcat(*[factor * weights for _, factor in terms])
-    energy = pb.opt.w_energy * arrival_energy(pb, sc, var.Xp[:, pb.N]) / sc["energy"]
+    energy = pb.opt.w_energy * arrival_energy(pb, sc, var.Xp[:, pb.N]) / sc.energy
     return ScenarioTerms(inputs=U, integrands=ca.Function("objective_integrands", [u], [phi]),
                          jacobian=ca.Function("objective_integrands_jacobian", [u], [ca.jacobian(phi, u)]),
                          hessian=ca.Function("objective_point_hessian", [u, c], [ca.hessian(weighted, u)[0]]),
@@ -282,7 +282,7 @@ def common_terms(first: ScenarioBlock) -> ca.MX:
     """The objective's terms of the profile alone: w_jerk int j^2 dt / ref (and the trip time when free)."""
     opt, var = first.problem.opt, first.variables
     jerk = ca.sum2(var.Jp**2) * var.h
-    common = opt.w_jerk * jerk / first.scales["jerk"]
+    common = opt.w_jerk * jerk / first.scales.jerk
     return common + opt.time_weight * var.T / first.problem.duration if opt.free_time else common
 
 
@@ -333,7 +333,7 @@ def worst_objective(blocks: list) -> Objective:
         Z = opti.variable(stages)
         opti.subject_to(Z / stages == per_interval)
         sums.append((Z, stages * per_interval))
-        J.append(ca.sum1(Z) / stages + pb.opt.w_energy * energy / b.scales["energy"])
+        J.append(ca.sum1(Z) / stages + pb.opt.w_energy * energy / b.scales.energy)
         groups += [dynamics_group(b, t.inputs), PointGroup(t.inputs, (phi,), t.jacobian, t.hessian),
                    PointGroup(xe, (energy,), e_jac, e_hess), *b.force_groups]
     bound = opti.variable()

@@ -448,7 +448,28 @@ def same_shape(values: dict, guess: dict) -> bool:
             and values["x_coll"].shape[::2] == guess["x_coll"].shape[::2])
 
 
-def scaling(pb: ProblemData, guess: dict) -> dict:
+@dataclass(frozen=True)
+class Scales:
+    """A scenario's scales and references, from its warm start: ``x`` the cable states' scales (their
+    largest magnitudes); ``rows`` the output rows (u1, theta1, theta(l)) in the states, ``torsion_row``
+    the penalised torsion's (theta1, or theta(l) for the free-spinning swivel), ``u1_qs`` the
+    quasi-static bounce u1_qs(l, a) (m); the objective terms' values along the warm start, their
+    references: ``theta`` (rad^2 s), ``u`` (m^2 s), ``energy`` (J), ``jerk`` (m^2/s^5); ``MG_end``,
+    ``KG_end`` the mass and stiffness matrices at l_end (the arrival energy's)."""
+
+    x: np.ndarray
+    rows: np.ndarray
+    u1_qs: object
+    torsion_row: int
+    theta: float
+    u: float
+    energy: float
+    jerk: float
+    MG_end: np.ndarray
+    KG_end: np.ndarray
+
+
+def scaling(pb: ProblemData, guess: dict) -> Scales:
     """Scales of the states from the warm start, and the objective terms' references along it."""
     p, model, Ni, h_g = pb.p, pb.model, pb.Ni, pb.h_g
     x_nodes = guess["x_nodes"]
@@ -460,11 +481,11 @@ def scaling(pb: ProblemData, guess: dict) -> dict:
     torsion_row = 1 if p.lam > 0 else 2
     MG_end, _, KG_end = (np.asarray(m) for m in model.reduced(p.l_end, 0, 0, 0, 0, pb.phys))
     xe = x_nodes[:, -1]
-    return {"x": x_scale, "rows": rows, "u1_qs": u1_qs_fn, "torsion_row": torsion_row,
-            "theta": max(float(np.sum(out_g[torsion_row] ** 2) * h_g), 1e-12),
-            "u": max(float(np.sum((out_g[0] - qs_g) ** 2) * h_g), 1e-12),
-            "energy": max(0.5 * xe[Ni:] @ MG_end @ xe[Ni:] + 0.5 * xe[:Ni] @ KG_end @ xe[:Ni], 1e-12),
-            "jerk": max(float(np.sum(guess["j"]**2) * h_g), 1e-12), "MG_end": MG_end, "KG_end": KG_end}
+    return Scales(x=x_scale, rows=rows, u1_qs=u1_qs_fn, torsion_row=torsion_row,
+                  theta=max(float(np.sum(out_g[torsion_row] ** 2) * h_g), 1e-12),
+                  u=max(float(np.sum((out_g[0] - qs_g) ** 2) * h_g), 1e-12),
+                  energy=max(0.5 * xe[Ni:] @ MG_end @ xe[Ni:] + 0.5 * xe[:Ni] @ KG_end @ xe[:Ni], 1e-12),
+                  jerk=max(float(np.sum(guess["j"]**2) * h_g), 1e-12), MG_end=MG_end, KG_end=KG_end)
 
 
 @dataclass
@@ -496,13 +517,13 @@ class Variables:
     condensed: object = None  # the condensed solve (OptiCondensed), when one is set up
 
 
-def declare_variables(pb: ProblemData, sc: dict) -> Variables:
+def declare_variables(pb: ProblemData, sc: Scales) -> Variables:
     opt, p = pb.opt, pb.p
     opti = ca.Opti()
     stagewise = opt.declaration == "stages"
     X, XC, S, Jk, XH, XCH, stage_vars = _declare(opti, pb.nx, pb.Ni, pb.d, pb.N, pb.Nh, stagewise)
     T = opti.variable() if opt.free_time else pb.duration
-    xs = ca.DM(sc["x"])
+    xs = ca.DM(sc.x)
     s_scale = ca.DM([max(pb.hi, 1.0), p.v_max, p.a_max])
     j_scale = opt.jerk_max if opt.jerk_max else 10.0
     return Variables(opti=opti, stagewise=stagewise, X=X, XC=XC, S=S, Jk=Jk, XH=XH, XCH=XCH, stage_vars=stage_vars,
@@ -530,7 +551,7 @@ class Dynamics:
     Dall: object
 
 
-def collocate_dynamics(pb: ProblemData, sc: dict, var: Variables, point=None) -> Dynamics:
+def collocate_dynamics(pb: ProblemData, sc: Scales, var: Variables, point=None) -> Dynamics:
     """The collocated dynamics; ``point``: the :class:`CollocationPoint` of this internal model if
     already built (it depends on the model and a turning sheave, not on the fixed excitation)."""
     N, Nh, d, h = pb.N, pb.Nh, pb.d, var.h
@@ -544,7 +565,7 @@ def collocate_dynamics(pb: ProblemData, sc: dict, var: Variables, point=None) ->
     MG0, _, KG0 = (np.asarray(m) for m in pb.model.reduced(0.5 * (pb.lo + pb.hi), 0, 0, 0, 0, pb.phys))
     # row scaling: each force equation in units of its inertial and elastic force at the scale, times
     # h, so that every residual is O(1)
-    x_scale, Ni = sc["x"], pb.Ni
+    x_scale, Ni = sc.x, pb.Ni
     row_dyn = pb.h_g / (np.abs(np.diag(MG0)) * x_scale[Ni:] + np.abs(np.diag(KG0)) * x_scale[:Ni] * pb.h_g)
     XCp = _collocation_states(var.Xp[:, :N], [var.q_scale @ xc for xc in var.XC], pb.Cc, h)
     # hold after arrival: l = l_end, v = a = 0, the excitation continuing
@@ -620,7 +641,7 @@ def constraint_builders(pb, sc, var, dy):
     def torsion(trip, held):
         if opt.theta_max is None:
             return []
-        row = ca.sparsify(ca.DM(sc["rows"][sc["torsion_row"]])).T / opt.theta_max  # scaled: the bound is +-1
+        row = ca.sparsify(ca.DM(sc.rows[sc.torsion_row])).T / opt.theta_max  # scaled: the bound is +-1
         points = [row @ xc[:, trip] for xc in dy.XCp] + ([row @ xc[:, held] for xc in dy.XCHp] if pb.Nh else [])
         return [opti.bounded(-1, ca.horzcat(*points), 1)]
 
@@ -676,20 +697,20 @@ def objective_integrands(pb, sc, u_pt) -> list:
     along the warm start, :func:`scaling`). An objective term integrated over the trip and the hold is
     added here, and nowhere else (:mod:`.planner` builds every scenario's J_s from this list)."""
     nx, opt = pb.nx, pb.opt
-    out_pt = ca.sparsify(ca.DM(sc["rows"])) @ u_pt[:nx]  # sparse: the rows read coordinates only, no velocities
-    bounce = out_pt[0] - sc["u1_qs"](ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))
-    return [(out_pt[sc["torsion_row"]] ** 2, opt.w_theta / sc["theta"]), (bounce ** 2, opt.w_u / sc["u"])]
+    out_pt = ca.sparsify(ca.DM(sc.rows)) @ u_pt[:nx]  # sparse: the rows read coordinates only, no velocities
+    bounce = out_pt[0] - sc.u1_qs(ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))
+    return [(out_pt[sc.torsion_row] ** 2, opt.w_theta / sc.theta), (bounce ** 2, opt.w_u / sc.u)]
 
 
 def arrival_energy(pb, sc, xe):
     """The internal model's vibration energy 1/2 qd^T MG qd + 1/2 q^T KG q (J) in the state ``xe`` at l_end."""
     Ni = pb.Ni
-    return 0.5 * ca.mtimes([xe[Ni:].T, sc["MG_end"], xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, sc["KG_end"], xe[:Ni]])
+    return 0.5 * ca.mtimes([xe[Ni:].T, sc.MG_end, xe[Ni:]]) + 0.5 * ca.mtimes([xe[:Ni].T, sc.KG_end, xe[:Ni]])
 
 
 def set_initial_values(pb, guess, sc, var):
     """The warm start as the initial values (scaled)."""
-    d, N, Nh, Ni, x_scale, opti = pb.d, pb.N, pb.Nh, pb.Ni, sc["x"], var.opti
+    d, N, Nh, Ni, x_scale, opti = pb.d, pb.N, pb.Nh, pb.Ni, sc.x, var.opti
     X0 = guess["x_nodes"] / x_scale[:, None]
     XC0 = [guess["x_coll"][j][:Ni] / x_scale[:Ni, None] for j in range(d)]
     S0 = np.vstack([guess["l"], guess["v"], guess["a"]]) / np.asarray(var.s_scale)
@@ -769,7 +790,7 @@ class CondensedFailure(Exception):
 
 def extract_solution(pb, sc, var, sol, info) -> OcpSolution:
     """The optimal profile and the internal model's predictions at the interval ends."""
-    p, N, Nh, nx, rows, u1_qs_fn = pb.p, pb.N, pb.Nh, pb.nx, sc["rows"], sc["u1_qs"]
+    p, N, Nh, nx, rows, u1_qs_fn = pb.p, pb.N, pb.Nh, pb.nx, sc.rows, sc.u1_qs
     Tval = float(sol.value(var.T)) if pb.opt.free_time else pb.duration
     Sv = np.asarray(sol.value(var.Sp))
     Jv = np.atleast_1d(np.asarray(sol.value(var.Jp))).ravel()

@@ -3,9 +3,11 @@ payloads and swivels (a warm start: primal and multipliers) against a cold solve
 verified with the converged model.
 
 Usage: python scripts/bench_replan.py [--duration 45] [--cases m=1500 m=2500 m=3000 lam=0.25]
-                                      [--intervals 225] [--degree 5] [--ocp-modes 3]
+                                      [--intervals 225] [--degree 5] [--ocp-modes 3] [--robust N]
 Prints a markdown table: per case the warm and cold iterations and solve times, and the verified
-metrics of both (% of the case's trapezoid) with their largest difference.
+metrics of both (% of the case's trapezoid) with their largest difference. ``--robust N``: the robust
+plan over the first N scenarios of ``paper_scenarios`` instead (each case changes the hoist they all
+modify; the table then gives the worst case over the scenarios, % of each one's trapezoid).
 """
 
 import argparse
@@ -13,8 +15,8 @@ import platform
 import time
 
 import hoist_ocp as ho
-from hoist_ocp.planning import ocp
-from hoist_ocp.scenarios import parse_scenario
+from hoist_ocp.planning import evaluate_profile, ocp, optimize_robust
+from hoist_ocp.scenarios import load_scenarios, parse_scenario
 
 TARGETS = ("peak_theta1", "peak_u1_dyn", "residual_u1", "residual_theta1")
 
@@ -27,6 +29,14 @@ def verified(p, profile):
     return {m: 100.0 * plan[key.get(m, m)] / trap[key.get(m, m)] for m in TARGETS}
 
 
+def robust_verified(scenarios):
+    """A function (p, profile) -> the targets' worst case over ``scenarios`` (% of each one's trapezoid)."""
+    def judge(p, profile):
+        worst = evaluate_profile(p, profile, scenarios).worst()
+        return {m: worst[m][0] for m in TARGETS}
+    return judge
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=45.0)
@@ -34,16 +44,25 @@ def main():
     ap.add_argument("--intervals", type=int, default=ocp.OcpOptions.intervals)
     ap.add_argument("--degree", type=int, default=ocp.OcpOptions.degree)
     ap.add_argument("--ocp-modes", type=int, default=ocp.OcpOptions.ocp_modes)
+    ap.add_argument("--robust", type=int, default=0, help="plan over the first N paper_scenarios (0: nominal)")
     args = ap.parse_args()
     kw = dict(intervals=args.intervals, degree=args.degree, ocp_modes=args.ocp_modes, verbose=False)
     p = ho.load_model("paper")
+    plan, judge = ocp.optimize_profile, verified
+    if args.robust:
+        scenarios = load_scenarios("paper_scenarios")[:args.robust]
+        judge = robust_verified(scenarios)
+
+        def plan(q, duration, **options):
+            return optimize_robust(q, scenarios, duration, **options)
+        print(f"robust plans over {', '.join(s.name for s in scenarios)}")
     started = time.perf_counter()
-    base = ocp.optimize_profile(p, args.duration, **kw)
+    base = plan(p, args.duration, **kw)
     st = base.stats
     print(f"{platform.machine()}, Python {platform.python_version()}; T = {args.duration:g} s; the saved optimum "
           f"(m = {p.m:g} kg, lam = {p.lam:g}): {st['iterations']} iterations, {st['solve_time']:.1f} s solve + "
           f"{st['build_time']:.1f} s build ({time.perf_counter() - started:.1f} s wall)\n")
-    again = ocp.optimize_profile(p, args.duration, warm_start=base, **kw)
+    again = plan(p, args.duration, warm_start=base, **kw)
     print(f"unchanged problem re-solved from its optimum: {again.stats['iterations']} iterations, "
           f"{again.stats['solve_time']:.2f} s solve, objective {again.stats['objective']:.10g} "
           f"(cold {st['objective']:.10g})\n")
@@ -52,9 +71,9 @@ def main():
     print("|---|---|---|---|---|" + "---|" * len(TARGETS) + "---|")
     for text in args.cases:
         q = parse_scenario(text).apply(p)
-        warm = ocp.optimize_profile(q, args.duration, warm_start=base, **kw)
-        cold = ocp.optimize_profile(q, args.duration, **kw)
-        vw, vc = verified(q, warm.profile), verified(q, cold.profile)
+        warm = plan(q, args.duration, warm_start=base, **kw)
+        cold = plan(q, args.duration, **kw)
+        vw, vc = judge(q, warm.profile), judge(q, cold.profile)
         cells = [f"{vw[m]:.2f} / {vc[m]:.2f}" for m in TARGETS]
         diff = max(abs(vw[m] - vc[m]) for m in TARGETS)
         print(f"| {text} | {warm.stats['iterations']} | {warm.stats['solve_time']:.1f} + {warm.stats['build_time']:.1f} "

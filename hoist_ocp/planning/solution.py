@@ -15,7 +15,7 @@ from .problem import OcpOptions
 
 @dataclass
 class OcpSolution:
-    """Result of :func:`optimize_profile`.
+    """Result of :func:`optimize_profile` (and of every plan, :func:`hoist_ocp.planning.planner.plan`).
 
     ``profile`` is usable by :func:`hoist_ocp.simulate`; ``predicted`` holds the internal model's
     time series at the interval boundaries (t, l, v, a, jerk, u1, theta1, theta_end, u1_qs);
@@ -30,7 +30,8 @@ class OcpSolution:
     options: OcpOptions
     params: HoistParams = field(repr=False)
     scenarios: dict | None = None
-    #: the NLP's solution as a warm start takes it (``values`` unscaled, ``lam_g`` the multipliers)
+    #: the NLP's solution as a warm start takes it (``values`` the first scenario's, unscaled;
+    #: ``scenario_values`` every scenario's; ``lam_g`` the multipliers)
     iterate: dict | None = field(default=None, repr=False)
 
 

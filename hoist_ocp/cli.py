@@ -309,6 +309,8 @@ def cmd_optimize(args):
     ocp = planning.ocp
     p = _model_from_args(args)
     out, report, plot = _table_report_plot(args)
+    saved = _check_out(args, (".npz",), "--solution")
+    _check_distinct(args, out=out, report=report, plot=plot, solution=saved)
     if args.jerk_max < 0:
         raise InputError(f"--jerk-max {args.jerk_max:g}: must be > 0 (m/s^3), or 0 for no limit")
     options = dict(free_time=args.free_time, time_weight=args.time_weight,
@@ -322,9 +324,9 @@ def cmd_optimize(args):
     if scenarios is None and args.robust is not None:
         raise InputError(f"--robust {args.robust}: combines scenarios' objectives; give --scenario or --scenarios")
     ocp.OcpOptions(duration=args.duration, **options)  # every option checked before the solve
-    warm = profile_from_csv(args.warm_start, p) if args.warm_start else None
+    warm = _warm_start_from_args(args, p)
     if scenarios is not None:
-        return _optimize_robust(args, p, scenarios, dict(options, warm_start=warm), (out, report, plot))
+        return _optimize_robust(args, p, scenarios, dict(options, warm_start=warm), (out, report, plot, saved))
     sol = ocp.optimize_profile(p, args.duration, warm_start=warm, **options)
     refs = planning.reference_profiles(p, sol.profile)  # the trapezoid and the S-curve of the same trip
     profiles = {"trapezoid": refs["trapezoid"], "scurve": refs["scurve"], "optimized": sol.profile}
@@ -337,7 +339,7 @@ def cmd_optimize(args):
     line, warned = ocp.force_bound_check(args.force_min, args.force_max, {"optimized": (sheave.min(), sheave.max())})
     text = ocp.report_markdown(verified, predicted, sol.stats, internal) + line
     _warn(warned + [ocp.grid_check(predicted, internal, p.lam)])
-    outputs = [(out, ocp.profile_csv_writer(sol.profile), "w")]
+    outputs = [(out, ocp.profile_csv_writer(sol.profile), "w")] + _solution_output(saved, sol)
     if report:
         outputs.append((report, lambda fh: fh.write(text), "w"))
     if plot:
@@ -351,6 +353,20 @@ def cmd_optimize(args):
     return 0
 
 
+def _warm_start_from_args(args, p):
+    """The plan --warm-start names: a saved solution (.npz, its primal-dual point), else a profile file."""
+    if not args.warm_start:
+        return None
+    if Path(args.warm_start).suffix == ".npz":
+        return planning.read_solution(args.warm_start)
+    return profile_from_csv(args.warm_start, p)
+
+
+def _solution_output(path, sol) -> list:
+    """[(path, writer, mode)] of --solution (none when not given)."""
+    return [(path, planning.solution_writer(sol), "wb")] if path else []
+
+
 def _warn(messages):
     """Each message (None: none) as a warning line on stderr."""
     for message in messages:
@@ -361,7 +377,7 @@ def _warn(messages):
 def _optimize_robust(args, p, scenarios, options, paths):
     """optimize --scenario/--scenarios: one profile for all, verified by evaluating it in every scenario,
     with every check of a single-scenario plan made in each scenario."""
-    out, report, plot = paths
+    out, report, plot, saved = paths
     ocp = planning.ocp
     sol = planning.optimize_robust(p, scenarios, args.duration, **options)
     if not args.quiet:
@@ -382,12 +398,14 @@ def _optimize_robust(args, p, scenarios, options, paths):
             + f"\nSolver {st['solver']}: {st['status']}, {st['iterations']} iterations, {st['solve_time']:.1f} s "
             f"(+ {st['build_time']:.1f} s to build); {st['variables']} variables, {st['constraints']} constraints.\n"
             + line)
-    return _write_evaluated(args, (out, ocp.profile_csv_writer(sol.profile)), report, plot, text, evaluation)
+    return _write_evaluated(args, (out, ocp.profile_csv_writer(sol.profile)), report, plot, text, evaluation,
+                            _solution_output(saved, sol))
 
 
-def _write_evaluated(args, main_output, report, plot, text, evaluation):
-    """The main output (path, writer), the report's ``text`` and the evaluation's plot, written together."""
-    outputs = [(*main_output, "w")]
+def _write_evaluated(args, main_output, report, plot, text, evaluation, more=()):
+    """The main output (path, writer), the report's ``text``, the evaluation's plot and ``more``
+    outputs ((path, writer, mode)), written together."""
+    outputs = [(*main_output, "w"), *more]
     if report:
         outputs.append((report, lambda fh: fh.write(text), "w"))
     if plot:
@@ -614,9 +632,13 @@ def _add_optimize(sub):
                     help="bound on the sheave force of the internal model at every collocation point (N); default: none")
     op.add_argument("--force-min", type=float, default=None,
                     help="lower bound on the sheave force (N), e.g. > 0 against a slack rope; default: none")
-    op.add_argument("--warm-start", default=None, metavar="P.csv",
-                    help="start from this plan (an optimize --out of the same trip time, e.g. for another payload) "
-                         "instead of the S-curve (with --scenario/--scenarios: in every scenario)")
+    op.add_argument("--warm-start", default=None, metavar="P.csv|S.npz",
+                    help="start from this plan (an optimize --out of the same trip time, e.g. for another payload, "
+                         "or its --solution, which adds the multipliers) instead of the S-curve (with "
+                         "--scenario/--scenarios: in every scenario)")
+    op.add_argument("--solution", default=None, metavar="S.npz",
+                    help="also save the whole solution (.npz: profile, predictions, the NLP's primal-dual point) "
+                         "for --warm-start")
     _add_scenario_options(op)
     op.add_argument("--robust", choices=ROBUST_MODES, default=None,
                     help="with scenarios: minimise the worst scenario's objective, or the mean; default worst")

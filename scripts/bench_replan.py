@@ -3,14 +3,17 @@ payloads and swivels (a warm start: primal and multipliers) against a cold solve
 verified with the converged model.
 
 Usage: python scripts/bench_replan.py [--duration 45] [--cases m=1500 m=2500 m=3000 lam=0.25]
-                                      [--intervals 225] [--degree 5] [--ocp-modes 3] [--robust N]
+                                      [--intervals 225] [--degree 5] [--ocp-modes 3] [--set FIELD=VALUE,...]
+                                      [--robust N] [--scenarios paper_scenarios]
 Prints a markdown table: per case the warm and cold iterations and solve times, and the verified
-metrics of both (% of the case's trapezoid) with their largest difference. ``--robust N``: the robust
-plan over the first N scenarios of ``paper_scenarios`` instead (each case changes the hoist they all
-modify; the table then gives the worst case over the scenarios, % of each one's trapezoid).
+metrics of both (% of the case's trapezoid) with their largest difference. ``--set``: the paper model's
+fields changed. ``--robust N``: the robust plan over the first N scenarios of ``--scenarios`` instead
+(each case changes the hoist they all modify; the table then gives the worst case over the scenarios,
+% of each one's trapezoid).
 """
 
 import argparse
+import functools
 import platform
 import time
 
@@ -37,6 +40,11 @@ def robust_verified(scenarios):
     return judge
 
 
+def robust_plan(scenarios, q, duration, **options):
+    """The robust plan over ``scenarios`` of the hoist ``q``."""
+    return optimize_robust(q, scenarios, duration, **options)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=45.0)
@@ -44,17 +52,17 @@ def main():
     ap.add_argument("--intervals", type=int, default=ocp.OcpOptions.intervals)
     ap.add_argument("--degree", type=int, default=ocp.OcpOptions.degree)
     ap.add_argument("--ocp-modes", type=int, default=ocp.OcpOptions.ocp_modes)
-    ap.add_argument("--robust", type=int, default=0, help="plan over the first N paper_scenarios (0: nominal)")
+    ap.add_argument("--set", default=None, help="model fields changed, FIELD=VALUE[,FIELD=VALUE...]")
+    ap.add_argument("--robust", type=int, default=0, help="plan over the first N of --scenarios (0: nominal)")
+    ap.add_argument("--scenarios", default="paper_scenarios", help="scenario set (models/*.toml or a file)")
     args = ap.parse_args()
     kw = dict(intervals=args.intervals, degree=args.degree, ocp_modes=args.ocp_modes, verbose=False)
-    p = ho.load_model("paper")
+    p = ho.load_model("paper", **(dict(item.split("=", 1) for item in args.set.split(",")) if args.set else {}))
     plan, judge = ocp.optimize_profile, verified
     if args.robust:
-        scenarios = load_scenarios("paper_scenarios")[:args.robust]
+        scenarios = load_scenarios(args.scenarios)[:args.robust]
         judge = robust_verified(scenarios)
-
-        def plan(q, duration, **options):
-            return optimize_robust(q, scenarios, duration, **options)
+        plan = functools.partial(robust_plan, scenarios)
         print(f"robust plans over {', '.join(s.name for s in scenarios)}")
     started = time.perf_counter()
     base = plan(p, args.duration, **kw)

@@ -384,7 +384,58 @@ def test_warm_started_replans(tmp_path, capsys):
     common = ["optimize", "--set", "l_end=60", "--modes", "4", "--duration", "16", "--intervals", "60", "--degree", "3",
               "--ocp-modes", "2", "--quiet"]
     first, second = tmp_path / "a.csv", tmp_path / "b.csv"
-    assert main([*common, "--out", str(first)]) == 0
+    saved = tmp_path / "a.npz"
+    assert main([*common, "--out", str(first), "--solution", str(saved)]) == 0
     assert main([*common, "--set", "m=1500", "--warm-start", str(first), "--out", str(second)]) == 0
+    assert main([*common, "--set", "m=1500", "--warm-start", str(saved), "--out", str(second), "--force"]) == 0
     assert main([*common, "--warm-start", str(first), "--out", str(first), "--force"]) == 2
     assert "the input --warm-start" in capsys.readouterr().err
+    assert main([*common, "--warm-start", str(saved), "--out", str(second), "--solution", str(saved), "--force"]) == 2
+    assert "the input --warm-start" in capsys.readouterr().err
+    assert main([*common, "--warm-start", str(first), "--out", str(second), "--solution", str(tmp_path / "s.csv"),
+                 "--force"]) == 2
+    assert "--solution" in capsys.readouterr().err
+
+
+def test_solution_saved_and_reloaded(tmp_path):
+    """A solution written as .npz reads back equal (profile, predictions, primal-dual point, options,
+    model, statistics), and a warm start from the file re-solves the unchanged problem in <= 3
+    iterations; a file that is not a solution (a simulation result, truncated, a member of another
+    shape than its options' grid) is refused in one line naming the file."""
+    p = ho.load_model("paper", l_end=40.0, n=4)
+    kw = dict(intervals=20, degree=3, ocp_modes=2, verbose=False, jerk_max=5.0)
+    sol = ocp.optimize_profile(p, 12.0, **kw)
+    path = tmp_path / "s.npz"
+    ocp.write_solution(path, sol)
+    back = ocp.read_solution(path)
+    assert np.array_equal(back.profile.breaks, sol.profile.breaks)
+    assert np.array_equal(back.profile.coeffs, sol.profile.coeffs)
+    for name, series in sol.predicted.items():
+        want = series if name != "hold" else None
+        if want is None:
+            for key, value in series.items():
+                assert np.array_equal(back.predicted["hold"][key], value)
+        else:
+            assert np.array_equal(back.predicted[name], want)
+    for name, value in sol.iterate["values"].items():
+        assert np.array_equal(back.iterate["values"][name], value)
+    assert np.array_equal(back.iterate["lam_g"], sol.iterate["lam_g"])
+    assert back.options == sol.options and back.params == sol.params and back.scenarios is None
+    assert back.stats["objective"] == sol.stats["objective"]
+    again = ocp.optimize_profile(p, 12.0, warm_start=back, **kw)
+    assert again.stats["iterations"] <= 3
+    result = tmp_path / "r.npz"
+    ho.simulate(p, sol.profile, t_end=1.0).save(result)
+    with pytest.raises(ValueError, match="r.npz.*not a solution saved by hoist_ocp"):
+        ocp.read_solution(result)
+    cut = tmp_path / "cut.npz"
+    cut.write_bytes(path.read_bytes()[:2000])
+    with pytest.raises(ValueError, match="cut.npz.*not a solution"):
+        ocp.read_solution(cut)
+    with np.load(path) as archive:
+        members = dict(archive)
+    members["s0_x_nodes"] = members["s0_x_nodes"][:, :-1]
+    other = tmp_path / "other.npz"
+    np.savez(other, **members)
+    with pytest.raises(ValueError, match="other.npz.*s0_x_nodes has shape"):
+        ocp.read_solution(other)

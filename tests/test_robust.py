@@ -162,7 +162,7 @@ def test_robust_constraints_hold_in_both_scenarios(two_scenarios):
 
 
 @pytest.mark.slow
-def test_robust_plan_warm_starts(two_scenarios):
+def test_robust_plan_warm_starts(two_scenarios, tmp_path):
     """A robust re-solve from its own optimum (every scenario's states and the multipliers) takes at
     most 3 iterations to the same objective; started from a single scenario's profile (in both
     scenarios) it reaches the cold optimum; the mean of the J_s is at most the worst one's optimum."""
@@ -170,6 +170,13 @@ def test_robust_plan_warm_starts(two_scenarios):
     again = optimize_robust(p, list(scenarios), 12.0, warm_start=robust, theta_max=0.03, **SMALL)
     assert again.stats["iterations"] <= 3
     assert again.stats["objective"] == pytest.approx(robust.stats["objective"], rel=1e-6)
+    # the same from the solution saved and read back (every scenario's states and predictions)
+    ocp.write_solution(tmp_path / "robust.npz", robust)
+    back = ocp.read_solution(tmp_path / "robust.npz")
+    assert list(back.scenarios) == ["a", "b"] and len(back.iterate["scenario_values"]) == 2
+    assert np.array_equal(back.scenarios["b"]["u1"], robust.scenarios["b"]["u1"])
+    reloaded = optimize_robust(p, list(scenarios), 12.0, warm_start=back, theta_max=0.03, **SMALL)
+    assert reloaded.stats["iterations"] <= 3
     from_single = optimize_robust(p, list(scenarios), 12.0, warm_start=singles["a"].profile, theta_max=0.03, **SMALL)
     assert from_single.stats["objective"] == pytest.approx(robust.stats["objective"], rel=1e-4)
     # the single scenario's solution has other sizes: its profile, not its multipliers, is the start

@@ -1,6 +1,6 @@
 """Optimal hoisting profile by direct collocation.
 
-Problem (solved by :func:`.planner.optimize_profile`, per scenario by :func:`.planner.plan`), on N intervals of length h = T / N:
+One scenario's problem (solved by :mod:`.planner`, one or several at once), on N intervals of h = T / N:
 
 * profile states l, v, a (m, m/s, m/s^2) at the interval starts and the jerk j (m/s^3) as a
   piecewise-constant control, so l is an exact cubic on each interval (the profile the

@@ -187,7 +187,7 @@ class SimResult:
         raise ValueError(f"output {str(path)!r}: the suffix must be .npz or .csv")
 
     def _meta(self) -> str:
-        return json.dumps({"params": self.params.as_dict(), "method": self.method, "stats": _jsonable(self.stats),
+        return json.dumps({"params": self.params.as_dict(), "method": self.method, "stats": jsonable(self.stats),
                            "units": {n: u for n, u, _ in SERIES}})
 
     def _write_npz(self, fh):
@@ -289,32 +289,43 @@ def read_npz_result(path: Path):
     """({name: array}, metadata) of a result ``.npz``: every member's declared shape and type read
     from its header and checked (:func:`check_shapes`, the sizes against the file's) before any
     array is read."""
-    budget = MAX_INFLATION * path.stat().st_size + (1 << 20)
     with zipfile.ZipFile(path) as zf:
-        infos = {info.filename: info for info in zf.infolist()}
-        if sum(info.file_size for info in infos.values()) > budget:
-            raise ResultFileError(f"its members declare {sum(i.file_size for i in infos.values())} bytes, far more "
-                                  "than the file holds")
-        headers = {}
-        for name in ARRAY_NAMES + ("meta",):
-            info = infos.get(name + ".npy")
-            if info is None:
-                raise ResultFileError(f"missing array {name}")
-            with zf.open(info) as fh:
-                shape, dtype = _npy_header(fh)
-            size = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-            if size > info.file_size:
-                raise ResultFileError(f"{name} declares shape {shape}, more than its {info.file_size} bytes")
-            headers[name] = (shape, dtype)
-        if headers["meta"][0] != () or headers["meta"][1].kind != "U" or infos["meta.npy"].file_size > MAX_META_BYTES:
-            raise ResultFileError("its metadata is not one text")
-        for name in ARRAY_NAMES:
-            if headers[name][1] != np.float64:
-                raise ResultFileError(f"{name} is of type {headers[name][1]}, expected float64")
-        meta = json.loads(str(np.load(zf.open(infos["meta.npy"]), allow_pickle=False)))
+        headers, meta = npz_headers(zf, path, ARRAY_NAMES)
         check_shapes({name: headers[name][0] for name in ARRAY_NAMES}, params_from_meta(meta))
-        arrays = {name: np.load(zf.open(infos[name + ".npy"]), allow_pickle=False) for name in ARRAY_NAMES}
+        arrays = {name: np.load(zf.open(name + ".npy"), allow_pickle=False) for name in ARRAY_NAMES}
     return arrays, meta
+
+
+def npz_headers(zf: zipfile.ZipFile, path: Path, names) -> tuple:
+    """({name: (shape, dtype)} of the float64 arrays ``names``, the metadata) of an open ``.npz`` whose
+    members are those arrays and ``meta`` (one JSON text), read from the headers alone and checked
+    before any array is read: every member present, of its type, and of a size the file can hold
+    (at most :data:`MAX_INFLATION` times the file's size in all, each no more than its own bytes).
+    Raises :class:`ResultFileError`."""
+    budget = MAX_INFLATION * path.stat().st_size + (1 << 20)
+    infos = {info.filename: info for info in zf.infolist()}
+    if sum(info.file_size for info in infos.values()) > budget:
+        raise ResultFileError(f"its members declare {sum(i.file_size for i in infos.values())} bytes, far more "
+                              "than the file holds")
+    headers = {}
+    for name in tuple(names) + ("meta",):
+        info = infos.get(name + ".npy")
+        if info is None:
+            raise ResultFileError(f"missing array {name}")
+        with zf.open(info) as fh:
+            shape, dtype = _npy_header(fh)
+        size = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        if size > info.file_size:
+            raise ResultFileError(f"{name} declares shape {shape}, more than its {info.file_size} bytes")
+        headers[name] = (shape, dtype)
+    if headers["meta"][0] != () or headers["meta"][1].kind != "U" or infos["meta.npy"].file_size > MAX_META_BYTES:
+        raise ResultFileError("its metadata is not one text")
+    for name in names:
+        if headers[name][1] != np.float64:
+            raise ResultFileError(f"{name} is of type {headers[name][1]}, expected float64")
+    meta = json.loads(str(np.load(zf.open(infos["meta.npy"]), allow_pickle=False)))
+    headers.pop("meta")
+    return headers, meta
 
 
 def params_from_meta(meta) -> HoistParams:
@@ -364,11 +375,12 @@ def read_csv_result(path: Path):
     return arrays, meta
 
 
-def _jsonable(obj):
+def jsonable(obj):
+    """``obj`` with numpy scalars and arrays as Python numbers and lists, dict keys as strings (for JSON)."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.generic):
         return obj.item()
     if isinstance(obj, np.ndarray):

@@ -190,13 +190,18 @@ def test_robust_plan_warm_starts(two_scenarios, tmp_path):
 
 def test_warm_start_multipliers_of_another_nlp_are_dropped():
     """A warm start from a solution whose NLP has other constraints (here: without the torsion bound)
-    starts from its primal point only and solves to the cold optimum."""
+    starts from its primal point only and solves to the cold optimum; one of another trip is refused."""
     p = ho.load_model("paper", l_end=40.0, n=4)
     kw = dict(SMALL, intervals=20)
     free = ocp.optimize_profile(p, 12.0, **kw)
     bounded = ocp.optimize_profile(p, 12.0, theta_max=0.03, **kw)
     warm = ocp.optimize_profile(p, 12.0, theta_max=0.03, warm_start=free, **kw)
     assert warm.stats["objective"] == pytest.approx(bounded.stats["objective"], rel=1e-5)
+    # a solution of another trip is refused as its profile is, whatever the sizes
+    with pytest.raises(ValueError, match="arrives at 12 s"):
+        ocp.optimize_profile(p, 13.0, warm_start=free, **kw)
+    with pytest.raises(ValueError, match="l_end = 40 m, the model's 30 m"):
+        ocp.optimize_profile(p.replace(l_end=30.0), 12.0, warm_start=free, **kw)
 
 
 def test_robust_options_are_checked():

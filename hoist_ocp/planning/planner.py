@@ -42,8 +42,8 @@ from .condensing import OptiCondensed
 from .problem import OcpOptions, check_problem, compiles_points, options_for
 from .solution import OcpSolution
 from .transcription import (LOGGER, ProblemData, Dynamics, Scales, Variables, arrival_energy, check_duration,
-                            collocate_dynamics, collocation_point, constraint_builders, declare_variables,
-                            dynamics_rows, extract_solution, initial_guess, objective_integrands,
+                            check_warm_profile, collocate_dynamics, collocation_point, constraint_builders,
+                            declare_variables, dynamics_rows, extract_solution, initial_guess, objective_integrands,
                             quadrature_weights, same_shape, scaling, set_initial_values, setup_problem,
                             sheave_force_bounds, solve_nlp, solver_options, warm_start_values)
 
@@ -370,6 +370,7 @@ def block_starts(blocks: list, warm_start) -> tuple:
     one its profile, which (like a Profile) every block starts from (the internal model simulated
     along it, :func:`.transcription.warm_start_values`)."""
     if isinstance(warm_start, OcpSolution):
+        check_warm_profile(blocks[0].problem, warm_start.profile)
         it = warm_start.iterate or {}
         values = it.get("scenario_values") or ([it["values"]] if it.get("values") is not None else [])
         if len(values) == len(blocks) and all(same_shape(v, b.guess) for v, b in zip(values, blocks)):

@@ -425,20 +425,27 @@ def warm_start_values(pb: ProblemData, warm_start, guess: dict):
     if warm_start is None:
         return guess, None
     if isinstance(warm_start, OcpSolution):
+        check_warm_profile(pb, warm_start.profile)
         it = warm_start.iterate or {}
         values = it.get("values")
         if values is not None and same_shape(values, guess):
             return values, it.get("lam_g")
         warm_start = warm_start.profile
-    if not isinstance(warm_start, Profile):
-        raise TypeError(f"warm_start: expected an OcpSolution or a Profile, got {type(warm_start).__name__}")
-    if abs(warm_start.arrival - pb.duration) > 1e-6 * pb.duration and not pb.opt.free_time:
-        raise ValueError(f"warm_start: the profile arrives at {warm_start.arrival:g} s, the problem's duration is "
+    check_warm_profile(pb, warm_start)
+    return initial_guess(pb, warm_start), None
+
+
+def check_warm_profile(pb: ProblemData, profile):
+    """A warm start's profile is of the problem's trip: TypeError if it is no Profile, ValueError if it
+    arrives at another time (fixed duration) or runs between other lengths than l0 and l_end."""
+    if not isinstance(profile, Profile):
+        raise TypeError(f"warm_start: expected an OcpSolution or a Profile, got {type(profile).__name__}")
+    if abs(profile.arrival - pb.duration) > 1e-6 * pb.duration and not pb.opt.free_time:
+        raise ValueError(f"warm_start: the profile arrives at {profile.arrival:g} s, the problem's duration is "
                          f"{pb.duration:g} s")
-    for name, want, got in (("l0", pb.p.l0, warm_start.l_start), ("l_end", pb.p.l_end, warm_start.l_final)):
+    for name, want, got in (("l0", pb.p.l0, profile.l_start), ("l_end", pb.p.l_end, profile.l_final)):
         if abs(want - got) > 1e-6 * max(1.0, abs(want)):
             raise ValueError(f"warm_start: the profile's trip has {name} = {got:g} m, the model's {want:g} m")
-    return initial_guess(pb, warm_start), None
 
 
 def same_shape(values: dict, guess: dict) -> bool:

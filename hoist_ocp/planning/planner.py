@@ -44,8 +44,8 @@ from .solution import OcpSolution
 from .transcription import (LOGGER, ProblemData, Dynamics, Scales, Variables, arrival_energy, check_duration,
                             check_warm_profile, collocate_dynamics, collocation_point, constraint_builders,
                             declare_variables, dynamics_rows, extract_solution, initial_guess, objective_integrands,
-                            quadrature_weights, same_shape, scaling, set_initial_values, setup_problem,
-                            sheave_force_bounds, solve_nlp, solver_options, warm_start_values)
+                            profile_start, quadrature_weights, same_shape, scaling, set_initial_values, setup_problem,
+                            sheave_force_bounds, solve_nlp, solver_options)
 
 #: The nominal plan's one scenario: the hoist as given.
 NOMINAL = Scenario("nominal")
@@ -246,17 +246,31 @@ def constrain_stages(block: ScenarioBlock) -> list:
 
 @dataclass
 class ScenarioTerms:
-    """One scenario's objective terms: the points' inputs U (n_in, M); the integrands phi(u)
-    (n_terms) with their Jacobian and the Hessian of c . phi, (u, c); the point part c . phi; the
-    coefficients c (n_terms, M), quadrature weight x factor; and the weighted energy at arrival."""
+    """One scenario's objective terms: the points' inputs U (n_in, M); at one point u, the integrands
+    phi (n_terms) and the point part c . phi in the symbols ``u``, ``c``; the coefficients c (n_terms,
+    M), quadrature weight x factor; and the weighted energy at arrival. The Functions a combination
+    needs are built on demand (:meth:`function`)."""
 
     inputs: ca.MX
-    integrands: ca.Function
-    jacobian: ca.Function
-    hessian: ca.Function
-    point: ca.Function
+    u: ca.MX
+    c: ca.MX
+    phi: ca.MX
+    weighted: ca.MX
     coeffs: ca.DM
     energy: ca.MX
+
+    def function(self, what: str) -> ca.Function:
+        """"integrands" u -> phi, "jacobian" u -> dphi/du, "point" (u, c) -> c . phi, "hessian" (u, c) ->
+        d2 (c . phi) / du2."""
+        if what == "integrands":
+            return ca.Function("objective_integrands", [self.u], [self.phi])
+        if what == "jacobian":
+            return ca.Function("objective_integrands_jacobian", [self.u], [ca.jacobian(self.phi, self.u)])
+        if what == "point":
+            return ca.Function("objective_point", [self.u, self.c], [self.weighted])
+        if what == "hessian":
+            return ca.Function("objective_point_hessian", [self.u, self.c], [ca.hessian(self.weighted, self.u)[0]])
+        raise ValueError(f"what = {what!r}: one of 'integrands', 'jacobian', 'point', 'hessian'")
 
 
 def scenario_terms(block: ScenarioBlock, weights) -> ScenarioTerms:
@@ -269,13 +283,9 @@ def scenario_terms(block: ScenarioBlock, weights) -> ScenarioTerms:
     weighted = c[0] * terms[0][0]
     for k, (phi_k, _) in enumerate(terms[1:], start=1):
         weighted = weighted + c[k] * phi_k
-    phi = ca.vertcat(*[phi_k for phi_k, _ in terms])
-    coeffs = ca.vertcat(*[factor * weights for _, factor in terms])
-    energy = pb.opt.w_energy * arrival_energy(pb, sc, var.Xp[:, pb.N]) / sc.energy
-    return ScenarioTerms(inputs=U, integrands=ca.Function("objective_integrands", [u], [phi]),
-                         jacobian=ca.Function("objective_integrands_jacobian", [u], [ca.jacobian(phi, u)]),
-                         hessian=ca.Function("objective_point_hessian", [u, c], [ca.hessian(weighted, u)[0]]),
-                         point=ca.Function("objective_point", [u, c], [weighted]), coeffs=coeffs, energy=energy)
+    return ScenarioTerms(inputs=U, u=u, c=c, phi=ca.vertcat(*[phi_k for phi_k, _ in terms]), weighted=weighted,
+                         coeffs=ca.vertcat(*[factor * weights for _, factor in terms]),
+                         energy=pb.opt.w_energy * arrival_energy(pb, sc, var.Xp[:, pb.N]) / sc.energy)
 
 
 def common_terms(first: ScenarioBlock) -> ca.MX:
@@ -294,11 +304,12 @@ def mean_objective(blocks: list) -> Objective:
     groups, J, integrals, energies = [], [], [], []
     for b in blocks:
         t = scenario_terms(b, weights)
-        integral = ca.sum2(t.point.map(t.inputs.shape[1])(t.inputs, t.coeffs))
+        integral = ca.sum2(t.function("point").map(t.inputs.shape[1])(t.inputs, t.coeffs))
         J.append(integral + t.energy)
+        # (one scenario: its J as it stands, no division by 1 in the graph)
         integrals.append(integral / count if count > 1 else integral)
         energies.append(t.energy / count if count > 1 else t.energy)
-        groups += [dynamics_group(b, t.inputs, (t.hessian, t.coeffs / count if count > 1 else t.coeffs)),
+        groups += [dynamics_group(b, t.inputs, (t.function("hessian"), t.coeffs / count if count > 1 else t.coeffs)),
                    *b.force_groups]
     rest = sum(energies[1:], energies[0]) + common_terms(first)
     objective = sum(integrals[1:], integrals[0]) + rest
@@ -323,7 +334,7 @@ def worst_objective(blocks: list) -> Objective:
     J, groups, sums = [], [], []
     for b in blocks:
         t = scenario_terms(b, weights)
-        phi = t.integrands.map(t.inputs.shape[1])(t.inputs)
+        phi = t.function("integrands").map(t.inputs.shape[1])(t.inputs)
         xe = b.variables.Xp[:, pb.N]
         e_fn, e_jac, e_hess = energy_functions(b)
         energy = e_fn(xe)
@@ -334,7 +345,7 @@ def worst_objective(blocks: list) -> Objective:
         opti.subject_to(Z / stages == per_interval)
         sums.append((Z, stages * per_interval))
         J.append(ca.sum1(Z) / stages + pb.opt.w_energy * energy / b.scales.energy)
-        groups += [dynamics_group(b, t.inputs), PointGroup(t.inputs, (phi,), t.jacobian, t.hessian),
+        groups += [dynamics_group(b, t.inputs), PointGroup(t.inputs, (phi,), t.function("jacobian"), t.function("hessian")),
                    PointGroup(xe, (energy,), e_jac, e_hess), *b.force_groups]
     bound = opti.variable()
     # every J_s is a sum of squares: the bound below by 0 keeps the first steps from driving it far
@@ -368,7 +379,7 @@ def block_starts(blocks: list, warm_start) -> tuple:
     """([every block's initial values], constraint multipliers or None): the S-curve's without a warm
     start; an :class:`OcpSolution` of a problem of the same size gives its primal-dual point, another
     one its profile, which (like a Profile) every block starts from (the internal model simulated
-    along it, :func:`.transcription.warm_start_values`)."""
+    along it, :func:`.transcription.profile_start`)."""
     if isinstance(warm_start, OcpSolution):
         check_warm_profile(blocks[0].problem, warm_start.profile)
         it = warm_start.iterate or {}
@@ -376,7 +387,7 @@ def block_starts(blocks: list, warm_start) -> tuple:
         if len(values) == len(blocks) and all(same_shape(v, b.guess) for v, b in zip(values, blocks)):
             return values, it.get("lam_g")
         warm_start = warm_start.profile
-    return [warm_start_values(b.problem, warm_start, b.guess)[0] for b in blocks], None
+    return [profile_start(b.problem, warm_start, b.guess) for b in blocks], None
 
 
 def configure(blocks: list, ob: Objective, eliminated: list, duals=None):

@@ -419,20 +419,14 @@ def initial_guess(pb: ProblemData, guess_profile=None) -> dict:
             "l": l_g, "v": v_g, "a": a_g, "j": np.diff(a_g) / (duration / N)}
 
 
-def warm_start_values(pb: ProblemData, warm_start, guess: dict):
-    """(initial values in the form of :func:`initial_guess`, constraint multipliers or None) of a warm
-    start (see :func:`.planner.optimize_profile`); ``guess`` (the S-curve's) when there is none."""
-    if warm_start is None:
-        return guess, None
-    if isinstance(warm_start, OcpSolution):
-        check_warm_profile(pb, warm_start.profile)
-        it = warm_start.iterate or {}
-        values = it.get("values")
-        if values is not None and same_shape(values, guess):
-            return values, it.get("lam_g")
-        warm_start = warm_start.profile
-    check_warm_profile(pb, warm_start)
-    return initial_guess(pb, warm_start), None
+def profile_start(pb: ProblemData, profile, guess: dict) -> dict:
+    """Initial values in the form of :func:`initial_guess` from a warm start's profile (checked:
+    :func:`check_warm_profile`), the internal model simulated along it; ``guess`` (the S-curve's) for
+    None. (A solution's primal-dual point: :func:`.planner.block_starts`.)"""
+    if profile is None:
+        return guess
+    check_warm_profile(pb, profile)
+    return initial_guess(pb, profile)
 
 
 def check_warm_profile(pb: ProblemData, profile):
@@ -820,7 +814,7 @@ def extract_solution(pb, sc, var, sol, info) -> OcpSolution:
 
 def solution_values(pb, var, sol) -> dict:
     """The solution in the form of :func:`initial_guess` (unscaled), and its constraint multipliers:
-    what a warm start from it sets (:func:`warm_start_values`)."""
+    what a warm start from it sets (:func:`.planner.block_starts`)."""
     N, Nh, d, nx = pb.N, pb.Nh, pb.d, pb.nx
 
     def value(expr, shape):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from hoist_ocp.planning.chain_rule import chain_rule_derivatives, product_map, scipy_matrix
-from hoist_ocp.planning.condensing import Lookup, triplets
+from hoist_ocp.planning.condensing import Assembled, Lookup, triplets
 
 
 def _toy(nonaffine_inputs=False, nonlinear_in_outputs=False):
@@ -60,8 +60,8 @@ def test_chain_rule_equals_ad_on_a_toy_nlp(split_objective):
         # the same two assembled in scipy from their parts (what the condensed solve evaluates)
         for name, args, ref in (("jac_g", (x, []), J_cr), ("hess_lag", (x, [], 0.3, lam), H_cr)):
             products = cr["products"][name]
-            *_, base, blocks = products.parts(*args)
-            nz = products.assemble(np.asarray(base).ravel(), np.asarray(blocks).ravel())
+            nz = Assembled(products)(*[np.asarray(a, dtype=float).ravel() for a in args])[-1]
+            assert (products.base is not None) == (name == "jac_g")  # (the Jacobian's A is constant)
             assert products.sparsity == ref.sparsity()
             assert np.allclose(nz, np.asarray(ref.nonzeros()), rtol=1e-12, atol=1e-13)
 

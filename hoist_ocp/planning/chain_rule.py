@@ -153,11 +153,13 @@ class LinearProducts:
     """A matrix of the form base + sum_k left_k · X_k · right_k evaluated as nz = base + T · blocks:
     ``parts`` maps the matrix Function's inputs to its leading outputs, then (nz(base) on
     ``sparsity``, [nz(X_1); nz(X_2); ...]); T (:func:`product_map`) is applied in scipy, several times
-    faster than CasADi's sparse product of the same matrices."""
+    faster than CasADi's sparse product of the same matrices.  ``base``: nz(base) when it is constant
+    (the Jacobian's A), evaluated once; ``parts`` then leaves it out (a million nonzeros a call)."""
 
     parts: ca.Function
     T: csr_matrix
     sparsity: ca.Sparsity
+    base: np.ndarray | None = None
 
     def assemble(self, base: np.ndarray, blocks: np.ndarray) -> np.ndarray:
         return base + self.T @ blocks
@@ -177,6 +179,17 @@ def linear_products(constant: ca.MX, terms: list, upper: bool = False) -> tuple:
     T.sum_duplicates()
     parts = (nonzeros(ca.project(constant, total.sparsity())), ca.vertcat(*[nonzeros(X) for _, X, _, _, _ in terms]))
     return total, parts, T
+
+
+def products_of(name: str, inputs: list, leading: list, parts: tuple, T: csr_matrix,
+                sparsity: ca.Sparsity) -> LinearProducts:
+    """The :class:`LinearProducts` of :func:`linear_products`'s ``parts`` (nz(base), the stacked blocks) as
+    a Function of ``inputs`` with the ``leading`` outputs first, nz(base) left out when it is constant."""
+    base, blocks = parts
+    if ca.depends_on(base, ca.veccat(*inputs)):
+        return LinearProducts(ca.Function(name, inputs, [*leading, base, blocks]), T, sparsity)
+    return LinearProducts(ca.Function(name, inputs, [*leading, blocks]), T, sparsity,
+                          np.asarray(ca.evalf(base), dtype=float).ravel())
 
 
 def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list, f_rest: ca.MX | None = None) -> dict:
@@ -229,10 +242,9 @@ def chain_rule_groups(x: ca.MX, p: ca.MX, f: ca.MX, g: ca.MX, groups: list, f_re
     hess, hess_parts, hess_T = linear_products(lam_f * hess_rest, hess_terms, upper=True)
     hess_lag = ca.Function("nlp_hess_l", [xs, ps, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"],
                            ["triu_hess_gamma_x_x"])
-    products = {"jac_g": LinearProducts(ca.Function("nlp_jac_g_parts", [xs, ps], [g_fn(xs, ps), *jac_parts]),
-                                        jac_T, jac.sparsity()),
-                "hess_lag": LinearProducts(ca.Function("nlp_hess_l_parts", [xs, ps, lam_f, lam_g], [*hess_parts]),
-                                           hess_T, hess.sparsity())}
+    products = {"jac_g": products_of("nlp_jac_g_parts", [xs, ps], [g_fn(xs, ps)], jac_parts, jac_T, jac.sparsity()),
+                "hess_lag": products_of("nlp_hess_l_parts", [xs, ps, lam_f, lam_g], [], hess_parts, hess_T,
+                                        hess.sparsity())}
     return {"jac_g": jac_g, "hess_lag": hess_lag, "products": products}
 
 

@@ -152,7 +152,10 @@ class Assembled:
 
     def __call__(self, *args) -> list:
         started = time.perf_counter()
-        *leading, base, blocks = self.parts(*args)
+        *leading, blocks = self.parts(*args)
+        base = self.products.base
+        if base is None:
+            *leading, base = leading
         out = [*leading, self.products.assemble(base, blocks)]
         self.calls, self.seconds = self.calls + 1, self.seconds + time.perf_counter() - started
         return out

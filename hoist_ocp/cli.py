@@ -614,10 +614,11 @@ def _add_optimize(sub):
                     help="factor on the torsion and bounce integrands over the hold (-; default %(default)s)")
     op.add_argument("--intervals", type=int, default=OcpOptions.intervals, help="collocation intervals")
     op.add_argument("--solver", choices=OCP_SOLVERS, default=OcpOptions.solver,
-                    help="NLP solver: ipopt, or fatrop (the stage structure declared; fixed duration only)")
+                    help="NLP solver: ipopt, or fatrop (the stage structure declared, condensed like IPOPT's; fixed "
+                         "duration, one scenario, no sheave-force bounds)")
     op.add_argument("--full-space", action="store_true",
-                    help="IPOPT on the full NLP (collocation coordinates kept as variables) instead of the condensed "
-                         "one (the default with IPOPT): the same optimum, slower")
+                    help="the solver on the full NLP (collocation coordinates kept as variables) instead of the "
+                         "condensed one (the default): the same optimum, slower")
     op.add_argument("--mu-strategy", choices=MU_STRATEGIES, default=None,
                     help="IPOPT's barrier update (monotone: fewer iterations with a turning sheave, docs/planner.md); "
                          "default adaptive")

@@ -140,10 +140,12 @@ def test_condensed_solve_reaches_the_full_space_optimum():
 
 def test_condensed_option_is_validated():
     assert ocp.OcpOptions().condensed is True
-    assert ocp.OcpOptions(solver="fatrop").condensed is False
+    assert ocp.OcpOptions(solver="fatrop").condensed is True
+    assert ocp.OcpOptions(solver="fatrop", derivatives="ad").condensed is False
+    assert ocp.OcpOptions(declaration="stages").condensed is False
     assert ocp.OcpOptions(free_time=True).condensed is False
-    with pytest.raises(ValueError, match="condensed = True: needs solver = 'ipopt'"):
-        ocp.OcpOptions(solver="fatrop", condensed=True)
+    with pytest.raises(ValueError, match="condensed = True: needs derivatives = 'chain_rule' and declaration = 'stages'"):
+        ocp.OcpOptions(solver="fatrop", derivatives="ad", condensed=True)
     with pytest.raises(ValueError, match="condensed = 'yes': must be True, False or None"):
         ocp.OcpOptions(condensed="yes")
 

@@ -223,24 +223,28 @@ def test_hold_phase_after_arrival_is_collocated_and_predicts_the_residual():
 def test_stagewise_declaration_is_the_same_nlp_and_fatrop_solves_it(short_trip):
     """FATROP needs the NLP declared stage by stage. That declaration has the block declaration's
     variables and constraints (counts equal) in another order; IPOPT on it and FATROP both solve
-    it within the limits. The problem has more than one local optimum and which one a solver
-    reaches depends on its path: measured here IPOPT (block) 0.4441, IPOPT (stage-wise) and FATROP
-    0.4825 (8.6 % higher); with a 0.9 s hold IPOPT 0.4453 both ways, FATROP 0.4869. So the
+    it within the limits, FATROP by default condensed (the collocation coordinates eliminated, the
+    stage order kept) and in the full space. The problem has more than one local optimum and which
+    one a solver reaches depends on its path: measured here IPOPT (block) 0.4441, IPOPT (stage-wise)
+    and FATROP 0.4825 (8.6 % higher); with a 0.9 s hold IPOPT 0.4453 both ways, FATROP 0.4869. So the
     objectives are held to [1, 1.15] x IPOPT's block optimum, not to equality. Free time with
     FATROP is refused."""
     p, sol = short_trip
     kw = dict(intervals=40, jerk_max=5.0, verbose=False, mu_strategy="monotone", ocp_modes=2, degree=3, w_u=1.0)
     staged = ocp.optimize_profile(p, 12.0, **kw, declaration="stages")
     fat = ocp.optimize_profile(p, 12.0, **dict(kw, solver="fatrop", mu_strategy=None))
-    # FATROP takes the chain-rule derivatives (through nlpsol's function cache): CasADi's AD of the whole
-    # NLP gives the same iterates
+    assert fat.stats["condensed"]
+    full = ocp.optimize_profile(p, 12.0, **dict(kw, solver="fatrop", mu_strategy=None, condensed=False))
+    # FATROP in the full space takes the chain-rule derivatives (through nlpsol's function cache):
+    # CasADi's AD of the whole NLP gives the same iterates
     fat_ad = ocp.optimize_profile(p, 12.0, **dict(kw, solver="fatrop", mu_strategy=None, derivatives="ad"))
-    assert fat.stats["derivatives"] == "chain_rule" and fat_ad.stats["iterations"] == fat.stats["iterations"]
-    assert fat.stats["objective"] == pytest.approx(fat_ad.stats["objective"], rel=1e-9)
+    assert full.stats["derivatives"] == "chain_rule" and fat_ad.stats["iterations"] == full.stats["iterations"]
+    assert full.stats["objective"] == pytest.approx(fat_ad.stats["objective"], rel=1e-9)
+    assert not full.stats["condensed"] and not fat_ad.stats["condensed"]
     for name in ("variables", "constraints"):
         assert staged.stats[name] == fat.stats[name] == sol.stats[name]
     assert fat.stats["success"] and fat.stats["solver"] == "fatrop" and fat.stats["iterations"] > 0
-    for other in (staged, fat):
+    for other in (staged, fat, full):
         assert sol.stats["objective"] * (1 - 1e-6) <= other.stats["objective"] <= 1.15 * sol.stats["objective"]
     table = ocp.profile_table(fat.profile, 0.01)
     assert np.abs(table[:, 3]).max() <= p.a_max + 1e-6 and np.abs(table[:, 4]).max() <= 5.0 + 1e-6

@@ -554,12 +554,49 @@ def lagrangian_gradient(cn: CondensedNlp, w, lam_f, lam_r) -> list:
     return [f, g, float(lam_f[0]) * cn.gradient(w) + J.T @ lam_r, np.zeros(len(cn.p))]
 
 
-def condensed_solver(cn: CondensedNlp, options: dict, plugin_options: dict | None = None):
-    """An IPOPT nlpsol on the condensed NLP (w, p) -> (f, g_r); ``options``: IPOPT's.  Returns
-    (solver, the Functions it calls, which must be kept alive with it)."""
+def symmetric_pattern(upper: ca.Sparsity) -> tuple:
+    """(the full symmetric pattern of an upper-triangular one, for each of its nonzeros the index of the
+    upper one holding its value)."""
+    rows, cols = triplets(upper)
+    off = rows != cols
+    full = ca.Sparsity.triplet(upper.size1(), upper.size2(), np.concatenate([rows, cols[off]]).tolist(),
+                               np.concatenate([cols, rows[off]]).tolist())
+    return full, Lookup(rows, cols, symmetric=True)(*triplets(full))
+
+
+def fatrop_functions(cn: CondensedNlp) -> dict:
+    """The condensed NLP's derivatives in the signatures CasADi's FATROP plugin takes from its function
+    cache (as :func:`.chain_rule.fatrop_cache` for the full NLP): ``nlp_grad_f`` (x, p) -> grad f;
+    ``nlp_jac_g`` (x, p) -> (g, jac_g); ``nlp_hess_l`` (x, p, lam_f, lam_g) -> (the Lagrangian's gradient,
+    its full symmetric Hessian)."""
+    x, p, s, gs = (ca.Sparsity.dense(n) for n in (cn.n_w, len(cn.p), 1, cn.n_r))
+    full, index = symmetric_pattern(cn.hess_pattern.sparsity)
+    colind, row = cn.jac_pattern.sparsity.get_ccs()
+    shape = (cn.n_r, cn.n_w)
+
+    def hess_l(w, _, lam_f, lam_r):
+        lf = float(lam_f[0])
+        jacobian = csc_matrix((cn.jacobian(w), np.asarray(row), np.asarray(colind)), shape=shape)
+        return [lf * cn.gradient(w) + jacobian.T @ lam_r, cn.hessian(w, lf, lam_r)[index]]
+    return {"nlp_grad_f": Oracle("nlp_grad_f", [x, p], [x], lambda w, _: [cn.gradient(w)], (["x", "p"], ["grad_f_x"])),
+            "nlp_jac_g": Oracle("nlp_jac_g", [x, p], [gs, cn.jac_pattern.sparsity],
+                                lambda w, _: [cn.values(w)[1], cn.jacobian(w)], (["x", "p"], ["g", "jac_g_x"])),
+            "nlp_hess_l": Oracle("nlp_hess_l", [x, p, s, gs], [x, full], hess_l,
+                                 (["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"]))}
+
+
+def condensed_solver(cn: CondensedNlp, options: dict, plugin_options: dict | None = None, solver: str = "ipopt"):
+    """An nlpsol of ``solver`` (IPOPT, or FATROP on the stage-declared NLP) on the condensed NLP (w, p)
+    -> (f, g_r); ``options``: the solver's own.  Returns (solver, the Functions it calls, which must be
+    kept alive with it)."""
     fns = solver_functions(cn)
     w, p = ca.MX.sym("w", cn.n_w), ca.MX.sym("p", len(cn.p))
     nlp = {"x": w, "p": p, "f": fns["f"](w, p), "g": fns["g"](w, p)}
+    if solver == "fatrop":
+        # FATROP's plugin has no options for the derivatives: it takes them from the cache by name
+        fns.update(fatrop_functions(cn))
+        cache = {name: fns[name] for name in ("nlp_grad_f", "nlp_jac_g", "nlp_hess_l", "nlp_grad")}
+        return ca.nlpsol("condensed", "fatrop", nlp, dict(plugin_options or {}, cache=cache, fatrop=options)), fns
     opts = dict(plugin_options or {}, grad_f=fns["grad_f"], jac_g=fns["jac_g"], hess_lag=fns["hess_lag"],
                 cache={"nlp_grad": fns["nlp_grad"]}, ipopt=options)
     return ca.nlpsol("condensed", "ipopt", nlp, opts), fns
@@ -593,20 +630,22 @@ class IterationReport(ca.Callback):
 
 
 class OptiCondensed:
-    """An :class:`casadi.Opti` problem solved condensed by IPOPT.
+    """An :class:`casadi.Opti` problem solved condensed by IPOPT, or by FATROP (``solver``; the NLP
+    declared stage by stage, whose order the condensed NLP keeps).
 
     ``derivatives``: the full NLP's ``jac_g`` and ``hess_lag`` (e.g. the chain rule's), and optionally
     ``products`` (see :class:`FullNlp`);
     ``eliminated``: pairs (variables, rows of opti.g) — each a block family of collocation states
-    and the dynamics rows that fix them (linear in them); ``options``: IPOPT's; ``duals``: the full
+    and the dynamics rows that fix them (linear in them); ``options``: the solver's; ``duals``: the full
     NLP's constraint multipliers to start from (IPOPT's warm start); ``report(iteration, f, x,
-    infeasibility)`` after every iteration (x the full point).  :meth:`solve` returns (a :class:`Values` of the
-    solution or last iterate, the solver's statistics).
+    infeasibility)`` after every iteration (x the full point; IPOPT only).  :meth:`solve` returns (a
+    :class:`Values` of the solution or last iterate, the solver's statistics).
     """
 
-    def __init__(self, opti, derivatives: dict, eliminated: list, options: dict, duals=None, report=None):
+    def __init__(self, opti, derivatives: dict, eliminated: list, options: dict, duals=None, report=None,
+                 solver: str = "ipopt"):
         x, p, f, g = opti.x, opti.p, opti.f, opti.g
-        self.opti, self.options, self.duals, self.report = opti, options, duals, report
+        self.opti, self.options, self.duals, self.report, self.solver = opti, options, duals, report, solver
         full = FullNlp(f=ca.Function("nlp_f", [x, p], [f]), g=ca.Function("nlp_g", [x, p], [g]),
                        jac_g=derivatives["jac_g"], grad_f=ca.Function("nlp_grad_f", [x, p], [f, ca.gradient(f, x)]),
                        hess_lag=derivatives["hess_lag"], products=derivatives.get("products"))
@@ -634,7 +673,12 @@ class OptiCondensed:
                 self.report(k, f, cn.full_x(w), violation)
             callback = IterationReport(sparsities, report)
             plugin["iteration_callback"] = callback
-        solver, self.functions = condensed_solver(cn, self.options, plugin)
+        if self.solver == "fatrop":
+            # structure_detection "auto": the stages from the order of the declaration (kept by the
+            # condensed NLP) and the equality rows; expand=False: the callbacks are no SX
+            plugin.update(structure_detection="auto", expand=False, debug=False,
+                          equality=[bool(e) for e in self.lbg[cn.r_idx] == self.ubg[cn.r_idx]])
+        solver, self.functions = condensed_solver(cn, self.options, plugin, self.solver)
         args = {"x0": self.x0[cn.w_idx], "p": self.p0, "lbg": self.lbg[cn.r_idx], "ubg": self.ubg[cn.r_idx]}
         if self.duals is not None:
             args["lam_g0"] = np.asarray(self.duals, dtype=float).ravel()[cn.r_idx]

@@ -215,10 +215,12 @@ def constrain(blocks: list, pinned=None) -> list:
 def constrain_stages(block: ScenarioBlock) -> list:
     """One scenario's constraints stage by stage (FATROP's structure detection reads the order):
     stage k's gap-closing constraint (the next state alone on the left), then its own constraints;
-    the columns of the mapped dynamics of stage k are j (N + Nh) + k. Nothing is eliminated: []."""
+    the columns of the mapped dynamics of stage k are j (N + Nh) + k. Returns [(the collocation
+    coordinates, their dynamics rows in g)], what a condensed solve eliminates (as :func:`constrain`)."""
     pb, var, dy = block.problem, block.variables, block.dynamics
     stage, speed, torsion, start, final, timing = constraint_builders(pb, block.scales, var, dy)
     opti, N, Nh, d, stages = var.opti, pb.N, pb.Nh, pb.d, var.stage_vars[0]
+    rows = []
     for c in timing:  # (FATROP has no free time: empty)
         opti.subject_to(c)
     for k in range(N + Nh):
@@ -228,7 +230,9 @@ def constrain_stages(block: ScenarioBlock) -> list:
         for c in own:
             opti.subject_to(c)
         cols = [j * (N + Nh) + k for j in range(d)]
+        first = opti.ng
         opti.subject_to(ca.vec(dy.force[:, cols]) == 0)
+        rows.extend(range(first, opti.ng))
         if k < N:
             for c in speed(slice(k, k + 1)) + torsion(slice(k, k + 1), slice(0, 0)):
                 opti.subject_to(c)
@@ -241,7 +245,7 @@ def constrain_stages(block: ScenarioBlock) -> list:
         for c in final:
             opti.subject_to(c)
     block.force_groups = sheave_force_bounds(pb, var, dy)
-    return []
+    return [(var.XC + var.XCH, rows)]
 
 
 @dataclass
@@ -426,9 +430,13 @@ def configure(blocks: list, ob: Objective, eliminated: list, duals=None):
 
 
 def condensed_setup(opti, opt, derivatives, eliminated, duals, worst=None) -> OptiCondensed:
-    """The condensed solve (:class:`.condensing.OptiCondensed`) with IPOPT's options of ``opt``; when
-    verbose a progress record per iteration, with the worst scenario's J_s (``worst``, MX in x) if given."""
+    """The condensed solve (:class:`.condensing.OptiCondensed`) with the solver's options of ``opt``; when
+    verbose a progress record per iteration, with the worst scenario's J_s (``worst``, MX in x) if given
+    (FATROP: its own log instead, which calls no callback)."""
     _, solver_opts = solver_options(opt, duals is not None)
+    if opt.solver == "fatrop":
+        return OptiCondensed(opti, derivatives, eliminated, dict(solver_opts, print_level=5 if opt.verbose else 0),
+                             duals, None, "fatrop")
     worst_fn = None if worst is None else ca.Function("worst", [opti.x], [worst])  # (the NLP has no parameters)
 
     def report(i, f, x, infeasibility):

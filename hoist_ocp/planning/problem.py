@@ -78,9 +78,10 @@ class OcpOptions:
     # own derivatives (fixed duration only); "ad": CasADi differentiates the whole NLP (free time,
     # FATROP, and as the reference the chain rule is tested against)
     derivatives: str | None = None   # None: "chain_rule" where it applies, else "ad"
-    # IPOPT on the condensed NLP: the collocation coordinates eliminated interval by interval
-    # (planning.condensing), so the KKT system it factorises has a third of the rows; the same
-    # optimum. Needs the chain-rule derivatives. None: where they apply
+    # the solver on the condensed NLP: the collocation coordinates eliminated interval by interval
+    # (planning.condensing), so the KKT system IPOPT factorises has a third of the rows, and FATROP's
+    # stages shrink to the interval's states and jerk; the same optimum. Needs the chain-rule
+    # derivatives. None: where they apply
     condensed: bool | None = None
     # the collocation point's residual, Jacobian and Hessian compiled to C (planning.compiled_points,
     # cached on disk; the condensed solve only, which never differentiates them). None: where it pays,
@@ -176,15 +177,17 @@ class OcpOptions:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: must be >= 0")
 
     def _condensed_where_it_applies(self):
-        """``condensed``: None becomes True with IPOPT, the chain rule and the block declaration."""
-        applies = self.solver == "ipopt" and self.derivatives == "chain_rule" and self.declaration == "blocks"
+        """``condensed``: None becomes True with the chain rule and IPOPT (the block declaration) or
+        FATROP (the stage declaration, which the condensed NLP keeps)."""
+        declared = "stages" if self.solver in STAGEWISE_SOLVERS else "blocks"
+        applies = self.derivatives == "chain_rule" and self.declaration == declared
         if self.condensed is None:
             object.__setattr__(self, "condensed", applies)
         if not isinstance(self.condensed, bool):
             raise ValueError(f"condensed = {self.condensed!r}: must be True, False or None (where it applies)")
         if self.condensed and not applies:
-            raise ValueError(f"condensed = True: needs solver = 'ipopt', derivatives = 'chain_rule' and declaration "
-                             f"= 'blocks' (not {self.solver!r}, {self.derivatives!r}, {self.declaration!r})")
+            raise ValueError(f"condensed = True: needs derivatives = 'chain_rule' and declaration = {declared!r} with "
+                             f"solver = {self.solver!r} (not {self.derivatives!r}, {self.declaration!r})")
         if self.compiled is not None and not isinstance(self.compiled, bool):
             raise ValueError(f"compiled = {self.compiled!r}: must be True, False or None (where it pays)")
         if self.compiled and not self.condensed:

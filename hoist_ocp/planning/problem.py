@@ -74,13 +74,13 @@ class OcpOptions:
     degree: int = 5
     scheme: str = "radau"
     solver: str = "ipopt"
-    # "chain_rule": IPOPT gets the exact Jacobian and Hessian assembled from the collocation points'
-    # own derivatives (fixed duration only); "ad": CasADi differentiates the whole NLP (free time,
-    # FATROP, and as the reference the chain rule is tested against)
+    # "chain_rule": the solver gets the exact Jacobian and Hessian assembled from the collocation points'
+    # own derivatives (fixed duration only); "ad": CasADi differentiates the whole NLP (free time, and
+    # as the reference the chain rule is tested against)
     derivatives: str | None = None   # None: "chain_rule" where it applies, else "ad"
     # the solver on the condensed NLP: the collocation coordinates eliminated interval by interval
     # (planning.condensing), so the KKT system IPOPT factorises has a third of the rows, and FATROP's
-    # stages shrink to the interval's states and jerk; the same optimum. Needs the chain-rule
+    # stages shrink to the interval's states and profile; the same optimum. Needs the chain-rule
     # derivatives. None: where they apply
     condensed: bool | None = None
     # the collocation point's residual, Jacobian and Hessian compiled to C (planning.compiled_points,

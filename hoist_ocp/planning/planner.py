@@ -212,6 +212,24 @@ def constrain(blocks: list, pinned=None) -> list:
     return eliminated
 
 
+class RowCounter:
+    """Adds constraints to an Opti and counts their rows: ``Opti.ng`` passes over every constraint, so
+    reading it per stage would make a stage-wise declaration quadratic in the stages."""
+
+    def __init__(self, opti):
+        self.opti, self.count = opti, opti.ng
+
+    def add(self, constraint) -> range:
+        """Add ``constraint``; the range of its rows in g."""
+        self.opti.subject_to(constraint)
+        first, self.count = self.count, self.count + constraint.numel()
+        return range(first, self.count)
+
+    def check(self):
+        if self.count != self.opti.ng:
+            raise RuntimeError(f"{self.count} constraint rows counted, the NLP has {self.opti.ng}")
+
+
 def constrain_stages(block: ScenarioBlock) -> list:
     """One scenario's constraints stage by stage (FATROP's structure detection reads the order):
     stage k's gap-closing constraint (the next state alone on the left), then its own constraints;
@@ -219,31 +237,30 @@ def constrain_stages(block: ScenarioBlock) -> list:
     coordinates, their dynamics rows in g)], what a condensed solve eliminates (as :func:`constrain`)."""
     pb, var, dy = block.problem, block.variables, block.dynamics
     stage, speed, torsion, start, final, timing = constraint_builders(pb, block.scales, var, dy)
-    opti, N, Nh, d, stages = var.opti, pb.N, pb.Nh, pb.d, var.stage_vars[0]
-    rows = []
+    N, Nh, d, stages = pb.N, pb.Nh, pb.d, var.stage_vars[0]
+    g, rows = RowCounter(var.opti), []
     for c in timing:  # (FATROP has no free time: empty)
-        opti.subject_to(c)
+        g.add(c)
     for k in range(N + Nh):
         nxt = ca.vertcat(dy.X_next[:, k], dy.S_next[:, k]) if k < N else dy.XH_next[:, k - N]
-        opti.subject_to(stages[k + 1] == nxt)
+        g.add(stages[k + 1] == nxt)
         own = start if k == 0 else stage(slice(k, k + 1)) if k < N else final if k == N else []
         for c in own:
-            opti.subject_to(c)
+            g.add(c)
         cols = [j * (N + Nh) + k for j in range(d)]
-        first = opti.ng
-        opti.subject_to(ca.vec(dy.force[:, cols]) == 0)
-        rows.extend(range(first, opti.ng))
+        rows.extend(g.add(ca.vec(dy.force[:, cols]) == 0))
         if k < N:
             for c in speed(slice(k, k + 1)) + torsion(slice(k, k + 1), slice(0, 0)):
-                opti.subject_to(c)
+                g.add(c)
         elif pb.opt.theta_max is not None:
             for c in torsion(slice(0, 0), slice(k - N, k - N + 1)):
-                opti.subject_to(c)
+                g.add(c)
         if k < N and pb.opt.jerk_max:
-            opti.subject_to(opti.bounded(-1, var.Jk[k], 1))
+            g.add(var.opti.bounded(-1, var.Jk[k], 1))
     if not Nh:
         for c in final:
-            opti.subject_to(c)
+            g.add(c)
+    g.check()
     block.force_groups = sheave_force_bounds(pb, var, dy)
     return [(var.XC + var.XCH, rows)]
 

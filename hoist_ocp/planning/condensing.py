@@ -338,7 +338,7 @@ class CondensedNlp:
         self.jac_fn = Assembled(products["jac_g"]) if "jac_g" in products else Buffered(nlp.jac_g)
         self.hess_fn = Assembled(products["hess_lag"]) if "hess_lag" in products else Buffered(nlp.hess_lag)
         self.x = np.asarray(x0, dtype=float).ravel().copy()
-        self.state, self.inverse, self.linear = None, None, None
+        self.state, self.inverse, self.linear, self.jac_columns = None, None, None, None
         self.evaluations = {"points": 0, "exact points": 0, "jacobians": 0, "hessians": 0}
 
     @staticmethod
@@ -445,6 +445,14 @@ class CondensedNlp:
         products = np.concatenate([m.jry.times(s["Je"], Yw).ravel() for m, Yw in zip(self.maps, s["Yw"])])
         return self.jac_pattern.assemble(s["J"], products)
 
+    def lagrangian_gradient(self, w, lam_f: float, lam_r) -> np.ndarray:
+        """lam_f grad f_r + J_r^T lam_r (J_r in scipy on its pattern's compressed columns)."""
+        if self.jac_columns is None:
+            colind, row = self.jac_pattern.sparsity.get_ccs()
+            self.jac_columns = (np.asarray(row, dtype=np.int64), np.asarray(colind, dtype=np.int64))
+        J = csc_matrix((self.jacobian(w), *self.jac_columns), shape=(self.n_r, self.n_w))
+        return lam_f * self.gradient(w) + J.T @ np.asarray(lam_r, dtype=float)
+
     def full_multipliers(self, w, lam_f: float, lam_r) -> np.ndarray:
         """The full NLP's constraint multipliers: lam_r on the kept rows and on the dynamics rows
         eta = -C^{-T} (lam_f df/dy + dg_r/dy^T lam_r), block by block."""
@@ -550,8 +558,7 @@ def solver_functions(cn: CondensedNlp) -> dict:
 def lagrangian_gradient(cn: CondensedNlp, w, lam_f, lam_r) -> list:
     """(f, g_r, lam_f grad f_r + J_r^T lam_r, the parameters' part: zero)."""
     f, g = cn.values(w)
-    J = ca.DM(cn.jac_pattern.sparsity, cn.jacobian(w)).sparse()
-    return [f, g, float(lam_f[0]) * cn.gradient(w) + J.T @ lam_r, np.zeros(len(cn.p))]
+    return [f, g, cn.lagrangian_gradient(w, float(lam_f[0]), lam_r), np.zeros(len(cn.p))]
 
 
 def symmetric_pattern(upper: ca.Sparsity) -> tuple:
@@ -571,13 +578,10 @@ def fatrop_functions(cn: CondensedNlp) -> dict:
     its full symmetric Hessian)."""
     x, p, s, gs = (ca.Sparsity.dense(n) for n in (cn.n_w, len(cn.p), 1, cn.n_r))
     full, index = symmetric_pattern(cn.hess_pattern.sparsity)
-    colind, row = cn.jac_pattern.sparsity.get_ccs()
-    shape = (cn.n_r, cn.n_w)
 
     def hess_l(w, _, lam_f, lam_r):
         lf = float(lam_f[0])
-        jacobian = csc_matrix((cn.jacobian(w), np.asarray(row), np.asarray(colind)), shape=shape)
-        return [lf * cn.gradient(w) + jacobian.T @ lam_r, cn.hessian(w, lf, lam_r)[index]]
+        return [cn.lagrangian_gradient(w, lf, lam_r), cn.hessian(w, lf, lam_r)[index]]
     return {"nlp_grad_f": Oracle("nlp_grad_f", [x, p], [x], lambda w, _: [cn.gradient(w)], (["x", "p"], ["grad_f_x"])),
             "nlp_jac_g": Oracle("nlp_jac_g", [x, p], [gs, cn.jac_pattern.sparsity],
                                 lambda w, _: [cn.values(w)[1], cn.jacobian(w)], (["x", "p"], ["g", "jac_g_x"])),

@@ -30,7 +30,7 @@ from .scenarios import check_scenarios, load_scenarios, parse_scenario, scenario
 from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
 from . import planning
 from .planning import SOLVERS as OCP_SOLVERS
-from .planning import LINE_SEARCHES, MU_STRATEGIES, ROBUST_MODES, OcpError, OcpOptions
+from .planning import LINE_SEARCHES, MU_STRATEGIES, ROBUST_MODES, ROBUST_STARTS, OcpError, OcpOptions
 from .simulation import METHODS, SimulationError, simulate
 from .sweeps import METRIC_NAMES as SWEEP_METRICS
 from .sweeps import SWEEP_PROFILES, SweepSpec, check_points, metric_unit, parse_vary, sweep
@@ -325,8 +325,12 @@ def cmd_optimize(args):
         raise InputError(f"--robust {args.robust}: combines scenarios' objectives; give --scenario or --scenarios")
     ocp.OcpOptions(duration=args.duration, **options)  # every option checked before the solve
     warm = _warm_start_from_args(args, p)
+    if args.robust_start is not None and (scenarios is None or warm is not None):
+        raise InputError(f"--robust-start {args.robust_start}: the start of a plan over scenarios (--scenario or "
+                         "--scenarios) without --warm-start")
     if scenarios is not None:
-        return _optimize_robust(args, p, scenarios, dict(options, warm_start=warm), (out, report, plot, saved))
+        return _optimize_robust(args, p, scenarios, dict(options, warm_start=warm if warm is not None else
+                                                         args.robust_start), (out, report, plot, saved))
     sol = ocp.optimize_profile(p, args.duration, warm_start=warm, **options)
     refs = planning.reference_profiles(p, sol.profile)  # the trapezoid and the S-curve of the same trip
     profiles = {"trapezoid": refs["trapezoid"], "scurve": refs["scurve"], "optimized": sol.profile}
@@ -397,9 +401,20 @@ def _optimize_robust(args, p, scenarios, options, paths):
             "verified by simulation; % of each scenario's trapezoid:\n\n" + evaluation.markdown()
             + f"\nSolver {st['solver']}: {st['status']}, {st['iterations']} iterations, {st['solve_time']:.1f} s "
             f"(+ {st['build_time']:.1f} s to build); {st['variables']} variables, {st['constraints']} constraints.\n"
-            + line)
+            + _start_line(st) + line)
     return _write_evaluated(args, (out, ocp.profile_csv_writer(sol.profile)), report, plot, text, evaluation,
                             _solution_output(saved, sol))
+
+
+def _start_line(stats) -> str:
+    """The report's line on where a robust plan started."""
+    plan = stats.get("start_plan") or {}
+    if stats.get("start") == "nominal":
+        return (f"Started from the first scenario's own optimum: {plan['iterations']} iterations, "
+                f"{plan['solve_time']:.1f} s (+ {plan['build_time']:.1f} s to build).\n")
+    failed = f" (the nominal start failed: {plan['error']})" if "error" in plan else ""
+    return {"scurve": f"Started from the S-curve{failed}.\n", "given plan": "Started from the given plan.\n"}.get(
+        stats.get("start"), "")
 
 
 def _write_evaluated(args, main_output, report, plot, text, evaluation, more=()):
@@ -643,6 +658,10 @@ def _add_optimize(sub):
     _add_scenario_options(op)
     op.add_argument("--robust", choices=ROBUST_MODES, default=None,
                     help="with scenarios: minimise the worst scenario's objective, or the mean; default worst")
+    op.add_argument("--robust-start", choices=ROBUST_STARTS, default=None,
+                    help="with scenarios and no --warm-start: start from the first scenario's own optimum (planned "
+                         "first) or from the S-curve; default nominal for a fixed excitation, scurve under a "
+                         "turning sheave")
     op.add_argument("--out", required=True, help="profile .csv: t, l, v, a, jerk every 0.01 s")
     op.add_argument("--report", default=None, help="metrics table .md (trapezoid, S-curve, optimized)")
     op.add_argument("--plot", default=None, help=".png: profiles and u1, theta1 side by side "

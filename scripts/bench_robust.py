@@ -4,6 +4,7 @@ band of excitation frequencies.
 
 Usage: python scripts/bench_robust.py [--duration 47] [--scenarios paper_scenarios] [--counts 1,3,7] [--full-space]
                                       [--line-search filter|cg-penalty] [--robust worst|mean] [--intervals 225]
+                                      [--start nominal|scurve]
                                       [--save-profiles DIR]
        python scripts/bench_robust.py --evaluate PROFILE.csv [PROFILE.csv ...]   (no solve: judge given profiles)
 Prints a table: per profile the solver's iterations and times (when solved), the worst case over the set
@@ -63,6 +64,8 @@ def main():
     ap.add_argument("--full-space", action="store_true", help="IPOPT on the full NLP, not the condensed one")
     ap.add_argument("--line-search", choices=ho.planning.LINE_SEARCHES, default=None,
                     help="IPOPT's line search (default: cg-penalty under a turning sheave, else filter)")
+    ap.add_argument("--start", choices=ho.planning.ROBUST_STARTS, default=None,
+                    help="the robust NLP's start (default: nominal for a fixed excitation, scurve under a sheave)")
     ap.add_argument("--evaluate", nargs="+", default=None, metavar="PROFILE.csv", help="judge these, solve nothing")
     args = ap.parse_args()
     p = ho.load_model("paper")
@@ -70,7 +73,7 @@ def main():
     combos = [parse_scenario(c) for c in COMBINATIONS]
     print(f"{platform.machine()}, Python {platform.python_version()}, {os.cpu_count()} cores; verified on the "
           f"{p.basis} model, n = {p.n}; set {args.scenarios}\n")
-    print("| profile | iterations, build + solve (s) | worst over the set | worst over the combinations | "
+    print("| profile | iterations, build + solve (s) [the nominal start's] | worst over the set | worst over the combinations | "
           "design point | band rms of residual_u1 / trapezoid |")
     print("|---|---|---|---|---|---|")
     if args.evaluate:
@@ -80,9 +83,12 @@ def main():
     for k in (int(c) for c in args.counts.split(",")):
         sol = optimize_robust(p, every[:k], args.duration, robust=args.robust, intervals=args.intervals,
                               condensed=False if args.full_space else None, line_search=args.line_search,
-                              verbose=False)
+                              warm_start=args.start, verbose=False)
         st = sol.stats
         solve = f"{st['iterations']}, {st['build_time']:.1f} + {st['solve_time']:.1f}"
+        if st["start"] == "nominal":
+            first = st["start_plan"]
+            solve += f" [{first['iterations']}, {first['build_time']:.1f} + {first['solve_time']:.1f}]"
         print(row(f"robust, {k} scenario(s), T = {args.duration:g} s", solve,
                   judge(p, sol.profile, every, combos)), flush=True)
         if args.save_profiles:

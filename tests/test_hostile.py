@@ -143,6 +143,7 @@ def test_nlp_size_estimate_matches_the_built_problem():
     (["--solver", "fatrop", "--mu-strategy", "monotone"], "mu_strategy"),
     (["--solver", "fatrop", "--line-search", "filter"], "line_search"),
     (["--robust", "mean"], "--robust"),
+    (["--robust-start", "scurve"], "--robust-start"),
     (["--time-weight", "2"], "time_weight"),
 ])
 def test_planner_refuses_before_it_builds(tmp_path, capsys, args, words):

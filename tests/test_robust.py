@@ -10,7 +10,8 @@ import hoist_ocp as ho
 from hoist_ocp.cli import main
 from hoist_ocp.planning import ocp
 from hoist_ocp.planning.evaluation import evaluate_profile, read_evaluation
-from hoist_ocp.planning.robust import optimize_robust, scenario_objectives
+from hoist_ocp.planning.problem import OcpOptions
+from hoist_ocp.planning.robust import optimize_robust, robust_start, scenario_objectives
 from hoist_ocp.scenarios import (FIXED_FIELDS, ScenarioError, check_scenarios, load_scenarios, make_scenario,
                                  parse_scenario)
 
@@ -188,6 +189,38 @@ def test_robust_plan_warm_starts(two_scenarios, tmp_path):
     assert max(mean.stats["scenario_objectives"]) >= max(robust.stats["scenario_objectives"]) * (1 - 1e-6)
 
 
+@pytest.mark.slow
+def test_robust_plan_starts_from_the_nominal_optimum(two_scenarios):
+    """By default (a fixed excitation) the robust NLP starts from the first scenario's own optimum: that
+    start is the nominal plan of scenario a (the same iterations and objective), and the robust optimum
+    is the one the S-curve start reaches."""
+    p, scenarios, robust, _ = two_scenarios
+    assert robust.stats["start"] == "nominal"
+    nominal = ocp.optimize_profile(p, 12.0, theta_max=0.03, **SMALL)
+    assert robust.stats["start_plan"]["iterations"] == nominal.stats["iterations"]
+    assert robust.stats["start_plan"]["objective"] == pytest.approx(nominal.stats["objective"], rel=1e-9)
+    cold = optimize_robust(p, list(scenarios), 12.0, warm_start="scurve", theta_max=0.03, **SMALL)
+    assert cold.stats["start"] == "scurve" and "start_plan" not in cold.stats
+    assert cold.stats["objective"] == pytest.approx(robust.stats["objective"], rel=1e-4)
+
+
+def test_robust_start_rule():
+    """None: the nominal start for a fixed excitation, the S-curve under a turning sheave (no solve);
+    one scenario has nothing to start from but the S-curve; other values are refused by name."""
+    p = ho.load_model("paper", l_end=40.0, n=4)
+    sheave = p.replace(excitation="sheave", sheave_diameter=0.955)
+    a, b = make_scenario({}, "a"), make_scenario({"m": 3000.0}, "b")
+    opt = OcpOptions(duration=12.0, **SMALL)
+    assert robust_start([sheave, sheave], [a, b], opt, None) == (None, {"start": "scurve"})
+    assert robust_start([p], [a], opt, None) == (None, {"start": "scurve"})
+    assert robust_start([p, p], [a, b], opt, "scurve") == (None, {"start": "scurve"})
+    prof = ho.scurve_profile(p, 5.0, duration=12.0)
+    assert robust_start([p, p], [a, b], opt, prof) == (prof, {"start": "given plan"})
+    for bad in ("cold", 3, ["nominal"]):
+        with pytest.raises(ValueError, match="warm_start = .*allowed values are 'nominal', 'scurve'"):
+            robust_start([p, p], [a, b], opt, bad)
+
+
 def test_warm_start_multipliers_of_another_nlp_are_dropped():
     """A warm start from a solution whose NLP has other constraints (here: without the torsion bound)
     starts from its primal point only and solves to the cold optimum; one of another trip is refused."""
@@ -238,6 +271,11 @@ def test_cli_robust_optimize_and_evaluate(tmp_path, capsys):
     assert [s.name for s in ev.scenarios] == ["m=3000", "e_omega=11.3"]
     assert ev.worst_target()[0] < 100.0  # the robust profile beats the trapezoid in both scenarios
     assert main([*plan, "--warm-start", str(out), "--out", str(tmp_path / "again.csv")]) == 0
+    # the start: the nominal optimum by default (the report says so), the S-curve on request
+    assert "Started from the first scenario's own optimum" in text
+    cold = tmp_path / "cold.md"
+    assert main([*plan, "--robust-start", "scurve", "--out", str(tmp_path / "cold.csv"), "--report", str(cold)]) == 0
+    assert "Started from the S-curve." in cold.read_text()
 
 
 def test_the_worst_case_of_a_lower_bound_is_its_smallest_value():

@@ -13,13 +13,18 @@ import dataclasses
 import numpy as np
 
 from ..params import HoistParams, check_type
+from ..profiles import Profile
 from ..scenarios import ScenarioError, check_against, check_scenarios
 from .planner import plan
-from .problem import OcpOptions, options_for
+from .problem import OcpError, OcpOptions, options_for
 from .solution import OcpSolution
+from .transcription import LOGGER
 
 #: Fields shared by every scenario of one robust problem: the winder's limits bound the one profile.
 SHARED_FIELDS = ("v_max", "a_max")
+#: The named starts of :func:`optimize_robust`: the first scenario's own optimum, planned first, or the
+#: S-curve (every scenario's internal model simulated along it).
+STARTS = ("nominal", "scurve")
 
 
 def optimize_robust(p: HoistParams, scenarios: list, duration: float = 45.0, *, warm_start=None, pinned=None,
@@ -31,9 +36,20 @@ def optimize_robust(p: HoistParams, scenarios: list, duration: float = 45.0, *, 
     :class:`OcpSolution` whose ``predicted`` is the first scenario's and ``scenarios`` every
     scenario's prediction; ``stats["scenario_objectives"]`` the J_s at the optimum.
 
-    ``warm_start``: an :class:`OcpSolution` of the same problem's size (its primal-dual point), or
-    any other plan's profile, which every scenario starts from (see
-    :func:`.planner.optimize_profile`).
+    ``warm_start``: where the robust NLP starts (:data:`STARTS`, or a plan):
+
+    * ``"nominal"``: the first scenario's own optimum, planned first with the same options (a
+      homotopy: from the design point's optimum the robust problem takes fewer, equally costly
+      iterations; docs/planner.md measures it);
+    * ``"scurve"``: the S-curve;
+    * ``None`` (the default): ``"nominal"`` for a fixed excitation, ``"scurve"`` where a turning sheave
+      excites any scenario (the phases' optima lie far from one phase's: the nominal start does not pay
+      there);
+    * an :class:`OcpSolution` of the same problem's size (its primal-dual point), or any other plan's
+      profile, which every scenario starts from (see :func:`.planner.optimize_profile`).
+
+    ``stats["start"]`` names the start; after a nominal start ``stats["start_plan"]`` holds its
+    iterations, build and solve times (s), which ``solve_time`` does not include.
 
     ``pinned``: a profile on the problem's grid (``intervals`` pieces of duration / intervals,
     constant jerk on each, as the planner returns): its jerk is imposed on all but the last three
@@ -54,9 +70,34 @@ def optimize_robust(p: HoistParams, scenarios: list, duration: float = 45.0, *, 
         opt = dataclasses.replace(opt, robust="worst")
     models = check_against(p, scenarios)
     opt = options_for(opt, models)
-    first, predictions = plan(p, models, scenarios, opt, opt.robust, warm_start=warm_start,
-                              pinned=_pinned_jerk(pinned, opt, duration))
-    return dataclasses.replace(first, scenarios=predictions)
+    jerk = _pinned_jerk(pinned, opt, duration)
+    start, record = robust_start(models, scenarios, opt, "scurve" if jerk is not None and warm_start is None else warm_start)
+    first, predictions = plan(p, models, scenarios, opt, opt.robust, warm_start=start, pinned=jerk)
+    return dataclasses.replace(first, scenarios=predictions, stats={**first.stats, **record})
+
+
+def robust_start(models: list, scenarios: list, opt: OcpOptions, warm_start) -> tuple:
+    """(the plan the robust NLP starts from, or None for the S-curve; the stats naming it) for
+    ``warm_start`` as :func:`optimize_robust` takes it. The nominal start plans the first scenario
+    alone (its OcpError, logged, falls back to the S-curve)."""
+    if warm_start is None:
+        warm_start = "scurve" if any(m.excitation == "sheave" for m in models) else "nominal"
+    if isinstance(warm_start, (OcpSolution, Profile)):
+        return warm_start, {"start": "given plan"}
+    if not isinstance(warm_start, str) or warm_start not in STARTS:
+        raise ValueError(f"warm_start = {warm_start!r}: allowed values are {', '.join(map(repr, STARTS))}, None, "
+                         "an OcpSolution or a Profile")
+    if warm_start == "scurve" or len(models) == 1:
+        return None, {"start": "scurve"}
+    LOGGER.info("robust plan: the nominal start (scenario %r alone)", scenarios[0].name)
+    try:
+        nominal, _ = plan(models[0], models[:1], scenarios[:1], dataclasses.replace(opt, robust=None))
+    except OcpError as err:
+        LOGGER.warning("robust plan: the nominal start failed (%s); starting from the S-curve", err)
+        return None, {"start": "scurve", "start_plan": {"error": str(err)}}
+    st = nominal.stats
+    return nominal.profile, {"start": "nominal", "start_plan": {k: st[k] for k in ("iterations", "objective",
+                                                                                   "build_time", "solve_time")}}
 
 
 def scenario_objectives(p: HoistParams, scenarios: list, profile, **options) -> dict:

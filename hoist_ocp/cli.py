@@ -659,9 +659,9 @@ def _add_optimize(sub):
     op.add_argument("--robust", choices=ROBUST_MODES, default=None,
                     help="with scenarios: minimise the worst scenario's objective, or the mean; default worst")
     op.add_argument("--robust-start", choices=ROBUST_STARTS, default=None,
-                    help="with scenarios and no --warm-start: start from the first scenario's own optimum (planned "
-                         "first) or from the S-curve; default nominal for a fixed excitation, scurve under a "
-                         "turning sheave")
+                    help="with scenarios and no --warm-start: start from the S-curve (default) or from the first "
+                         "scenario's own optimum, planned first (fewer iterations at times, but it may lead to "
+                         "another local optimum: docs/planner.md)")
     op.add_argument("--out", required=True, help="profile .csv: t, l, v, a, jerk every 0.01 s")
     op.add_argument("--report", default=None, help="metrics table .md (trapezoid, S-curve, optimized)")
     op.add_argument("--plot", default=None, help=".png: profiles and u1, theta1 side by side "

@@ -65,7 +65,7 @@ def main():
     ap.add_argument("--line-search", choices=ho.planning.LINE_SEARCHES, default=None,
                     help="IPOPT's line search (default: cg-penalty under a turning sheave, else filter)")
     ap.add_argument("--start", choices=ho.planning.ROBUST_STARTS, default=None,
-                    help="the robust NLP's start (default: nominal for a fixed excitation, scurve under a sheave)")
+                    help="the robust NLP's start (default: scurve)")
     ap.add_argument("--evaluate", nargs="+", default=None, metavar="PROFILE.csv", help="judge these, solve nothing")
     args = ap.parse_args()
     p = ho.load_model("paper")

@@ -190,29 +190,27 @@ def test_robust_plan_warm_starts(two_scenarios, tmp_path):
 
 
 @pytest.mark.slow
-def test_robust_plan_starts_from_the_nominal_optimum(two_scenarios):
-    """By default (a fixed excitation) the robust NLP starts from the first scenario's own optimum: that
-    start is the nominal plan of scenario a (the same iterations and objective), and the robust optimum
-    is the one the S-curve start reaches."""
+def test_robust_plan_from_the_nominal_optimum(two_scenarios):
+    """The nominal start plans scenario a alone first (the same iterations and objective as its own
+    plan), and here the robust NLP reaches from it the optimum of the default S-curve start."""
     p, scenarios, robust, _ = two_scenarios
-    assert robust.stats["start"] == "nominal"
+    assert robust.stats["start"] == "scurve" and "start_plan" not in robust.stats
     nominal = ocp.optimize_profile(p, 12.0, theta_max=0.03, **SMALL)
-    assert robust.stats["start_plan"]["iterations"] == nominal.stats["iterations"]
-    assert robust.stats["start_plan"]["objective"] == pytest.approx(nominal.stats["objective"], rel=1e-9)
-    cold = optimize_robust(p, list(scenarios), 12.0, warm_start="scurve", theta_max=0.03, **SMALL)
-    assert cold.stats["start"] == "scurve" and "start_plan" not in cold.stats
-    assert cold.stats["objective"] == pytest.approx(robust.stats["objective"], rel=1e-4)
+    homotopy = optimize_robust(p, list(scenarios), 12.0, warm_start="nominal", theta_max=0.03, **SMALL)
+    assert homotopy.stats["start"] == "nominal"
+    assert homotopy.stats["start_plan"]["iterations"] == nominal.stats["iterations"]
+    assert homotopy.stats["start_plan"]["objective"] == pytest.approx(nominal.stats["objective"], rel=1e-9)
+    assert homotopy.stats["objective"] == pytest.approx(robust.stats["objective"], rel=1e-4)
 
 
 def test_robust_start_rule():
-    """None: the nominal start for a fixed excitation, the S-curve under a turning sheave (no solve);
-    one scenario has nothing to start from but the S-curve; other values are refused by name."""
+    """None is the S-curve (no solve), as is a nominal start of one scenario (nothing to start from);
+    a plan is the start as given; other values are refused by name."""
     p = ho.load_model("paper", l_end=40.0, n=4)
-    sheave = p.replace(excitation="sheave", sheave_diameter=0.955)
     a, b = make_scenario({}, "a"), make_scenario({"m": 3000.0}, "b")
     opt = OcpOptions(duration=12.0, **SMALL)
-    assert robust_start([sheave, sheave], [a, b], opt, None) == (None, {"start": "scurve"})
-    assert robust_start([p], [a], opt, None) == (None, {"start": "scurve"})
+    assert robust_start([p, p], [a, b], opt, None) == (None, {"start": "scurve"})
+    assert robust_start([p], [a], opt, "nominal") == (None, {"start": "scurve"})
     assert robust_start([p, p], [a, b], opt, "scurve") == (None, {"start": "scurve"})
     prof = ho.scurve_profile(p, 5.0, duration=12.0)
     assert robust_start([p, p], [a, b], opt, prof) == (prof, {"start": "given plan"})
@@ -271,11 +269,11 @@ def test_cli_robust_optimize_and_evaluate(tmp_path, capsys):
     assert [s.name for s in ev.scenarios] == ["m=3000", "e_omega=11.3"]
     assert ev.worst_target()[0] < 100.0  # the robust profile beats the trapezoid in both scenarios
     assert main([*plan, "--warm-start", str(out), "--out", str(tmp_path / "again.csv")]) == 0
-    # the start: the nominal optimum by default (the report says so), the S-curve on request
-    assert "Started from the first scenario's own optimum" in text
-    cold = tmp_path / "cold.md"
-    assert main([*plan, "--robust-start", "scurve", "--out", str(tmp_path / "cold.csv"), "--report", str(cold)]) == 0
-    assert "Started from the S-curve." in cold.read_text()
+    # the start: the S-curve by default (the report says so), the nominal optimum on request
+    assert "Started from the S-curve." in text
+    nominal = tmp_path / "nominal.md"
+    assert main([*plan, "--robust-start", "nominal", "--out", str(tmp_path / "n.csv"), "--report", str(nominal)]) == 0
+    assert "Started from the first scenario's own optimum" in nominal.read_text()
 
 
 def test_the_worst_case_of_a_lower_bound_is_its_smallest_value():

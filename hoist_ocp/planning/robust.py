@@ -23,7 +23,7 @@ from .transcription import LOGGER
 #: Fields shared by every scenario of one robust problem: the winder's limits bound the one profile.
 SHARED_FIELDS = ("v_max", "a_max")
 #: The named starts of :func:`optimize_robust`: the first scenario's own optimum, planned first, or the
-#: S-curve (every scenario's internal model simulated along it).
+#: S-curve (every scenario's internal model simulated along it; the default).
 STARTS = ("nominal", "scurve")
 
 
@@ -38,18 +38,15 @@ def optimize_robust(p: HoistParams, scenarios: list, duration: float = 45.0, *, 
 
     ``warm_start``: where the robust NLP starts (:data:`STARTS`, or a plan):
 
+    * ``None`` or ``"scurve"`` (the default): the S-curve;
     * ``"nominal"``: the first scenario's own optimum, planned first with the same options (a
-      homotopy: from the design point's optimum the robust problem takes fewer, equally costly
-      iterations; docs/planner.md measures it);
-    * ``"scurve"``: the S-curve;
-    * ``None`` (the default): ``"nominal"`` for a fixed excitation, ``"scurve"`` where a turning sheave
-      excites any scenario (the phases' optima lie far from one phase's: the nominal start does not pay
-      there);
+      homotopy). It can save iterations, but the robust NLP has several local optima and from there it
+      may reach another one (docs/planner.md measures both);
     * an :class:`OcpSolution` of the same problem's size (its primal-dual point), or any other plan's
       profile, which every scenario starts from (see :func:`.planner.optimize_profile`).
 
     ``stats["start"]`` names the start; after a nominal start ``stats["start_plan"]`` holds its
-    iterations, build and solve times (s), which ``solve_time`` does not include.
+    iterations, objective, build and solve times (s), which ``solve_time`` does not include.
 
     ``pinned``: a profile on the problem's grid (``intervals`` pieces of duration / intervals,
     constant jerk on each, as the planner returns): its jerk is imposed on all but the last three
@@ -71,7 +68,7 @@ def optimize_robust(p: HoistParams, scenarios: list, duration: float = 45.0, *, 
     models = check_against(p, scenarios)
     opt = options_for(opt, models)
     jerk = _pinned_jerk(pinned, opt, duration)
-    start, record = robust_start(models, scenarios, opt, "scurve" if jerk is not None and warm_start is None else warm_start)
+    start, record = robust_start(models, scenarios, opt, warm_start)
     first, predictions = plan(p, models, scenarios, opt, opt.robust, warm_start=start, pinned=jerk)
     return dataclasses.replace(first, scenarios=predictions, stats={**first.stats, **record})
 
@@ -81,7 +78,7 @@ def robust_start(models: list, scenarios: list, opt: OcpOptions, warm_start) -> 
     ``warm_start`` as :func:`optimize_robust` takes it. The nominal start plans the first scenario
     alone (its OcpError, logged, falls back to the S-curve)."""
     if warm_start is None:
-        warm_start = "scurve" if any(m.excitation == "sheave" for m in models) else "nominal"
+        warm_start = "scurve"
     if isinstance(warm_start, (OcpSolution, Profile)):
         return warm_start, {"start": "given plan"}
     if not isinstance(warm_start, str) or warm_start not in STARTS:

@@ -1,6 +1,5 @@
 """The FMI 2.0 Co-Simulation FMU, checked in FMPy (a client no one here wrote) against the fixed path."""
 
-import ctypes
 import shutil
 import zipfile
 

@@ -4,7 +4,6 @@ Each rule is tested as a rule (its family of cases), with a property-based test 
 are open-ended: one line naming what is wrong and exit 2 (a TypeError/ValueError in the library),
 or a valid answer; never an input overwritten, never gigabytes allocated for a small file."""
 
-import io
 import json
 import math
 import os
@@ -28,7 +27,7 @@ from hoist_ocp.outputs import OutputError, check_file, check_outputs, commit
 from hoist_ocp.params import InertFieldWarning
 from hoist_ocp.planning import check_evaluation, evaluate_profile
 from hoist_ocp.planning.metrics import force_bound_check
-from hoist_ocp.planning.problem import MAX_VARIABLES, OcpOptions, check_problem, nlp_size, options_for
+from hoist_ocp.planning.problem import OcpOptions, check_problem, nlp_size, options_for
 from hoist_ocp.scenarios import ScenarioError, load_scenarios, parse_scenario
 from test_inputs import one_line_exit as one_line
 

@@ -59,7 +59,7 @@ def main():
     ap.add_argument("--scenarios", default="paper_scenarios")
     ap.add_argument("--counts", default="1,3,7", help="solve with the first k scenarios, for each k")
     ap.add_argument("--robust", choices=("worst", "mean"), default="worst")
-    ap.add_argument("--intervals", type=int, default=225)
+    ap.add_argument("--intervals", type=int, default=ho.planning.OcpOptions.intervals)
     ap.add_argument("--save-profiles", default=None, help="directory for the optimized profiles (.csv)")
     ap.add_argument("--full-space", action="store_true", help="IPOPT on the full NLP, not the condensed one")
     ap.add_argument("--line-search", choices=ho.planning.LINE_SEARCHES, default=None,

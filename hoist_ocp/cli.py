@@ -315,7 +315,7 @@ def cmd_optimize(args):
         raise InputError(f"--jerk-max {args.jerk_max:g}: must be > 0 (m/s^3), or 0 for no limit")
     options = dict(free_time=args.free_time, time_weight=args.time_weight,
                    jerk_max=args.jerk_max if args.jerk_max > 0 else None, ocp_modes=args.ocp_modes,
-                   degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold,
+                   degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold, tol=args.tol,
                    intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max,
                    force_max=args.force_max, force_min=args.force_min, mu_strategy=args.mu_strategy,
                    line_search=args.line_search, compiled=args.compiled, condensed=False if args.full_space else None,
@@ -628,6 +628,9 @@ def _add_optimize(sub):
     op.add_argument("--w-hold", type=float, default=OcpOptions.w_hold,
                     help="factor on the torsion and bounce integrands over the hold (-; default %(default)s)")
     op.add_argument("--intervals", type=int, default=OcpOptions.intervals, help="collocation intervals")
+    op.add_argument("--tol", type=float, default=OcpOptions.tol,
+                    help="the NLP solver's convergence tolerance (-); a looser one is faster on some problems and "
+                         "moves the answer on others (docs/planner.md)")
     op.add_argument("--solver", choices=OCP_SOLVERS, default=OcpOptions.solver,
                     help="NLP solver: ipopt, or fatrop (the stage structure declared, condensed like IPOPT's; fixed "
                          "duration, one scenario, no sheave-force bounds)")

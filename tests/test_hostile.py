@@ -144,6 +144,8 @@ def test_nlp_size_estimate_matches_the_built_problem():
     (["--robust", "mean"], "--robust"),
     (["--robust-start", "scurve"], "--robust-start"),
     (["--time-weight", "2"], "time_weight"),
+    (["--tol", "0"], "tol = 0"),
+    (["--tol", "-1e-6"], "tol = -1e-06"),
 ])
 def test_planner_refuses_before_it_builds(tmp_path, capsys, args, words):
     started = time.perf_counter()

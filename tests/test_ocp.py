@@ -174,7 +174,8 @@ def test_cli_optimize(tmp_path):
 
     out, report, png = tmp_path / "profile.csv", tmp_path / "report.md", tmp_path / "cmp.png"
     small = ["--set", "l_end=40", "--set", "e_amp=0", "--modes", "3", "--intervals", "30", "--jerk-max", "5",
-             "--ocp-modes", "2", "--degree", "3", "--hold", "0.8", "--w-hold", "2", "--mu-strategy", "monotone"]
+             "--ocp-modes", "2", "--degree", "3", "--hold", "0.8", "--w-hold", "2", "--mu-strategy", "monotone",
+             "--tol", "1e-5"]
     r = run("optimize", *small, "--duration", "12", "--out", str(out), "--report", str(report), "--plot", str(png))
     assert r.returncode == 0, r.stderr
     assert out.read_text().splitlines()[0] == "t,l,v,a,jerk"
@@ -359,6 +360,17 @@ def test_spline_tables_are_clamped_past_their_span():
     assert at[0, 0] != 0 and np.abs(at - at[0, 0]).max() <= 1e-9 * abs(at[0, 0])
     ref = ho.quasi_static_u1(p_int, np.array([0.5 * (hi + p.l_end)]), np.array([-p.a_max]))
     assert float(u1_qs(np.array([0.5 * (hi + p.l_end), -p.a_max]))) == pytest.approx(float(ref[0]), rel=1e-6)
+
+
+def test_the_tolerance_is_the_solvers():
+    """``tol`` is the solver's convergence tolerance (IPOPT's acceptable level 100 times it), and must be > 0."""
+    from hoist_ocp.planning.transcription import solver_options
+    _, ipopt = solver_options(ocp.OcpOptions(tol=1e-4))
+    assert ipopt["tol"] == 1e-4 and ipopt["acceptable_tol"] == pytest.approx(1e-2)
+    assert solver_options(ocp.OcpOptions(tol=1e-5, solver="fatrop"))[1]["tol"] == 1e-5
+    for bad in (0.0, -1e-6):
+        with pytest.raises(ValueError, match=f"tol = {bad!r}: .* must be > 0"):
+            ocp.OcpOptions(tol=bad)
 
 
 @pytest.mark.slow

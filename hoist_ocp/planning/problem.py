@@ -162,6 +162,8 @@ class OcpOptions:
             raise ValueError(f"hold = {self.hold!r} s: shorter than half an interval (duration / intervals = "
                              f"{self.duration / self.intervals:.4g} s), so no interval of it would be kept; give 0 for "
                              "none, or more")
+        if not self.tol > 0:
+            raise ValueError(f"tol = {self.tol!r}: the solver's convergence tolerance, must be > 0")
         if self.jerk_max is not None and not self.jerk_max > 0:
             raise ValueError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0 (or None for no limit)")
         if self.theta_max is not None and not self.theta_max > 0:

@@ -26,6 +26,13 @@ SOLVERS = ("ipopt", "fatrop")
 #: The fewest collocation intervals: the end conditions l, v, a = l_end, 0, 0 take three of the
 #: intervals' jerks, so with fewer the NLP has no degree of freedom left.
 MIN_INTERVALS = 3
+#: The largest objective weight (w_theta, w_u, w_energy, w_jerk, w_hold, time_weight): the terms are
+#: each divided by their S-curve value, so the weights are ratios; beyond 1e6 between terms IPOPT's
+#: steps lose the smaller ones to rounding (at 1e300 the solve fails after it ran).
+MAX_WEIGHT = 1e6
+#: The largest jerk bound (m/s^3), far above any winder's: the jerk variables are scaled by it, so a
+#: bound of 1e20 leaves them at 1e-20 and the solve fails after it ran (None: no bound).
+MAX_JERK = 1e6
 #: The collocation points (trip and hold) from which the point functions are compiled when ``compiled``
 #: is None: compiling takes some seconds once (then cached), and saves about 40 ms an iteration at 1,200.
 COMPILED_POINTS = 1000
@@ -164,8 +171,9 @@ class OcpOptions:
                              "none, or more")
         if not self.tol > 0:
             raise ValueError(f"tol = {self.tol!r}: the solver's convergence tolerance, must be > 0")
-        if self.jerk_max is not None and not self.jerk_max > 0:
-            raise ValueError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0 (or None for no limit)")
+        if self.jerk_max is not None and not 0 < self.jerk_max <= MAX_JERK:
+            raise ValueError(f"jerk_max = {self.jerk_max!r} m/s^3: must be > 0 and at most {MAX_JERK:g} (or None "
+                             "for no limit)")
         if self.theta_max is not None and not self.theta_max > 0:
             raise ValueError(f"theta_max = {self.theta_max!r} rad: must be > 0 (or None for no bound)")
         if self.force_max is not None and not self.force_max > 0:
@@ -175,8 +183,8 @@ class OcpOptions:
         if self.solver != "ipopt" and (self.force_max is not None or self.force_min is not None):
             raise ValueError(f"force_max, force_min: only with solver = 'ipopt' (not {self.solver!r})")
         for name in ("w_theta", "w_u", "w_energy", "w_jerk", "time_weight", "w_hold"):
-            if getattr(self, name) is not None and not getattr(self, name) >= 0:
-                raise ValueError(f"{name} = {getattr(self, name)!r}: must be >= 0")
+            if getattr(self, name) is not None and not 0 <= getattr(self, name) <= MAX_WEIGHT:
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must be between 0 and {MAX_WEIGHT:g}")
 
     def _condensed_where_it_applies(self):
         """``condensed``: None becomes True with the chain rule and IPOPT (the block declaration) or

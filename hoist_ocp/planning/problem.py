@@ -27,8 +27,8 @@ SOLVERS = ("ipopt", "fatrop")
 #: intervals' jerks, so with fewer the NLP has no degree of freedom left.
 MIN_INTERVALS = 3
 #: The largest objective weight (w_theta, w_u, w_energy, w_jerk, w_hold, time_weight): the terms are
-#: each divided by their S-curve value, so the weights are ratios; beyond 1e6 between terms IPOPT's
-#: steps lose the smaller ones to rounding (at 1e300 the solve fails after it ran).
+#: each divided by their S-curve value, so the weights are ratios, and beyond 1e6 one term leaves the
+#: others no say; a weight of 1e300 made the solve fail after it had run.
 MAX_WEIGHT = 1e6
 #: The largest jerk bound (m/s^3), far above any winder's: the jerk variables are scaled by it, so a
 #: bound of 1e20 leaves them at 1e-20 and the solve fails after it ran (None: no bound).

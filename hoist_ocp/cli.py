@@ -27,7 +27,7 @@ from .parallel import check_workers
 
 from .params import FIELD_NAMES, ParameterError, load_model, model_path
 from .scenarios import check_scenarios, load_scenarios, parse_scenario, scenario_path
-from .profiles import profile_from_csv, scurve_profile, trapezoid_profile
+from .profiles import SCURVE_JERK, profile_from_csv, scurve_profile, trapezoid_profile
 from . import planning
 from .planning import SOLVERS as OCP_SOLVERS
 from .planning import LINE_SEARCHES, MU_STRATEGIES, ROBUST_MODES, ROBUST_STARTS, OcpError, OcpOptions
@@ -543,7 +543,7 @@ def _common(sp, profile=True):
     sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a model field (repeatable)")
     if profile:
         sp.add_argument("--profile", default="trapezoid", help="trapezoid | scurve | FILE.csv (columns t, l[, v, a])")
-        sp.add_argument("--jerk-max", type=float, default=1.0, help="jerk limit of the S-curve (m/s^3)")
+        sp.add_argument("--jerk-max", type=float, default=SCURVE_JERK, help="jerk limit of the S-curve (m/s^3)")
     sp.add_argument("--quiet", action="store_true", help="no progress or summary on stderr")
     sp.add_argument("--force", action="store_true", help=FORCE_HELP)
 
@@ -677,7 +677,7 @@ def _add_evaluate(sub):
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     _common(ev)
     _add_scenario_options(ev)
-    ev.add_argument("--after", type=float, default=7.0, help="time simulated after arrival (s)")
+    ev.add_argument("--after", type=float, default=planning.AFTER_ARRIVAL, help="time simulated after arrival (s)")
     ev.add_argument("--out", required=True, help="table .csv: every metric per scenario and profile, absolute and "
                                                  "as %% of the scenario's trapezoid; worst-case rows last")
     ev.add_argument("--report", default=None, help="markdown table .md (the profile's targets per scenario)")
@@ -717,10 +717,11 @@ def _add_sweep(sub):
     sw.add_argument("--profile", choices=SWEEP_PROFILES, default="trapezoid",
                     help="the profile at each point, built for that point's limits")
     sw.add_argument("--method", choices=METHODS, default="fixed", help="integration path")
-    sw.add_argument("--jerk-max", type=float, default=1.0, help="jerk limit of the S-curve (m/s^3); --profile optimize plans with optimize's own limit")
+    sw.add_argument("--jerk-max", type=float, default=SCURVE_JERK,
+                    help="jerk limit of the S-curve (m/s^3); --profile optimize plans with optimize's own limit")
     sw.add_argument("--duration", type=float, default=None,
                     help="trip time (s) of scurve/optimize; default: shortest S-curve, trapezoid time + 2 s")
-    sw.add_argument("--after", type=float, default=7.0, help="time simulated after arrival (s)")
+    sw.add_argument("--after", type=float, default=planning.AFTER_ARRIVAL, help="time simulated after arrival (s)")
     sw.add_argument("--compiled", action=argparse.BooleanOptionalAction, default=None,
                     help="simulate compiled to C (fixed, idas; see simulate --compiled): one compilation per "
                          "discretisation, shared by all points; default: automatic, as simulate's")

@@ -26,6 +26,9 @@ DEGREE = 5  # highest polynomial degree of a segment
 LIMIT_TOLERANCE = 0.02
 #: The most rows of a profile file.
 MAX_PROFILE_ROWS = 1_000_000
+#: The S-curve's jerk limit when none is given (m/s^3): the comparison profile of verifications,
+#: evaluations and sweeps.
+SCURVE_JERK = 1.0
 
 
 class ProfileWarning(UserWarning):
@@ -216,7 +219,7 @@ def _scurve_time(D, v_peak, a_max, jerk):
     return 2 * (2 * tj + ta) + (D - 2 * d_acc) / v_peak
 
 
-def scurve_profile(p: HoistParams, jerk_max: float = 1.0, duration: float | None = None,
+def scurve_profile(p: HoistParams, jerk_max: float = SCURVE_JERK, duration: float | None = None,
                    l0=None, l_end=None) -> Profile:
     """Jerk-limited (seven-segment) S-curve profile.
 

@@ -33,8 +33,8 @@ from .outputs import atomic_write
 from .parallel import ParallelError, check_workers, run_tasks
 from .params import (FIELD_NAMES, HoistParams, InertFieldWarning, ParameterError, check_type, coerce, load_model,
                      warn_inert)
-from .planning import METRICS, optimize_profile, profile_metrics
-from .profiles import scurve_profile, trapezoid_profile
+from .planning import AFTER_ARRIVAL, METRICS, optimize_profile, profile_metrics
+from .profiles import SCURVE_JERK, scurve_profile, trapezoid_profile
 from .simulation import METHODS, simulate
 
 #: Hoisting profiles a sweep can use at every point.
@@ -140,9 +140,9 @@ class SweepSpec:
     overrides: tuple = ()
     profile: str = "trapezoid"
     method: str = "fixed"
-    jerk_max: float = 1.0
+    jerk_max: float = SCURVE_JERK
     duration: float | None = None
-    after: float = 7.0
+    after: float = AFTER_ARRIVAL
     compiled: bool | None = None
 
     def __post_init__(self):

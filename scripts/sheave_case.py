@@ -31,7 +31,7 @@ def row(p, name, prof, after):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--diameter", type=float, default=0.955, help="sheave diameter D (m)")
-    ap.add_argument("--after", type=float, default=7.0, help="seconds simulated after arrival")
+    ap.add_argument("--after", type=float, default=ho.planning.AFTER_ARRIVAL, help="seconds simulated after arrival")
     ap.add_argument("profiles", nargs="*", help="more profiles (CSV t, l[, v, a])")
     args = ap.parse_args()
     fixed = ho.load_model("paper")

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 from ..params import HoistParams, check_type
 from ..parallel import check_workers, run_tasks
-from ..profiles import Profile, scurve_profile, trapezoid_profile
+from ..profiles import SCURVE_JERK, Profile, scurve_profile, trapezoid_profile
 from ..scenarios import Scenario, check_against, check_scenarios, make_scenario
-from .metrics import METRICS, verify
+from .metrics import AFTER_ARRIVAL, METRICS, verify
 from .problem import minimum_duration
 from ..simulation.core import METHODS, check_run
 
@@ -38,7 +38,7 @@ NOT_COMPARED = ("transit_time",)
 HEADER_PREFIX = "# hoist-ocp evaluation "
 
 
-def reference_profiles(p, profile, comparison_jerk: float = 1.0) -> dict:
+def reference_profiles(p, profile, comparison_jerk: float = SCURVE_JERK) -> dict:
     """{label: Profile} of :data:`LABELS` for the trip of ``profile`` (its own start and end
     lengths, whatever the model's l0 and l_end) on the model ``p``: the trapezoid (time-optimal for
     v_max, a_max) and the S-curve of jerk ``comparison_jerk`` (m/s^3) lasting as long as ``profile``, or its
@@ -183,7 +183,7 @@ class Evaluation:
         return "\n".join(lines) + "\n"
 
 
-def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, comparison_jerk: float = 1.0,
+def evaluate_profile(p, profile, scenarios=None, *, after: float = AFTER_ARRIVAL, comparison_jerk: float = SCURVE_JERK,
                      method: str = "fixed", workers: int = 1, scheduler=None, progress=None,
                      compiled: bool | None = None) -> Evaluation:
     """Simulate ``profile``, the trapezoid and the S-curve in every scenario and measure them.
@@ -224,7 +224,7 @@ def evaluate_profile(p, profile, scenarios=None, *, after: float = 7.0, comparis
     return Evaluation(scenarios=scenarios, metrics=metrics, options=options, wall_time=time.perf_counter() - started)
 
 
-def check_evaluation(p, profile, scenarios=None, *, after: float = 7.0, comparison_jerk: float = 1.0,
+def check_evaluation(p, profile, scenarios=None, *, after: float = AFTER_ARRIVAL, comparison_jerk: float = SCURVE_JERK,
                      method: str = "fixed", workers: int = 1, scheduler=None) -> list:
     """Everything :func:`evaluate_profile` refuses, checked before any simulation: the arguments'
     types, the scenarios (each applied to ``p``; a field without effect warned once), ``after``,

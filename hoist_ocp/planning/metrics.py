@@ -16,6 +16,8 @@ from .problem import internal_model_params
 from .solution import OcpSolution
 
 
+#: The time simulated after arrival when a profile is verified (s): the window of the residual metrics.
+AFTER_ARRIVAL = 7.0
 #: The rope's design quantities among the metrics (:func:`hoist_ocp.analysis.rope_design`).
 ROPE_METRICS = ("peak_sheave_force", "min_sheave_force", "dynamic_load_factor", "min_rope_force", "peak_rope_torque",
                 "peak_rope_force", "dynamic_load_range", "slack_time", "max_slack_length", "snap_force")
@@ -71,7 +73,7 @@ def _quasi_static_along(p, l, a):
     return out
 
 
-def verify(p: HoistParams, profiles: dict, after: float = 7.0, method: str = "fixed", progress=None,
+def verify(p: HoistParams, profiles: dict, after: float = AFTER_ARRIVAL, method: str = "fixed", progress=None,
            compiled=None) -> dict:
     """Re-simulate each profile with the model ``p`` (converged by default) and compute its metrics:
     the one verification of a plan (a scenario's evaluation, :mod:`.evaluation`, is this on the

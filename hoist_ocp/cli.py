@@ -31,7 +31,7 @@ from .profiles import SCURVE_JERK, profile_from_csv, scurve_profile, trapezoid_p
 from . import planning
 from .planning import SOLVERS as OCP_SOLVERS
 from .planning import LINE_SEARCHES, MU_STRATEGIES, ROBUST_MODES, ROBUST_STARTS, OcpError, OcpOptions
-from .simulation import METHODS, SimulationError, simulate
+from .simulation import MAX_STEPS, METHODS, RTOL, SimulationError, simulate
 from .sweeps import METRIC_NAMES as SWEEP_METRICS
 from .sweeps import SWEEP_PROFILES, SweepSpec, check_points, metric_unit, parse_vary, sweep
 
@@ -582,11 +582,11 @@ def _add_simulate(sub):
                           "when a compiler is found, unless HOIST_OCP_COMPILED=0)")
     sim.add_argument("--max-order", type=int, default=None,
                      help="idas: largest BDF order 1-5; default 3 with Rayleigh damping (beta >= 1.5e-5 s), else 5")
-    sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance of idas and nullspace (-)")
+    sim.add_argument("--rtol", type=float, default=RTOL, help="relative tolerance of idas and nullspace (-)")
     sim.add_argument("--atol-velocity", type=float, default=None,
                      help="idas: absolute tolerance of the velocities (m/s, rad/s); default: the absolute tolerance, "
                           "rtol * 1e-3; with --max-order 2 a loose one lets BDF damp the undamped model's high rope modes")
-    sim.add_argument("--max-steps", type=int, default=1_000_000, help="step limit of idas and nullspace (-), >= 1")
+    sim.add_argument("--max-steps", type=int, default=MAX_STEPS, help="step limit of idas and nullspace (-), >= 1")
     sim.add_argument("--damping-ratio", type=float, default=None,
                      help="Rayleigh damping ratio (-) at the excitation frequency and 10x it; default: undamped")
     sim.add_argument("--check-convergence", action="store_true",

@@ -3,8 +3,8 @@
 path) — their shared helpers in :mod:`.common`, the C step and the compiled paths (:mod:`.cstep`,
 :mod:`.compiled`), results (:mod:`.results`) and the analysis of runs (:mod:`.analysis`)."""
 
-from .common import AccuracyWarning, SimulationError, TimeGrid
+from .common import MAX_STEPS, RTOL, AccuracyWarning, SimulationError, TimeGrid
 from .core import METHODS, simulate
 from .results import SimResult
 
-__all__ = ["AccuracyWarning", "SimulationError", "TimeGrid", "METHODS", "simulate", "SimResult"]
+__all__ = ["MAX_STEPS", "RTOL", "AccuracyWarning", "SimulationError", "TimeGrid", "METHODS", "simulate", "SimResult"]

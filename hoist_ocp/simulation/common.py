@@ -24,6 +24,10 @@ from ..profiles import DEGREE, Profile
 #: coordinates and velocities (~0.7 kB at n = 10), and 2 million steps are hours of simulated time.
 MAX_SAMPLES = 1_000_000
 MAX_FIXED_STEPS = 2_000_000
+#: The variable-step methods' (``idas``, ``nullspace``) relative tolerance and step limit when none
+#: is given.
+RTOL = 1e-6
+MAX_STEPS = 1_000_000
 class SimulationError(RuntimeError):
     """The integrator failed; ``t_reached`` is the simulated time reached (s)."""
 

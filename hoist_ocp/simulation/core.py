@@ -20,7 +20,7 @@ import numpy as np
 from ..model.hoist import model_for, physical_vector
 from ..params import HoistParams, check_type
 from ..profiles import Profile
-from .common import AUTO_COMPILE_MAX_MODES, TimeGrid, finite, grid_drive
+from .common import AUTO_COMPILE_MAX_MODES, MAX_STEPS, RTOL, TimeGrid, finite, grid_drive
 from .idas import IDAS_ORDER3_BETA, IdasMethod
 from .nullspace import NullspaceMethod
 from .radau import FixedMethod, fixed_step
@@ -36,7 +36,7 @@ METHOD_SPECIFIC = ("dt", "freeze_steps", "max_order", "atol_velocity")
 
 def simulate(p: HoistParams, profile: Profile, t_end: float | None = None, dt_out: float | None = None,
              method: str = "fixed", *, dt: float | None = None, freeze_steps: int | None = None,
-             rtol: float = 1e-6, atol: float | None = None, max_steps: int = 1_000_000, initial=None,
+             rtol: float = RTOL, atol: float | None = None, max_steps: int = MAX_STEPS, initial=None,
              progress=None, compiled: bool | None = None, max_order: int | None = None,
              atol_velocity: float | None = None) -> SimResult:
     """Simulate the hoist along a hoisting profile, from rest in static equilibrium.

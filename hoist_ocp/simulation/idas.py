@@ -20,7 +20,7 @@ import numpy as np
 
 from ..profiles import DEGREE
 from ..excitation import VECTOR_SIZE, excitation_vector, symbolic_terms
-from .common import (Method, check_compiled, check_tolerances, drive_polynomial, is_int, positive,
+from .common import (MAX_STEPS, RTOL, Method, check_compiled, check_tolerances, drive_polynomial, is_int, positive,
                      run_capturing_solver_messages)
 from .compiled import CompileWarning, compiled_dae
 
@@ -162,7 +162,7 @@ class IdasMethod(Method):
     name = "idas"
     OPTIONS = ("rtol", "atol", "max_steps", "max_order", "atol_velocity", "compiled")
 
-    def __init__(self, p, rtol=1e-6, atol=None, max_steps=1_000_000, max_order=None, atol_velocity=None,
+    def __init__(self, p, rtol=RTOL, atol=None, max_steps=MAX_STEPS, max_order=None, atol_velocity=None,
                  compiled=None):
         self.rtol, self.atol = check_tolerances(rtol, atol, max_steps)
         self.max_steps = max_steps

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..profiles import DEGREE
 from ..excitation import VECTOR_SIZE, excitation_vector, symbolic_terms
-from .common import (Method, check_compiled, check_tolerances, drive_polynomial, reduced_to_full,
+from .common import (MAX_STEPS, RTOL, Method, check_compiled, check_tolerances, drive_polynomial, reduced_to_full,
                      run_capturing_solver_messages)
 
 
@@ -64,7 +64,7 @@ class NullspaceMethod(Method):
     name = "nullspace"
     OPTIONS = ("rtol", "atol", "max_steps", "compiled")
 
-    def __init__(self, p, rtol=1e-6, atol=None, max_steps=1_000_000, compiled=None):
+    def __init__(self, p, rtol=RTOL, atol=None, max_steps=MAX_STEPS, compiled=None):
         if p.rope != "linear":
             raise ValueError(f"method = 'nullspace' integrates the linear rope only (rope = {p.rope!r}): use method "
                              "'fixed' (Radau IIA with an active-set Newton iteration) or 'idas' for a tension-only rope")

@@ -24,7 +24,7 @@ from .common import (MAX_FIXED_STEPS, AccuracyWarning, Method, SimulationError, 
                      steps_and_storage)
 from .radau_slack import integrate_radau_slack
 from .compiled import CompileWarning, compiled_fixed_path
-from .tableau import (RADAU_A, RADAU_A2, RADAU_C, RADAU_COMB, RADAU_LAM_C, RADAU_LAM_R, RADAU_TC0, RADAU_TC1,
+from .tableau import (RADAU_C, RADAU_COMB, RADAU_LAM_C, RADAU_LAM_R, RADAU_TC0, RADAU_TC1,
                       RADAU_TINV, RADAU_TS0, RADAU_TS1)
 
 #: The most steps of a frozen-matrix block of the fixed path (0.04 s at the 0.01 s step): freezing

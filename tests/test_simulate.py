@@ -280,7 +280,6 @@ def test_compiled_functions_give_the_same_simulation(tmp_path, monkeypatch):
     discretisation (cached on disk, reused by the next call), and refused for the paths that
     differentiate the model."""
     from hoist_ocp.simulation import compiled as _compiled
-    from hoist_ocp.simulation.radau import integrate_radau
 
     monkeypatch.setenv("HOIST_OCP_CACHE", str(tmp_path / "cache"))
     p = ho.load_model("paper", n=2, n_guide=2, l_end=30.0, t_end=3.0)

@@ -152,8 +152,12 @@ def test_raising_and_bad_durations():
     t, l, v, a, jerk = ocp.profile_table(sol.profile).T
     assert l[0] == pytest.approx(40.0) and l[-1] == pytest.approx(4.0, abs=1e-6)
     assert v.max() <= 1e-6 and v.min() >= -p.v_max - 1e-6
-    with pytest.raises(ho.ProfileError, match="below the minimum"):
-        ocp.optimize_profile(p, 3.0, verbose=False)
+    with pytest.raises(ho.ProfileError, match="below the minimum") as refused:
+        ocp.optimize_profile(p, 3.0, jerk_max=3.0, verbose=False)  # the shortest trip 9.6667 s
+    shortest = float(str(refused.value).split("below the minimum ")[1].split(" s")[0])
+    assert shortest >= ocp.minimum_duration(p, 3.0) > shortest - 1e-3  # rounded up: the given one is accepted
+    with pytest.raises(ho.ProfileError, match=r"below the minimum \d\.\d+e\+\d+ s .* jerk 1e-300"):
+        ocp.optimize_profile(p, 3.0, jerk_max=1e-300, verbose=False)
     with pytest.raises(ValueError, match="solver = 'snopt': allowed values are 'ipopt'"):
         ocp.optimize_profile(p, 12.0, solver="snopt")
 

@@ -352,7 +352,9 @@ def check_duration(p: HoistParams, opt: OcpOptions) -> float:
     t_min = minimum_duration(p, opt.jerk_max)
     if opt.duration < t_min * (1 - 1e-9):
         limit = f", jerk {opt.jerk_max:g} m/s^3" if opt.jerk_max else ""
-        raise ProfileError(f"duration = {opt.duration!r} s: below the minimum {t_min:.3f} s for v_max = "
+        # rounded up, so the duration the message gives is accepted
+        shown = f"{math.ceil(t_min * 1000 * (1 - 1e-12)) / 1000:.3f}" if t_min < 1e6 else f"{t_min:.4g}"
+        raise ProfileError(f"duration = {opt.duration!r} s: below the minimum {shown} s for v_max = "
                            f"{p.v_max:g} m/s, a_max = {p.a_max:g} m/s^2{limit}")
     return t_min
 

@@ -31,6 +31,12 @@ MAX_PROFILE_ROWS = 1_000_000
 SCURVE_JERK = 1.0
 
 
+def shortest_time_text(t_min: float) -> str:
+    """A shortest trip time (s) for an error message: rounded up to the millisecond, so the time the
+    message gives is accepted, or in exponent form when it is huge."""
+    return f"{math.ceil(t_min * 1000 * (1 - 1e-12)) / 1000:.3f}" if t_min < 1e6 else f"{t_min:.4g}"
+
+
 class ProfileWarning(UserWarning):
     """A profile was adjusted or differs from the model: it starts at t != 0 (shifted to 0), or
     at a length other than the model's l0."""
@@ -251,7 +257,8 @@ def scurve_profile(p: HoistParams, jerk_max: float = SCURVE_JERK, duration: floa
         v_peak = v_top
     else:
         if duration < t_min * (1 - 1e-9):
-            raise ProfileError(f"duration = {duration!r} s: the shortest S-curve for these limits takes {t_min:.4f} s")
+            raise ProfileError(f"duration = {duration!r} s: the shortest S-curve for these limits takes "
+                               f"{shortest_time_text(t_min)} s")
         lo, hi = 1e-9, v_top  # trip time decreases as the peak speed rises
         for _ in range(200):
             mid = 0.5 * (lo + hi)

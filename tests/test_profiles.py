@@ -47,8 +47,10 @@ def test_scurve_respects_limits(paper, jerk):
 def test_scurve_duration(paper):
     prof = ho.scurve_profile(paper, jerk_max=1.0, duration=45.0)
     assert prof.arrival == pytest.approx(45.0, abs=1e-6) and prof.l_final == pytest.approx(244.0)
-    with pytest.raises(ho.ProfileError, match="shortest S-curve"):
-        ho.scurve_profile(paper, jerk_max=1.0, duration=30.0)
+    with pytest.raises(ho.ProfileError, match="shortest S-curve") as refused:
+        ho.scurve_profile(paper, jerk_max=0.7, duration=30.0)  # the shortest 45 + 6/7 s
+    shortest = float(str(refused.value).split("takes ")[1].split(" s")[0])
+    assert ho.scurve_profile(paper, jerk_max=0.7, duration=shortest).arrival == pytest.approx(shortest)  # rounded up
 
 
 @pytest.mark.parametrize("columns", [("t", "l"), ("t", "l", "v"), ("t", "l", "v", "a")])

@@ -60,7 +60,7 @@ from ..model.rope import axial_force
 from ..model.hoist import model_for, physical_vector
 from ..model.modal import quasi_static_u1
 from ..params import HoistParams
-from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
+from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile, shortest_time_text
 from ..excitation import excitation_vector, fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .compiled_points import compiled_functions
@@ -352,10 +352,8 @@ def check_duration(p: HoistParams, opt: OcpOptions) -> float:
     t_min = minimum_duration(p, opt.jerk_max)
     if opt.duration < t_min * (1 - 1e-9):
         limit = f", jerk {opt.jerk_max:g} m/s^3" if opt.jerk_max else ""
-        # rounded up, so the duration the message gives is accepted
-        shown = f"{math.ceil(t_min * 1000 * (1 - 1e-12)) / 1000:.3f}" if t_min < 1e6 else f"{t_min:.4g}"
-        raise ProfileError(f"duration = {opt.duration!r} s: below the minimum {shown} s for v_max = "
-                           f"{p.v_max:g} m/s, a_max = {p.a_max:g} m/s^2{limit}")
+        raise ProfileError(f"duration = {opt.duration!r} s: below the minimum {shortest_time_text(t_min)} s for "
+                           f"v_max = {p.v_max:g} m/s, a_max = {p.a_max:g} m/s^2{limit}")
     return t_min
 
 

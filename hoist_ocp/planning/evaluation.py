@@ -183,9 +183,9 @@ class Evaluation:
         return "\n".join(lines) + "\n"
 
 
-def evaluate_profile(p, profile, scenarios=None, *, after: float = AFTER_ARRIVAL, comparison_jerk: float = SCURVE_JERK,
-                     method: str = "fixed", workers: int = 1, scheduler=None, progress=None,
-                     compiled: bool | None = None) -> Evaluation:
+def evaluate_profile(p, profile, scenarios=None, *, after: float = AFTER_ARRIVAL,
+                     comparison_jerk: float = SCURVE_JERK, method: str = "fixed", workers: int = 1,
+                     scheduler=None, progress=None, compiled: bool | None = None) -> Evaluation:
     """Simulate ``profile``, the trapezoid and the S-curve in every scenario and measure them.
 
     Parameters
@@ -224,8 +224,9 @@ def evaluate_profile(p, profile, scenarios=None, *, after: float = AFTER_ARRIVAL
     return Evaluation(scenarios=scenarios, metrics=metrics, options=options, wall_time=time.perf_counter() - started)
 
 
-def check_evaluation(p, profile, scenarios=None, *, after: float = AFTER_ARRIVAL, comparison_jerk: float = SCURVE_JERK,
-                     method: str = "fixed", workers: int = 1, scheduler=None) -> list:
+def check_evaluation(p, profile, scenarios=None, *, after: float = AFTER_ARRIVAL,
+                     comparison_jerk: float = SCURVE_JERK, method: str = "fixed", workers: int = 1,
+                     scheduler=None) -> list:
     """Everything :func:`evaluate_profile` refuses, checked before any simulation: the arguments'
     types, the scenarios (each applied to ``p``; a field without effect warned once), ``after``,
     ``comparison_jerk``, the method, the profile within every scenario's limits and the comparison

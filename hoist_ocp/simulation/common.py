@@ -28,6 +28,8 @@ MAX_FIXED_STEPS = 2_000_000
 #: is given.
 RTOL = 1e-6
 MAX_STEPS = 1_000_000
+
+
 class SimulationError(RuntimeError):
     """The integrator failed; ``t_reached`` is the simulated time reached (s)."""
 

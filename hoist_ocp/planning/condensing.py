@@ -307,10 +307,11 @@ class CondensedNlp:
     ``values(w)``, ``gradient``, ``jacobian``, ``hessian`` evaluate it; the full point x and the full
     multipliers (eta on the rows c) are :meth:`full_x` and :meth:`full_multipliers`.  The blocks come
     in groups of one size each (:func:`find_blocks`); every operation runs batched per group.
+    ``kernels``: a :class:`.block_kernels.BlockKernels` for the blocks' factorisations and solves.
     """
 
-    def __init__(self, nlp: FullNlp, nx: int, ng: int, y_idx, c_idx, x0, p=()):
-        self.nlp, self.nx, self.ng = nlp, nx, ng
+    def __init__(self, nlp: FullNlp, nx: int, ng: int, y_idx, c_idx, x0, p=(), kernels=None):
+        self.nlp, self.nx, self.ng, self.kernels = nlp, nx, ng, kernels
         self.y_idx, self.c_idx = np.asarray(y_idx, np.int64), np.asarray(c_idx, np.int64)
         if len(self.y_idx) != len(self.c_idx):
             raise ValueError(f"{len(self.y_idx)} eliminated variables, {len(self.c_idx)} rows: must be equal")
@@ -357,7 +358,10 @@ class CondensedNlp:
         return len(self.r_idx)
 
     def factorise(self, J: np.ndarray) -> list:
-        """The blocks' LU factorisations from the full Jacobian's nonzeros (C depends on w only)."""
+        """The blocks' LU factorisations from the full Jacobian's nonzeros (C depends on w only): by
+        the compiled ``kernels`` (:mod:`.block_kernels`) when given, else block by block here."""
+        if self.kernels is not None:
+            return [self.kernels.factor(J, m.cyy) for m in self.maps]
         Je = np.append(J, 0.0)
         return [BlockLU(Je[m.cyy]) for m in self.maps]
 
@@ -642,12 +646,13 @@ class OptiCondensed:
     ``eliminated``: pairs (variables, rows of opti.g) — each a block family of collocation states
     and the dynamics rows that fix them (linear in them); ``options``: the solver's; ``duals``: the full
     NLP's constraint multipliers to start from (IPOPT's warm start); ``report(iteration, f, x,
-    infeasibility)`` after every iteration (x the full point; IPOPT only).  :meth:`solve` returns (a
+    infeasibility)`` after every iteration (x the full point; IPOPT only); ``kernels``: see
+    :class:`CondensedNlp`.  :meth:`solve` returns (a
     :class:`Values` of the solution or last iterate, the solver's statistics).
     """
 
     def __init__(self, opti, derivatives: dict, eliminated: list, options: dict, duals=None, report=None,
-                 solver: str = "ipopt"):
+                 solver: str = "ipopt", kernels=None):
         x, p, f, g = opti.x, opti.p, opti.f, opti.g
         self.opti, self.options, self.duals, self.report, self.solver = opti, options, duals, report, solver
         full = FullNlp(f=ca.Function("nlp_f", [x, p], [f]), g=ca.Function("nlp_g", [x, p], [g]),
@@ -660,7 +665,7 @@ class OptiCondensed:
         initial = [e for e in opti.initial() if e.is_op(ca.OP_EQ)]
         self.x0 = np.asarray(opti.debug.value(x, initial), dtype=float).ravel()
         self.p0 = np.asarray(opti.debug.value(p, initial), dtype=float).ravel() if p.numel() else np.zeros(0)
-        self.nlp = CondensedNlp(full, opti.nx, opti.ng, y_idx, c_idx, self.x0, self.p0)
+        self.nlp = CondensedNlp(full, opti.nx, opti.ng, y_idx, c_idx, self.x0, self.p0, kernels)
         self.lbg = np.asarray(ca.evalf(opti.lbg), dtype=float).ravel()
         self.ubg = np.asarray(ca.evalf(opti.ubg), dtype=float).ravel()
 

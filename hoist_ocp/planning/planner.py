@@ -37,6 +37,7 @@ import numpy as np
 
 from ..params import HoistParams, check_type
 from ..scenarios import Scenario
+from .block_kernels import block_kernels
 from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache, plugin_options
 from .condensing import OptiCondensed
 from .problem import OcpOptions, check_problem, compiles_points, options_for
@@ -449,14 +450,17 @@ def configure(blocks: list, ob: Objective, eliminated: list, duals=None):
 def condensed_setup(opti, opt, derivatives, eliminated, duals, worst=None) -> OptiCondensed:
     """The condensed solve (:class:`.condensing.OptiCondensed`) with the solver's options of ``opt``; when
     verbose a progress record per iteration, with the worst scenario's J_s (``worst``, MX in x) if given
-    (FATROP: its own log instead, which calls no callback)."""
+    (FATROP: its own log instead, which calls no callback). The blocks' factorisations run in C on
+    both cores where the point functions are compiled (:mod:`.block_kernels`)."""
     _, solver_opts = solver_options(opt, duals is not None)
+    kernels = block_kernels() if compiles_points(opt) else None
     if opt.solver == "fatrop":
         return OptiCondensed(opti, derivatives, eliminated, dict(solver_opts, print_level=5 if opt.verbose else 0),
-                             duals, None, "fatrop")
+                             duals, None, "fatrop", kernels)
     worst_fn = None if worst is None else ca.Function("worst", [opti.x], [worst])  # (the NLP has no parameters)
 
     def report(i, f, x, infeasibility):
         more = "" if worst_fn is None else f", worst scenario {float(worst_fn(x)):.4g}"
         LOGGER.info(f"ipopt iteration {i:4d}: objective {f:.6g}{more}, infeasibility {infeasibility:.3g}")
-    return OptiCondensed(opti, derivatives, eliminated, solver_opts, duals, report if opt.verbose else None)
+    return OptiCondensed(opti, derivatives, eliminated, solver_opts, duals, report if opt.verbose else None,
+                         kernels=kernels)

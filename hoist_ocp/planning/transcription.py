@@ -64,6 +64,7 @@ from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import excitation_vector, fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .compiled_points import compiled_functions
+from .splines import taylor_table
 from .chain_rule import PointGroup
 from .problem import (WARM_START_DT, OcpError, OcpOptions, hold_intervals, internal_model_params, compiles_points,
                       minimum_duration)
@@ -217,10 +218,10 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     keep = size > 1e-12 * block_scale[block][:, None]
     rows, monos = np.nonzero(keep)
     values = table[:, rows, monos]  # (n_grid, n_kept)
-    table = ca.interpolant("drive_coefficient_table", "bspline", [grid], values.ravel(order="C"))
-    spline = clamped(table, lo, hi, "drive_coefficient_spline")
+    table = taylor_table("drive_coefficient_spline", grid, values, lo, hi)
+    spline = table.value
     mids = 0.5 * (grid[1:] + grid[:-1])
-    approx = np.asarray(table(mids[None, :])).reshape(len(rows), -1)
+    approx = np.asarray(spline.map(len(mids))(mids[None, :]))
     exact = np.stack([np.asarray(coeff_fn(x))[rows, monos] for x in mids], axis=1)
     rel = np.abs(approx - exact) * weight[monos][:, None] / block_scale[block[rows]][:, None]
     error = float(rel.max())
@@ -252,7 +253,7 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     xm, xdm, drive = ca.MX.sym("x", 2 * Ni), ca.MX.sym("xd", 2 * Ni), ca.MX.sym("drive", 5)
     fn = ca.Function("collocation_point", [xm, xdm, drive],
                      [residual(xm, xdm, drive_terms(drive, sheave), spline(drive[0]))], ["x", "xd", "drive"], ["force"])
-    return CollocationPoint(fn, *_spline_derivatives(jac_sx, hess_sx, spline, Ni, sheave), error)
+    return CollocationPoint(fn, *_spline_derivatives(jac_sx, hess_sx, table, Ni, sheave), error)
 
 
 @dataclass(frozen=True)
@@ -328,22 +329,18 @@ def point_derivative_functions(residual, Ni, n_coeff, sheave: bool = False) -> t
             ca.Function("collocation_hessian_sx", [u, c0, c1, c2, mu, s], [hess]))
 
 
-def _spline_derivatives(jac_sx, hess_sx, spline, Ni, sheave=None) -> tuple:
+def _spline_derivatives(jac_sx, hess_sx, table, Ni, sheave=None) -> tuple:
     """The point Jacobian u -> J and Hessian (u, mu) -> H (:func:`point_derivative_functions`) with the
-    spline's Taylor coefficients at the point's own l and the sheave's constants ``sheave`` (None:
-    the fixed excitation); used by :mod:`hoist_ocp.planning.chain_rule`."""
+    spline's Taylor coefficients at the point's own l (``table``, a :class:`.splines.TaylorTable`) and
+    the sheave's constants ``sheave`` (None: the fixed excitation); used by
+    :mod:`hoist_ocp.planning.chain_rule`."""
     n_in = 4 * Ni + 5
     s = ca.DM(sheave if sheave is not None else (0.0,) * 4)
-    lm = ca.MX.sym("l")
-    cm = spline(lm)
-    d1 = ca.jacobian(cm, lm)
     um, mum = ca.MX.sym("u", n_in), ca.MX.sym("mu", Ni)
-    # the Jacobian does not read c2: it is left out (its spline derivative costs as much as c, c1)
-    first = ca.Function("spline_first_order", [lm], [cm, d1])(um[4 * Ni])
-    coeffs = ca.Function("spline_taylor", [lm], [cm, d1, ca.jacobian(d1, lm)])(um[4 * Ni])
-    jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, *first, s)], ["u"], ["jac"])
-    hessian = ca.Function("collocation_point_hessian", [um, mum], [hess_sx(um, *coeffs, mum, s)], ["u", "mu"],
-                          ["hess"])
+    # the Jacobian does not read c2: it is left out (its spline costs as much as c, c1)
+    jacobian = ca.Function("collocation_point_jacobian", [um], [jac_sx(um, *table.first(um[4 * Ni]), s)], ["u"], ["jac"])
+    hessian = ca.Function("collocation_point_hessian", [um, mum], [hess_sx(um, *table.second(um[4 * Ni]), mum, s)],
+                          ["u", "mu"], ["hess"])
     return jacobian, hessian
 
 

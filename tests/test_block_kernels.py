@@ -41,3 +41,12 @@ def test_a_singular_block_is_named():
     values[index[20, 3, :][index[20, 3, :] >= 0]] = 0.0  # row 3 of block 20 vanishes
     with pytest.raises(np.linalg.LinAlgError, match="block 20 is singular"):
         block_kernels(2).factor(values, index)
+
+
+def test_the_gathered_solve_is_the_solve_of_the_gathered_blocks():
+    values, index = stack()
+    rng = np.random.default_rng(2)
+    rhs_index = rng.integers(-1, values.size, (index.shape[0], index.shape[1], 5))
+    lu = block_kernels(2).factor(values, index)
+    gathered = np.append(values, 0.0)[rhs_index]
+    assert np.array_equal(lu.solve_gathered(values, rhs_index, -1.0), -lu.solve(gathered))

@@ -51,6 +51,10 @@ class BlockKernels:
     def __init__(self, library: Path, threads: int | None = None):
         lib = ctypes.CDLL(str(library))
         lib.hoist_blocks_factor.restype = lib.hoist_blocks_solve.restype = ctypes.c_int
+        lib.hoist_blocks_solve_gathered.restype = ctypes.c_int
+        lib.hoist_blocks_solve_gathered.argtypes = [POINTER, ctypes.c_long, ctypes.c_long, ctypes.c_int, ctypes.c_int,
+                                                    POINTER, POINTER, POINTER, POINTER, ctypes.c_double, POINTER,
+                                                    POINTER]
         lib.hoist_blocks_factor.argtypes = [POINTER, ctypes.c_long, ctypes.c_long, ctypes.c_int, POINTER, POINTER,
                                             POINTER, POINTER]
         lib.hoist_blocks_solve.argtypes = [POINTER, ctypes.c_long, ctypes.c_long, ctypes.c_int, ctypes.c_int, POINTER,
@@ -103,7 +107,26 @@ class CompiledBlockLU:
             work = np.empty(n * m)
             return lib.hoist_blocks_solve(k.getrs, a, b, n, m, address(self.lu), address(self.piv), address(out),
                                           int(transposed), address(work))
-        bad = k.run(call, count)
+        return self.finish(k.run(call, count), out)
+
+    def solve_gathered(self, values: np.ndarray, index: np.ndarray, scale: float = 1.0) -> np.ndarray:
+        """scale C_b^{-1} R_b for every block, R_b[i, j] = values[index[b, i, j]] (0 where negative):
+        the right-hand sides gathered from a nonzero vector in the same pass (index (B, n, k))."""
+        values = np.ascontiguousarray(values, dtype=float)
+        index = np.ascontiguousarray(index, dtype=np.int64)
+        count, n, m = index.shape
+        out = np.empty((count, n, m))
+        lib, k = self.kernels.lib, self.kernels
+
+        def call(a, b):
+            work = np.empty(n * m)
+            return lib.hoist_blocks_solve_gathered(k.getrs, a, b, n, m, address(self.lu), address(self.piv),
+                                                   address(values), address(index), float(scale), address(out),
+                                                   address(work))
+        return self.finish(k.run(call, count), out)
+
+    @staticmethod
+    def finish(bad: int, out: np.ndarray) -> np.ndarray:
         if bad:
             raise np.linalg.LinAlgError(f"the collocation block {bad - 1}: getrs failed")
         return out

@@ -420,11 +420,17 @@ class CondensedNlp:
             if "Cinv" not in s:
                 s["Cinv"] = self.inverse = self.factorise(J)
             Je = np.append(J, 0.0)
-            s.update(g=g, J=J, Je=Je, f=float(f[0]), grad=grad,
-                     Yw=[-lu.solve(Je[m.cyw]) for lu, m in zip(s["Cinv"], self.maps)])
+            s.update(g=g, J=J, Je=Je, f=float(f[0]), grad=grad, Yw=[self.sensitivity(lu, m, J, Je)
+                                                                 for lu, m in zip(s["Cinv"], self.maps)])
             self.linear = (s["w"], s["x"], s["Yw"])
             self.evaluations["jacobians"] += 1
         return s
+
+    def sensitivity(self, lu, maps: BlockMaps, J: np.ndarray, Je: np.ndarray) -> np.ndarray:
+        """Y_w = -C^{-1} dc/dw of a group (the compiled kernels gather dc/dw in the solve's pass)."""
+        if self.kernels is not None:
+            return lu.solve_gathered(J, maps.cyw, -1.0)
+        return -lu.solve(Je[maps.cyw])
 
     def values(self, w) -> tuple[float, np.ndarray]:
         """(f, g_r) at w."""

@@ -49,3 +49,28 @@ int hoist_blocks_solve(getrs_fn getrs, long first, long last, int n, int m, cons
     }
     return 0;
 }
+
+/* out_k = scale C_k^{-1} R_k with R_k[i][j] = values[index_k[i][j]] (index and out row-major
+   (blocks, n, m); 0 where the index is negative): Y_w = -C^{-1} dc/dw gathered from the Jacobian's
+   nonzeros in one pass; work: n * m doubles of the caller's thread. */
+int hoist_blocks_solve_gathered(getrs_fn getrs, long first, long last, int n, int m, const double *lu,
+                                const int *piv, const double *values, const long *index, double scale, double *out,
+                                double *work) {
+    char trans = 'N';
+    long size = (long)n * n, rhs = (long)n * m;
+    for (long k = first; k < last; ++k) {
+        const long *ik = index + k * rhs;
+        double *ok = out + k * rhs;
+        int info = 0;
+        for (int i = 0; i < n; ++i)
+            for (int j = 0; j < m; ++j) {
+                long e = ik[(long)i * m + j];
+                work[i + (long)j * n] = e >= 0 ? scale * values[e] : 0.0;
+            }
+        getrs(&trans, &n, &m, (double *)lu + k * size, &n, (int *)piv + k * n, work, &n, &info);
+        if (info != 0) return (int)(k + 1);
+        for (int i = 0; i < n; ++i)
+            for (int j = 0; j < m; ++j) ok[(long)i * m + j] = work[i + (long)j * n];
+    }
+    return 0;
+}

@@ -9,20 +9,24 @@ typedef void (*getrf_fn)(int *m, int *n, double *a, int *lda, int *ipiv, int *in
 typedef void (*getrs_fn)(char *trans, int *n, int *nrhs, double *a, int *lda, int *ipiv, double *b, int *ldb,
                          int *info);
 
+/* dst (rows x cols, column-major) = scale * values[index[i][j]] (index row-major; 0 where negative). */
+static void gather(double *dst, const long *index, const double *values, int rows, int cols, double scale) {
+    for (int i = 0; i < rows; ++i)
+        for (int j = 0; j < cols; ++j) {
+            long e = index[(long)i * cols + j];
+            dst[i + (long)j * rows] = e >= 0 ? scale * values[e] : 0.0;
+        }
+}
+
 /* lu_k = C_k with C_k[i][j] = values[index_k[i][j]] (index row-major; 0 where it is negative),
    factorised; 0, or 1 + the index of the first singular block. */
 int hoist_blocks_factor(getrf_fn getrf, long first, long last, int n, const double *values, const long *index,
                         double *lu, int *piv) {
     long size = (long)n * n;
     for (long k = first; k < last; ++k) {
-        const long *ik = index + k * size;
         double *a = lu + k * size;
         int info = 0;
-        for (int i = 0; i < n; ++i)
-            for (int j = 0; j < n; ++j) {
-                long e = ik[(long)i * n + j];
-                a[i + (long)j * n] = e >= 0 ? values[e] : 0.0;
-            }
+        gather(a, index + k * size, values, n, n, 1.0);
         getrf(&n, &n, a, &n, piv + k * n, &info);
         if (info != 0) return (int)(k + 1);
     }
@@ -59,14 +63,9 @@ int hoist_blocks_solve_gathered(getrs_fn getrs, long first, long last, int n, in
     char trans = 'N';
     long size = (long)n * n, rhs = (long)n * m;
     for (long k = first; k < last; ++k) {
-        const long *ik = index + k * rhs;
         double *ok = out + k * rhs;
         int info = 0;
-        for (int i = 0; i < n; ++i)
-            for (int j = 0; j < m; ++j) {
-                long e = ik[(long)i * m + j];
-                work[i + (long)j * n] = e >= 0 ? scale * values[e] : 0.0;
-            }
+        gather(work, index + k * rhs, values, n, m, scale);
         getrs(&trans, &n, &m, (double *)lu + k * size, &n, (int *)piv + k * n, work, &n, &info);
         if (info != 0) return (int)(k + 1);
         for (int i = 0; i < n; ++i)

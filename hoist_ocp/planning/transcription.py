@@ -188,7 +188,7 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     The reduced matrices are exact polynomials in (v, a, ed, edd) (:func:`matrix_polynomial`); their
     coefficients depend on l alone and are smooth, so they are sampled once on Chebyshev-Lobatto
     points of [lo, hi] widened by :func:`table_span` (dense near the ends, where the stiffness ~ 1/l
-    varies fastest), the lookup's argument clamped to that span (:func:`clamped`).  Each
+    varies fastest), the lookup's argument clamped to that span (:func:`.splines.taylor_table`).  Each
     collocation point then costs a spline lookup instead of the full symbolic model: the NLP's
     derivatives are cheap to build and to evaluate.  Returns a :class:`CollocationPoint`: the
     residual Function (x, xd, drive) -> MG xd_p + CG qd + KG q - FG, its exact Jacobian and
@@ -218,8 +218,8 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     keep = size > 1e-12 * block_scale[block][:, None]
     rows, monos = np.nonzero(keep)
     values = table[:, rows, monos]  # (n_grid, n_kept)
-    table = taylor_table("drive_coefficient_spline", grid, values, lo, hi)
-    spline = table.value
+    taylor = taylor_table("drive_coefficient_spline", grid, values, lo, hi)
+    spline = taylor.value
     mids = 0.5 * (grid[1:] + grid[:-1])
     approx = np.asarray(spline.map(len(mids))(mids[None, :]))
     exact = np.stack([np.asarray(coeff_fn(x))[rows, monos] for x in mids], axis=1)
@@ -253,7 +253,7 @@ def interpolated_dynamics(model, phys, lo: float, hi: float, typical_drive, n_gr
     xm, xdm, drive = ca.MX.sym("x", 2 * Ni), ca.MX.sym("xd", 2 * Ni), ca.MX.sym("drive", 5)
     fn = ca.Function("collocation_point", [xm, xdm, drive],
                      [residual(xm, xdm, drive_terms(drive, sheave), spline(drive[0]))], ["x", "xd", "drive"], ["force"])
-    return CollocationPoint(fn, *_spline_derivatives(jac_sx, hess_sx, table, Ni, sheave), error)
+    return CollocationPoint(fn, *_spline_derivatives(jac_sx, hess_sx, taylor, Ni, sheave), error)
 
 
 @dataclass(frozen=True)

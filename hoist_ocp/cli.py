@@ -319,7 +319,7 @@ def cmd_optimize(args):
                    intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max,
                    force_max=args.force_max, force_min=args.force_min, mu_strategy=args.mu_strategy,
                    line_search=args.line_search, compiled=args.compiled, condensed=False if args.full_space else None,
-                   robust=args.robust)
+                   robust=args.robust, span=args.span)
     scenarios = _scenarios_from_args(args)
     if scenarios is None and args.robust is not None:
         raise InputError(f"--robust {args.robust}: combines scenarios' objectives; give --scenario or --scenarios")
@@ -637,6 +637,9 @@ def _add_optimize(sub):
     op.add_argument("--full-space", action="store_true",
                     help="the solver on the full NLP (collocation coordinates kept as variables) instead of the "
                          "condensed one (the default): the same optimum, slower")
+    op.add_argument("--span", type=int, default=OcpOptions.span,
+                    help="trip intervals per block of the condensed solve (the states inside a block eliminated "
+                         "with it): the same optimum; default 1 for one scenario, 3 for several")
     op.add_argument("--mu-strategy", choices=MU_STRATEGIES, default=None,
                     help="IPOPT's barrier update (monotone: fewer iterations with a turning sheave, docs/planner.md); "
                          "default adaptive")

@@ -62,6 +62,8 @@ def main():
     ap.add_argument("--intervals", type=int, default=ho.planning.OcpOptions.intervals)
     ap.add_argument("--save-profiles", default=None, help="directory for the optimized profiles (.csv)")
     ap.add_argument("--full-space", action="store_true", help="IPOPT on the full NLP, not the condensed one")
+    ap.add_argument("--span", type=int, default=None,
+                    help="trip intervals per condensed block (default: the planner's, 3 for several scenarios)")
     ap.add_argument("--line-search", choices=ho.planning.LINE_SEARCHES, default=None,
                     help="IPOPT's line search (default: cg-penalty under a turning sheave, else filter)")
     ap.add_argument("--start", choices=ho.planning.ROBUST_STARTS, default=None,
@@ -82,7 +84,7 @@ def main():
         return
     for k in (int(c) for c in args.counts.split(",")):
         sol = optimize_robust(p, every[:k], args.duration, robust=args.robust, intervals=args.intervals,
-                              condensed=False if args.full_space else None, line_search=args.line_search,
+                              condensed=False if args.full_space else None, span=args.span, line_search=args.line_search,
                               warm_start=args.start, verbose=False)
         st = sol.stats
         solve = f"{st['iterations']}, {st['build_time']:.1f} + {st['solve_time']:.1f}"

@@ -78,19 +78,25 @@ def lagrangian_gradient(cn, w, lam_f, lam_r):
     return lam_f * cn.gradient(w) + J.T @ lam_r
 
 
-@pytest.mark.parametrize("case", ["nominal with force bounds", "free-spinning swivel", "robust sheave pair"])
+@pytest.mark.parametrize("case", ["nominal with force bounds", "free-spinning swivel", "robust sheave pair",
+                                  "nominal, blocks of two intervals"])
 def test_condensed_derivatives_match_finite_differences(monkeypatch, case):
     """The condensed NLP's gradient, Jacobian and reduced Hessian Z^T ∇²L Z (with eta from the
     adjoint) against central differences of its own values and gradients, at random points near the
     start, on a small problem with a hold and (robust) a turning sheave in one scenario; y(w)
     satisfies the eliminated rows there. The free-spinning swivel's intervals split into blocks of
-    two sizes (its structure decouples coordinates), condensed group by group."""
+    two sizes (its structure decouples coordinates), condensed group by group. The robust pair's
+    blocks span three intervals (the default with several scenarios), factorised through them."""
     p = ho.load_model("paper", l_end=40.0, n=4)
     kw = dict(intervals=12, jerk_max=5.0, verbose=False, ocp_modes=2, degree=3, hold=1.0)
     if case.startswith("robust"):
         p = p.replace(excitation="sheave", sheave_diameter=0.5, sheave_phase=0.3)
         cn = capture_condensed(monkeypatch, lambda: optimize_robust(
             p, [make_scenario({}, "a"), make_scenario({"excitation": "fixed", "m": 3000.0}, "b")], 12.0, **kw))
+        assert any(m.chain is not None for m in cn.maps)
+    elif case.startswith("nominal, blocks"):
+        cn = capture_condensed(monkeypatch, lambda: ocp.optimize_profile(p, 12.0, span=2, **kw))
+        assert any(m.chain is not None for m in cn.maps)
     elif case == "free-spinning swivel":
         cn = capture_condensed(monkeypatch, lambda: ocp.optimize_profile(p.replace(lam=0.0), 12.0, **kw))
         assert len({g.y.shape[1] for g in cn.groups}) == 2
@@ -114,10 +120,11 @@ def test_condensed_derivatives_match_finite_differences(monkeypatch, case):
                               np.abs((ga - gb) / 2 - J @ dw).max() / np.abs(J @ dw).max(),
                               np.abs(dl - H @ dw).max() / np.abs(H @ dw).max()])
     # central differences: the error falls as h^2 (measured 1e-2 per decade) until the values' noise
-    # (y(w) is exact to a residual of ~1e-10) takes over, at 1e-9 to 4e-6 here; a wrong derivative
-    # leaves an error of order one at every step
+    # (y(w) is exact to a residual of ~1e-10) takes over, at 1e-9 to 4e-6 here, at 3e-5 for the
+    # robust pair's blocks of three intervals (their solves amplify the residual more); a wrong
+    # derivative leaves an error of order one at every step
     best = np.min(np.stack(list(errors.values())), axis=0)
-    assert np.all(best <= 2e-5), errors
+    assert np.all(best <= 1e-4), errors
 
 
 def test_condensed_solve_reaches_the_full_space_optimum():
@@ -133,6 +140,9 @@ def test_condensed_solve_reaches_the_full_space_optimum():
     t = np.linspace(0.0, 12.0, 241)
     for k in (0, 2):
         assert np.abs(condensed.profile.evaluate(t)[k] - full.profile.evaluate(t)[k]).max() < 1e-4
+    chained = ocp.optimize_profile(p, 12.0, span=3, **kw)  # (blocks of three intervals: the same NLP)
+    assert chained.stats["objective"] == pytest.approx(full.stats["objective"], rel=1e-6)
+    assert np.abs(chained.profile.evaluate(t)[2] - full.profile.evaluate(t)[2]).max() < 1e-4
     again = ocp.optimize_profile(p, 12.0, condensed=False, warm_start=condensed, **kw)
     assert again.stats["iterations"] <= 3
     assert again.stats["objective"] == pytest.approx(full.stats["objective"], rel=1e-6)
@@ -148,6 +158,12 @@ def test_condensed_option_is_validated():
         ocp.OcpOptions(solver="fatrop", derivatives="ad", condensed=True)
     with pytest.raises(ValueError, match="condensed = 'yes': must be True, False or None"):
         ocp.OcpOptions(condensed="yes")
+    assert ocp.OcpOptions(span=4).span == 4
+    for bad in (0, 2.5, True, 226):
+        with pytest.raises(ValueError, match=f"span = {bad!r}: must be an integer from 1 to intervals = 225"):
+            ocp.OcpOptions(span=bad)
+    with pytest.raises(ValueError, match="span = 3: only with the condensed solve of the block declaration"):
+        ocp.OcpOptions(span=3, condensed=False)
 
 
 @pytest.mark.parametrize("excitation", ["fixed", "sheave"])

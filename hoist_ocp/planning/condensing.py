@@ -31,6 +31,9 @@ from scipy.linalg import lapack
 from scipy.sparse import coo_matrix, csc_matrix, csr_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .block_sparse import BlockSparse
+from .chained_blocks import ChainLU, ChainMaps, chain_maps
+
 
 def triplets(sparsity: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
     """(rows, columns) of a CasADi sparsity in its nonzero order (column-major)."""
@@ -258,46 +261,35 @@ REFINED = 1e-10
 CONTRACTION = 0.5
 
 
-class BlockSparse:
-    """A stack of blocks (B, n, m) read from a full matrix's nonzeros by ``index`` (B, n, m; -1 for a
-    structural zero), as one block-diagonal CSR matrix: products with it skip the zeros (the blocks
-    dg_r/dy and the Hessian's y parts are mostly zero: a continuity row reads one state's
-    coordinates)."""
-
-    def __init__(self, index: np.ndarray):
-        self.blocks, self.n, self.m = index.shape
-        b, i, j = np.nonzero(index >= 0)
-        order = csr_matrix((np.arange(1, len(b) + 1), (b * self.n + i, b * self.m + j)),
-                           shape=(self.blocks * self.n, self.blocks * self.m))
-        order.sort_indices()
-        self.src, self.indices, self.indptr = index[b, i, j][order.data - 1], order.indices, order.indptr
-        self.rows = np.unique(i)  # the block rows with any nonzero
-
-    def matrix(self, values: np.ndarray) -> csr_matrix:
-        """The block-diagonal matrix with the nonzeros ``values[index]``."""
-        return csr_matrix((values[self.src], self.indices, self.indptr), shape=(self.blocks * self.n, self.blocks * self.m))
-
-    def times(self, values: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """block_b · right_b for every block: right (B, m, k) -> (B, n, k)."""
-        k = right.shape[2]
-        return (self.matrix(values) @ right.reshape(self.blocks * self.m, k)).reshape(self.blocks, self.n, k)
-
-    def transposed_times(self, values: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """block_b^T · right_b for every block: right (B, n) -> (B, m)."""
-        return (self.matrix(values).T @ right.reshape(-1)).reshape(self.blocks, self.m)
+def hessian_yy(hess: tuple, block_y: np.ndarray, nx: int) -> BlockSparse:
+    """The Hessian's y-y parts of a group's blocks (B, n, n) from its upper triangle's (rows, columns),
+    entry by entry (a lookup of every (i, j) would cost n^2 a block)."""
+    hr, hc = hess
+    B, n = block_y.shape
+    block, local = np.full(nx, -1), np.full(nx, -1)
+    valid = block_y >= 0
+    block[block_y[valid]] = np.broadcast_to(np.arange(B)[:, None], (B, n))[valid]
+    local[block_y[valid]] = np.broadcast_to(np.arange(n)[None, :], (B, n))[valid]
+    k = np.flatnonzero((block[hr] >= 0) & (block[hr] == block[hc]))
+    off = k[hr[k] != hc[k]]  # (the lower triangle's mirror)
+    return BlockSparse.from_entries((B, n, n), np.concatenate([block[hr[k]], block[hr[off]]]),
+                                    np.concatenate([local[hr[k]], local[hc[off]]]),
+                                    np.concatenate([local[hc[k]], local[hr[off]]]), np.concatenate([k, off]))
 
 
 @dataclass(frozen=True)
 class BlockMaps:
     """Where a group's block matrices sit in the full Jacobian's and Hessian's nonzeros (-1: a
     structural zero): C = dc/dy and dc/dw (dense), dg_r/dy and the Hessian's y-y and u-y parts
-    (:class:`BlockSparse`)."""
+    (:class:`BlockSparse`); blocks of several intervals: C through its intervals (``chain``, then
+    ``cyy`` None)."""
 
-    cyy: np.ndarray
+    cyy: np.ndarray | None
     cyw: np.ndarray
     jry: BlockSparse
     hyy: BlockSparse
     huy: BlockSparse
+    chain: ChainMaps | None = None
 
 
 class CondensedNlp:
@@ -308,9 +300,12 @@ class CondensedNlp:
     multipliers (eta on the rows c) are :meth:`full_x` and :meth:`full_multipliers`.  The blocks come
     in groups of one size each (:func:`find_blocks`); every operation runs batched per group.
     ``kernels``: a :class:`.block_kernels.BlockKernels` for the blocks' factorisations and solves.
+    ``links``: (x indices, g rows) among y_idx and c_idx that chain several intervals into one block
+    (interval-start states and their continuity rows); such blocks are factorised through their
+    intervals (:mod:`.chained_blocks`).
     """
 
-    def __init__(self, nlp: FullNlp, nx: int, ng: int, y_idx, c_idx, x0, p=(), kernels=None):
+    def __init__(self, nlp: FullNlp, nx: int, ng: int, y_idx, c_idx, x0, p=(), kernels=None, links=None):
         self.nlp, self.nx, self.ng, self.kernels = nlp, nx, ng, kernels
         self.y_idx, self.c_idx = np.asarray(y_idx, np.int64), np.asarray(c_idx, np.int64)
         if len(self.y_idx) != len(self.c_idx):
@@ -321,10 +316,13 @@ class CondensedNlp:
         jac, hess = triplets(nlp.jac_g.sparsity_out(1)), triplets(nlp.hess_lag.sparsity_out(0))
         self.groups = find_blocks(jac, hess, self.y_idx, self.c_idx, nx, ng)
         J, H = Lookup(*jac), Lookup(*hess, symmetric=True)
-        self.maps = [BlockMaps(cyy=J(b.c[:, :, None], b.y[:, None, :]), cyw=J(b.c[:, :, None], b.w[:, None, :]),
+        chains = self.chains(links, jac, hess, J)
+        self.maps = [BlockMaps(cyy=J(b.c[:, :, None], b.y[:, None, :]) if chain is None else None,
+                               cyw=J(b.c[:, :, None], b.w[:, None, :]),
                                jry=BlockSparse(J(b.r[:, :, None], b.y[:, None, :])),
-                               hyy=BlockSparse(H(b.y[:, :, None], b.y[:, None, :])),
-                               huy=BlockSparse(H(b.u[:, :, None], b.y[:, None, :]))) for b in self.groups]
+                               hyy=hessian_yy(hess, b.y, nx),
+                               huy=BlockSparse(H(b.u[:, :, None], b.y[:, None, :])), chain=chain)
+                     for b, chain in zip(self.groups, chains)]
         self.new_w, new_r = np.full(nx + 1, -1), np.full(ng + 1, -1)  # (index -1, padding, stays -1)
         self.new_w[self.w_idx], new_r[self.r_idx] = np.arange(len(self.w_idx)), np.arange(len(self.r_idx))
         self.jac_pattern = reduced_pattern(len(self.r_idx), len(self.w_idx),
@@ -341,6 +339,20 @@ class CondensedNlp:
         self.x = np.asarray(x0, dtype=float).ravel().copy()
         self.state, self.inverse, self.linear, self.jac_columns = None, None, None, None
         self.evaluations = {"points": 0, "exact points": 0, "jacobians": 0, "hessians": 0}
+
+    def chains(self, links, jac: tuple, hess: tuple, J: Lookup) -> list:
+        """Per group, the :class:`.chained_blocks.ChainMaps` of its blocks (None: no links, a dense LU)."""
+        if links is None or len(links[0]) == 0:
+            return [None] * len(self.groups)
+        link_x, link_g = (np.asarray(a, dtype=np.int64) for a in links)
+        inner_y, inner_c = np.setdiff1d(self.y_idx, link_x), np.setdiff1d(self.c_idx, link_g)
+        var_interval, row_interval = np.full(self.nx, -1), np.full(self.ng, -1)
+        first = 0
+        for b in find_blocks(jac, hess, inner_y, inner_c, self.nx, self.ng):
+            label = np.broadcast_to(first + np.arange(len(b.y))[:, None], b.y.shape)
+            var_interval[b.y[b.y >= 0]], row_interval[b.c[b.c >= 0]] = label[b.y >= 0], label[b.c >= 0]
+            first += len(b.y)
+        return [chain_maps(b.c, b.y, row_interval, var_interval, J) for b in self.groups]
 
     @staticmethod
     def block_entries(pairs) -> tuple:
@@ -360,10 +372,14 @@ class CondensedNlp:
     def factorise(self, J: np.ndarray) -> list:
         """The blocks' LU factorisations from the full Jacobian's nonzeros (C depends on w only): by
         the compiled ``kernels`` (:mod:`.block_kernels`) when given, else block by block here."""
+        return [self.factor_stack(J, m.cyy) if m.chain is None else ChainLU(m.chain, J, self.factor_stack)
+                for m in self.maps]
+
+    def factor_stack(self, J: np.ndarray, index: np.ndarray):
+        """The LU factorisations of the blocks B_k[i, j] = J[index[k, i, j]] (0 where negative)."""
         if self.kernels is not None:
-            return [self.kernels.factor(J, m.cyy) for m in self.maps]
-        Je = np.append(J, 0.0)
-        return [BlockLU(Je[m.cyy]) for m in self.maps]
+            return self.kernels.factor(J, index)
+        return BlockLU(np.append(J, 0.0)[index])
 
     def newton_step(self, x, g, inverse) -> None:
         """y <- y - C^{-1} c(w, y), block by block, in place."""
@@ -655,23 +671,29 @@ class OptiCondensed:
     infeasibility)`` after every iteration (x the full point; IPOPT only); ``kernels``: see
     :class:`CondensedNlp`.  :meth:`solve` returns (a
     :class:`Values` of the solution or last iterate, the solver's statistics).
+    ``links``: pairs (variables, rows of opti.g) eliminated with the blocks that chain them (see
+    :class:`CondensedNlp`).
     """
 
     def __init__(self, opti, derivatives: dict, eliminated: list, options: dict, duals=None, report=None,
-                 solver: str = "ipopt", kernels=None):
+                 solver: str = "ipopt", kernels=None, links=()):
         x, p, f, g = opti.x, opti.p, opti.f, opti.g
         self.opti, self.options, self.duals, self.report, self.solver = opti, options, duals, report, solver
         full = FullNlp(f=ca.Function("nlp_f", [x, p], [f]), g=ca.Function("nlp_g", [x, p], [g]),
                        jac_g=derivatives["jac_g"], grad_f=ca.Function("nlp_grad_f", [x, p], [f, ca.gradient(f, x)]),
                        hess_lag=derivatives["hess_lag"], products=derivatives.get("products"))
-        variables = ca.veccat(*[ca.vec(v) for vs, _ in eliminated for v in vs])
-        y_idx = np.sort(triplets(ca.jacobian(variables, x).sparsity())[1])
-        c_idx = np.concatenate([np.asarray(rows, dtype=np.int64) for _, rows in eliminated])
+        def indices(pairs):
+            variables = ca.veccat(*[ca.vec(v) for vs, _ in pairs for v in vs])
+            return (np.sort(triplets(ca.jacobian(variables, x).sparsity())[1]),
+                    np.concatenate([np.asarray(rows, dtype=np.int64) for _, rows in pairs]))
+        y_idx, c_idx = indices(eliminated)
+        link_x, link_g = indices(links) if links else (np.zeros(0, np.int64),) * 2
+        y_idx, c_idx = np.sort(np.concatenate([y_idx, link_x])), np.concatenate([c_idx, link_g])
         # (an empty variable's initial value is no equality, which Opti.value refuses: left out)
         initial = [e for e in opti.initial() if e.is_op(ca.OP_EQ)]
         self.x0 = np.asarray(opti.debug.value(x, initial), dtype=float).ravel()
         self.p0 = np.asarray(opti.debug.value(p, initial), dtype=float).ravel() if p.numel() else np.zeros(0)
-        self.nlp = CondensedNlp(full, opti.nx, opti.ng, y_idx, c_idx, self.x0, self.p0, kernels)
+        self.nlp = CondensedNlp(full, opti.nx, opti.ng, y_idx, c_idx, self.x0, self.p0, kernels, (link_x, link_g))
         self.lbg = np.asarray(ca.evalf(opti.lbg), dtype=float).ravel()
         self.ubg = np.asarray(ca.evalf(opti.ubg), dtype=float).ravel()
 

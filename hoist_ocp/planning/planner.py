@@ -52,6 +52,10 @@ from .transcription import (LOGGER, ProblemData, Dynamics, Scales, Variables, ar
 NOMINAL = Scenario("nominal")
 #: How the scenarios' objectives combine (``None``: the nominal plan's plain objective, as "mean").
 COMBINATIONS = (None, "mean", "worst")
+#: Trip intervals per block of the condensed solve with several scenarios (``OcpOptions.span`` None):
+#: the shared profile couples all scenarios' states in every stage the KKT system keeps, and its
+#: factorisation dominates; three intervals a block keep a third of the stages (docs/performance.md)
+SCENARIO_SPAN = 3
 
 
 @dataclass
@@ -134,13 +138,16 @@ def plan(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None 
     check_problem(p, opt, models)
     started = time.perf_counter()
     blocks = scenario_blocks(models, scenarios, opt, t_min)
-    eliminated = constrain_stages(blocks[0]) if blocks[0].variables.stagewise else constrain(blocks, pinned)
+    if blocks[0].variables.stagewise:
+        eliminated, links = constrain_stages(blocks[0]), []
+    else:
+        eliminated, links = constrain(blocks, pinned, condensed_span(opt, len(blocks)))
     ob = (worst_objective if combine == "worst" else mean_objective)(blocks)
     starts, duals = block_starts(blocks, warm_start)
     for b, start in zip(blocks, starts):
         set_initial_values(b.problem, start, b.scales, b.variables)
     ob.initial(blocks[0].variables.opti)
-    configure(blocks, ob, eliminated, duals)
+    configure(blocks, ob, eliminated, links, duals)
     built = time.perf_counter() - started
     first = blocks[0]
     error = max(b.dynamics.point.error for b in blocks)
@@ -182,11 +189,20 @@ def scenario_variables(shared: Variables, pb: ProblemData, sc: Scales) -> Variab
                                q_scale=ca.diag(xs[:Ni]), condensed=None)
 
 
-def constrain(blocks: list, pinned=None) -> list:
+def condensed_span(opt: OcpOptions, scenarios: int) -> int:
+    """Intervals per block of the condensed solve: ``opt.span``, or where None 1 for one scenario and
+    :data:`SCENARIO_SPAN` for several."""
+    if opt.span is not None:
+        return opt.span
+    return 1 if scenarios == 1 else SCENARIO_SPAN
+
+
+def constrain(blocks: list, pinned=None, span: int = 1) -> tuple:
     """All constraints as whole blocks (IPOPT): the profile's once, every scenario's per block;
-    ``pinned``: the jerk imposed on all intervals but the last three. Returns [(the collocation
+    ``pinned``: the jerk imposed on all intervals but the last three. Returns ([(the collocation
     coordinates, the rows of the dynamics that fix them)] of every block: what a condensed solve
-    eliminates (:mod:`.condensing`)."""
+    eliminates (:mod:`.condensing`), [(the interval-start states inside blocks of ``span`` trip
+    intervals, their continuity rows)]: what it eliminates with them)."""
     first = blocks[0]
     opti, N, Nh = first.variables.opti, first.problem.N, first.problem.Nh
     builders = [constraint_builders(b.problem, b.scales, b.variables, b.dynamics) for b in blocks]
@@ -194,9 +210,14 @@ def constrain(blocks: list, pinned=None) -> list:
     for c in timing + [start[0]] + [b[3][1] for b in builders] + final + stage(slice(1, N)):
         opti.subject_to(c)
     opti.subject_to(first.variables.S[:, 1:] == first.dynamics.S_next)
-    eliminated = []
+    eliminated, links = [], []
     for b in blocks:
-        opti.subject_to(b.variables.X[:, 1:] == b.dynamics.X_next)
+        first_row, X = opti.ng, b.variables.X
+        opti.subject_to(X[:, 1:] == b.dynamics.X_next)
+        inside = [k for k in range(1, N) if k % span]  # (the continuity rows: column k - 1, state by state)
+        if inside:
+            links.append(([X[:, k] for k in inside], [first_row + (k - 1) * X.shape[0] + i for k in inside
+                                                       for i in range(X.shape[0])]))
         if Nh:
             opti.subject_to(b.variables.XH == b.dynamics.XH_next)
         eliminated += dynamics_rows(b.variables, b.dynamics)
@@ -210,7 +231,7 @@ def constrain(blocks: list, pinned=None) -> list:
         opti.subject_to(opti.bounded(-1, jerk, 1))
     for b in blocks:
         b.force_groups = sheave_force_bounds(b.problem, b.variables, b.dynamics)
-    return eliminated
+    return eliminated, links
 
 
 class RowCounter:
@@ -412,7 +433,7 @@ def block_starts(blocks: list, warm_start) -> tuple:
     return [profile_start(b.problem, warm_start, b.guess) for b in blocks], None
 
 
-def configure(blocks: list, ob: Objective, eliminated: list, duals=None):
+def configure(blocks: list, ob: Objective, eliminated: list, links: list, duals=None):
     """The solver and its options; the exact derivatives by the chain rule over every block's point
     groups (``opt.derivatives``; condensed: ``eliminated`` out, with ``opt.condensed``); a progress
     record per iteration when verbose (logger ``hoist_ocp.planning``, level INFO). ``duals``: the
@@ -426,7 +447,7 @@ def configure(blocks: list, ob: Objective, eliminated: list, duals=None):
     if opt.derivatives == "chain_rule":
         derivatives = chain_rule_groups(opti.x, opti.p, opti.f, opti.g, ob.groups, ob.rest)
         if opt.condensed:
-            var.condensed = condensed_setup(opti, opt, derivatives, eliminated, duals, worst)
+            var.condensed = condensed_setup(opti, opt, derivatives, eliminated, links, duals, worst)
             return
         if opt.solver == "fatrop":
             plugin_opts = dict(plugin_opts, cache=fatrop_cache(derivatives, opti.x, opti.p, opti.f))
@@ -447,7 +468,7 @@ def configure(blocks: list, ob: Objective, eliminated: list, duals=None):
         opti.callback(report)
 
 
-def condensed_setup(opti, opt, derivatives, eliminated, duals, worst=None) -> OptiCondensed:
+def condensed_setup(opti, opt, derivatives, eliminated, links, duals, worst=None) -> OptiCondensed:
     """The condensed solve (:class:`.condensing.OptiCondensed`) with the solver's options of ``opt``; when
     verbose a progress record per iteration, with the worst scenario's J_s (``worst``, MX in x) if given
     (FATROP: its own log instead, which calls no callback). The blocks' factorisations run in C on
@@ -456,11 +477,11 @@ def condensed_setup(opti, opt, derivatives, eliminated, duals, worst=None) -> Op
     kernels = block_kernels() if compiles_points(opt) else None
     if opt.solver == "fatrop":
         return OptiCondensed(opti, derivatives, eliminated, dict(solver_opts, print_level=5 if opt.verbose else 0),
-                             duals, None, "fatrop", kernels)
+                             duals, None, "fatrop", kernels, links)
     worst_fn = None if worst is None else ca.Function("worst", [opti.x], [worst])  # (the NLP has no parameters)
 
     def report(i, f, x, infeasibility):
         more = "" if worst_fn is None else f", worst scenario {float(worst_fn(x)):.4g}"
         LOGGER.info(f"ipopt iteration {i:4d}: objective {f:.6g}{more}, infeasibility {infeasibility:.3g}")
     return OptiCondensed(opti, derivatives, eliminated, solver_opts, duals, report if opt.verbose else None,
-                         kernels=kernels)
+                         kernels=kernels, links=links)

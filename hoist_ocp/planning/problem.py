@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 
 
@@ -90,6 +91,10 @@ class OcpOptions:
     # stages shrink to the interval's states and profile; the same optimum. Needs the chain-rule
     # derivatives. None: where they apply
     condensed: bool | None = None
+    # trip intervals per block of the condensed solve (IPOPT): the interval-start states inside a block
+    # eliminated with its collocation coordinates, so the KKT system keeps the states of every span-th
+    # stage; the same optimum. None: 1 for one scenario, planner.SCENARIO_SPAN for several
+    span: int | None = None
     # the collocation point's residual, Jacobian and Hessian compiled to C (planning.compiled_points,
     # cached on disk; the condensed solve only, which never differentiates them). None: where it pays,
     # from COMPILED_POINTS collocation points on, if a C compiler is found and HOIST_OCP_COMPILED is not 0
@@ -200,6 +205,12 @@ class OcpOptions:
                              f"solver = {self.solver!r} (not {self.derivatives!r}, {self.declaration!r})")
         if self.compiled is not None and not isinstance(self.compiled, bool):
             raise ValueError(f"compiled = {self.compiled!r}: must be True, False or None (where it pays)")
+        if self.span is not None and (isinstance(self.span, bool) or not isinstance(self.span, numbers.Integral)
+                                      or not 1 <= self.span <= self.intervals):
+            raise ValueError(f"span = {self.span!r}: must be an integer from 1 to intervals = {self.intervals}, or None")
+        if self.span not in (None, 1) and not (self.condensed and self.declaration == "blocks"):
+            raise ValueError(f"span = {self.span}: only with the condensed solve of the block declaration "
+                             "(condensed = True, solver = 'ipopt')")
         if self.compiled and not self.condensed:
             raise ValueError("compiled = True: only with the condensed solve (condensed = True), which never "
                              "differentiates the compiled point functions")

@@ -14,8 +14,8 @@ W = C_PP^{-1} C_PQ and S = C_QQ - C_QP W (q x q, q the links' size), so that
     C z = r:    z_Q = S^{-1} (r_Q - C_QP C_PP^{-1} r_P),   z_P = C_PP^{-1} r_P - W z_Q,
     C^T z = r:  z_Q = S^{-T} (r_Q - W^T r_P),               z_P = C_PP^{-T} (r_P - C_QP^T z_Q).
 
-That costs the intervals' factorisations and q solves each, where a dense LU of the whole block
-would cost (s m + q)^3 / 3 for s intervals: some 10 times less at three intervals of 80.
+That costs the s intervals' factorisations (s m^3 / 3 multiply-adds) and q solves with each, where
+a dense LU of the whole block would cost (s m + q)^3 / 3.
 """
 
 from __future__ import annotations
@@ -33,7 +33,9 @@ class ChainMaps:
     (into the block's rows ``c`` and variables ``y``) of the intervals' rows and variables, interval
     by interval (B, s m), and of the links' (B, q) — each one row (1, .) where all blocks share it;
     the full Jacobian's nonzero index (-1: a structural zero) of C_PP per interval (B s, m, m), of
-    C_PQ (B s, m, q) and C_QQ (B, q, q); C_QP (B, q, s m) sparse (a continuity row reads one interval)."""
+    C_PQ on the links each interval reads (B s, m, k; ``pq_cols`` (s, k) those links, -1 padding: an
+    interval reads the link before it only) and of C_QQ (B, q, q); C_QP (B, q, s m) sparse (a
+    continuity row reads one interval)."""
 
     p_rows: np.ndarray
     p_cols: np.ndarray
@@ -41,6 +43,7 @@ class ChainMaps:
     q_cols: np.ndarray
     pp: np.ndarray
     pq: np.ndarray
+    pq_cols: np.ndarray
     qp: BlockSparse
     qq: np.ndarray
 
@@ -72,10 +75,15 @@ def chain_maps(block_c: np.ndarray, block_y: np.ndarray, row_interval: np.ndarra
     rows_p, cols_p = np.take_along_axis(block_c, p_rows, 1), np.take_along_axis(block_y, p_cols, 1)
     rows_q, cols_q = np.take_along_axis(block_c, q_rows, 1), np.take_along_axis(block_y, q_cols, 1)
     rp, cp = rows_p.reshape(B * s, m), cols_p.reshape(B * s, m)
-    cq = np.repeat(cols_q, s, axis=0)
+    pq = jacobian(rp[:, :, None], np.repeat(cols_q, s, axis=0)[:, None, :]).reshape(B, s, m, q)
+    reads = [np.flatnonzero((pq[:, j] >= 0).any(axis=(0, 1))) for j in range(s)]
+    width = max(1, max(len(r) for r in reads))
+    pq_cols, compact = np.full((s, width), -1), np.full((B, s, m, width), -1)
+    for j, r in enumerate(reads):
+        pq_cols[j, :len(r)], compact[:, j, :, :len(r)] = r, pq[:, j][:, :, r]
     shared = [a[:1] if np.all(a == a[:1]) else a for a in (p_rows, p_cols, q_rows, q_cols)]
-    return ChainMaps(*shared, pp=jacobian(rp[:, :, None], cp[:, None, :]), pq=jacobian(rp[:, :, None], cq[:, None, :]),
-                     qp=BlockSparse(jacobian(rows_q[:, :, None], cols_p[:, None, :])),
+    return ChainMaps(*shared, pp=jacobian(rp[:, :, None], cp[:, None, :]), pq=compact.reshape(B * s, m, width),
+                     pq_cols=pq_cols, qp=BlockSparse(jacobian(rows_q[:, :, None], cols_p[:, None, :])),
                      qq=jacobian(rows_q[:, :, None], cols_q[:, None, :]))
 
 
@@ -104,13 +112,28 @@ class ChainLU:
         self.B, self.q, self.s_m = maps.qq.shape[0], maps.qq.shape[1], maps.p_cols.shape[1]
         self.m = maps.pp.shape[1]
         self.inner = factor(values, maps.pp)
-        self.W = self.inner.solve(ve[maps.pq]).reshape(self.B, self.s_m, self.q)
+        self.W = self.links_solve(values, ve)
         self.cqp = maps.qp.matrix(ve)
         schur = ve[maps.qq] - self.qp_times(self.W)
         try:
             self.s_inv = np.linalg.inv(schur)
         except np.linalg.LinAlgError as exc:
             raise np.linalg.LinAlgError("a chained collocation block is singular (its links' Schur complement)") from exc
+
+    def links_solve(self, values: np.ndarray, ve: np.ndarray) -> np.ndarray:
+        """W = C_PP^{-1} C_PQ (B, s m, q), each interval solved for the links it reads only."""
+        mp = self.maps
+        if hasattr(self.inner, "solve_gathered"):
+            compact = self.inner.solve_gathered(values, mp.pq)
+        else:
+            compact = self.inner.solve(ve[mp.pq])
+        s, width = mp.pq_cols.shape
+        compact = compact.reshape(self.B, s, self.m, width)
+        W = np.zeros((self.B, s, self.m, self.q))
+        for j, cols in enumerate(mp.pq_cols):
+            read = cols >= 0
+            W[:, j][:, :, cols[read]] = compact[:, j][:, :, read]
+        return W.reshape(self.B, self.s_m, self.q)
 
     def qp_times(self, right: np.ndarray) -> np.ndarray:
         """C_QP right, right (B, s m, k)."""

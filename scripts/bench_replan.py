@@ -79,14 +79,29 @@ def main():
     print("|---|---|---|---|---|" + "---|" * len(TARGETS) + "---|")
     for text in args.cases:
         q = parse_scenario(text).apply(p)
-        warm = plan(q, args.duration, warm_start=base, **kw)
-        cold = plan(q, args.duration, **kw)
-        vw, vc = judge(q, warm.profile), judge(q, cold.profile)
-        cells = [f"{vw[m]:.2f} / {vc[m]:.2f}" for m in TARGETS]
-        diff = max(abs(vw[m] - vc[m]) for m in TARGETS)
-        print(f"| {text} | {warm.stats['iterations']} | {warm.stats['solve_time']:.1f} + {warm.stats['build_time']:.1f} "
-              f"| {cold.stats['iterations']} | {cold.stats['solve_time']:.1f} + {cold.stats['build_time']:.1f} | "
-              + " | ".join(cells) + f" | {diff:.2f} |", flush=True)
+        warm, warm_stats = attempt(plan, q, args.duration, warm_start=base, **kw)
+        cold, cold_stats = attempt(plan, q, args.duration, **kw)
+        vw = judge(q, warm.profile) if warm else None
+        vc = judge(q, cold.profile) if cold else None
+        cells = [f"{vw[m]:.2f} / {vc[m]:.2f}" if vw and vc else "—" for m in TARGETS]
+        diff = f"{max(abs(vw[m] - vc[m]) for m in TARGETS):.2f}" if vw and vc else "—"
+        print(f"| {text} | {solve_cells(warm_stats)} | {solve_cells(cold_stats)} | " + " | ".join(cells) + f" | {diff} |",
+              flush=True)
+
+
+def attempt(plan, *args, **kw):
+    """(the plan, its statistics), or (None, the failed solve's statistics)."""
+    try:
+        sol = plan(*args, **kw)
+    except ocp.OcpError as exc:
+        return None, dict(exc.stats, failed=str(exc))
+    return sol, sol.stats
+
+
+def solve_cells(st: dict) -> str:
+    """The iterations and the solve + build times of a table row (a failure says so)."""
+    iterations = f"{st['iterations']}" + (f" ({st['status']})" if "failed" in st else "")
+    return f"{iterations} | {st['solve_time']:.1f} + {st['build_time']:.1f}"
 
 
 if __name__ == "__main__":

@@ -308,3 +308,19 @@ def test_one_scenario_robust_plan_is_the_nominal_plan():
     runs = ocp.verify(p, {"nominal": nominal.profile, "robust": robust.profile}, after=3.0)
     for name in ("peak_theta1", "peak_u1_dyn", "residual_u1", "residual_theta1"):
         assert runs["robust"]["metrics"][name] == pytest.approx(runs["nominal"]["metrics"][name], rel=1e-6)
+
+
+@pytest.mark.parametrize("hold", [0.0, 1.0])
+def test_robust_plan_condensed_in_chained_blocks_equals_the_full_space_plan(hold):
+    """Three scenarios (a free-spinning swivel among them, whose intervals split into blocks of two
+    sizes) on 41 intervals, with and without a hold: the condensed solve in blocks of three intervals
+    (the default with several scenarios) reaches the full-space optimum."""
+    p = ho.load_model("paper", l_end=40.0, e_amp=0.0, n=4)
+    kw = dict(intervals=41, jerk_max=5.0, verbose=False, mu_strategy="monotone", ocp_modes=2, degree=3, w_u=1.0,
+              hold=hold)
+    scenarios = [make_scenario({}, "a"), make_scenario({"lam": 0.0}, "free"), make_scenario({"m": 3000.0}, "heavy")]
+    chained = optimize_robust(p, scenarios, 12.0, **kw)
+    full = optimize_robust(p, scenarios, 12.0, condensed=False, **kw)
+    assert chained.stats["objective"] == pytest.approx(full.stats["objective"], rel=1e-6)  # (IPOPT's tolerance)
+    t = np.linspace(0.0, 12.0, 121)
+    assert np.abs(chained.profile.evaluate(t)[2] - full.profile.evaluate(t)[2]).max() < 1e-4

@@ -659,6 +659,12 @@ class IterationReport(ca.Callback):
         return [0]
 
 
+def initial_values(opti) -> list:
+    """The initial values of an Opti problem's variables, as ``Opti.value`` takes them (an empty
+    variable's, e.g. no hold's states, is no equality, which it refuses: left out)."""
+    return [e for e in opti.initial() if e.is_op(ca.OP_EQ)]
+
+
 class OptiCondensed:
     """An :class:`casadi.Opti` problem solved condensed by IPOPT, or by FATROP (``solver``; the NLP
     declared stage by stage, whose order the condensed NLP keeps).
@@ -682,6 +688,7 @@ class OptiCondensed:
         full = FullNlp(f=ca.Function("nlp_f", [x, p], [f]), g=ca.Function("nlp_g", [x, p], [g]),
                        jac_g=derivatives["jac_g"], grad_f=ca.Function("nlp_grad_f", [x, p], [f, ca.gradient(f, x)]),
                        hess_lag=derivatives["hess_lag"], products=derivatives.get("products"))
+
         def indices(pairs):
             variables = ca.veccat(*[ca.vec(v) for vs, _ in pairs for v in vs])
             return (np.sort(triplets(ca.jacobian(variables, x).sparsity())[1]),
@@ -689,8 +696,7 @@ class OptiCondensed:
         y_idx, c_idx = indices(eliminated)
         link_x, link_g = indices(links) if links else (np.zeros(0, np.int64),) * 2
         y_idx, c_idx = np.sort(np.concatenate([y_idx, link_x])), np.concatenate([c_idx, link_g])
-        # (an empty variable's initial value is no equality, which Opti.value refuses: left out)
-        initial = [e for e in opti.initial() if e.is_op(ca.OP_EQ)]
+        initial = initial_values(opti)
         self.x0 = np.asarray(opti.debug.value(x, initial), dtype=float).ravel()
         self.p0 = np.asarray(opti.debug.value(p, initial), dtype=float).ravel() if p.numel() else np.zeros(0)
         self.nlp = CondensedNlp(full, opti.nx, opti.ng, y_idx, c_idx, self.x0, self.p0, kernels, (link_x, link_g))

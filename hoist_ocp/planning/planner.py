@@ -39,7 +39,7 @@ from ..params import HoistParams, check_type
 from ..scenarios import Scenario
 from .block_kernels import block_kernels
 from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache, plugin_options
-from .condensing import OptiCondensed
+from .condensing import OptiCondensed, initial_values
 from .problem import OcpOptions, check_problem, compiles_points, options_for
 from .solution import OcpSolution
 from .transcription import (LOGGER, ProblemData, Dynamics, Scales, Variables, arrival_energy, check_duration,
@@ -54,7 +54,7 @@ NOMINAL = Scenario("nominal")
 COMBINATIONS = (None, "mean", "worst")
 #: Trip intervals per block of the condensed solve with several scenarios (``OcpOptions.span`` None):
 #: the shared profile couples all scenarios' states in every stage the KKT system keeps, and its
-#: factorisation dominates; three intervals a block keep a third of the stages (docs/performance.md)
+#: factorisation dominates; three intervals a block keep a third of the stages (docs/planner.md)
 SCENARIO_SPAN = 3
 
 
@@ -402,8 +402,8 @@ def worst_objective(blocks: list) -> Objective:
     def initial(o):
         """The interval sums and the bound at the warm start (after the states' initial values)."""
         for Z, value in sums:
-            o.set_initial(Z, np.asarray(o.value(value, o.initial())).ravel())
-        o.set_initial(bound, 1.01 * max(float(o.value(Js, o.initial())) for Js in J))
+            o.set_initial(Z, np.asarray(o.value(value, initial_values(o))).ravel())
+        o.set_initial(bound, 1.01 * max(float(o.value(Js, initial_values(o))) for Js in J))
 
     return Objective(objective=objective, J=J, rest=None, groups=groups, initial=initial)
 
@@ -435,7 +435,7 @@ def block_starts(blocks: list, warm_start) -> tuple:
 
 def configure(blocks: list, ob: Objective, eliminated: list, links: list, duals=None):
     """The solver and its options; the exact derivatives by the chain rule over every block's point
-    groups (``opt.derivatives``; condensed: ``eliminated`` out, with ``opt.condensed``); a progress
+    groups (``opt.derivatives``; condensed: ``eliminated`` and ``links`` out, with ``opt.condensed``); a progress
     record per iteration when verbose (logger ``hoist_ocp.planning``, level INFO). ``duals``: the
     constraint multipliers to start from (dropped when they are not this NLP's: another size)."""
     first = blocks[0]

@@ -123,17 +123,20 @@ class ChainLU:
     def links_solve(self, values: np.ndarray, ve: np.ndarray) -> np.ndarray:
         """W = C_PP^{-1} C_PQ (B, s m, q), each interval solved for the links it reads only."""
         mp = self.maps
-        if hasattr(self.inner, "solve_gathered"):
-            compact = self.inner.solve_gathered(values, mp.pq)
-        else:
-            compact = self.inner.solve(ve[mp.pq])
         s, width = mp.pq_cols.shape
-        compact = compact.reshape(self.B, s, self.m, width)
+        compact = self.inner_gathered(values, ve, mp.pq).reshape(self.B, s, self.m, width)
         W = np.zeros((self.B, s, self.m, self.q))
         for j, cols in enumerate(mp.pq_cols):
             read = cols >= 0
             W[:, j][:, :, cols[read]] = compact[:, j][:, :, read]
         return W.reshape(self.B, self.s_m, self.q)
+
+    def inner_gathered(self, values: np.ndarray, ve: np.ndarray, index: np.ndarray) -> np.ndarray:
+        """C_PP^{-1} R, R[i, j] = values[index[., i, j]] (index (B s, m, k)): gathered in the solve's
+        pass where the intervals' factorisation offers it (the compiled kernels)."""
+        if hasattr(self.inner, "solve_gathered"):
+            return self.inner.solve_gathered(values, index)
+        return self.inner.solve(ve[index])
 
     def qp_times(self, right: np.ndarray) -> np.ndarray:
         """C_QP right, right (B, s m, k)."""
@@ -185,12 +188,9 @@ class ChainLU:
         """scale C_b^{-1} R_b, R_b[i, j] = values[index[b, i, j]] (0 where negative); the intervals'
         right-hand sides gathered in their solve's pass where the factorisation offers it."""
         mp, ve = self.maps, np.append(values, 0.0)
-        index_p = take(index, mp.p_rows)
         k = index.shape[2]
-        if hasattr(self.inner, "solve_gathered"):
-            z_p = self.inner.solve_gathered(values, index_p.reshape(-1, self.m, k)).reshape(self.B, self.s_m, k)
-        else:
-            z_p = self.inner_solve(ve[index_p], False)
+        index_p = take(index, mp.p_rows).reshape(-1, self.m, k)
+        z_p = self.inner_gathered(values, ve, index_p).reshape(self.B, self.s_m, k)
         z_q = self.finish(z_p, ve[take(index, mp.q_rows)])
         out = self.assemble(index.shape, z_p, z_q, mp.p_cols, mp.q_cols, False)
         return out if scale == 1.0 else scale * out

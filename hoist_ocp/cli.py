@@ -407,14 +407,16 @@ def _optimize_robust(args, p, scenarios, options, paths):
 
 
 def _start_line(stats) -> str:
-    """The report's line on where a robust plan started."""
+    """The report's line on where a robust plan started (and on a warm start abandoned for the S-curve)."""
     plan = stats.get("start_plan") or {}
+    abandoned = planning.ocp.warm_start_line(stats).strip()
+    more = abandoned + "\n" if abandoned else ""
     if stats.get("start") == "nominal":
         return (f"Started from the first scenario's own optimum: {plan['iterations']} iterations, "
-                f"{plan['solve_time']:.1f} s (+ {plan['build_time']:.1f} s to build).\n")
+                f"{plan['solve_time']:.1f} s (+ {plan['build_time']:.1f} s to build).\n" + more)
     failed = f" (the nominal start failed: {plan['error']})" if "error" in plan else ""
     return {"scurve": f"Started from the S-curve{failed}.\n", "given plan": "Started from the given plan.\n"}.get(
-        stats.get("start"), "")
+        stats.get("start"), "") + more
 
 
 def _write_evaluated(args, main_output, report, plot, text, evaluation, more=()):

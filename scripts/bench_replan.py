@@ -99,9 +99,15 @@ def attempt(plan, *args, **kw):
 
 
 def solve_cells(st: dict) -> str:
-    """The iterations and the solve + build times of a table row (a failure says so)."""
+    """The iterations and the solve + build times of a table row (a failure says so; a warm start the
+    planner abandoned for the S-curve counts with its own iterations and times)."""
     iterations = f"{st['iterations']}" + (f" ({st['status']})" if "failed" in st else "")
-    return f"{iterations} | {st['solve_time']:.1f} + {st['build_time']:.1f}"
+    solve, build = st["solve_time"], st["build_time"]
+    record = st.get("warm_start")
+    if isinstance(record, dict):
+        iterations = f"{record['iterations']} abandoned + {iterations} cold"
+        solve, build = solve + record["solve_time"], build + record["build_time"]
+    return f"{iterations} | {solve:.1f} + {build:.1f}"
 
 
 if __name__ == "__main__":

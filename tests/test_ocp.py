@@ -1,5 +1,7 @@
 """The profile optimizer: collocation order, a small OCP checked by re-simulation, limits, raising."""
 
+import logging
+
 import numpy as np
 import pytest
 
@@ -364,6 +366,13 @@ def test_spline_tables_are_clamped_past_their_span():
     assert at[0, 0] != 0 and np.abs(at - at[0, 0]).max() <= 1e-9 * abs(at[0, 0])
     ref = ho.quasi_static_u1(p_int, np.array([0.5 * (hi + p.l_end)]), np.array([-p.a_max]))
     assert float(u1_qs(np.array([0.5 * (hi + p.l_end), -p.a_max]))) == pytest.approx(float(ref[0]), rel=1e-6)
+    # the coefficients' table (A + B a + C a^2) against the model at lengths between its points, and
+    # accelerations inside and past +-a_max
+    ls, acc = np.linspace(lo, hi, 37)[1:-1] + 0.37, np.array([-1.3, -0.6, 0.0, 0.45, 1.0, 1.2]) * p.a_max
+    L, A = np.meshgrid(ls, acc, indexing="ij")
+    want = ho.quasi_static_u1(p_int, L, A)
+    got = np.asarray(u1_qs(np.vstack([L.ravel(), A.ravel()]))).reshape(L.shape)
+    assert np.abs(got - want).max() <= 1e-7 * np.abs(want).max()
 
 
 def test_the_tolerance_is_the_solvers():
@@ -375,6 +384,35 @@ def test_the_tolerance_is_the_solvers():
     for bad in (0.0, -1e-6):
         with pytest.raises(ValueError, match=f"tol = {bad!r}: .* must be > 0"):
             ocp.OcpOptions(tol=bad)
+
+
+def test_a_warm_start_that_does_not_converge_is_replanned_cold(caplog):
+    """A warm-started solve that has not converged in warm_max_iter iterations is abandoned with a
+    warning and the plan solved from the S-curve: the cold solve's optimum, the attempt recorded in
+    stats and in the report; warm_max_iter = None raises the warm start's failure instead."""
+    p = ho.load_model("paper", l_end=60.0, n=4)
+    kw = dict(intervals=60, degree=3, ocp_modes=2, verbose=False)
+    base = ocp.optimize_profile(p, 16.0, **kw)
+    q = p.replace(m=1500.0)
+    cold = ocp.optimize_profile(q, 16.0, **kw)
+    assert base.stats["warm_start"] is None and cold.stats["iterations"] > 2
+    with caplog.at_level(logging.WARNING, logger="hoist_ocp.planning"):
+        retried = ocp.optimize_profile(q, 16.0, warm_start=base, warm_max_iter=2, **kw)
+    assert "solving again from the S-curve" in caplog.text
+    record = retried.stats["warm_start"]
+    assert record["outcome"] == "abandoned" and record["iterations"] == 2 and record["solve_time"] > 0
+    assert retried.stats["iterations"] == cold.stats["iterations"]
+    assert retried.stats["objective"] == pytest.approx(cold.stats["objective"], rel=1e-10)
+    assert np.allclose(retried.profile.evaluate(np.linspace(0, 16, 33))[0], cold.profile.evaluate(np.linspace(0, 16, 33))[0])
+    assert "The warm start was abandoned" in ocp.warm_start_line(retried.stats)
+    assert ocp.warm_start_line(cold.stats) == ""
+    with pytest.raises(ocp.OcpError, match="after 2 iterations"):
+        ocp.optimize_profile(q, 16.0, warm_start=base, warm_max_iter=None, max_iter=2, **kw)
+    converged = ocp.optimize_profile(p, 16.0, warm_start=base, **kw)
+    assert converged.stats["warm_start"] == "converged"
+    for bad in (0, 1.5, True, "10"):
+        with pytest.raises(ValueError, match=f"warm_max_iter = {bad!r}: must be an integer >= 1 \\(or None\\)"):
+            ocp.OcpOptions(warm_max_iter=bad)
 
 
 @pytest.mark.slow

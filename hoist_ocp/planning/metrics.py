@@ -125,7 +125,8 @@ def report_markdown(verified: dict, predicted: dict, stats: dict, internal: dict
               f"{stats['solve_time']:.1f} s (+ {stats['build_time']:.1f} s to build); {stats['variables']} variables, "
               f"{stats['constraints']} constraints. "
               + (f"Predicted residuals are the maxima over the NLP's {stats['hold']:g} s hold after arrival."
-                 if stats.get("hold") else "Predicted residuals are the values at arrival (the NLP ends at T).")]
+                 if stats.get("hold") else "Predicted residuals are the values at arrival (the NLP ends at T).")
+              + warm_start_line(stats)]
     if internal is not None:
         lines += ["", "Re-simulated: the optimizer's internal model along the optimum over [0, T] (fixed step "
                   "0.0025 s); its difference from the prediction is the collocation error of the grid."]
@@ -146,6 +147,17 @@ def taut_line(verified: dict) -> str:
                     f"{name} goes slack for {m['slack_time']:.2f} s (up to {m['max_slack_length']:.1f} m, snap force "
                     f"{m['snap_force']:.5g} N)")
     return "\nVerified on the tension-only rope: " + "; ".join(said) + "."
+
+
+def warm_start_line(stats: dict) -> str:
+    """The report's sentence on a warm start the planner abandoned for a solve from the S-curve
+    (``stats["warm_start"]``, :func:`.planner.plan`); empty otherwise."""
+    record = stats.get("warm_start")
+    if not isinstance(record, dict):
+        return ""
+    return (f" The warm start was abandoned ({record.get('status')} after {record.get('iterations')} iterations, "
+            f"{record.get('solve_time') or 0.0:.1f} s + {record.get('build_time') or 0.0:.1f} s to build) and the "
+            "plan solved from the S-curve.")
 
 
 def force_bound_check(force_min, force_max, ranges: dict) -> tuple:

@@ -40,11 +40,12 @@ from ..scenarios import Scenario
 from .block_kernels import block_kernels
 from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache, plugin_options
 from .condensing import OptiCondensed, initial_values
-from .problem import OcpOptions, check_problem, compiles_points, options_for
+from .problem import OcpError, OcpOptions, check_problem, compiles_points, options_for
 from .solution import OcpSolution
 from .transcription import (LOGGER, ProblemData, Dynamics, Scales, Variables, arrival_energy, check_duration,
                             check_warm_profile, collocate_dynamics, collocation_point, constraint_builders,
-                            declare_variables, dynamics_rows, extract_solution, initial_guess, objective_integrands,
+                            declare_variables, dynamics_rows, extract_solution, initial_guess, ObjectivePoint,
+                            objective_point_functions,
                             profile_start, quadrature_weights, same_shape, scaling, set_initial_values, setup_problem,
                             sheave_force_bounds, solve_nlp, solver_options)
 
@@ -128,7 +129,33 @@ def plan(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None 
     applied to ``p``); ``combine`` as in the module's doc; ``warm_start`` (see
     :func:`optimize_profile`); ``pinned``: the jerk imposed on all intervals but the
     last three (None: free). Returns (the first scenario's :class:`OcpSolution`, {scenario name: its
-    prediction}); ``stats`` has the scenarios' names and their J_s at the optimum."""
+    prediction}); ``stats`` has the scenarios' names and their J_s at the optimum.
+
+    A warm-started solve gets at most ``opt.warm_max_iter`` iterations: one that fails or has not
+    converged by then did not start near the new optimum, and the problem is solved again from the
+    S-curve (logged as a warning; ``stats["warm_start"]`` then records the abandoned attempt's status,
+    iterations and times, which ``solve_time`` and ``build_time`` do not include). ``warm_max_iter =
+    None``: no second solve, the warm start's failure is raised."""
+    if warm_start is None or opt.warm_max_iter is None:
+        solution, predictions = solve_plan(p, models, scenarios, opt, combine, warm_start=warm_start, pinned=pinned)
+        solution.stats["warm_start"] = None if warm_start is None else "converged"
+        return solution, predictions
+    warm_opt = dataclasses.replace(opt, max_iter=min(opt.max_iter, opt.warm_max_iter))
+    try:
+        solution, predictions = solve_plan(p, models, scenarios, warm_opt, combine, warm_start=warm_start, pinned=pinned)
+    except OcpError as err:
+        LOGGER.warning("the warm-started solve failed (%s); solving again from the S-curve", err)
+        record = {k: err.stats.get(k) for k in ("status", "iterations", "solve_time", "build_time")}
+        solution, predictions = solve_plan(p, models, scenarios, opt, combine, pinned=pinned)
+        solution.stats["warm_start"] = dict(record, outcome="abandoned")
+        return solution, predictions
+    solution.stats["warm_start"] = "converged"
+    return solution, predictions
+
+
+def solve_plan(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None = None, *, warm_start=None,
+               pinned=None) -> tuple:
+    """:func:`plan`'s one solve, from ``warm_start`` as given (no second solve)."""
     if combine not in COMBINATIONS:
         raise ValueError(f"combine = {combine!r}: allowed values are {', '.join(map(repr, COMBINATIONS))}")
     if opt.declaration == "stages" and (len(scenarios) > 1 or combine == "worst" or pinned is not None):
@@ -289,45 +316,29 @@ def constrain_stages(block: ScenarioBlock) -> list:
 
 @dataclass
 class ScenarioTerms:
-    """One scenario's objective terms: the points' inputs U (n_in, M); at one point u, the integrands
-    phi (n_terms) and the point part c . phi in the symbols ``u``, ``c``; the coefficients c (n_terms,
-    M), quadrature weight x factor; and the weighted energy at arrival. The Functions a combination
-    needs are built on demand (:meth:`function`)."""
+    """One scenario's objective terms: the points' inputs U (n_in, M); the integrands at one point and
+    their derivatives (``point``, a :class:`.transcription.ObjectivePoint`); the coefficients c
+    (n_terms, M), quadrature weight x factor; and the weighted energy at arrival."""
 
     inputs: ca.MX
-    u: ca.MX
-    c: ca.MX
-    phi: ca.MX
-    weighted: ca.MX
+    point: ObjectivePoint
     coeffs: ca.DM
     energy: ca.MX
 
     def function(self, what: str) -> ca.Function:
         """"integrands" u -> phi, "jacobian" u -> dphi/du, "point" (u, c) -> c . phi, "hessian" (u, c) ->
         d2 (c . phi) / du2."""
-        if what == "integrands":
-            return ca.Function("objective_integrands", [self.u], [self.phi])
-        if what == "jacobian":
-            return ca.Function("objective_integrands_jacobian", [self.u], [ca.jacobian(self.phi, self.u)])
-        if what == "point":
-            return ca.Function("objective_point", [self.u, self.c], [self.weighted])
-        if what == "hessian":
-            return ca.Function("objective_point_hessian", [self.u, self.c], [ca.hessian(self.weighted, self.u)[0]])
-        raise ValueError(f"what = {what!r}: one of 'integrands', 'jacobian', 'point', 'hessian'")
+        if what not in ("integrands", "jacobian", "point", "hessian"):
+            raise ValueError(f"what = {what!r}: one of 'integrands', 'jacobian', 'point', 'hessian'")
+        return getattr(self.point, what)
 
 
 def scenario_terms(block: ScenarioBlock, weights) -> ScenarioTerms:
     """The terms of J_s for one block (``weights``: the quadrature weights of its points)."""
     pb, sc, dy, var = block.problem, block.scales, block.dynamics, block.variables
-    U = ca.vertcat(dy.Xall, dy.XDall, dy.Dall)
-    u = ca.MX.sym("u", U.shape[0])
-    terms = objective_integrands(pb, sc, u)
-    c = ca.MX.sym("c", len(terms))
-    weighted = c[0] * terms[0][0]
-    for k, (phi_k, _) in enumerate(terms[1:], start=1):
-        weighted = weighted + c[k] * phi_k
-    return ScenarioTerms(inputs=U, u=u, c=c, phi=ca.vertcat(*[phi_k for phi_k, _ in terms]), weighted=weighted,
-                         coeffs=ca.vertcat(*[factor * weights for _, factor in terms]),
+    point = objective_point_functions(pb, sc)
+    return ScenarioTerms(inputs=ca.vertcat(dy.Xall, dy.XDall, dy.Dall), point=point,
+                         coeffs=ca.vertcat(*[factor * weights for factor in point.factors]),
                          energy=pb.opt.w_energy * arrival_energy(pb, sc, var.Xp[:, pb.N]) / sc.energy)
 
 

@@ -100,6 +100,10 @@ class OcpOptions:
     # from COMPILED_POINTS collocation points on, if a C compiler is found and HOIST_OCP_COMPILED is not 0
     compiled: bool | None = None
     max_iter: int = 500
+    # the iterations a warm-started solve may take: one that fails or needs more did not start near the
+    # new optimum, and the plan is solved again from the S-curve (a cold solve of these problems takes
+    # 35-70). None: no second solve (the warm start's failure is raised)
+    warm_max_iter: int | None = 50
     tol: float = 1e-6
     mu_strategy: str | None = None  # IPOPT's barrier update (None: "adaptive", which solves the default
                                     # problem; monotone the turning sheave's more directly); IPOPT only
@@ -153,10 +157,13 @@ class OcpOptions:
             raise ValueError("free_time = True: not with solver = 'fatrop' (its stage structure has no variable "
                              "shared by all stages); use solver = 'ipopt'")
         for name, lo in (("ocp_modes", 1), ("ocp_guide_modes", 1), ("intervals", MIN_INTERVALS), ("degree", 1),
-                         ("max_iter", 1)):
+                         ("max_iter", 1), ("warm_max_iter", 1)):
             value = getattr(self, name)
+            if name == "warm_max_iter" and value is None:
+                continue
             if not isinstance(value, int) or isinstance(value, bool) or value < lo:
-                raise ValueError(f"{name} = {value!r}: must be an integer >= {lo}")
+                none = " (or None)" if name == "warm_max_iter" else ""
+                raise ValueError(f"{name} = {value!r}: must be an integer >= {lo}{none}")
         for name in ("duration", "time_weight", "hold", "w_hold", "w_theta", "w_u", "w_energy", "w_jerk", "tol",
                      "jerk_max", "theta_max", "force_max", "force_min"):
             value = getattr(self, name)

@@ -54,3 +54,22 @@ def taylor_table(name: str, grid: np.ndarray, values: np.ndarray, lower: float, 
     return TaylorTable(value=ca.Function(name, [x], [c0]),
                        first=ca.Function(f"{name}_first_order", [x], [c0, c1]),
                        second=ca.Function(f"{name}_taylor", [x], [c0, c1, c2]))
+
+
+def taylor_derivatives(R: ca.SX, u: ca.SX, e: ca.SX, l_index: int, mu: ca.SX) -> tuple:
+    """The exact Jacobian dR/du and Lagrangian Hessian d2 (mu^T R) / du2 of an SX expression R(u, e)
+    that reads a :class:`TaylorTable` c(l) through its local Taylor polynomial c0 + c1 e + c2 e^2 / 2
+    in the offset e = l - l0 from the point's own length l0 = u[l_index], e a symbol of its own.
+
+    The total derivative in l is the partial one (R may read l directly) plus the one in e,
+
+        J = dR/d(u, e) T,     H = T^T ∇²_(u,e) (mu^T R) T,     T = [I; e_l^T],
+
+    then e = 0 is substituted symbolically, so the graph keeps only the Taylor terms that survive (c0
+    in the values, c1 in the l column, c2 in the l-l entry), with their structural nonzeros only."""
+    n_in = u.shape[0]
+    T = ca.vertcat(ca.SX.eye(n_in), ca.SX(ca.DM.triplet([0], [l_index], [1.0], 1, n_in)))  # d(u, e)/du along l
+    ue = ca.vertcat(u, e)
+    jac = ca.substitute(ca.mtimes(ca.jacobian(R, ue), T), e, 0)
+    hess = ca.substitute(ca.mtimes([T.T, ca.hessian(ca.dot(mu, R), ue)[0], T]), e, 0)
+    return jac, hess

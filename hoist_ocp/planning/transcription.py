@@ -64,7 +64,7 @@ from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile
 from ..excitation import excitation_vector, fixed_terms, peak_angular_frequency, sheave_terms
 from ..simulation.core import simulate
 from .compiled_points import compiled_functions
-from .splines import taylor_table
+from .splines import TaylorTable, taylor_derivatives, taylor_table
 from .chain_rule import PointGroup
 from .problem import (WARM_START_DT, OcpError, OcpOptions, hold_intervals, internal_model_params, compiles_points,
                       minimum_duration)
@@ -127,16 +127,34 @@ def clamped(spline: ca.Function, lower, upper, name: str) -> ca.Function:
     return ca.Function(name, [x], [spline(ca.fmin(ca.fmax(x, ca.DM(lower)), ca.DM(upper)))])
 
 
-def quasi_static_table(p: HoistParams, lo: float, hi: float, a_max: float):
-    """u1_qs(l, a) of the internal model as a cubic B-spline over the :func:`table_span` of [lo, hi]
-    times [-1.01 a_max, 1.01 a_max], its argument clamped to that box (:func:`clamped`)."""
+def quasi_static_coefficients(p: HoistParams, lo: float, hi: float, a_max: float) -> TaylorTable:
+    """The quasi-static bounce u1_qs(l, a) = A(l) + B(l) a + C(l) a^2 of the internal model as the
+    :class:`.splines.TaylorTable` l -> (A, B, C) over the :func:`table_span` of [lo, hi] (49 points),
+    the quadratic through a = -1.01 a_max, 0, 1.01 a_max (u1_qs is affine in a up to the small
+    a-dependence of KG, as in :mod:`.metrics`; a quadratic misses it by 1e-10 of u1_qs)."""
     span = table_span(lo, hi)
     ls = np.linspace(*span, 49)
-    acc = np.linspace(-1.01 * a_max, 1.01 * a_max, 5)
-    L, A = np.meshgrid(ls, acc, indexing="ij")
-    values = quasi_static_u1(p, L, A)
-    table = ca.interpolant("u1_qs_table", "bspline", [ls, acc], values.ravel(order="F"))
-    return clamped(table, [span[0], acc[0]], [span[1], acc[-1]], "u1_qs")
+    step = 1.01 * a_max
+    u = quasi_static_u1(p, ls[:, None], step * np.array([-1.0, 0.0, 1.0])[None, :])
+    values = np.column_stack([u[:, 1], (u[:, 2] - u[:, 0]) / (2 * step), (u[:, 2] - 2 * u[:, 1] + u[:, 0]) / (2 * step**2)])
+    return taylor_table("u1_qs_coefficients", ls, values, *span)
+
+
+def quasi_static_value(coefficients, a):
+    """u1_qs = A + B a + C a^2 from the coefficients (A, B, C) of :func:`quasi_static_coefficients`."""
+    return coefficients[0] + a * (coefficients[1] + a * coefficients[2])
+
+
+def quasi_static_table(p: HoistParams, lo: float, hi: float, a_max: float) -> ca.Function:
+    """u1_qs(l, a) of the internal model as a Function [l; a] -> u1 (m) from
+    :func:`quasi_static_coefficients`, l clamped to the table's span (:func:`table_span`)."""
+    return quasi_static_function(quasi_static_coefficients(p, lo, hi, a_max))
+
+
+def quasi_static_function(table: TaylorTable) -> ca.Function:
+    """u1_qs as a Function [l; a] -> u1 (m) of its coefficients' table (:func:`quasi_static_coefficients`)."""
+    la = ca.MX.sym("la", 2)
+    return ca.Function("u1_qs", [la], [quasi_static_value(table.value(la[0]), la[1])])
 
 
 def _warm_start(p_int, profile, t_end):
@@ -305,15 +323,9 @@ def point_derivative_functions(residual, Ni, n_coeff, sheave: bool = False) -> t
     phi0, l0) (``sheave``; else unread): (u, c0, c1, s) -> J and (u, c0, c1, c2, mu, s) -> H. No number
     of the hoist is in them, so one compiled copy serves every payload, phase and trip.
 
-    The spline c(l) enters through its local Taylor polynomial c0 + c1 e + c2 e^2 / 2 in the offset
-    e = l - l0 from the point's own length l0, a symbol of its own: the total derivative in l is
-    the partial one (a turning sheave's excitation reads l directly) plus the one in e,
-
-        J = dR/du + dR/de e_l^T,     H = T^T ∇²_(u,e) (mu^T R) T,     T = [I; e_l^T],
-
-    then e = 0 is substituted symbolically, so the SX graph keeps only the Taylor terms that
-    survive (c0 in the drive terms, c1 in the l column, c2 in the l-l entry): exact first and second
-    derivatives in l, with the structural nonzeros only (MG, CG, KG and the drive column).
+    The spline c(l) enters through its local Taylor polynomial in the offset e from the point's own
+    length (:func:`.splines.taylor_derivatives`): exact first and second derivatives in l, with the
+    structural nonzeros only (MG, CG, KG and the drive column).
     """
     n_in = 4 * Ni + 5
     u, e = ca.SX.sym("u", n_in), ca.SX.sym("e")
@@ -321,10 +333,7 @@ def point_derivative_functions(residual, Ni, n_coeff, sheave: bool = False) -> t
     mu, s = ca.SX.sym("mu", Ni), ca.SX.sym("sheave", 4)
     constants = tuple(s[k] for k in range(4)) if sheave else None
     R = residual(u[:2 * Ni], u[2 * Ni:4 * Ni], drive_terms(u[4 * Ni:], constants), c0 + c1 * e + 0.5 * c2 * e**2)
-    T = ca.vertcat(ca.SX.eye(n_in), ca.SX(ca.DM.triplet([0], [4 * Ni], [1.0], 1, n_in)))  # d(u, e)/du along l
-    ue = ca.vertcat(u, e)
-    jac = ca.substitute(ca.mtimes(ca.jacobian(R, ue), T), e, 0)
-    hess = ca.substitute(ca.mtimes([T.T, ca.hessian(ca.dot(mu, R), ue)[0], T]), e, 0)
+    jac, hess = taylor_derivatives(R, u, e, 4 * Ni, mu)
     return (ca.Function("collocation_jacobian_sx", [u, c0, c1, s], [jac]),
             ca.Function("collocation_hessian_sx", [u, c0, c1, c2, mu, s], [hess]))
 
@@ -451,13 +460,15 @@ class Scales:
     """A scenario's scales and references, from its warm start: ``x`` the cable states' scales (their
     largest magnitudes); ``rows`` the output rows (u1, theta1, theta(l)) in the states, ``torsion_row``
     the penalised torsion's (theta1, or theta(l) for the free-spinning swivel), ``u1_qs`` the
-    quasi-static bounce u1_qs(l, a) (m); the objective terms' values along the warm start, their
+    quasi-static bounce u1_qs(l, a) (m) as a Function [l; a] -> u1 and ``u1_qs_coefficients`` its
+    coefficients' table (:func:`quasi_static_coefficients`); the objective terms' values along the warm start, their
     references: ``theta`` (rad^2 s), ``u`` (m^2 s), ``energy`` (J), ``jerk`` (m^2/s^5); ``MG_end``,
     ``KG_end`` the mass and stiffness matrices at l_end (the arrival energy's)."""
 
     x: np.ndarray
     rows: np.ndarray
-    u1_qs: object
+    u1_qs: ca.Function
+    u1_qs_coefficients: TaylorTable
     torsion_row: int
     theta: float
     u: float
@@ -473,13 +484,14 @@ def scaling(pb: ProblemData, guess: dict) -> Scales:
     x_nodes = guess["x_nodes"]
     x_scale = np.maximum(np.abs(x_nodes).max(axis=1), 1e-6 * max(1.0, np.abs(x_nodes).max()))
     rows = output_rows(model, pb.p_int.lam)
-    u1_qs_fn = quasi_static_table(pb.p_int, pb.lo, pb.hi, p.a_max)
+    u1_qs_table = quasi_static_coefficients(pb.p_int, pb.lo, pb.hi, p.a_max)
+    u1_qs_fn = quasi_static_function(u1_qs_table)
     out_g = rows @ x_nodes
     qs_g = np.asarray(u1_qs_fn(np.vstack([guess["l"], guess["a"]]))).ravel()
     torsion_row = 1 if p.lam > 0 else 2
     MG_end, _, KG_end = (np.asarray(m) for m in model.reduced(p.l_end, 0, 0, 0, 0, pb.phys))
     xe = x_nodes[:, -1]
-    return Scales(x=x_scale, rows=rows, u1_qs=u1_qs_fn, torsion_row=torsion_row,
+    return Scales(x=x_scale, rows=rows, u1_qs=u1_qs_fn, u1_qs_coefficients=u1_qs_table, torsion_row=torsion_row,
                   theta=max(float(np.sum(out_g[torsion_row] ** 2) * h_g), 1e-12),
                   u=max(float(np.sum((out_g[0] - qs_g) ** 2) * h_g), 1e-12),
                   energy=max(0.5 * xe[Ni:] @ MG_end @ xe[Ni:] + 0.5 * xe[:Ni] @ KG_end @ xe[:Ni], 1e-12),
@@ -688,16 +700,56 @@ def quadrature_weights(pb, var):
                         (((N, 1.0), (Nh, opt.w_hold)) if Nh else ((N, 1.0),))]) * var.h
 
 
-def objective_integrands(pb, sc, u_pt) -> list:
+def objective_integrands(pb, sc, u_pt, qs) -> list:
     """The objective's integrated terms at one point u = (x, xd, drive), each as (integrand, factor):
     (theta row . x)^2 (the penalised torsion), factor w_theta / its reference; (u1 row . x -
     u1_qs(l, a))^2 (the dynamic bounce), factor w_u / its reference (the references: the integrals
-    along the warm start, :func:`scaling`). An objective term integrated over the trip and the hold is
-    added here, and nowhere else (:mod:`.planner` builds every scenario's J_s from this list)."""
+    along the warm start, :func:`scaling`); ``qs`` the quasi-static coefficients (A, B, C) at the
+    point's length (:func:`quasi_static_coefficients`). An objective term integrated over the trip
+    and the hold is added here, and nowhere else (:mod:`.planner` builds every scenario's J_s from
+    this list, :func:`objective_point_functions` its derivatives)."""
     nx, opt = pb.nx, pb.opt
     out_pt = ca.sparsify(ca.DM(sc.rows)) @ u_pt[:nx]  # sparse: the rows read coordinates only, no velocities
-    bounce = out_pt[0] - sc.u1_qs(ca.vertcat(u_pt[2 * nx], u_pt[2 * nx + 2]))
+    bounce = out_pt[0] - quasi_static_value(qs, u_pt[2 * nx + 2])
     return [(out_pt[sc.torsion_row] ** 2, opt.w_theta / sc.theta), (bounce ** 2, opt.w_u / sc.u)]
+
+
+@dataclass(frozen=True)
+class ObjectivePoint:
+    """The objective's integrands at one point u (:func:`objective_integrands`) as MX Functions:
+    ``integrands`` u -> phi (n_terms), ``jacobian`` u -> dphi/du, ``point`` (u, c) -> c . phi,
+    ``hessian`` (u, c) -> d2 (c . phi) / du2; ``factors`` the terms' factors."""
+
+    integrands: ca.Function
+    jacobian: ca.Function
+    point: ca.Function
+    hessian: ca.Function
+    factors: tuple
+
+
+def objective_point_functions(pb, sc) -> ObjectivePoint:
+    """The :class:`ObjectivePoint` of a scenario: the integrands in SX, their exact derivatives through
+    the quasi-static table's Taylor coefficients at the point's length (:func:`.splines.taylor_derivatives`,
+    as for the collocation residual), the table looked up once per point."""
+    n_in, l_index = 2 * pb.nx + 5, 2 * pb.nx
+    u, e = ca.SX.sym("u", n_in), ca.SX.sym("e")
+    c0, c1, c2 = (ca.SX.sym(name, 3) for name in ("c0", "c1", "c2"))
+    terms = objective_integrands(pb, sc, u, c0 + c1 * e + 0.5 * c2 * e**2)
+    phi = ca.vertcat(*[term for term, _ in terms])
+    c = ca.SX.sym("c", phi.shape[0])
+    jac, hess = taylor_derivatives(phi, u, e, l_index, c)
+    phi_sx = ca.Function("objective_integrands_sx", [u, c0], [ca.substitute(phi, e, 0)])
+    jac_sx = ca.Function("objective_integrands_jacobian_sx", [u, c0, c1], [jac])
+    hess_sx = ca.Function("objective_point_hessian_sx", [u, c0, c1, c2, c], [hess])
+    table = sc.u1_qs_coefficients
+    um, cm = ca.MX.sym("u", n_in), ca.MX.sym("c", phi.shape[0])
+    value = phi_sx(um, table.value(um[l_index]))
+    return ObjectivePoint(
+        integrands=ca.Function("objective_integrands", [um], [value]),
+        jacobian=ca.Function("objective_integrands_jacobian", [um], [jac_sx(um, *table.first(um[l_index]))]),
+        point=ca.Function("objective_point", [um, cm], [ca.dot(cm, value)]),
+        hessian=ca.Function("objective_point_hessian", [um, cm], [hess_sx(um, *table.second(um[l_index]), cm)]),
+        factors=tuple(factor for _, factor in terms))
 
 
 def arrival_energy(pb, sc, xe):

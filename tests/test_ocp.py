@@ -373,6 +373,9 @@ def test_spline_tables_are_clamped_past_their_span():
     want = ho.quasi_static_u1(p_int, L, A)
     got = np.asarray(u1_qs(np.vstack([L.ravel(), A.ravel()]))).reshape(L.shape)
     assert np.abs(got - want).max() <= 1e-7 * np.abs(want).max()
+    from hoist_ocp.model.modal import quasi_static_quadratic
+    with pytest.raises(ValueError, match="a_max = 0.0 m/s\\^2: must be > 0"):
+        quasi_static_quadratic(p_int, [10.0], 0.0)
 
 
 def test_the_tolerance_is_the_solvers():

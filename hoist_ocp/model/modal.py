@@ -89,6 +89,24 @@ def quasi_static_u1(p: HoistParams, length, a) -> np.ndarray:
     return out
 
 
+def quasi_static_quadratic(p: HoistParams, length, a_max: float) -> np.ndarray:
+    """The coefficients (A, B, C) of u1_qs(l, a) = A + B a + C a^2 at each of the cable lengths
+    ``length`` (shape (..., 3)): the quadratic through a = -a_max, 0, a_max (:func:`quasi_static_u1`
+    is affine in a up to the small dependence of KG on a, which the quadratic follows to about 1e-10
+    of u1_qs). Evaluate with :func:`quasi_static_value`."""
+    if not a_max > 0:
+        raise ValueError(f"a_max = {a_max!r} m/s^2: must be > 0")
+    u = quasi_static_u1(p, np.asarray(length, dtype=float)[..., None], a_max * np.array([-1.0, 0.0, 1.0]))
+    return np.stack([u[..., 1], (u[..., 2] - u[..., 0]) / (2 * a_max),
+                     (u[..., 2] - 2 * u[..., 1] + u[..., 0]) / (2 * a_max**2)], axis=-1)
+
+
+def quasi_static_value(coefficients, a):
+    """u1_qs = A + B a + C a^2 from the coefficients (A, B, C) of :func:`quasi_static_quadratic`
+    (indexed along the first axis: arrays, or CasADi vectors)."""
+    return coefficients[0] + a * (coefficients[1] + a * coefficients[2])
+
+
 def rayleigh_damping(p: HoistParams, zeta: float, f1: float | None = None, f2: float | None = None) -> HoistParams:
     """``p`` with Rayleigh damping C = alpha M + beta K giving damping ratio ``zeta`` at f1 and f2.
 

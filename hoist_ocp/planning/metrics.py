@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.modal import quasi_static_u1
+from ..model.modal import quasi_static_quadratic, quasi_static_value
 from ..params import HoistParams, check_type
 from ..simulation.results import SimResult
 from ..simulation.core import simulate
@@ -55,22 +55,13 @@ def profile_metrics(p: HoistParams, result, arrival: float) -> dict:
 
 
 def _quasi_static_along(p, l, a):
-    """u1_qs at many (l, a): exact at the distinct accelerations on a table in l, interpolated."""
+    """u1_qs at many (l, a): its coefficients in a (:func:`~hoist_ocp.model.modal.quasi_static_quadratic`)
+    exact on a table in l, interpolated linearly."""
     lo, hi = float(np.min(l)), float(np.max(l))
     grid = np.linspace(lo, hi, 121) if hi > lo else np.array([lo])
-    out = np.empty_like(np.asarray(l, dtype=float))
-    a = np.asarray(a, dtype=float)
-    # u1_qs is affine in a up to the (tiny) a-dependence of KG: tabulate at three accelerations
-    acc = np.array([-p.a_max, 0.0, p.a_max])
-    table = quasi_static_u1(p, grid[:, None], acc[None, :])  # (len(grid), 3)
+    table = quasi_static_quadratic(p, grid, p.a_max)  # (len(grid), 3)
     at = np.stack([np.interp(l, grid, table[:, k]) for k in range(3)])  # (3, len(l))
-    # quadratic Lagrange interpolation in a on the three nodes
-    x0, x1, x2 = acc
-    w0 = (a - x1) * (a - x2) / ((x0 - x1) * (x0 - x2))
-    w1 = (a - x0) * (a - x2) / ((x1 - x0) * (x1 - x2))
-    w2 = (a - x0) * (a - x1) / ((x2 - x0) * (x2 - x1))
-    out[...] = w0 * at[0] + w1 * at[1] + w2 * at[2]
-    return out
+    return quasi_static_value(at, np.asarray(a, dtype=float))
 
 
 def verify(p: HoistParams, profiles: dict, after: float = AFTER_ARRIVAL, method: str = "fixed", progress=None,

@@ -11,11 +11,11 @@ from .problem import (DECLARATIONS, DERIVATIVES, MIN_INTERVALS, MU_STRATEGIES, S
 from .solution import (OcpSolution, predicted_metrics, profile_csv_writer, profile_table, read_solution, solution_writer,
                        write_profile_csv, write_solution)
 from .planner import optimize_profile
-from .transcription import (CollocationPoint, clamped, collocation, matrix_polynomial, interpolated_dynamics,
+from .transcription import (CollocationPoint, collocation, matrix_polynomial, interpolated_dynamics,
                             output_rows, quasi_static_coefficients, quasi_static_table, table_span)
 
 __all__ = ["AFTER_ARRIVAL", "DECLARATIONS", "METRICS", "collocation_check", "force_bound_check", "grid_check", "profile_metrics", "report_markdown", "verify", "warm_start_line", "DERIVATIVES",
            "MIN_INTERVALS", "MU_STRATEGIES", "SCHEMES", "SOLVERS", "STAGEWISE_SOLVERS", "OcpError", "OcpOptions",
            "internal_model_params", "minimum_duration", "OcpSolution", "predicted_metrics", "profile_csv_writer",
-           "profile_table", "write_profile_csv", "read_solution", "solution_writer", "write_solution", "CollocationPoint", "clamped", "collocation", "matrix_polynomial",
+           "profile_table", "write_profile_csv", "read_solution", "solution_writer", "write_solution", "CollocationPoint", "collocation", "matrix_polynomial",
            "interpolated_dynamics", "optimize_profile", "output_rows", "quasi_static_coefficients", "quasi_static_table", "table_span"]

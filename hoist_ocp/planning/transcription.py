@@ -58,7 +58,7 @@ import numpy as np
 
 from ..model.rope import axial_force
 from ..model.hoist import model_for, physical_vector
-from ..model.modal import quasi_static_u1
+from ..model.modal import quasi_static_quadratic, quasi_static_value
 from ..params import HoistParams
 from ..profiles import Profile, ProfileError, from_jerk_segments, scurve_profile, shortest_time_text
 from ..excitation import excitation_vector, fixed_terms, peak_angular_frequency, sheave_terms
@@ -115,34 +115,14 @@ def table_span(lo: float, hi: float) -> tuple[float, float]:
     return lo - min(margin, 0.25 * lo), hi + margin
 
 
-def clamped(spline: ca.Function, lower, upper, name: str) -> ca.Function:
-    """``spline`` with its argument clamped to [lower, upper] (elementwise).
-
-    CasADi's B-spline interpolant is zero outside its knots: an l of l_end + 1e-13 would make every
-    matrix of the collocation residual vanish, a jump in the constraints that stalls the solver.
-    Clamped, the table is continuous everywhere and exact inside; the span (:func:`table_span`) is
-    wide enough that a converged iterate never reaches the clamp.
-    """
-    x = ca.MX.sym("x", spline.size1_in(0))
-    return ca.Function(name, [x], [spline(ca.fmin(ca.fmax(x, ca.DM(lower)), ca.DM(upper)))])
-
-
 def quasi_static_coefficients(p: HoistParams, lo: float, hi: float, a_max: float) -> TaylorTable:
     """The quasi-static bounce u1_qs(l, a) = A(l) + B(l) a + C(l) a^2 of the internal model as the
-    :class:`.splines.TaylorTable` l -> (A, B, C) over the :func:`table_span` of [lo, hi] (49 points),
-    the quadratic through a = -1.01 a_max, 0, 1.01 a_max (u1_qs is affine in a up to the small
-    a-dependence of KG, as in :mod:`.metrics`; a quadratic misses it by 1e-10 of u1_qs)."""
+    :class:`.splines.TaylorTable` l -> (A, B, C) over the :func:`table_span` of [lo, hi] (49 points;
+    the coefficients of :func:`hoist_ocp.model.modal.quasi_static_quadratic` through a = 0 and
+    +-1.01 a_max, a span that holds the iterates, which meet the bound up to round-off)."""
     span = table_span(lo, hi)
     ls = np.linspace(*span, 49)
-    step = 1.01 * a_max
-    u = quasi_static_u1(p, ls[:, None], step * np.array([-1.0, 0.0, 1.0])[None, :])
-    values = np.column_stack([u[:, 1], (u[:, 2] - u[:, 0]) / (2 * step), (u[:, 2] - 2 * u[:, 1] + u[:, 0]) / (2 * step**2)])
-    return taylor_table("u1_qs_coefficients", ls, values, *span)
-
-
-def quasi_static_value(coefficients, a):
-    """u1_qs = A + B a + C a^2 from the coefficients (A, B, C) of :func:`quasi_static_coefficients`."""
-    return coefficients[0] + a * (coefficients[1] + a * coefficients[2])
+    return taylor_table("u1_qs_coefficients", ls, quasi_static_quadratic(p, ls, 1.01 * a_max), *span)
 
 
 def quasi_static_table(p: HoistParams, lo: float, hi: float, a_max: float) -> ca.Function:

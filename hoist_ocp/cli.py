@@ -313,13 +313,15 @@ def cmd_optimize(args):
     _check_distinct(args, out=out, report=report, plot=plot, solution=saved)
     if args.jerk_max < 0:
         raise InputError(f"--jerk-max {args.jerk_max:g}: must be > 0 (m/s^3), or 0 for no limit")
+    if args.warm_max_iter < 0:
+        raise InputError(f"--warm-max-iter {args.warm_max_iter}: must be >= 1, or 0 for no fallback to the S-curve")
     options = dict(free_time=args.free_time, time_weight=args.time_weight,
                    jerk_max=args.jerk_max if args.jerk_max > 0 else None, ocp_modes=args.ocp_modes,
                    degree=args.degree, w_u=args.w_u, hold=args.hold, w_hold=args.w_hold, tol=args.tol,
                    intervals=args.intervals, solver=args.solver, verbose=not args.quiet, theta_max=args.theta_max,
                    force_max=args.force_max, force_min=args.force_min, mu_strategy=args.mu_strategy,
                    line_search=args.line_search, compiled=args.compiled, condensed=False if args.full_space else None,
-                   robust=args.robust, span=args.span)
+                   robust=args.robust, span=args.span, warm_max_iter=args.warm_max_iter or None)
     scenarios = _scenarios_from_args(args)
     if scenarios is None and args.robust is not None:
         raise InputError(f"--robust {args.robust}: combines scenarios' objectives; give --scenario or --scenarios")
@@ -660,6 +662,9 @@ def _add_optimize(sub):
                     help="start from this plan (an optimize --out of the same trip time, e.g. for another payload, "
                          "or its --solution, which adds the multipliers) instead of the S-curve (with "
                          "--scenario/--scenarios: in every scenario)")
+    op.add_argument("--warm-max-iter", type=int, default=OcpOptions.warm_max_iter, metavar="N",
+                    help="iterations the --warm-start solve may take; one that fails or needs more is solved again "
+                         "from the S-curve (default %(default)s; 0: no second solve, the failure is an error)")
     op.add_argument("--solution", default=None, metavar="S.npz",
                     help="also save the whole solution (.npz: profile, predictions, the NLP's primal-dual point) "
                          "for --warm-start")
@@ -758,28 +763,28 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 class StderrHandler(logging.Handler):
-    """The library's log records (its progress) as lines on the current stderr, each in one write."""
+    """The library's log records (its progress) as lines on the current stderr, each in one write;
+    warnings marked as the command's other warnings are."""
 
     def emit(self, record):
-        sys.stderr.write(self.format(record) + "\n")
+        prefix = "hoist-ocp: warning: " if record.levelno >= logging.WARNING else ""
+        sys.stderr.write(prefix + self.format(record) + "\n")
         sys.stderr.flush()
 
 
 @contextlib.contextmanager
 def progress_on_stderr(show: bool):
     """While a command runs, the ``hoist_ocp`` loggers' INFO records (the planner's iterations) on
-    stderr, unless ``show`` is False (``--quiet``)."""
+    stderr, or with ``show`` False (``--quiet``) their warnings only."""
     logger, handler = logging.getLogger("hoist_ocp"), StderrHandler()
     level = logger.level
-    if show:
-        logger.addHandler(handler)
-        logger.setLevel(logging.INFO)
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO if show else logging.WARNING)
     try:
         yield
     finally:
-        if show:
-            logger.removeHandler(handler)
-            logger.setLevel(level)
+        logger.removeHandler(handler)
+        logger.setLevel(level)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

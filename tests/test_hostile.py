@@ -146,6 +146,7 @@ def test_nlp_size_estimate_matches_the_built_problem():
     (["--time-weight", "2"], "time_weight"),
     (["--tol", "0"], "tol = 0"),
     (["--tol", "-1e-6"], "tol = -1e-06"),
+    (["--warm-max-iter", "-1"], "--warm-max-iter -1: must be >= 1, or 0"),
     (["--jerk-max", "1e20"], "jerk_max = 1e+20 m/s^3: must be > 0 and at most 1e+06"),
     (["--w-u", "1e300"], "w_u = 1e+300: must be between 0 and 1e+06"),
     (["--w-hold", "-1"], "w_hold = -1.0: must be between 0 and 1e+06"),

@@ -449,6 +449,11 @@ def test_warm_started_replans(tmp_path, capsys):
     assert main([*common, "--out", str(first), "--solution", str(saved)]) == 0
     assert main([*common, "--set", "m=1500", "--warm-start", str(first), "--out", str(second)]) == 0
     assert main([*common, "--set", "m=1500", "--warm-start", str(saved), "--out", str(second), "--force"]) == 0
+    report = tmp_path / "b.md"
+    assert main([*common, "--set", "m=1500", "--warm-start", str(saved), "--warm-max-iter", "1", "--out", str(second),
+                 "--report", str(report), "--force"]) == 0
+    assert "The warm start was abandoned (Maximum_Iterations_Exceeded after 1 iterations" in report.read_text()
+    assert "solving again from the S-curve" in capsys.readouterr().err
     assert main([*common, "--warm-start", str(first), "--out", str(first), "--force"]) == 2
     assert "the input --warm-start" in capsys.readouterr().err
     assert main([*common, "--warm-start", str(saved), "--out", str(second), "--solution", str(saved), "--force"]) == 2

@@ -317,28 +317,21 @@ def constrain_stages(block: ScenarioBlock) -> list:
 @dataclass
 class ScenarioTerms:
     """One scenario's objective terms: the points' inputs U (n_in, M); the integrands at one point and
-    their derivatives (``point``, a :class:`.transcription.ObjectivePoint`); the coefficients c
+    their derivatives (``functions``, a :class:`.transcription.ObjectivePoint`); the coefficients c
     (n_terms, M), quadrature weight x factor; and the weighted energy at arrival."""
 
     inputs: ca.MX
-    point: ObjectivePoint
+    functions: ObjectivePoint
     coeffs: ca.DM
     energy: ca.MX
-
-    def function(self, what: str) -> ca.Function:
-        """"integrands" u -> phi, "jacobian" u -> dphi/du, "point" (u, c) -> c . phi, "hessian" (u, c) ->
-        d2 (c . phi) / du2."""
-        if what not in ("integrands", "jacobian", "point", "hessian"):
-            raise ValueError(f"what = {what!r}: one of 'integrands', 'jacobian', 'point', 'hessian'")
-        return getattr(self.point, what)
 
 
 def scenario_terms(block: ScenarioBlock, weights) -> ScenarioTerms:
     """The terms of J_s for one block (``weights``: the quadrature weights of its points)."""
     pb, sc, dy, var = block.problem, block.scales, block.dynamics, block.variables
-    point = objective_point_functions(pb, sc)
-    return ScenarioTerms(inputs=ca.vertcat(dy.Xall, dy.XDall, dy.Dall), point=point,
-                         coeffs=ca.vertcat(*[factor * weights for factor in point.factors]),
+    functions = objective_point_functions(pb, sc)
+    return ScenarioTerms(inputs=ca.vertcat(dy.Xall, dy.XDall, dy.Dall), functions=functions,
+                         coeffs=ca.vertcat(*[factor * weights for factor in functions.factors]),
                          energy=pb.opt.w_energy * arrival_energy(pb, sc, var.Xp[:, pb.N]) / sc.energy)
 
 
@@ -358,12 +351,12 @@ def mean_objective(blocks: list) -> Objective:
     groups, J, integrals, energies = [], [], [], []
     for b in blocks:
         t = scenario_terms(b, weights)
-        integral = ca.sum2(t.function("point").map(t.inputs.shape[1])(t.inputs, t.coeffs))
+        integral = ca.sum2(t.functions.weighted.map(t.inputs.shape[1])(t.inputs, t.coeffs))
         J.append(integral + t.energy)
         # (one scenario: its J as it stands, no division by 1 in the graph)
         integrals.append(integral / count if count > 1 else integral)
         energies.append(t.energy / count if count > 1 else t.energy)
-        groups += [dynamics_group(b, t.inputs, (t.function("hessian"), t.coeffs / count if count > 1 else t.coeffs)),
+        groups += [dynamics_group(b, t.inputs, (t.functions.hessian, t.coeffs / count if count > 1 else t.coeffs)),
                    *b.force_groups]
     rest = sum(energies[1:], energies[0]) + common_terms(first)
     objective = sum(integrals[1:], integrals[0]) + rest
@@ -388,7 +381,7 @@ def worst_objective(blocks: list) -> Objective:
     J, groups, sums = [], [], []
     for b in blocks:
         t = scenario_terms(b, weights)
-        phi = t.function("integrands").map(t.inputs.shape[1])(t.inputs)
+        phi = t.functions.integrands.map(t.inputs.shape[1])(t.inputs)
         xe = b.variables.Xp[:, pb.N]
         e_fn, e_jac, e_hess = energy_functions(b)
         energy = e_fn(xe)
@@ -399,7 +392,7 @@ def worst_objective(blocks: list) -> Objective:
         opti.subject_to(Z / stages == per_interval)
         sums.append((Z, stages * per_interval))
         J.append(ca.sum1(Z) / stages + pb.opt.w_energy * energy / b.scales.energy)
-        groups += [dynamics_group(b, t.inputs), PointGroup(t.inputs, (phi,), t.function("jacobian"), t.function("hessian")),
+        groups += [dynamics_group(b, t.inputs), PointGroup(t.inputs, (phi,), t.functions.jacobian, t.functions.hessian),
                    PointGroup(xe, (energy,), e_jac, e_hess), *b.force_groups]
     bound = opti.variable()
     # every J_s is a sum of squares: the bound below by 0 keeps the first steps from driving it far

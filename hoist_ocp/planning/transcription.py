@@ -697,12 +697,12 @@ def objective_integrands(pb, sc, u_pt, qs) -> list:
 @dataclass(frozen=True)
 class ObjectivePoint:
     """The objective's integrands at one point u (:func:`objective_integrands`) as MX Functions:
-    ``integrands`` u -> phi (n_terms), ``jacobian`` u -> dphi/du, ``point`` (u, c) -> c . phi,
+    ``integrands`` u -> phi (n_terms), ``jacobian`` u -> dphi/du, ``weighted`` (u, c) -> c . phi,
     ``hessian`` (u, c) -> d2 (c . phi) / du2; ``factors`` the terms' factors."""
 
     integrands: ca.Function
     jacobian: ca.Function
-    point: ca.Function
+    weighted: ca.Function
     hessian: ca.Function
     factors: tuple
 
@@ -727,7 +727,7 @@ def objective_point_functions(pb, sc) -> ObjectivePoint:
     return ObjectivePoint(
         integrands=ca.Function("objective_integrands", [um], [value]),
         jacobian=ca.Function("objective_integrands_jacobian", [um], [jac_sx(um, *table.first(um[l_index]))]),
-        point=ca.Function("objective_point", [um, cm], [ca.dot(cm, value)]),
+        weighted=ca.Function("objective_point", [um, cm], [ca.dot(cm, value)]),
         hessian=ca.Function("objective_point_hessian", [um, cm], [hess_sx(um, *table.second(um[l_index]), cm)]),
         factors=tuple(factor for _, factor in terms))
 

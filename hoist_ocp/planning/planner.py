@@ -38,6 +38,7 @@ import numpy as np
 from ..params import HoistParams, check_type
 from ..scenarios import Scenario
 from .block_kernels import block_kernels
+from .heap import kept_heap
 from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache, plugin_options
 from .condensing import OptiCondensed, initial_values
 from .problem import OcpError, OcpOptions, check_problem, compiles_points, options_for
@@ -155,7 +156,15 @@ def plan(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None 
 
 def solve_plan(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None = None, *, warm_start=None,
                pinned=None) -> tuple:
-    """:func:`plan`'s one solve, from ``warm_start`` as given (no second solve)."""
+    """:func:`plan`'s one solve, from ``warm_start`` as given (no second solve); the build and the
+    solve with the C heap kept (:func:`.heap.kept_heap`)."""
+    with kept_heap():
+        return build_and_solve(p, models, scenarios, opt, combine, warm_start=warm_start, pinned=pinned)
+
+
+def build_and_solve(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None, *, warm_start,
+                    pinned) -> tuple:
+    """:func:`solve_plan` without its heap settings."""
     if combine not in COMBINATIONS:
         raise ValueError(f"combine = {combine!r}: allowed values are {', '.join(map(repr, COMBINATIONS))}")
     if opt.declaration == "stages" and (len(scenarios) > 1 or combine == "worst" or pinned is not None):

@@ -1,5 +1,5 @@
-"""The C heap held through a solve, so that the large arrays an iteration allocates and frees are
-reused instead of being mapped and their pages faulted in again at every call.
+"""The C heap held through a plan's build and solve, so that the large arrays an iteration allocates
+and frees are reused instead of being mapped and their pages faulted in again at every call.
 
 An interior-point iteration allocates the same large arrays each time: the full NLP's Jacobian and
 Hessian nonzeros, the blocks' sensitivities Y_w, MUMPS's factors (tens of MB each on a robust plan).
@@ -24,8 +24,8 @@ import threading
 
 #: mallopt's parameter numbers (glibc's malloc.h).
 M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_THRESHOLD = -1, -2, -3
-#: bytes, during a solve: allocations up to 1 GiB from the heap, which is not trimmed below 2 GiB and
-#: grows 64 MiB at a time.
+#: bytes, during a solve: allocations up to 1 GiB from the heap, which gives back its free top only
+#: beyond 2 GiB and grows 64 MiB at a time.
 SOLVE_SETTINGS = ((M_MMAP_THRESHOLD, 1 << 30), (M_TRIM_THRESHOLD, (1 << 31) - 1), (M_TOP_PAD, 64 << 20))
 #: bytes, after the last solve: glibc's own upper values of its dynamic thresholds (32 MiB, twice that)
 #: and its default top pad (128 KiB).

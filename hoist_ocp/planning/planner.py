@@ -136,7 +136,16 @@ def plan(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None 
     converged by then did not start near the new optimum, and the problem is solved again from the
     S-curve (logged as a warning; ``stats["warm_start"]`` then records the abandoned attempt's status,
     iterations and times, which ``solve_time`` and ``build_time`` do not include). ``warm_max_iter =
-    None``: no second solve, the warm start's failure is raised."""
+    None``: no second solve, the warm start's failure is raised.
+
+    The builds and solves keep the C heap (:func:`.heap.kept_heap`)."""
+    with kept_heap():
+        return plan_once_or_twice(p, models, scenarios, opt, combine, warm_start=warm_start, pinned=pinned)
+
+
+def plan_once_or_twice(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None, *, warm_start,
+                       pinned) -> tuple:
+    """:func:`plan`'s solves: the warm start's, capped, and the S-curve's after it if that one fails."""
     if warm_start is None or opt.warm_max_iter is None:
         solution, predictions = solve_plan(p, models, scenarios, opt, combine, warm_start=warm_start, pinned=pinned)
         solution.stats["warm_start"] = None if warm_start is None else "converged"
@@ -156,15 +165,7 @@ def plan(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None 
 
 def solve_plan(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None = None, *, warm_start=None,
                pinned=None) -> tuple:
-    """:func:`plan`'s one solve, from ``warm_start`` as given (no second solve); the build and the
-    solve with the C heap kept (:func:`.heap.kept_heap`)."""
-    with kept_heap():
-        return build_and_solve(p, models, scenarios, opt, combine, warm_start=warm_start, pinned=pinned)
-
-
-def build_and_solve(p, models: list, scenarios: list, opt: OcpOptions, combine: str | None, *, warm_start,
-                    pinned) -> tuple:
-    """:func:`solve_plan` without its heap settings."""
+    """:func:`plan`'s one solve, from ``warm_start`` as given (no second solve)."""
     if combine not in COMBINATIONS:
         raise ValueError(f"combine = {combine!r}: allowed values are {', '.join(map(repr, COMBINATIONS))}")
     if opt.declaration == "stages" and (len(scenarios) > 1 or combine == "worst" or pinned is not None):

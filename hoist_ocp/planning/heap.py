@@ -38,10 +38,11 @@ MALLOC_VARIABLES = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_
 class HeapKeeper:
     """Counts the solves inside :meth:`kept` (threads may run several at once; mallopt's settings are
     the process's): the first in sets :data:`SOLVE_SETTINGS`, the last out :data:`AFTER_SETTINGS` (if
-    any setting was accepted), and trims. ``libc``: glibc's library (:func:`glibc`), None where there is none."""
+    any setting was accepted), and trims. ``libc``: glibc's library, None where there is none; or
+    ``load``: the function that finds it (:func:`glibc`), called at the first solve, not at import."""
 
-    def __init__(self, libc=None):
-        self.libc, self.depth, self.accepted, self.lock = libc, 0, [], threading.Lock()
+    def __init__(self, libc=None, load=None):
+        self.libc, self.load, self.depth, self.accepted, self.lock = libc, load, 0, [], threading.Lock()
 
     def apply(self, settings) -> list:
         """mallopt of every (parameter, value); which were accepted."""
@@ -50,6 +51,8 @@ class HeapKeeper:
     @contextlib.contextmanager
     def kept(self):
         with self.lock:
+            if self.load is not None:
+                self.libc, self.load = self.load(), None
             if self.depth == 0:
                 self.accepted = self.apply(SOLVE_SETTINGS) if self.libc is not None and wanted() else []
             self.depth += 1
@@ -86,7 +89,7 @@ def glibc():
 
 
 #: The process's one keeper: mallopt's settings are the process's, so the count of solves is too.
-KEEPER = HeapKeeper(glibc())
+KEEPER = HeapKeeper(load=glibc)
 
 
 def kept_heap():

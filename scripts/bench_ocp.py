@@ -30,6 +30,10 @@ def timing_table(st) -> str:
             rows.append((f"  of which the full NLP's {name} ({f['calls']} calls)", f["seconds"]))
     lines = ["| part | total (s) | per iteration (s) |", "|---|---|---|"]
     lines += [f"| {name} | {v:.2f} | {v / it:.3f} |" for name, v in rows]
+    regularized = st.get("regularized_iterations")
+    if regularized is not None:
+        lines += ["", f"IPOPT corrected the KKT matrix's inertia in {regularized} of {st['iterations']} iterations "
+                  "(a Hessian shift: one or more extra factorisations each)."]
     return "\n".join(["", f"Where the solve's time goes ({it} iterations):", ""] + lines)
 
 

@@ -75,7 +75,7 @@ def main():
     combos = [parse_scenario(c) for c in COMBINATIONS]
     print(f"{platform.machine()}, Python {platform.python_version()}, {os.cpu_count()} cores; verified on the "
           f"{p.basis} model, n = {p.n}; set {args.scenarios}\n")
-    print("| profile | iterations, build + solve (s) [the nominal start's] | worst over the set | worst over the combinations | "
+    print("| profile | iterations (inertia corrections), build + solve (s) [the nominal start's] | worst over the set | worst over the combinations | "
           "design point | band rms of residual_u1 / trapezoid |")
     print("|---|---|---|---|---|---|")
     if args.evaluate:
@@ -87,7 +87,7 @@ def main():
                               condensed=False if args.full_space else None, span=args.span, line_search=args.line_search,
                               warm_start=args.start, verbose=False)
         st = sol.stats
-        solve = f"{st['iterations']}, {st['build_time']:.1f} + {st['solve_time']:.1f}"
+        solve = f"{st['iterations']} ({st['regularized_iterations']} corrected), {st['build_time']:.1f} + {st['solve_time']:.1f}"
         if st["start"] == "nominal":
             first = st["start_plan"]
             solve += f" [{first['iterations']}, {first['build_time']:.1f} + {first['solve_time']:.1f}]"

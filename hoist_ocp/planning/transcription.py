@@ -769,6 +769,14 @@ def set_initial_values(pb, guess, sc, var):
         opti.set_initial(var.T, pb.duration)
 
 
+def regularized_iterations(stats: dict) -> int | None:
+    """IPOPT's iterations whose KKT matrix had the wrong inertia (a Hessian shift delta_x > 0 was
+    added and the matrix factorised again, so each costs one or more extra factorisations); None
+    where the solver reports no per-iteration record (FATROP)."""
+    sizes = stats.get("iterations", {}).get("regularization_size") if isinstance(stats.get("iterations"), dict) else None
+    return None if sizes is None else int(np.count_nonzero(np.asarray(sizes, dtype=float) > 0))
+
+
 def solve_nlp(pb, var, objective, built, started, interp_error):
     """Solve (the objective ``objective``); (the solution or the last iterate, the statistics). Raises
     OcpError on failure."""
@@ -803,7 +811,8 @@ def solve_nlp(pb, var, objective, built, started, interp_error):
     info = {"solver": opt.solver, "derivatives": opt.derivatives, "condensed": opt.condensed,
             "line_search": opt.line_search, "status": status,
             "success": success,
-            "iterations": int(stats.get("iter_count", -1)), "solve_time": time.perf_counter() - started - built,
+            "iterations": int(stats.get("iter_count", -1)), "regularized_iterations": regularized_iterations(stats),
+            "solve_time": time.perf_counter() - started - built,
             "build_time": built, "objective": objective_value,
             "variables": int(opti.nx), "constraints": int(opti.ng),
             "interpolation_error": interp_error, "hold": pb.Nh * pb.duration / pb.N,

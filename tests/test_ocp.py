@@ -58,7 +58,6 @@ def test_small_ocp_solves_and_respects_limits(short_trip):
     assert np.all((l >= p.l0 - 1e-6) & (l <= p.l_end + 1e-6))
 
 
-
 def test_inertia_corrections_are_counted(short_trip):
     """stats["regularized_iterations"]: the iterations IPOPT shifted the Hessian in (regularization_size > 0)."""
     from hoist_ocp.planning.transcription import regularized_iterations
@@ -68,6 +67,7 @@ def test_inertia_corrections_are_counted(short_trip):
     assert regularized_iterations({"iterations": {"regularization_size": [0.0, 1e-4, 0.0, 3.3e-5]}}) == 2
     assert regularized_iterations({"iterations": {"regularization_size": []}}) == 0
     assert regularized_iterations({}) is None
+
 
 def test_small_ocp_prediction_matches_resimulation(short_trip):
     """The optimum re-simulated with the optimizer's own model: u1 and theta1 at the interval

@@ -773,7 +773,8 @@ def regularized_iterations(stats: dict) -> int | None:
     """IPOPT's iterations whose KKT matrix had the wrong inertia (a Hessian shift delta_x > 0 was
     added and the matrix factorised again, so each costs one or more extra factorisations); None
     where the solver reports no per-iteration record (FATROP)."""
-    sizes = stats.get("iterations", {}).get("regularization_size") if isinstance(stats.get("iterations"), dict) else None
+    record = stats.get("iterations")
+    sizes = record.get("regularization_size") if isinstance(record, dict) else None
     return None if sizes is None else int(np.count_nonzero(np.asarray(sizes, dtype=float) > 0))
 
 

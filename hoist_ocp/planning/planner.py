@@ -38,9 +38,9 @@ import numpy as np
 from ..params import HoistParams, check_type
 from ..scenarios import Scenario
 from .block_kernels import block_kernels
-from .heap import kept_heap
 from .chain_rule import PointGroup, chain_rule_groups, fatrop_cache, plugin_options
 from .condensing import OptiCondensed, initial_values
+from .heap import kept_heap
 from .problem import OcpError, OcpOptions, check_problem, compiles_points, options_for
 from .solution import OcpSolution
 from .transcription import (LOGGER, ProblemData, Dynamics, Scales, Variables, arrival_energy, check_duration,
